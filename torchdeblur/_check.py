@@ -1,0 +1,158 @@
+"""One place for argument checks: shapes with named dimensions, finiteness, choices.
+
+Each check raises one of :mod:`torchdeblur.errors` with a message that names the argument,
+what was expected and what came. Nothing here uses ``assert``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable, Mapping, Sequence, Union
+
+import numpy as np
+import torch
+
+from .errors import InputTypeError, InputValueError, ShapeError
+
+Array = Union[torch.Tensor, np.ndarray]
+
+
+def check_type(value: Any, types: Union[type, tuple], name: str) -> None:
+    """Raise :class:`InputTypeError` unless ``value`` is an instance of ``types``."""
+    if not isinstance(value, types):
+        names = types.__name__ if isinstance(types, type) else " or ".join(t.__name__ for t in types)
+        raise InputTypeError(f"`{name}` must be {names}, got {type(value).__name__}")
+
+
+def check_shape(x: Array, spec: Sequence[Union[str, int]], name: str) -> dict:
+    """Check the dimensions of ``x`` against ``spec`` and return the named sizes.
+
+    Args:
+        x: tensor or array.
+        spec: one entry per dimension: an ``int`` (that size exactly) or a ``str`` naming the
+            dimension; the same name twice must have the same size.
+        name: the argument's name, for the message.
+
+    Returns:
+        dict from each dimension name to its size.
+
+    Example:
+        >>> check_shape(torch.zeros(2, 3, 5, 7), ["B", "C", "H", "W"], "image")
+        {'B': 2, 'C': 3, 'H': 5, 'W': 7}
+    """
+    shape = tuple(x.shape)
+    expected = "(" + ", ".join(str(s) for s in spec) + ")"
+    if len(shape) != len(spec):
+        raise ShapeError(f"`{name}` must have shape {expected}, got {len(shape)} dimensions {shape}")
+    sizes: dict = {}
+    for dim, (want, got) in enumerate(zip(spec, shape)):
+        if isinstance(want, int):
+            if got != want:
+                raise ShapeError(f"`{name}` must have shape {expected}, got {shape} (dimension {dim})")
+        elif want in sizes and sizes[want] != got:
+            raise ShapeError(f"`{name}` must have shape {expected} with equal `{want}` sizes, got {shape}")
+        else:
+            sizes[want] = got
+    return sizes
+
+
+def check_finite(x: Array, name: str) -> None:
+    """Raise :class:`InputValueError` if ``x`` holds NaN or Inf, saying how many."""
+    if isinstance(x, torch.Tensor):
+        bad = int((~torch.isfinite(x)).sum()) if x.is_floating_point() or x.is_complex() else 0
+    else:
+        arr = np.asarray(x)
+        bad = int((~np.isfinite(arr)).sum()) if np.issubdtype(arr.dtype, np.inexact) else 0
+    if bad:
+        raise InputValueError(f"`{name}` must be finite, got {bad} NaN/Inf value(s) of {x.size if isinstance(x, np.ndarray) else x.numel()}")
+
+
+def check_choice(value: Any, choices: Iterable, name: str) -> None:
+    """Raise :class:`InputValueError` unless ``value`` is one of ``choices`` (quoted in the message)."""
+    choices = list(choices)
+    if value not in choices:
+        allowed = ", ".join(repr(c) for c in choices)
+        raise InputValueError(f"`{name}` must be one of {allowed}, got {value!r}")
+
+
+def choose(registry: Mapping[str, Any], value: str, name: str) -> Any:
+    """Look ``value`` up in a registry of named implementations, or raise listing the names."""
+    check_choice(value, registry, name)
+    return registry[value]
+
+
+def check_positive(value: float, name: str, *, strict: bool = True, finite: bool = True) -> float:
+    """Return ``float(value)`` if it is positive (or non-negative when ``strict=False``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputTypeError(f"`{name}` must be a real number, got {type(value).__name__}")
+    value = float(value)
+    if math.isnan(value) or (finite and math.isinf(value)):
+        raise InputValueError(f"`{name}` must be a finite number, got {value}")
+    if value < 0 or (strict and value == 0):
+        kind = "> 0" if strict else ">= 0"
+        raise InputValueError(f"`{name}` must be {kind}, got {value}")
+    return value
+
+
+def check_int(value: Any, name: str, *, minimum: int = 0) -> int:
+    """Return ``int(value)`` if it is an integer ``>= minimum``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputTypeError(f"`{name}` must be an int, got {type(value).__name__}")
+    if value < minimum:
+        raise InputValueError(f"`{name}` must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def check_pair(value: Any, name: str, *, minimum: int = 1) -> tuple:
+    """Return a ``(rows, cols)`` tuple of ints, each ``>= minimum``, from a pair or one int."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        value = (value, value)
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise InputTypeError(f"`{name}` must be an int or a pair (rows, cols), got {value!r}")
+    return tuple(check_int(v, f"{name}[{i}]", minimum=minimum) for i, v in enumerate(value))
+
+
+def check_float_tensor(x: Any, name: str) -> torch.Tensor:
+    """Check that ``x`` is a floating-point tensor with finite values; return it unchanged.
+
+    Integer tensors are refused rather than guessed at: ``uint8`` images must be converted
+    with their range said out loud (``x.float() / 255``).
+    """
+    check_type(x, torch.Tensor, name)
+    if not x.is_floating_point():
+        raise InputTypeError(
+            f"`{name}` must be a floating-point tensor with values in [0, 1], got dtype {x.dtype}"
+            + ("; convert uint8 images with `x.float() / 255`" if x.dtype == torch.uint8 else "")
+        )
+    check_finite(x, name)
+    return x
+
+
+def as_image_batch(x: Any, name: str = "image") -> tuple:
+    """Return ``(x4, restore)`` with ``x4`` of shape ``(B, C, H, W)``.
+
+    Accepts ``(B, C, H, W)``, ``(C, H, W)`` and ``(H, W)`` floating-point tensors; ``restore``
+    maps a ``(B, C, H, W)`` result back to the input's layout.
+    """
+    check_float_tensor(x, name)
+    if x.ndim == 4:
+        return x, lambda y: y
+    if x.ndim == 3:
+        return x.unsqueeze(0), lambda y: y.squeeze(0)
+    if x.ndim == 2:
+        return x[None, None], lambda y: y[0, 0]
+    raise ShapeError(f"`{name}` must have shape (B, C, H, W), (C, H, W) or (H, W), got {tuple(x.shape)}")
+
+
+def as_float64_array(x: Any, name: str, *, ndim: int) -> np.ndarray:
+    """Convert an array-like to a float64 NumPy array with ``ndim`` dimensions, finite values."""
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputTypeError(f"`{name}` must be numeric array-like, got {type(x).__name__}: {exc}") from None
+    if arr.ndim != ndim:
+        raise ShapeError(f"`{name}` must have {ndim} dimension(s), got shape {arr.shape}")
+    check_finite(arr, name)
+    return arr
