@@ -1,0 +1,339 @@
+"""From camera motion to PSFs: homographies, paths of the cell centres, rasterization.
+
+Convention:
+    The PSF of a region is the path ``d(t) = proj(H(t) p) - p`` of its centre ``p`` (pixels,
+    ``(u, v)`` = column, row), ``H(t)`` mapping ``t0`` pixels to ``t`` pixels. The kernel holds
+    the time weight ``w_s`` of each path point at ``(k // 2 + dv_s, k // 2 + du_s)``, split
+    bilinearly over the four nearest pixels (the thesis' "Algorithm 2"), so zero displacement
+    sits on the centre pixel and blurring is true convolution, ``b(x) = sum_s w_s I(x - d_s)``.
+    A positive rate about the camera's y axis pans the camera right; the scene moves towards
+    ``-u`` and the PSF's mass lies left of the centre.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+
+from ._check import as_float64_array, check_choice, check_int, check_pair, check_positive, check_shape, check_type
+from .errors import InputValueError, ProjectionError
+from .field import PSFField, cell_centres
+from .motion import Motion, homography_matrices
+
+_MAX_SAMPLES = 200_000
+
+
+def project(homographies: torch.Tensor, points: torch.Tensor, name: str = "homographies") -> torch.Tensor:
+    """Apply homographies to points: ``proj(H p)``.
+
+    Args:
+        homographies: ``(..., S, 3, 3)``.
+        points: ``(P, 2)`` as ``(u, v)``.
+
+    Returns:
+        ``(P, S, 2)`` for ``(S, 3, 3)`` homographies, or ``(P, S, 2)`` for ``(P, S, 3, 3)``
+        (one set per point).
+
+    Raises:
+        ProjectionError: a point is sent behind the camera (homogeneous ``w <= 0``).
+    """
+    ph = torch.cat([points, torch.ones_like(points[:, :1])], dim=-1)  # (P, 3)
+    if homographies.ndim == 3:
+        q = torch.einsum("sij,pj->psi", homographies, ph)
+    else:
+        q = torch.einsum("psij,pj->psi", homographies, ph)
+    w = q[..., 2]
+    tiny = torch.finfo(q.dtype).tiny ** 0.5
+    if bool((w <= tiny).any()):
+        bad = int((w <= tiny).sum())
+        raise ProjectionError(
+            f"`{name}` send {bad} point(s) behind the camera (homogeneous w <= 0): the rotation during "
+            "the exposure is too large for this field of view, or the scene plane is behind the camera"
+        )
+    return q[..., :2] / w[..., None]
+
+
+def displacements(homographies: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """Paths ``d(t) = proj(H(t) p) - p`` of points, pixels.
+
+    Args:
+        homographies: ``(S, 3, 3)`` or ``(P, S, 3, 3)``, float64 recommended.
+        points: ``(P, 2)`` as ``(u, v)``.
+
+    Returns:
+        ``(P, S, 2)`` displacements ``(du, dv)``.
+
+    Example:
+        >>> h = torch.eye(3, dtype=torch.float64).repeat(2, 1, 1)
+        >>> h[1, 0, 2] = 1.5  # second instant: the scene moved 1.5 px right
+        >>> displacements(h, torch.tensor([[3.0, 4.0]], dtype=torch.float64))[0]
+        tensor([[0.0000, 0.0000],
+                [1.5000, 0.0000]], dtype=torch.float64)
+    """
+    return project(homographies, points) - points[:, None, :]
+
+
+def rasterize(
+    displacements: torch.Tensor, weights: Optional[torch.Tensor] = None, kernel_size: Optional[int] = None
+) -> torch.Tensor:
+    """Discrete PSFs from paths: the bilinear split of the thesis' Algorithm 2, vectorised.
+
+    Each path point ``(du, dv)`` with weight ``w`` adds ``w (1 - fx)(1 - fy)``, ``w fx (1 - fy)``,
+    ``w (1 - fx) fy`` and ``w fx fy`` to the four pixels around ``(c + dv, c + du)``,
+    ``c = k // 2`` (``fx``, ``fy`` the fractional parts). The thesis splits around the *nearest*
+    pixel by the signs of the offsets (its ``pixelate``): the same four weights.
+
+    Args:
+        displacements: ``(P, S, 2)`` as ``(du, dv)``, pixels.
+        weights: ``(S,)`` or ``(P, S)`` non-negative time weights; ``None`` = equal.
+        kernel_size: odd ``k``; ``None`` = the smallest odd size that holds every path
+            (``2 (floor(max |d|) + 1) + 1``).
+
+    Returns:
+        ``(P, k, k)`` kernels in the dtype of ``displacements``, each summing to 1.
+
+    Raises:
+        InputValueError: ``kernel_size`` even or too small for the paths; negative or all-zero
+            weights.
+
+    Example:
+        >>> k = rasterize(torch.tensor([[[0.0, 0.0], [-1.0, 0.0]]]))
+        >>> k.shape, k[0, 2, 1].item(), k[0, 2, 2].item()
+        (torch.Size([1, 5, 5]), 0.5, 0.5)
+    """
+    check_type(displacements, torch.Tensor, "displacements")
+    sizes = check_shape(displacements, ["P", "S", 2], "displacements")
+    p, s = sizes["P"], sizes["S"]
+    d = displacements
+    if not d.is_floating_point():
+        d = d.to(torch.float64)
+    if weights is None:
+        weights = torch.full((p, s), 1.0 / max(s, 1), dtype=d.dtype, device=d.device)
+    else:
+        check_type(weights, torch.Tensor, "weights")
+        weights = weights.to(d.dtype).expand(p, s) if weights.ndim == 1 else weights.to(d.dtype)
+        check_shape(weights, [p, s], "weights")
+        if bool((weights < 0).any()):
+            raise InputValueError("`weights` must be non-negative")
+    extent = float(d.abs().max()) if d.numel() else 0.0
+    if not math.isfinite(extent):
+        raise InputValueError("`displacements` must be finite")
+    needed = 2 * (math.floor(extent) + 1) + 1
+    if kernel_size is None:
+        k = needed
+    else:
+        k = check_int(kernel_size, "kernel_size", minimum=1)
+        if k % 2 == 0:
+            raise InputValueError(f"`kernel_size` must be odd so that zero displacement is its centre, got {k}")
+    # Splat in chunks of paths so the canvas stays below ~2^24 elements however large k is.
+    chunk = max(1, 2**24 // (k + 2) ** 2)
+    out = torch.empty(p, k, k, dtype=d.dtype, device=d.device)
+    for lo in range(0, p, chunk):
+        out[lo : lo + chunk] = _splat(d[lo : lo + chunk], weights[lo : lo + chunk], k, extent, needed)
+    return out
+
+
+def _splat(d: torch.Tensor, weights: torch.Tensor, k: int, extent: float, needed: int) -> torch.Tensor:
+    """Bilinear splat of ``(P, S, 2)`` paths into ``(P, k, k)`` normalised kernels."""
+    p, c, big = d.shape[0], k // 2, k + 2
+    # Splat onto a canvas one pixel wider on every side, then refuse mass that fell outside k.
+    x = d[..., 0] + (c + 1)
+    y = d[..., 1] + (c + 1)
+    x0 = torch.floor(x).clamp(0, big - 2)
+    y0 = torch.floor(y).clamp(0, big - 2)
+    fx = (x - x0).clamp(0, 1)
+    fy = (y - y0).clamp(0, 1)
+    base = (y0 * big + x0).long()
+    canvas = torch.zeros(p, big * big, dtype=d.dtype, device=d.device)
+    for dy, dx, wgt in ((0, 0, (1 - fx) * (1 - fy)), (0, 1, fx * (1 - fy)), (1, 0, (1 - fx) * fy), (1, 1, fx * fy)):
+        canvas.scatter_add_(1, base + (dy * big + dx), weights * wgt)
+    canvas = canvas.view(p, big, big)
+    inner = canvas[:, 1:-1, 1:-1]
+    total = canvas.sum(dim=(1, 2))
+    lost = (total - inner.sum(dim=(1, 2))) / total.clamp_min(torch.finfo(d.dtype).tiny)
+    if bool((lost > 1e-9).any()):
+        raise InputValueError(
+            f"`kernel_size` {k} is too small: the paths reach {extent:.2f} px and {float(lost.max()):.2%} of a kernel's "
+            f"mass falls outside (needs {needed})"
+        )
+    sums = inner.sum(dim=(1, 2), keepdim=True)
+    if bool((sums <= 0).any()):
+        raise InputValueError("`weights` must have a positive sum for every path")
+    return inner / sums
+
+
+def _sample_times(start: float, end: float, count: int) -> Tuple[np.ndarray, np.ndarray]:
+    """``count`` equally spaced times over ``[start, end]`` and their trapezoid weights (sum 1)."""
+    if count == 1 or end <= start:
+        return np.array([start]), np.array([1.0])
+    t = np.linspace(start, end, count)
+    w = np.full(count, 1.0 / (count - 1))
+    w[[0, -1]] *= 0.5
+    return t, w
+
+
+def psf_field(
+    log,
+    camera,
+    exposure: Tuple[float, float],
+    grid: Tuple[int, int] = (3, 4),
+    distance: Optional[float] = None,
+    *,
+    kernel_size: Optional[int] = None,
+    max_step: float = 0.25,
+    integrator: str = "so3",
+    normal: Sequence[float] = (0.0, 0.0, 1.0),
+    initial_velocity: str = "zero",
+    gyro_bias: Optional[Sequence[float]] = None,
+    gyro_time_shift: Optional[Sequence[float]] = None,
+    dtype: torch.dtype = torch.float32,
+    device=None,
+) -> PSFField:
+    """The spatially-variant PSF of a photo from the IMU log of its exposure.
+
+    Args:
+        log: :class:`~torchdeblur.imu.ImuLog` covering the exposure.
+        camera: :class:`~torchdeblur.camera.Camera` of the photo (``image_size`` = the photo's).
+        exposure: ``(t_start, t_end)`` seconds in camera time (``camera.time_offset`` maps it
+            onto the log's clock); the first row's exposure window.
+        grid: ``(gh, gw)`` cells; one PSF per cell, from the path of the cell's centre.
+        distance: scene plane distance, metres; ``None`` = far (rotation only: the
+            accelerometer is not read at all).
+        kernel_size: odd ``k`` shared by all cells; ``None`` = the smallest that holds every path.
+        max_step: largest distance, pixels, between consecutive path points; the number of
+            samples adapts to the motion (no more than needed).
+        integrator: ``"so3"`` or ``"seed"`` (see :meth:`Motion.trajectory`).
+        normal: scene plane normal in the ``t0`` camera frame.
+        initial_velocity: ``"zero"`` or ``"zero-mean"`` (see :meth:`Motion.trajectory`).
+        gyro_bias: ``(3,)`` rad/s, IMU frame, subtracted from the gyro.
+        gyro_time_shift: ``(3,)`` per-axis read delays, seconds (PSF timing noise, see
+            :mod:`torchdeblur.noise`).
+        dtype, device: of the returned kernels (motion and paths are computed in float64).
+
+    Returns:
+        :class:`PSFField` with ``kernels`` ``(gh, gw, k, k)``, ``paths`` ``(gh, gw, S, 2)``,
+        ``weights`` and ``times`` ``(gh, gw, S)``. With a rolling shutter each row of cells has
+        its own window, shifted by :meth:`Camera.row_delay` of its centre row, and its path is
+        relative to that window's start.
+
+    Raises:
+        ExposureError: the exposure is empty, outside the log, or crosses a gap.
+        ProjectionError: the motion sends a cell centre behind the camera.
+
+    Example:
+        >>> from torchdeblur.imu import ImuLog
+        >>> from torchdeblur.camera import Camera
+        >>> t = np.linspace(0, 1, 101)
+        >>> log = ImuLog(time=t, gyro=np.tile([0.0, 0.1, 0.0], (101, 1)))
+        >>> cam = Camera(focal_length_mm=5.1, pixel_size_mm=0.0017, image_size=(37, 53))
+        >>> f = psf_field(log, cam, exposure=(0.2, 0.21), grid=(1, 1))
+        >>> f.kernel_size, round(float(f.kernels.sum()), 6)
+        (9, 1.0)
+    """
+    check_pair(grid, "grid")
+    window = as_float64_array(exposure, "exposure", ndim=1)
+    if window.shape != (2,):
+        raise InputValueError(f"`exposure` must be (t_start, t_end), got {exposure!r}")
+    ts, te = float(window[0]), float(window[1])
+    if te < ts:
+        raise InputValueError(f"`exposure` must have t_end >= t_start, got ({ts}, {te})")
+    check_positive(max_step, "max_step")
+    if distance is not None:
+        distance = check_positive(distance, "distance", finite=False)
+        if math.isinf(distance):
+            distance = None
+    gh, gw = grid
+    h, w = camera.image_size
+    centres = cell_centres((h, w), (gh, gw))  # (gh, gw, 2) float64
+    row_delays = camera.row_delay(centres[:, 0, 1].numpy())  # one window per row of cells
+    offset = camera.time_offset
+    span = (ts + offset, te + offset + float(row_delays.max()))
+    translation = distance is not None
+    motion = Motion(
+        log, camera, span, translation=translation, gyro_bias=gyro_bias, gyro_time_shift=gyro_time_shift
+    )
+    K = camera.K
+
+    # Rows of cells that share a window (all of them with a global shutter) share one trajectory.
+    delays, row_of = np.unique(row_delays, return_inverse=True)
+
+    def paths_for(count: int):
+        out = [None] * gh
+        for j, delay in enumerate(delays):
+            t, wts = _sample_times(ts + offset + delay, te + offset + delay, count)
+            traj = motion.trajectory(t, integrator=integrator, translation=translation, initial_velocity=initial_velocity)
+            hs = torch.from_numpy(homography_matrices(K, traj, distance, normal))
+            rows = np.flatnonzero(row_of == j)
+            d = displacements(hs, centres[rows].reshape(-1, 2)).reshape(len(rows), gw, len(t), 2)
+            for r, dr in zip(rows, d):
+                out[r] = (t, wts, dr)
+        return out
+
+    duration = te - ts
+    count = 1 if duration == 0 else max(3, math.ceil(duration / min(motion.sample_dt, duration) * 4) + 1)
+    for _ in range(3):
+        rows = paths_for(count)
+        step = max(float((d[:, 1:] - d[:, :-1]).norm(dim=-1).max()) if d.shape[1] > 1 else 0.0 for _, _, d in rows)
+        wanted = 1 if step == 0 else max(2, math.ceil((count - 1) * step / max_step) + 1)
+        if wanted > _MAX_SAMPLES:
+            raise InputValueError(
+                f"the motion moves the image by {step * (count - 1):.0f} px in the exposure; more than "
+                f"{_MAX_SAMPLES} path samples would be needed for max_step={max_step}"
+            )
+        if step <= max_step * 1.0001 and wanted >= count * 0.8:
+            break
+        count = wanted
+    times = torch.from_numpy(np.stack([np.broadcast_to(t[None], (gw, len(t))) for t, _, _ in rows]))
+    weights = torch.from_numpy(np.stack([np.broadcast_to(wt[None], (gw, len(wt))) for _, wt, _ in rows]))
+    paths = torch.stack([d for _, _, d in rows])  # (gh, gw, S, 2)
+    s = paths.shape[2]
+    kernels = rasterize(paths.reshape(gh * gw, s, 2), weights.reshape(gh * gw, s), kernel_size)
+    k = kernels.shape[-1]
+    kernels = kernels.reshape(gh, gw, k, k).to(dtype=dtype, device=device)
+    meta = {
+        "samples": s,
+        "integrator": integrator,
+        "translation": translation,
+        "gravity_estimated": motion.gravity_estimated,
+        "max_displacement_px": float(paths.norm(dim=-1).max()),
+    }
+    return PSFField(kernels=kernels, image_size=(h, w), paths=paths, weights=weights, times=times, exposure=(ts, te), meta=meta)
+
+
+def homographies(
+    log,
+    camera,
+    times,
+    distance: Optional[float] = None,
+    *,
+    integrator: str = "so3",
+    normal: Sequence[float] = (0.0, 0.0, 1.0),
+    initial_velocity: str = "zero",
+    gyro_bias: Optional[Sequence[float]] = None,
+) -> torch.Tensor:
+    """Homographies ``H(t) = K R(t)^T (I - c(t) n^T / d) K^-1`` from ``t0 = times[0]``.
+
+    Args:
+        log: :class:`~torchdeblur.imu.ImuLog`.
+        camera: :class:`~torchdeblur.camera.Camera`.
+        times: ``(S,)`` increasing camera times, seconds (``camera.time_offset`` is added).
+        distance: scene plane distance, metres; ``None`` = rotation only.
+        integrator, normal, initial_velocity, gyro_bias: as in :func:`psf_field`.
+
+    Returns:
+        ``(S, 3, 3)`` float64 tensor mapping ``t0`` pixels to pixels at each time.
+    """
+    check_choice(integrator, ("so3", "seed"), "integrator")
+    t = as_float64_array(times, "times", ndim=1)
+    if len(t) == 0:
+        raise InputValueError("`times` must hold at least one time, got none")
+    if distance is not None:
+        distance = check_positive(distance, "distance", finite=False)
+        distance = None if math.isinf(distance) else distance
+    t = t + camera.time_offset
+    motion = Motion(log, camera, (float(t.min()), float(t.max())), translation=distance is not None, gyro_bias=gyro_bias)
+    traj = motion.trajectory(t, integrator=integrator, translation=distance is not None, initial_velocity=initial_velocity)
+    return torch.from_numpy(homography_matrices(camera.K, traj, distance, normal))
