@@ -71,8 +71,8 @@ class Camera:
 
     Example:
         >>> cam = Camera(focal_length_mm=5.1, pixel_size_mm=0.0017, image_size=(37, 53))
-        >>> cam.K[0, 0], cam.K[0, 2], cam.K[1, 2]
-        (3000.0, 26.0, 18.0)
+        >>> cam.K[0].tolist(), cam.K[1].tolist()
+        ([3000.0, 0.0, 26.0], [0.0, 3000.0, 18.0])
     """
 
     focal_length_mm: float

@@ -33,9 +33,8 @@ def cell_centres(image_size: Tuple[int, int], grid: Tuple[int, int], dtype=torch
         ``(gh, gw, 2)`` tensor of ``(u, v)``: column then row.
 
     Example:
-        >>> cell_centres((4, 6), (1, 2))[0]
-        tensor([[1., 1.5],
-                [4., 1.5]], dtype=torch.float64)
+        >>> cell_centres((4, 6), (1, 2))[0].tolist()
+        [[1.0, 1.5], [4.0, 1.5]]
     """
     (h, w), (gh, gw) = image_size, grid
     u = (torch.arange(gw, dtype=dtype, device=device) + 0.5) * w / gw - 0.5
@@ -86,10 +85,13 @@ class PSFField:
                 f"`kernels` must have odd size k so that zero displacement sits on the centre pixel, got k={k.shape[-1]}; "
                 "pad an even kernel with `PSFField.from_kernels`, which says where its centre goes"
             )
-        check_finite(k, "kernels")
-        if bool((k < 0).any()):
-            raise InputValueError(f"`kernels` must be non-negative, got minimum {float(k.min()):.3g}")
+        # Two passes over the kernels: NaN and Inf propagate into the sums.
         sums = k.sum(dim=(-2, -1))
+        if not bool(torch.isfinite(sums).all()):
+            check_finite(k, "kernels")
+        low = float(k.amin()) if k.numel() else 0.0
+        if low < 0:
+            raise InputValueError(f"`kernels` must be non-negative, got minimum {low:.3g}")
         if bool((sums <= 0).any()):
             raise InputValueError("`kernels` must each have a positive sum, got an all-zero kernel")
 

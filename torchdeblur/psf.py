@@ -77,7 +77,10 @@ def displacements(homographies: torch.Tensor, points: torch.Tensor) -> torch.Ten
 
 
 def rasterize(
-    displacements: torch.Tensor, weights: Optional[torch.Tensor] = None, kernel_size: Optional[int] = None
+    displacements: torch.Tensor,
+    weights: Optional[torch.Tensor] = None,
+    kernel_size: Optional[int] = None,
+    dtype: Optional[torch.dtype] = None,
 ) -> torch.Tensor:
     """Discrete PSFs from paths: the bilinear split of the thesis' Algorithm 2, vectorised.
 
@@ -91,13 +94,15 @@ def rasterize(
         weights: ``(S,)`` or ``(P, S)`` non-negative time weights; ``None`` = equal.
         kernel_size: odd ``k``; ``None`` = the smallest odd size that holds every path
             (``2 (floor(max |d|) + 1) + 1``).
+        dtype: of the kernels; ``None`` = that of ``displacements`` (the split is computed in
+            the precision of ``displacements`` either way).
 
     Returns:
-        ``(P, k, k)`` kernels in the dtype of ``displacements``, each summing to 1.
+        ``(P, k, k)`` kernels, each summing to 1.
 
     Raises:
-        InputValueError: ``kernel_size`` even or too small for the paths; negative or all-zero
-            weights.
+        InputValueError: ``kernel_size`` even or too small for the paths; negative weights or
+            weights that sum to zero.
 
     Example:
         >>> k = rasterize(torch.tensor([[[0.0, 0.0], [-1.0, 0.0]]]))
@@ -107,9 +112,8 @@ def rasterize(
     check_type(displacements, torch.Tensor, "displacements")
     sizes = check_shape(displacements, ["P", "S", 2], "displacements")
     p, s = sizes["P"], sizes["S"]
-    d = displacements
-    if not d.is_floating_point():
-        d = d.to(torch.float64)
+    d = displacements if displacements.is_floating_point() else displacements.to(torch.float64)
+    out_dtype = d.dtype if dtype is None else dtype
     if weights is None:
         weights = torch.full((p, s), 1.0 / max(s, 1), dtype=d.dtype, device=d.device)
     else:
@@ -118,6 +122,9 @@ def rasterize(
         check_shape(weights, [p, s], "weights")
         if bool((weights < 0).any()):
             raise InputValueError("`weights` must be non-negative")
+    totals = weights.sum(-1)
+    if bool((totals <= 0).any()):
+        raise InputValueError("`weights` must have a positive sum for every path")
     extent = float(d.abs().max()) if d.numel() else 0.0
     if not math.isfinite(extent):
         raise InputValueError("`displacements` must be finite")
@@ -128,41 +135,36 @@ def rasterize(
         k = check_int(kernel_size, "kernel_size", minimum=1)
         if k % 2 == 0:
             raise InputValueError(f"`kernel_size` must be odd so that zero displacement is its centre, got {k}")
-    # Splat in chunks of paths so the canvas stays below ~2^24 elements however large k is.
-    chunk = max(1, 2**24 // (k + 2) ** 2)
-    out = torch.empty(p, k, k, dtype=d.dtype, device=d.device)
-    for lo in range(0, p, chunk):
-        out[lo : lo + chunk] = _splat(d[lo : lo + chunk], weights[lo : lo + chunk], k, extent, needed)
-    return out
-
-
-def _splat(d: torch.Tensor, weights: torch.Tensor, k: int, extent: float, needed: int) -> torch.Tensor:
-    """Bilinear splat of ``(P, S, 2)`` paths into ``(P, k, k)`` normalised kernels."""
-    p, c, big = d.shape[0], k // 2, k + 2
-    # Splat onto a canvas one pixel wider on every side, then refuse mass that fell outside k.
-    x = d[..., 0] + (c + 1)
-    y = d[..., 1] + (c + 1)
-    x0 = torch.floor(x).clamp(0, big - 2)
-    y0 = torch.floor(y).clamp(0, big - 2)
-    fx = (x - x0).clamp(0, 1)
-    fy = (y - y0).clamp(0, 1)
-    base = (y0 * big + x0).long()
-    canvas = torch.zeros(p, big * big, dtype=d.dtype, device=d.device)
-    for dy, dx, wgt in ((0, 0, (1 - fx) * (1 - fy)), (0, 1, fx * (1 - fy)), (1, 0, (1 - fx) * fy), (1, 1, fx * fy)):
-        canvas.scatter_add_(1, base + (dy * big + dx), weights * wgt)
-    canvas = canvas.view(p, big, big)
-    inner = canvas[:, 1:-1, 1:-1]
-    total = canvas.sum(dim=(1, 2))
-    lost = (total - inner.sum(dim=(1, 2))) / total.clamp_min(torch.finfo(d.dtype).tiny)
-    if bool((lost > 1e-9).any()):
-        raise InputValueError(
-            f"`kernel_size` {k} is too small: the paths reach {extent:.2f} px and {float(lost.max()):.2%} of a kernel's "
-            f"mass falls outside (needs {needed})"
-        )
-    sums = inner.sum(dim=(1, 2), keepdim=True)
-    if bool((sums <= 0).any()):
-        raise InputValueError("`weights` must have a positive sum for every path")
-    return inner / sums
+    if k == 1:
+        if extent > 0:
+            raise InputValueError(f"`kernel_size` 1 is too small: the paths reach {extent:.2f} px (needs {needed})")
+        return torch.ones(p, 1, 1, dtype=out_dtype, device=d.device)
+    c = k // 2
+    # The split is computed in float32 for float32 kernels (positions within k px lose nothing
+    # that matters there), else in the precision of the paths.
+    work = torch.float32 if out_dtype == torch.float32 else d.dtype
+    x = d[..., 0].to(work) + c
+    y = d[..., 1].to(work) + c
+    x0 = torch.floor(x)
+    y0 = torch.floor(y)
+    if extent > c - 1:
+        # Near the edge of the support (only with a given kernel_size): refuse mass outside it,
+        # and split a point on the last row/column from the one before with fraction 1.
+        outside = (x0 < 0) | (y0 < 0) | (x0 + (x > x0) > k - 1) | (y0 + (y > y0) > k - 1)
+        if bool((outside & (weights > 0)).any()):
+            raise InputValueError(f"`kernel_size` {k} is too small: the paths reach {extent:.2f} px (needs {needed})")
+        x0 = x0.clamp(0, k - 2)
+        y0 = y0.clamp(0, k - 2)
+    fx = x - x0
+    fy = y - y0
+    base = (y0 * k + x0).long()
+    w = (weights / totals[:, None]).to(work)
+    left, right = w * (1 - fx), w * fx
+    canvas = torch.zeros(p, k * k, dtype=out_dtype, device=d.device)
+    gy = 1 - fy
+    for offset, wgt in ((0, left * gy), (1, right * gy), (k, left * fy), (k + 1, right * fy)):
+        canvas.scatter_add_(1, base + offset, wgt.to(out_dtype))
+    return canvas.view(p, k, k)
 
 
 def _sample_times(start: float, end: float, count: int) -> Tuple[np.ndarray, np.ndarray]:
@@ -260,39 +262,57 @@ def psf_field(
     # Rows of cells that share a window (all of them with a global shutter) share one trajectory.
     delays, row_of = np.unique(row_delays, return_inverse=True)
 
-    def paths_for(count: int):
-        out = [None] * gh
+    def paths_for(count: int, points: torch.Tensor):
+        """``(gh', gw', S, 2)`` paths of ``points`` ``(gh', gw', 2)`` (rows of cells), times, weights."""
+        rows_out = []
         for j, delay in enumerate(delays):
             t, wts = _sample_times(ts + offset + delay, te + offset + delay, count)
             traj = motion.trajectory(t, integrator=integrator, translation=translation, initial_velocity=initial_velocity)
             hs = torch.from_numpy(homography_matrices(K, traj, distance, normal))
-            rows = np.flatnonzero(row_of == j)
-            d = displacements(hs, centres[rows].reshape(-1, 2)).reshape(len(rows), gw, len(t), 2)
-            for r, dr in zip(rows, d):
-                out[r] = (t, wts, dr)
-        return out
+            rows_out.append((t, wts, hs))
+        paths = torch.empty(points.shape[0], points.shape[1], count, 2, dtype=torch.float64)
+        for i in range(points.shape[0]):
+            paths[i] = displacements(rows_out[row_index[i]][2], points[i])
+        return rows_out, paths
 
-    duration = te - ts
-    count = 1 if duration == 0 else max(3, math.ceil(duration / min(motion.sample_dt, duration) * 4) + 1)
-    for _ in range(3):
-        rows = paths_for(count)
-        step = max(float((d[:, 1:] - d[:, :-1]).norm(dim=-1).max()) if d.shape[1] > 1 else 0.0 for _, _, d in rows)
+    def largest_step(paths: torch.Tensor) -> float:
+        return float((paths[..., 1:, :] - paths[..., :-1, :]).norm(dim=-1).max()) if paths.shape[-2] > 1 else 0.0
+
+    def samples_for(step: float, count: int) -> int:
         wanted = 1 if step == 0 else max(2, math.ceil((count - 1) * step / max_step) + 1)
         if wanted > _MAX_SAMPLES:
             raise InputValueError(
                 f"the motion moves the image by {step * (count - 1):.0f} px in the exposure; more than "
                 f"{_MAX_SAMPLES} path samples would be needed for max_step={max_step}"
             )
-        if step <= max_step * 1.0001 and wanted >= count * 0.8:
+        return wanted
+
+    # Choose the sample count on a probe of at most 5 x 5 cells (the homography's displacement
+    # field is smooth), then check it on every cell and refine if a cell moves faster.
+    probe_rows = np.unique(np.linspace(0, gh - 1, min(gh, 5)).round().astype(int))
+    probe_cols = np.unique(np.linspace(0, gw - 1, min(gw, 5)).round().astype(int))
+    duration = te - ts
+    count = 1 if duration == 0 else max(3, math.ceil(duration / min(motion.sample_dt, duration) * 4) + 1)
+    row_index = row_of[probe_rows]
+    for _ in range(3):
+        _, probe = paths_for(count, centres[probe_rows][:, probe_cols])
+        wanted = samples_for(largest_step(probe), count)
+        if wanted <= count and wanted >= count * 0.8:
             break
         count = wanted
-    times = torch.from_numpy(np.stack([np.broadcast_to(t[None], (gw, len(t))) for t, _, _ in rows]))
-    weights = torch.from_numpy(np.stack([np.broadcast_to(wt[None], (gw, len(wt))) for _, wt, _ in rows]))
-    paths = torch.stack([d for _, _, d in rows])  # (gh, gw, S, 2)
+    row_index = row_of
+    for _ in range(3):
+        rows, paths = paths_for(count, centres)
+        wanted = samples_for(largest_step(paths), count)
+        if wanted <= count:
+            break
+        count = wanted
     s = paths.shape[2]
-    kernels = rasterize(paths.reshape(gh * gw, s, 2), weights.reshape(gh * gw, s), kernel_size)
+    times = torch.from_numpy(np.stack([rows[row_of[i]][0] for i in range(gh)]))[:, None].expand(gh, gw, s)
+    weights = torch.from_numpy(np.stack([rows[row_of[i]][1] for i in range(gh)]))[:, None].expand(gh, gw, s)
+    kernels = rasterize(paths.reshape(gh * gw, s, 2), weights.reshape(gh * gw, s), kernel_size, dtype=dtype)
     k = kernels.shape[-1]
-    kernels = kernels.reshape(gh, gw, k, k).to(dtype=dtype, device=device)
+    kernels = kernels.reshape(gh, gw, k, k).to(device=device)
     meta = {
         "samples": s,
         "integrator": integrator,
