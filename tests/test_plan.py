@@ -1,0 +1,73 @@
+import numpy as np
+import pytest
+
+from torchdeblur.camera import Camera
+from torchdeblur.errors import ExposureError, InputValueError
+from torchdeblur.imu import ImuLog
+from torchdeblur.plan import make_plan
+
+T = np.linspace(0.0, 1.0, 101)
+EXPOSURE = (0.3, 0.4)
+
+
+def log(omega, accel=None, gravity=True):
+    n = len(T)
+    g = np.tile([0.0, 0.0, -1.0], (n, 1)) if accel is not None and gravity else None
+    a = None if accel is None else np.tile(accel, (n, 1)) + 9.80665 * np.tile([0.0, 0.0, -1.0], (n, 1))
+    return ImuLog(time=T, gyro=np.tile(np.asarray(omega, float), (n, 1)), accel=a, gravity=g)
+
+
+def camera(focal_length_mm=5.1, **kw):
+    return Camera(focal_length_mm=focal_length_mm, pixel_size_mm=0.0017 * 4, image_size=(189, 253), **kw)
+
+
+def decision(plan, name):
+    return next(d for d in plan.decisions if d.name == name)
+
+
+def test_far_scene_drops_translation_near_scene_keeps_it():
+    moving = log([0.0, 0.05, 0.0], accel=[0.5, 0.0, 0.0])  # 0.5 m/s^2 sideways
+    far = make_plan(moving, camera(), EXPOSURE, distance=100.0)
+    near = make_plan(moving, camera(), EXPOSURE, distance=0.3)
+    # f = 750 px, c = 0.5 * 0.5 * 0.1^2 = 2.5 mm: 750 * 0.0025 / d px
+    assert not far.translation and far.distance is None
+    assert decision(far, "translation").error_px == pytest.approx(750 * 0.0025 / 100.0, rel=0.05)
+    assert near.translation and near.distance == 0.3
+    assert "6.2" in decision(near, "translation").reason  # 750 * 0.0025 / 0.3 = 6.25 px
+    unknown = make_plan(moving, camera(), EXPOSURE, distance=None)
+    assert not unknown.translation and "far scene" in decision(unknown, "translation").reason
+
+
+def test_pure_pan_of_a_narrow_view_needs_one_psf_and_a_roll_needs_a_grid():
+    tele = camera(focal_length_mm=30.0)  # f = 4400 px over 253 columns: a narrow view
+    pan = make_plan(log([0.0, 0.1, 0.0]), tele, EXPOSURE)
+    assert pan.grid == (1, 1) and decision(pan, "grid").error_px <= 0.5
+    roll = make_plan(log([0.0, 0.0, 0.5]), tele, EXPOSURE)
+    assert roll.grid[0] * roll.grid[1] > 1
+    assert decision(roll, "grid").error_px <= 0.5
+
+
+def test_a_still_camera_skips_deconvolution():
+    still = make_plan(log([0.0, 0.0, 0.0]), camera(), EXPOSURE)
+    assert not still.deconvolve and still.blur_px < 1e-9 and still.grid == (1, 1)
+    assert "returned" in decision(still, "deconvolve").saved
+
+
+def test_rolling_shutter_and_gravity_are_used_only_where_present():
+    moving = log([0.0, 0.05, 0.0], accel=[0.5, 0.0, 0.0], gravity=False)
+    plan = make_plan(moving, camera(readout_time=0.02), EXPOSURE, distance=0.3)
+    assert plan.rolling_shutter and plan.gravity == "estimated"
+    plan = make_plan(log([0.0, 0.05, 0.0]), camera(), EXPOSURE)
+    assert not plan.rolling_shutter and plan.gravity == "unused"
+    text = str(plan)
+    assert "translation" in text and "grid" in text and "deconvolve" in text
+    assert plan.to_dict()["grid"] == list(plan.grid)
+
+
+def test_plan_refuses_bad_input():
+    with pytest.raises(ExposureError):
+        make_plan(log([0.0, 0.1, 0.0]), camera(), (0.9, 1.5))
+    with pytest.raises(InputValueError, match="exposure"):
+        make_plan(log([0.0, 0.1, 0.0]), camera(), (0.4, 0.3))
+    with pytest.raises(InputValueError, match="field_tolerance"):
+        make_plan(log([0.0, 0.1, 0.0]), camera(), EXPOSURE, field_tolerance=0.0)
