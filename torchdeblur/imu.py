@@ -13,11 +13,11 @@ Convention:
     so that the first sample is ``t = 0``; ``meta["time_origin"]`` says what that instant was on
     the source's clock.
 
-    The sign of ``accel`` and ``gravity`` is the platform's: Android, MATLAB Mobile and Gyroflow
-    loggers report the *specific force* (at rest the accelerometer points away from the earth,
-    ``meta["accel_convention"] == "specific_force"``); iOS (Sensor Logger) reports its negative
-    (at rest ``accel`` and ``gravity`` point towards the earth, ``"ios"``). In both,
-    ``accel - STANDARD_GRAVITY * gravity`` is the platform's user (linear) acceleration.
+    Signs: ``accel`` and ``gravity`` follow the *specific force* convention (at rest the
+    accelerometer and the gravity channel point away from the earth), as Android, MATLAB Mobile
+    and Gyroflow loggers report them, so ``accel - STANDARD_GRAVITY * gravity`` is the linear
+    acceleration of the device. iOS (Sensor Logger) reports the negative of both; its reader
+    flips them (``meta["accel_convention"]`` says so).
 
 A sample interval counts as a *gap* when it is longer than ``gap_factor`` (default
 :data:`DEFAULT_GAP_FACTOR` = 2.5) times the median interval: one dropped sample (2x) is not a
@@ -75,6 +75,8 @@ PathLike = Union[str, "os.PathLike[str]"]
 
 def _as_float_array(x: Any, name: str) -> np.ndarray:
     """A float64 copy of a numeric array-like; refuses bool, complex, strings and dates."""
+    if x is None:
+        raise InputTypeError(f"`{name}` must be a numeric array, got None")
     if isinstance(x, torch.Tensor):
         if x.is_complex() or x.dtype == torch.bool:
             raise InputTypeError(f"`{name}` must be a real numeric array, got a tensor of dtype {x.dtype}")
@@ -82,15 +84,19 @@ def _as_float_array(x: Any, name: str) -> np.ndarray:
     try:
         arr = np.asarray(x)
     except (TypeError, ValueError) as exc:  # ragged nested lists
-        raise InputTypeError(f"`{name}` must be a numeric array, got {type(x).__name__} that NumPy cannot read: {exc}") from None
+        raise InputTypeError(
+            f"`{name}` must be a numeric array, got {type(x).__name__} that NumPy cannot read: {exc}") from None
     kind = arr.dtype.kind
     if kind in "iuf":
         return arr.astype(np.float64, copy=True)
     if kind == "O":
+        if any(v is None for v in arr.flat):  # NumPy would turn None into NaN
+            raise InputTypeError(f"`{name}` must be a numeric array, got None entries")
         try:
             return arr.astype(np.float64)
         except (TypeError, ValueError, OverflowError) as exc:
-            raise InputTypeError(f"`{name}` must be a numeric array, got {type(x).__name__} with non-numeric entries: {exc}") from None
+            raise InputTypeError(
+                f"`{name}` must be a numeric array, got {type(x).__name__} with non-numeric entries: {exc}") from None
     what = {"b": "booleans", "c": "complex numbers (the imaginary part would be lost)", "U": "strings",
             "S": "bytes", "M": "datetimes (convert to seconds first)", "m": "timedeltas (convert to seconds first)"}
     raise InputTypeError(f"`{name}` must be a real numeric array, got {what.get(kind, f'dtype {arr.dtype}')}")
@@ -125,8 +131,8 @@ def _check_increasing(t: np.ndarray, name: str, hint: str = "") -> None:
         dup = t[i] == t[i - 1]
         raise InputValueError(
             f"`{name}` must be strictly increasing, but {name}[{i}] = {float(t[i])!r} {'==' if dup else '<'} "
-            f"{name}[{i - 1}] = {float(t[i - 1])!r} ({'duplicated timestamp' if dup else 'unsorted'}; first bad index {i}, "
-            f"{bad.size} in all){hint}"
+            f"{name}[{i - 1}] = {float(t[i - 1])!r} ({'duplicated timestamp' if dup else 'unsorted'}; "
+            f"first bad index {i}, {bad.size} in all){hint}"
         )
 
 
@@ -154,7 +160,8 @@ def _check_factor(factor: Any, name: str = "factor") -> float:
 _REPAIR_HINT = "; ImuLog.sanitized(...) or read_imu(..., repair=True) sorts, drops duplicates and NaN rows"
 
 
-def _validated(time: Any, gyro: Any, accel: Any, gravity: Any, names: Tuple[str, str, str, str], hint: str = _REPAIR_HINT):
+def _validated(time: Any, gyro: Any, accel: Any, gravity: Any, names: Tuple[str, str, str, str],
+               hint: str = _REPAIR_HINT) -> tuple:
     """Convert and check the four arrays of one timeline; return them (read-only float64)."""
     n_time, n_gyro, n_accel, n_gravity = names
     t = _as_float_array(time, n_time)
@@ -258,7 +265,8 @@ def _repair_message(where: str, c: Dict[str, int]) -> Optional[str]:
 
 def _unpack_stream(pair: Any, name: str) -> Tuple[np.ndarray, np.ndarray]:
     if not isinstance(pair, (tuple, list)) or len(pair) != 2:
-        raise InputTypeError(f"`{name}` must be a pair (time, values) of arrays (M,) and (M, 3), got {type(pair).__name__}")
+        raise InputTypeError(
+            f"`{name}` must be a pair (time, values) of arrays (M,) and (M, 3), got {type(pair).__name__}")
     t, v, *_ = _validated(pair[0], pair[1], None, None, (f"{name}[0]", f"{name}[1]", "", ""), hint="")
     return t, v
 
@@ -281,7 +289,8 @@ def _align(t_g: np.ndarray, w: np.ndarray, others: Dict[str, Tuple[np.ndarray, n
     dropped = int((keep & in_gaps).sum())
     keep &= ~in_gaps
     if not keep.any():
-        raise InputValueError(f"no `gyro` sample lies in the span [{lo:.6g}, {hi:.6g}] s that all streams cover ({listing})")
+        raise InputValueError(
+            f"no `gyro` sample lies in the span [{lo:.6g}, {hi:.6g}] s that all streams cover ({listing})")
     t = t_g[keep]
     values = {k: _interp_rows(t, tk, vk) for k, (tk, vk) in others.items()}
     sizes = {"gyro": t_g.size, **{k: tk.size for k, (tk, _) in others.items()}}
@@ -360,6 +369,8 @@ class ImuLog:
             if isinstance(value, np.ndarray):
                 value = np.array(value, dtype=np.float64)
                 value.flags.writeable = False
+            elif key == "meta":
+                value = dict(value)
             object.__setattr__(new, key, value)
         return new
 
@@ -369,7 +380,7 @@ class ImuLog:
         return int(self.time.size)
 
     def __repr__(self) -> str:
-        chans = "gyro" + (", accel" if self.accel is not None else "") + (", gravity" if self.gravity is not None else "")
+        chans = ", ".join(k for k in ("gyro", "accel", "gravity") if getattr(self, k) is not None)
         rate = f", {self.rate:.4g} Hz" if len(self) > 1 else ""
         fmt = f", format={self.meta['format']!r}" if "format" in self.meta else ""
         return f"ImuLog({len(self)} samples, [{self.time[0]:.6g}, {self.time[-1]:.6g}] s{rate}, {chans}{fmt})"
@@ -407,7 +418,9 @@ class ImuLog:
         """
         return _gap_intervals(self.time, _check_factor(factor))
 
-    def require_span(self, start: float, end: float, name: str = "exposure", *, gap_factor: float = DEFAULT_GAP_FACTOR) -> None:
+    def require_span(
+        self, start: float, end: float, name: str = "exposure", *, gap_factor: float = DEFAULT_GAP_FACTOR
+    ) -> None:
         """Raise :class:`ExposureError` unless the log covers ``[start, end]`` without a gap.
 
         Args:
@@ -630,14 +643,16 @@ class ImuLog:
                 continue
             a = _as_float_array(arr, name)
             if a.shape != (t.size, 3):
-                raise ShapeError(f"`{name}` must have shape (N, 3) with N = {t.size} (the length of `time`), got {a.shape}")
+                raise ShapeError(
+                    f"`{name}` must have shape (N, 3) with N = {t.size} (the length of `time`), got {a.shape}")
             arrays[name] = a
         if meta is not None and not isinstance(meta, Mapping):
             raise InputTypeError(f"`meta` must be a mapping (dict) or None, got {type(meta).__name__}")
         idx, counts = _repair_index(t, list(arrays.values()))
         if idx.size == 0:
             raise InputValueError(
-                f"`time`, `gyro`, ...: no valid sample remains after dropping {counts['nonfinite']} row(s) with NaN/Inf")
+                f"`time`, `gyro`, ...: no valid sample remains after dropping {counts['nonfinite']} row(s) "
+                "with NaN/Inf")
         msg = _repair_message("ImuLog.sanitized", counts)
         if msg:
             _warn(msg, stacklevel=2)
@@ -657,6 +672,7 @@ class _Table(NamedTuple):
     header: Optional[List[str]]
     lines: np.ndarray  # 1-based line number of each data row
     rows: List[List[str]]
+    header_line: int = 0  # 1-based line number of the header row (0: none)
 
 
 def _read_text(path: Path) -> str:
@@ -682,6 +698,7 @@ def _parse_table(source: str, text_lines: List[Tuple[int, str]], delimiter: Opti
     rows: List[List[str]] = []
     lines: List[int] = []
     head: Optional[List[str]] = None
+    head_ln = 0
     width = None
     for ln, raw in text_lines:
         line = raw.strip()
@@ -689,7 +706,7 @@ def _parse_table(source: str, text_lines: List[Tuple[int, str]], delimiter: Opti
             continue
         fields = _split(line, delimiter)
         if header and head is None:
-            head = [f.lower() for f in fields]
+            head, head_ln = [f.lower() for f in fields], ln
             width = len(head)
             continue
         if width is None:
@@ -706,7 +723,7 @@ def _parse_table(source: str, text_lines: List[Tuple[int, str]], delimiter: Opti
         raise ImuFormatError(f"{source}: empty file (no header row)")
     if not rows:
         raise ImuFormatError(f"{source}: no data rows{' after the header' if header else ''} (empty file?)")
-    return _Table(source, head, np.asarray(lines, dtype=np.int64), rows)
+    return _Table(source, head, np.asarray(lines, dtype=np.int64), rows, head_ln)
 
 
 def _numbered(text: str, start: int = 1) -> List[Tuple[int, str]]:
@@ -747,6 +764,10 @@ def _nanoseconds(table: _Table, j: int, label: str) -> np.ndarray:
             raise ImuFormatError(
                 f"{table.source}, line {table.lines[i]}, column {label!r}: timestamp {tok[:40]!r} is out of range "
                 f"for nanoseconds (|t| < 2**62)")
+        if isinstance(v, float) and v != round(v) and abs(v) < 1e12:
+            raise ImuFormatError(
+                f"{table.source}, line {table.lines[i]}, column {label!r}: {tok[:40]!r} is not a whole number of "
+                "nanoseconds (is this column in seconds?)")
         out[i] = int(round(v))
     return out
 
@@ -761,7 +782,8 @@ def _columns_by_name(table: _Table, wanted: Dict[str, List[str]], required: Tupl
     seen: Dict[str, int] = {}
     for j, name in enumerate(head):
         if name in seen:
-            raise ImuFormatError(f"{table.source}, line 1: column {name!r} appears twice (columns {seen[name] + 1} and {j + 1})")
+            raise ImuFormatError(f"{table.source}, line {table.header_line}: column {name!r} appears twice "
+                                 f"(columns {seen[name] + 1} and {j + 1})")
         seen[name] = j
     found: Dict[str, List[int]] = {}
     for group, names in wanted.items():
@@ -800,8 +822,9 @@ def _checked(s: _Stream, name: str, repair: bool) -> _Stream:
     if repair:
         idx, counts = _repair_index(s.time, [s.values])
         if idx.size == 0:
-            raise ImuFormatError(f"{s.source}: no valid sample remains after dropping {counts['nonfinite']} row(s) with NaN/Inf")
-        msg = _repair_message(f"read_imu(repair=True), {s.source}", counts)
+            raise ImuFormatError(
+                f"{s.source}: no valid sample remains after dropping {counts['nonfinite']} row(s) with NaN/Inf")
+        msg = _repair_message(f"read_imu(repair=True), {s.source} ({name})", counts)
         if msg:
             _warn(msg, stacklevel=4)
         return _Stream(s.time[idx], s.values[idx], s.source, None if s.lines is None else s.lines[idx])
@@ -838,6 +861,8 @@ def _build_log(streams: Dict[str, _Stream], meta: Dict[str, Any], origin_s: floa
     if origin_ns is not None:
         meta["time_origin_ns"] = int(origin_ns + round(t0 * 1e9))
     meta["raw_samples"] = {k: int(s.time.size) for k, s in streams.items() if s is not None}
+    if "accel" not in streams and "gravity" not in streams:
+        meta["accel_convention"] = None
     meta["alignment"] = {"cropped": info["cropped"], "dropped_in_gaps": info["dropped_in_gaps"]}
     with np.errstate(over="ignore", invalid="ignore"):
         t = t - t0
@@ -898,7 +923,8 @@ def _sensorlogger_file(path: Path, repair: bool, name: str) -> Tuple[_Stream, Op
     elif "time" in head:
         t = None
     else:
-        raise ImuFormatError(f"{path}: missing column 'seconds_elapsed' (or 'time'); found {', '.join(map(repr, head))}")
+        raise ImuFormatError(
+            f"{path}: missing column 'seconds_elapsed' (or 'time'); found {', '.join(map(repr, head))}")
     start_unix = None
     if "time" in head:
         ns = _nanoseconds(table, head.index("time"), "time")
@@ -927,7 +953,8 @@ def _read_sensorlogger(path: Path, repair: bool) -> ImuLog:
     folder = path if path.is_dir() else path.parent
     files = _files_by_lower_name(folder)
     if "gyroscope.csv" not in files:
-        raise ImuFormatError(f"{folder}: not a Sensor Logger recording (no Gyroscope.csv); found {sorted(files) or 'nothing'}")
+        raise ImuFormatError(
+            f"{folder}: not a Sensor Logger recording (no Gyroscope.csv); found {sorted(files) or 'nothing'}")
     gyro, start_unix = _sensorlogger_file(files["gyroscope.csv"], repair, "gyro")
     streams: Dict[str, _Stream] = {"gyro": gyro}
     source_accel = None
@@ -951,9 +978,13 @@ def _read_sensorlogger(path: Path, repair: bool) -> ImuLog:
               "the total acceleration cannot be formed: accel is left out", stacklevel=3)
     info = _sensorlogger_metadata(files)
     platform = info.get("platform", "").lower()
+    if platform == "ios":  # iOS reports minus the specific force: flip to the library's sign
+        for key in ("accel", "gravity"):
+            if key in streams:
+                streams[key] = streams[key]._replace(values=-streams[key].values)
     meta = {"format": "sensorlogger", "source": str(folder),
             "clock": "Unix time, seconds" if start_unix is not None else "seconds since the recording started",
-            "accel_convention": "ios" if platform == "ios" else "unknown",
+            "accel_convention": "specific_force (iOS signs flipped)" if platform == "ios" else "unknown",
             "accel_source": source_accel, "device": info}
     return _build_log(streams, meta, start_unix or 0.0, None)
 
@@ -969,24 +1000,26 @@ def _read_android(path: Path, repair: bool) -> ImuLog:
             sources["accel"] = files["accelerometer.txt"]
     else:
         if "acc" in path.name.lower():
-            raise ImuFormatError(f"{path}: this looks like an accelerometer file; pass the gyroscope file or the folder")
+            raise ImuFormatError(
+                f"{path}: this looks like an accelerometer file; pass the gyroscope file or the folder")
         sources = {"gyro": path}
     raw = {}
     for name, p in sources.items():
         numbered = _numbered(_read_text(p))
         first = next(((ln, s) for ln, s in numbered if s.strip() and not s.strip().startswith("#")), None)
-        if first is not None and not _looks_numeric(_first_token(first[1])):
-            numbered = [(ln, s) for ln, s in numbered if ln != first[0]]  # a header line
+        if first is not None and not any(_looks_numeric(f) for f in _split(first[1].strip(), None)):
+            numbered = [(ln, s) for ln, s in numbered if ln != first[0]]  # a header line: no field is a number
         table = _parse_table(str(p), numbered, None, header=False, skip_comments=True)
         if len(table.rows[0]) != 4:
-            raise ImuFormatError(f"{p}, line {table.lines[0]}: expected 4 fields (t_ns, x, y, z), got {len(table.rows[0])}")
+            raise ImuFormatError(
+                f"{p}, line {table.lines[0]}: expected 4 fields (t_ns, x, y, z), got {len(table.rows[0])}")
         ns = _nanoseconds(table, 0, "t_ns")
         v = _vectors(table, [1, 2, 3], list(_AXES))
         raw[name] = (ns, v, str(p), table.lines)
     streams, origin_ns = _ns_streams(raw)
     streams = {k: _checked(s, k, repair) for k, s in streams.items()}
     g = streams["gyro"].time
-    if g.size > 1 and np.median(np.diff(g)) < 1e-6:
+    if g.size > 1 and np.median(np.diff(g)) < 1e-5:  # above 100 kHz
         raise ImuFormatError(f"{sources['gyro']}: the median sample interval is {np.median(np.diff(g)) * 1e9:.3g} "
                              "units: the timestamps do not look like nanoseconds")
     meta = {"format": "android", "source": str(path), "clock": "device clock, nanoseconds (as logged)",
@@ -1053,8 +1086,9 @@ def _read_matlab(path: Path, repair: bool) -> ImuLog:
     except Exception as exc:  # noqa: BLE001 (mat-io raises its own and built-in types on corrupt files)
         raise ImuFormatError(f"{path}: could not read the MAT-file ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, Mapping) or "AngularVelocity" not in data:
-        found = ", ".join(sorted(k for k in data if not str(k).startswith("__"))) if isinstance(data, Mapping) else "nothing"
-        raise ImuFormatError(f"{path}: no 'AngularVelocity' timetable (a MATLAB Mobile sensor log has one); found {found or 'nothing'}")
+        found = ", ".join(sorted(str(k) for k in data if not str(k).startswith("__"))) if isinstance(data, Mapping) else ""
+        raise ImuFormatError(
+            f"{path}: no 'AngularVelocity' timetable (a MATLAB Mobile sensor log has one); found {found or 'nothing'}")
     raw = {"gyro": _timetable_stream(data["AngularVelocity"], "AngularVelocity", path)}
     if "Acceleration" in data:
         raw["accel"] = _timetable_stream(data["Acceleration"], "Acceleration", path)
@@ -1094,7 +1128,8 @@ def gcsv_orientation_matrix(orientation: str) -> np.ndarray:
     check_type(orientation, str, "orientation")
     if len(orientation) != 3 or sorted(orientation.lower()) != ["x", "y", "z"]:
         raise InputValueError(
-            f"`orientation` must be three letters naming x, y and z once each (lower case = negated), got {orientation!r}")
+            "`orientation` must be three letters naming x, y and z once each (lower case = negated), "
+            f"got {orientation!r}")
     m = np.zeros((3, 3))
     for i, c in enumerate(orientation):
         m[i, "xyz".index(c.lower())] = 1.0 if c.isupper() else -1.0
@@ -1193,8 +1228,8 @@ def _detect_format(path: Path) -> str:
     first = text.splitlines()[0]
     if "seconds_elapsed" in first.lower():
         return "sensorlogger"
-    if _looks_numeric(_first_token(first)):
-        return "android"
+    if _looks_numeric(_first_token(first)) or ("," not in first and len(first.split()) == 4):
+        return "android"  # t_ns x y z, or a whitespace-separated header such as "t_ns wx wy wz"
     return "csv"
 
 
