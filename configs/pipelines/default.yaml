@@ -1,0 +1,11 @@
+# The default pipeline: the plan chooses the grid; SO(3) integration; the best measured default
+# deconvolver (see README, "Error against run time").
+name: default
+method: richardson_lucy
+method_options: {}
+grid: null               # null = the plan's coarsest grid within field_tolerance
+integrator: so3
+max_step: 0.25           # px between path samples
+translation_threshold: 0.1
+field_tolerance: 0.5
+blur_threshold: 0.5

@@ -1,0 +1,10 @@
+# Fast: one Wiener solve per region, a looser field tolerance (fewer regions).
+name: fast
+method: wiener
+method_options: {}
+grid: null
+integrator: so3
+max_step: 0.5
+translation_threshold: 0.25
+field_tolerance: 1.0
+blur_threshold: 0.5

@@ -1,0 +1,285 @@
+"""The ``torchdeblur`` command: deblur, degrade, psf, bench, demo.
+
+Every failure on bad input prints one line, ``torchdeblur: error: ...``, and exits with 2;
+nothing is overwritten without ``--force``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional
+
+import torch
+
+from .errors import TorchDeblurError
+
+DEMO_SIZE = (384, 512)
+DEMO_EXPOSURE = (0.45, 0.55)
+ASSETS = Path(__file__).resolve().parent / "assets"
+
+
+def _progress(total: int, desc: str):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", leave=False, disable=not sys.stderr.isatty())
+
+
+def _exposure(args, info) -> tuple:
+    """The exposure window from --exposure S E, or --exposure-start S plus the EXIF time."""
+    if args.exposure is not None:
+        return tuple(args.exposure)
+    if args.exposure_start is not None:
+        duration = args.exposure_time if args.exposure_time is not None else info.exposure_time
+        if duration is None:
+            raise TorchDeblurError("the photo has no EXIF exposure time: pass --exposure S E or --exposure-time")
+        return (args.exposure_start, args.exposure_start + duration)
+    raise TorchDeblurError("the exposure window is needed: pass --exposure S E (seconds on the IMU log's clock)")
+
+
+def _camera(args, image_size, info):
+    from .camera import Camera
+
+    overrides = {}
+    focal = args.focal_length if args.focal_length is not None else info.focal_length_mm
+    if focal is not None:
+        overrides["focal_length_mm"] = focal
+    return Camera.from_profile(args.camera, image_size=image_size, **overrides)
+
+
+def _check_output(path: Path, force: bool) -> None:
+    if path.exists() and not force:
+        raise FileExistsError(f"{path} exists; pass --force to overwrite it")
+
+
+def cmd_deblur(args) -> int:
+    from .imu import read_imu
+    from .io import read_image, write_image
+    from .pipeline import restore
+
+    out = Path(args.output)
+    _check_output(out, args.force)
+    image, info = read_image(args.image)
+    log = read_imu(args.imu)
+    cam = _camera(args, tuple(image.shape[-2:]), info)
+    exposure = _exposure(args, info)
+    result = restore(image.to(args.device), log, cam, exposure, distance=args.distance, config=args.config)
+    print(result.plan)
+    write_image(out, result.image[0] if result.image.ndim == 4 else result.image, force=args.force)
+    print(f"wrote {out} (" + ", ".join(f"{k} {v:.2f} s" for k, v in result.seconds.items()) + ")")
+    return 0
+
+
+def cmd_degrade(args) -> int:
+    from .blur import projective_blur
+    from .imu import read_imu
+    from .io import read_image, write_image
+    from .noise import add_noise
+    from .psf import homographies, psf_field
+
+    out = Path(args.output)
+    _check_output(out, args.force)
+    image, info = read_image(args.image)
+    log = read_imu(args.imu)
+    cam = _camera(args, tuple(image.shape[-2:]), info)
+    exposure = _exposure(args, info)
+    field = psf_field(log, cam, exposure, grid=(1, 1), distance=args.distance)
+    hs = homographies(log, cam, field.times[0, 0].numpy() - cam.time_offset, distance=args.distance)
+    blurred = projective_blur(image, hs, field.weights[0, 0])
+    if args.noise != "none":
+        gen = torch.Generator().manual_seed(args.seed)
+        blurred = add_noise(blurred, args.noise, generator=gen)
+    write_image(out, blurred, force=args.force)
+    print(f"wrote {out}: exact projective blur over {exposure[1] - exposure[0]:.4g} s, largest path "
+          f"{field.meta['max_displacement_px']:.1f} px, noise {args.noise!r} (seed {args.seed})")
+    return 0
+
+
+def cmd_psf(args) -> int:
+    from .imu import read_imu
+    from .io import PhotoInfo, read_image
+    from .psf import psf_field
+
+    out = Path(args.output)
+    _check_output(out, args.force)
+    image, info = (read_image(args.image) if args.image else (None, PhotoInfo()))
+    size = tuple(image.shape[-2:]) if image is not None else None
+    cam = _camera(args, size, info)
+    log = read_imu(args.imu)
+    exposure = _exposure(args, info)
+    field = psf_field(log, cam, exposure, grid=tuple(args.grid), distance=args.distance)
+    field.plot(image=image, path=str(out), title=f"{cam.name} {cam.image_size}, exposure {exposure}")
+    print(f"wrote {out}: {field.grid[0]}x{field.grid[1]} kernels of {field.kernel_size} px, {field.meta['samples']} path samples")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .blur import spatially_variant_blur
+    from .camera import Camera
+    from .data import hand_shake
+    from .pipeline import deblur
+    from .psf import psf_field
+
+    h, w = args.size
+    cam = Camera.from_profile("iphone13-wide", image_size=(h, w))
+    log = hand_shake(duration=1.0, seed=0)
+    field = psf_field(log, cam, (0.4, 0.5), grid=(3, 4))
+    image = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
+
+    def median(fn, n=args.repeats):
+        fn()
+        times = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return sorted(times)[len(times) // 2]
+
+    floor = median(lambda: torch.fft.irfft2(torch.fft.rfft2(image), s=(h, w)))
+    rows = [("FFT floor (rfft2 + irfft2)", floor)]
+    rows.append(("psf_field 3x4", median(lambda: psf_field(log, cam, (0.4, 0.5), grid=(3, 4)))))
+    rows.append(("spatially_variant_blur", median(lambda: spatially_variant_blur(image, field))))
+    for method in args.methods:
+        rows.append((f"deblur {method}", median(lambda: deblur(image, field, method), n=1)))
+    print(f"bench at {h}x{w} RGB, 3x4 grid, k = {field.kernel_size}, {torch.get_num_threads()} threads")
+    for name, seconds in rows:
+        print(f"  {name:<32} {seconds * 1e3:9.1f} ms  ({seconds / floor:5.1f} x floor)")
+    return 0
+
+
+def demo_sharp_image() -> torch.Tensor:
+    """The demo's sharp photo: scikit-image's astronaut, cropped to 384 x 512 (4:3), RGB."""
+    from skimage import data
+
+    img = torch.from_numpy(data.astronaut()).permute(2, 0, 1).float() / 255.0
+    return img[:, 64:448, :].contiguous()
+
+
+def cmd_demo(args) -> int:
+    from .blur import projective_blur
+    from .camera import Camera
+    from .imu import read_imu
+    from .io import write_image
+    from .metrics import psnr, ssim
+    from .noise import add_noise
+    from .pipeline import restore
+    from .psf import homographies
+
+    out = Path(args.out)
+    names = ["sharp.png", "blurred.png", "restored.png", "comparison.png", "psf_field.png", "plan.txt", "metrics.json"]
+    if out.exists() and not args.force and any((out / n).exists() for n in names):
+        raise FileExistsError(f"{out} already holds demo results; pass --force to overwrite them")
+    out.mkdir(parents=True, exist_ok=True)
+    with _progress(5, "demo") as bar:
+        sharp = demo_sharp_image()
+        log = read_imu(ASSETS / "handshake.csv")
+        cam = Camera.from_profile("iphone13-wide", image_size=DEMO_SIZE)
+        bar.update()
+        # the exact blur: the average of the sharp image warped by the camera's homographies
+        from .psf import psf_field
+
+        reference = psf_field(log, cam, DEMO_EXPOSURE, grid=(1, 1))
+        hs = homographies(log, cam, reference.times[0, 0].numpy())
+        blurred = projective_blur(sharp[None], hs, reference.weights[0, 0])
+        blurred = add_noise(blurred, "seed", generator=torch.Generator().manual_seed(0))
+        bar.update()
+        t0 = time.perf_counter()
+        result = restore(blurred, log, cam, DEMO_EXPOSURE, config=args.config)
+        elapsed = time.perf_counter() - t0
+        bar.update()
+        crop = result.field.kernel_size if result.field is not None else 0
+        restored = result.image.clamp(0, 1)
+        metrics = {
+            "config": args.config,
+            "image_size": list(DEMO_SIZE),
+            "exposure_s": DEMO_EXPOSURE[1] - DEMO_EXPOSURE[0],
+            "interior_crop_px": crop,
+            "blurred": {"psnr_db": float(psnr(blurred, sharp[None], crop=crop)), "ssim": float(ssim(blurred, sharp[None], crop=crop))},
+            "restored": {"psnr_db": float(psnr(restored, sharp[None], crop=crop)), "ssim": float(ssim(restored, sharp[None], crop=crop))},
+            "seconds": {**result.seconds, "total": elapsed},
+        }
+        write_image(out / "sharp.png", sharp, force=True)
+        write_image(out / "blurred.png", blurred[0], force=True)
+        write_image(out / "restored.png", restored[0], force=True)
+        write_image(out / "comparison.png", torch.cat([blurred[0], restored[0], sharp], dim=-1), force=True)
+        bar.update()
+        if result.field is not None:
+            result.field.plot(image=blurred[0], path=str(out / "psf_field.png"), title="demo: PSF field from the bundled hand-shake log")
+        (out / "plan.txt").write_text(str(result.plan) + "\n")
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        bar.update()
+    print(result.plan)
+    print(f"blurred  PSNR {metrics['blurred']['psnr_db']:.2f} dB  SSIM {metrics['blurred']['ssim']:.3f}")
+    print(f"restored PSNR {metrics['restored']['psnr_db']:.2f} dB  SSIM {metrics['restored']['ssim']:.3f}  ({elapsed:.2f} s)")
+    print(f"wrote {', '.join(names)} into {out}/")
+    return 0
+
+
+def _common(p: argparse.ArgumentParser, image: bool = True) -> None:
+    p.add_argument("--imu", required=True, help="IMU log: generic CSV, Sensor Logger folder, MATLAB Mobile .mat, Android text, Gyroflow .gcsv")
+    p.add_argument("--camera", default="iphone13-wide", help="camera profile name or .yaml path (default: iphone13-wide)")
+    p.add_argument("--exposure", nargs=2, type=float, metavar=("S", "E"), help="exposure window, seconds on the log's clock")
+    p.add_argument("--exposure-start", type=float, metavar="S", help="exposure start; the duration comes from EXIF or --exposure-time")
+    p.add_argument("--exposure-time", type=float, metavar="T", help="exposure duration, seconds (overrides EXIF)")
+    p.add_argument("--focal-length", type=float, metavar="MM", help="physical focal length, mm (overrides EXIF and the profile)")
+    p.add_argument("--distance", type=float, metavar="M", help="scene distance, metres (default: far, rotation only)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="torchdeblur", description="Remove camera-shake blur using the phone's IMU log.")
+    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,psf,bench,demo}")
+    sub.required = True
+
+    p = sub.add_parser("deblur", help="deblur a photo with its IMU log")
+    p.add_argument("image")
+    _common(p)
+    p.add_argument("-o", "--output", required=True, help="output image path")
+    p.add_argument("--config", default="default", help="pipeline: default, fast, quality, seed, or a .yaml path")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    p.set_defaults(run=cmd_deblur)
+
+    p = sub.add_parser("degrade", help="blur a sharp image exactly as the logged motion would, and add noise")
+    p.add_argument("image")
+    _common(p)
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--noise", default="seed", help="seed (8-bit), gaussian, poisson-gaussian, quantize or none")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (reproducible)")
+    p.set_defaults(run=cmd_degrade)
+
+    p = sub.add_parser("psf", help="draw the PSF field of an exposure")
+    _common(p)
+    p.add_argument("--image", help="photo to draw under the paths (its size sets the camera's)")
+    p.add_argument("--grid", nargs=2, type=int, default=(3, 4), metavar=("ROWS", "COLS"))
+    p.add_argument("-o", "--output", default="psf_field.png")
+    p.set_defaults(run=cmd_psf)
+
+    p = sub.add_parser("bench", help="time the stages against the FFT floor")
+    p.add_argument("--size", nargs=2, type=int, default=(768, 1024), metavar=("H", "W"))
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--methods", nargs="*", default=["wiener", "richardson_lucy"])
+    p.set_defaults(run=cmd_bench)
+
+    p = sub.add_parser("demo", help="the whole pipeline on bundled data, no arguments needed")
+    p.add_argument("--out", default="torchdeblur-demo", help="output folder (default: ./torchdeblur-demo)")
+    p.add_argument("--config", default="default")
+    p.add_argument("--force", action="store_true", help="overwrite earlier demo results")
+    p.set_defaults(run=cmd_demo)
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except (TorchDeblurError, FileNotFoundError, FileExistsError, ValueError, TypeError, ImportError) as exc:
+        print(f"torchdeblur: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

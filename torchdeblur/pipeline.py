@@ -1,0 +1,225 @@
+"""The main job: from a blurred photo and its motion log to a restored photo.
+
+``deblur(blurred, field, method=...)`` deconvolves with a known :class:`PSFField`;
+:func:`restore` goes the whole way from ``(ImuLog, Camera, exposure)``: plan, PSF field,
+deconvolution, each step timed. :class:`Deblur` is the ``nn.Module`` over the same functions.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field as dc_field, fields, replace
+from pathlib import Path
+from typing import Any, Dict, Optional, Tuple, Union
+
+import torch
+import yaml
+
+from ._check import as_image_batch, check_type
+from .errors import ConfigError, InputValueError, ShapeError
+from .field import PSFField
+from .plan import Plan, make_plan
+from .psf import psf_field
+
+PIPELINE_DIR = Path(__file__).resolve().parent / "configs" / "pipelines"
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Settings of one pipeline (``configs/pipelines/*.yaml``).
+
+    Attributes:
+        name: for reports.
+        method: deconvolver name (see :data:`torchdeblur.deconv.METHODS`).
+        method_options: keyword arguments of that deconvolver.
+        spatial: ``"windows"`` (overlapping regions blended with the forward model's
+            partition of unity) or ``"seed"`` (the thesis: the whole image once per PSF, hard
+            stitch).
+        grid: ``(gh, gw)``, or ``None`` for the plan's choice.
+        integrator: ``"so3"`` or ``"seed"``.
+        max_step: pixels between path samples.
+        translation_threshold, field_tolerance, blur_threshold: the plan's thresholds, pixels.
+    """
+
+    name: str = "default"
+    method: str = "richardson_lucy"
+    method_options: Dict[str, Any] = dc_field(default_factory=dict)
+    spatial: str = "windows"
+    grid: Optional[Tuple[int, int]] = None
+    integrator: str = "so3"
+    max_step: float = 0.25
+    translation_threshold: float = 0.1
+    field_tolerance: float = 0.5
+    blur_threshold: float = 0.5
+
+    @classmethod
+    def load(cls, config: Union[str, Path, "PipelineConfig", None] = None) -> "PipelineConfig":
+        """A config by name (``"default"``, ``"fast"``, ``"quality"``, ``"seed"``) or YAML path.
+
+        Raises:
+            ConfigError: unknown name, unreadable file, unknown keys.
+
+        Example:
+            >>> PipelineConfig.load("fast").method
+            'wiener'
+        """
+        if config is None:
+            config = "default"
+        if isinstance(config, PipelineConfig):
+            return config
+        path = Path(config)
+        if path.suffix not in (".yaml", ".yml"):
+            path = PIPELINE_DIR / f"{config}.yaml"
+        if not path.is_file():
+            known = sorted(p.stem for p in PIPELINE_DIR.glob("*.yaml"))
+            raise ConfigError(f"`config` {str(config)!r} not found; known pipelines: {', '.join(known)} (or a .yaml path)")
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(f"pipeline config {str(path)!r} could not be read: {exc}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"pipeline config {str(path)!r} must be a YAML mapping")
+        allowed = {f.name for f in fields(cls)}
+        unknown = set(data) - allowed
+        if unknown:
+            raise ConfigError(f"pipeline config {str(path)!r} has unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+        if data.get("grid") is not None:
+            data["grid"] = tuple(data["grid"])
+        data.setdefault("name", path.stem)
+        data["method_options"] = dict(data.get("method_options") or {})
+        return cls(**data)
+
+
+def deblur(
+    blurred: torch.Tensor,
+    field: PSFField,
+    method: str = "wiener",
+    *,
+    options: Optional[Dict[str, Any]] = None,
+    spatial: str = "windows",
+) -> torch.Tensor:
+    """Deconvolve an image blurred by a known spatially-variant PSF.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` floating point, values in [0, 1].
+        field: :class:`PSFField` with ``image_size == (H, W)``; kernels ``(gh, gw, k, k)`` or
+            ``(B, gh, gw, k, k)``.
+        method: ``"wiener"``, ``"richardson_lucy"``, ``"unsupervised_wiener"`` (the
+            scikit-image reference path) or ``"hyper_laplacian"``.
+        options: keyword arguments of the method (e.g. ``{"num_iter": 30}``).
+        spatial: ``"windows"`` (default) or ``"seed"`` (the thesis' hard stitch, for comparison).
+
+    Returns:
+        The restored image, the layout of ``blurred``.
+
+    Raises:
+        ShapeError, InputValueError, InputTypeError: bad image, field or method.
+    """
+    from .deconv import deblur_field
+
+    check_type(field, PSFField, "field")
+    return deblur_field(blurred, field, method=method, spatial=spatial, **(options or {}))
+
+
+@dataclass(frozen=True)
+class Restoration:
+    """What :func:`restore` did.
+
+    Attributes:
+        image: the restored image, the layout of the input.
+        field: the PSF field used (``None`` where deconvolution was skipped).
+        plan: the plan, with its decisions.
+        seconds: time per stage (``"plan"``, ``"psf"``, ``"deconvolution"``).
+    """
+
+    image: torch.Tensor
+    field: Optional[PSFField]
+    plan: Plan
+    seconds: Dict[str, float]
+
+
+def restore(
+    blurred: torch.Tensor,
+    log,
+    camera,
+    exposure: Tuple[float, float],
+    *,
+    distance: Optional[float] = None,
+    config: Union[str, Path, PipelineConfig, None] = None,
+) -> Restoration:
+    """The whole pipeline: plan, PSF field from the IMU log, deconvolution.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` in [0, 1]; ``H, W`` must equal
+            ``camera.image_size``.
+        log: :class:`~torchdeblur.imu.ImuLog` covering the exposure.
+        camera: :class:`~torchdeblur.camera.Camera`.
+        exposure: ``(t_start, t_end)`` camera time, seconds.
+        distance: scene distance, metres (``None`` = far).
+        config: pipeline name, path or :class:`PipelineConfig`.
+
+    Returns:
+        :class:`Restoration`.
+    """
+    cfg = PipelineConfig.load(config)
+    x4, _ = as_image_batch(blurred, "blurred")
+    if tuple(x4.shape[-2:]) != tuple(camera.image_size):
+        raise ShapeError(f"`blurred` is {tuple(x4.shape[-2:])} but `camera.image_size` is {camera.image_size}")
+    seconds: Dict[str, float] = {}
+    t0 = time.perf_counter()
+    grids = (cfg.grid,) if cfg.grid is not None else None
+    plan = make_plan(
+        log, camera, exposure, distance,
+        translation_threshold=cfg.translation_threshold,
+        field_tolerance=cfg.field_tolerance,
+        blur_threshold=cfg.blur_threshold,
+        **({"grids": grids} if grids else {}),
+    )
+    seconds["plan"] = time.perf_counter() - t0
+    if not plan.deconvolve:
+        return Restoration(image=blurred, field=None, plan=plan, seconds=seconds)
+    t0 = time.perf_counter()
+    field = psf_field(
+        log, camera, exposure, plan.grid, plan.distance,
+        max_step=cfg.max_step, integrator=cfg.integrator, dtype=x4.dtype, device=x4.device,
+    )
+    seconds["psf"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    image = deblur(blurred, field, cfg.method, options=cfg.method_options, spatial=cfg.spatial)
+    seconds["deconvolution"] = time.perf_counter() - t0
+    return Restoration(image=image, field=field, plan=plan, seconds=seconds)
+
+
+class Deblur(torch.nn.Module):
+    """``nn.Module`` over :func:`deblur`: the field's kernels are a buffer.
+
+    Args:
+        field: :class:`PSFField` (or pass one per call to :meth:`forward`).
+        method: as :func:`deblur`.
+        options: the method's keyword arguments.
+        spatial: as :func:`deblur`.
+
+    Example:
+        >>> f = PSFField.from_kernels(torch.ones(1, 1, 1, 1), (16, 16))
+        >>> Deblur(f, method="wiener")(torch.rand(1, 1, 16, 16)).shape
+        torch.Size([1, 1, 16, 16])
+    """
+
+    def __init__(self, field: Optional[PSFField] = None, method: str = "wiener", options: Optional[Dict[str, Any]] = None,
+                 spatial: str = "windows"):
+        super().__init__()
+        self.method = method
+        self.options = dict(options or {})
+        self.spatial = spatial
+        self._field = field
+        if field is not None:
+            check_type(field, PSFField, "field")
+            self.register_buffer("kernels", field.kernels)
+
+    def forward(self, blurred: torch.Tensor, field: Optional[PSFField] = None) -> torch.Tensor:
+        """Restore ``blurred`` ``(B, C, H, W)`` with the stored field or ``field``."""
+        if field is None:
+            if self._field is None:
+                raise InputValueError("`field` must be given to forward() when the module was built without one")
+            field = replace(self._field, kernels=self.kernels)
+        return deblur(blurred, field, self.method, options=self.options, spatial=self.spatial)
