@@ -73,7 +73,7 @@ class PSFField:
     def __post_init__(self):
         check_type(self.kernels, torch.Tensor, "kernels")
         object.__setattr__(self, "image_size", check_pair(self.image_size, "image_size"))
-        k = self.kernels
+        k = self.kernels.detach()
         if k.ndim not in (4, 5):
             raise ShapeError(f"`kernels` must have shape (gh, gw, k, k) or (B, gh, gw, k, k), got {tuple(k.shape)}")
         if not k.is_floating_point():
@@ -89,7 +89,7 @@ class PSFField:
         sums = k.sum(dim=(-2, -1))
         if not bool(torch.isfinite(sums).all()):
             check_finite(k, "kernels")
-        low = float(k.amin()) if k.numel() else 0.0
+        low = float(k.detach().amin()) if k.numel() else 0.0
         if low < 0:
             raise InputValueError(f"`kernels` must be non-negative, got minimum {low:.3g}")
         if bool((sums <= 0).any()):
@@ -134,10 +134,19 @@ class PSFField:
             kernels = torch.nn.functional.pad(kernels, (0, 1, 0, 1))
         if kernels.is_floating_point():
             check_finite(kernels, "kernels")
+            # refuse before warning about the sums: a negative or all-zero kernel is an error,
+            # and the "do not sum to 1" warning would only mislead (or, as an error, hide it)
+            low = float(kernels.detach().amin()) if kernels.numel() else 0.0
+            if low < 0:
+                raise InputValueError(f"`kernels` must be non-negative, got minimum {low:.3g}")
             sums = kernels.sum(dim=(-2, -1), keepdim=True)
+            if not bool(torch.isfinite(sums).all()):
+                raise InputValueError(
+                    f"`kernels` must have finite sums, got a sum that overflows {kernels.dtype}; normalise in float32 or float64"
+                )
+            if bool((sums <= 0).any()):
+                raise InputValueError("`kernels` must each have a positive sum, got an all-zero kernel")
             if normalize:
-                if bool((sums <= 0).any()):
-                    raise InputValueError("`kernels` must each have a positive sum to be normalised, got an all-zero kernel")
                 kernels = kernels / sums
             elif bool(((sums - 1).abs() > 1e-3).any()):
                 worst = float((sums - 1).abs().max())

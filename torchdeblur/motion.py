@@ -38,13 +38,32 @@ class _Spline3:
     Fewer than four samples lower the spline degree (one sample: a constant).
     """
 
-    def __init__(self, t: np.ndarray, values: np.ndarray, s: float):
+    def __init__(self, t: np.ndarray, values: np.ndarray, s: float, name: str = "gyro"):
         self.degree = min(3, len(t) - 1)
         if self.degree == 0:
             self._const = values[0].copy()
             self._splines = None
         else:
-            self._splines = [UnivariateSpline(t, values[:, i], k=self.degree, s=s) for i in range(3)]
+            with np.errstate(all="ignore"):
+                self._splines = [UnivariateSpline(t, values[:, i], k=self.degree, s=s) for i in range(3)]
+                # FITPACK reaches a residual of s (0: interpolation) within 0.1 %; where it cannot
+                # (samples far closer together than the others) it returns NaN, or a finite spline
+                # that misses its own data points by orders of magnitude
+                fits = True
+                for sp, y in zip(self._splines, values.T):
+                    fitted = sp(t)
+                    residual = float(np.sum((fitted - y) ** 2))
+                    allowed = 1.1 * s + 1e-9 * (len(t) + float(np.sum(y * y)))
+                    fits &= bool(np.isfinite(sp.get_coeffs()).all() and np.isfinite(fitted).all() and residual <= allowed)
+            if not fits:
+                dt = np.diff(t)
+                i = int(np.argmin(dt))
+                raise InputValueError(
+                    f"the {name} spline could not be fitted through the log's samples (NaN, or it misses its own "
+                    f"samples): samples at {float(t[i])!r} s and "
+                    f"{float(t[i + 1])!r} s are {dt[i]:.3g} s apart against a median interval of {np.median(dt):.3g} s; "
+                    "drop or merge near-duplicate timestamps"
+                )
 
     def __call__(self, t: np.ndarray, shift: Optional[np.ndarray] = None) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
@@ -142,7 +161,7 @@ class Motion:
                 lin = log.accel[sl]
                 self.gravity_estimated = True
             s_acc = camera.accel_smoothing if accel_smoothing is None else accel_smoothing
-            self._accel = _Spline3(t[sl], lin @ rot.T, s_acc)
+            self._accel = _Spline3(t[sl], lin @ rot.T, s_acc, "accelerometer")
 
     def angular_velocity(self, t: np.ndarray) -> np.ndarray:
         """Camera-frame angular velocity ``(N, 3)`` rad/s at times ``t`` (spline)."""
@@ -245,6 +264,8 @@ class Motion:
     def _positions(self, starts, lengths, fine_r, index, initial_velocity) -> np.ndarray:
         if self._accel is None:
             raise InputValueError("translation was not prepared: build the Motion with translation=True")
+        if starts.size == 0:  # every time equal: no motion between them
+            return np.zeros((len(index), 3))
         grid = np.concatenate([starts, [starts[-1] + lengths[-1]]])
         acc = np.einsum("nij,nj->ni", fine_r, self._accel(grid))  # in the t0 frame
         if self.gravity_estimated:

@@ -144,8 +144,11 @@ def make_plan(
       ``translation_threshold`` pixels (the accelerometer path is then not used again); without
       a distance or an accelerometer it is never computed.
     * **grid**: the coarsest of ``grids`` whose bilinear interpolation of the cell-centre paths
-      reproduces the paths of a 9 x 9 probe of the image (corners included) within
-      ``field_tolerance`` pixels; ``(1, 1)`` (one PSF) where the field varies less than that.
+      (the forward model's blend, flat beyond the outer centres) reproduces the paths of a
+      9 x 9 probe of the image (corners included) within ``field_tolerance`` pixels RMS over
+      the probe and the exposure (the worst point is reported too: it sits at the image's
+      corners, where the outer cells' PSFs are extended); ``(1, 1)`` (one PSF) where the field
+      varies less than that.
     * **deconvolve**: skipped where no image point moves by ``blur_threshold`` pixels or more.
     * **rolling shutter** and **gravity**: used only where the inputs have them.
 
@@ -226,20 +229,21 @@ def make_plan(
     flat_probe = probe.reshape(-1, 2)
     flat_paths = probe_paths.reshape(-1, samples, 2)
     grid, grid_error = tuple(grids[-1]), math.inf
+    worst = math.inf
     for candidate in grids:
         cells = paths(cell_centres((h, w), tuple(candidate)), translation=use_translation)
-        err = float((_interpolate_cells(cells, flat_probe, (h, w)) - flat_paths).norm(dim=-1).max())
-        grid, grid_error = tuple(candidate), err
-        if err <= field_tolerance:
+        miss = (_interpolate_cells(cells, flat_probe, (h, w)) - flat_paths).norm(dim=-1)
+        grid, grid_error, worst = tuple(candidate), float(miss.pow(2).mean().sqrt()), float(miss.max())
+        if grid_error <= field_tolerance:
             break
     cells = grid[0] * grid[1]
     densest = max(g[0] * g[1] for g in grids)
-    if grid == (1, 1):
-        reason = f"the field varies by {grid_error:.3g} px across the image (tolerance {field_tolerance:g} px): one PSF"
+    if grid == (1, 1) and grid_error <= field_tolerance:
+        reason = f"one PSF: the field varies by {grid_error:.3g} px RMS ({worst:.3g} px at worst) across the image"
     elif grid_error <= field_tolerance:
-        reason = f"coarsest grid within {field_tolerance:g} px of the exact paths"
+        reason = f"coarsest grid whose paths stay within {field_tolerance:g} px RMS of the exact ones ({worst:.3g} px at worst)"
     else:
-        reason = f"no candidate reaches {field_tolerance:g} px; the densest is used"
+        reason = f"no candidate reaches {field_tolerance:g} px RMS; the densest is used ({worst:.3g} px at worst)"
     decisions.append(Decision("grid", f"{grid[0]}x{grid[1]}", reason, error_px=grid_error,
                               saved=f"{densest // cells}x fewer regions than {densest} cells" if cells < densest else ""))
     decisions.append(

@@ -19,11 +19,25 @@ import numpy as np
 import torch
 
 from ._check import as_float64_array, check_choice, check_int, check_pair, check_positive, check_shape, check_type
-from .errors import InputValueError, ProjectionError
+from .errors import InputTypeError, InputValueError, ProjectionError, ShapeError
 from .field import PSFField, cell_centres
 from .motion import Motion, homography_matrices
 
 _MAX_SAMPLES = 200_000
+MAX_KERNEL_ELEMENTS = 2**28
+"""Largest ``P * k * k`` :func:`rasterize` builds (1 GiB of float32): beyond it a path reaches
+thousands of pixels, which is refused with a message rather than left to exhaust memory."""
+
+
+def _big(n: int) -> str:
+    """An integer for a message: exact when short, else in floating-point notation."""
+    return str(n) if n < 10**12 else (f"{float(n):.3g}" if n < 10**300 else "more than 1e300")
+
+
+def _check_real_tensor(x: torch.Tensor, name: str) -> None:
+    """Refuse complex and boolean tensors (a cast would drop the imaginary part or guess)."""
+    if x.is_complex() or x.dtype == torch.bool:
+        raise InputTypeError(f"`{name}` must be a real (floating-point or integer) tensor, got dtype {x.dtype}")
 
 
 def project(homographies: torch.Tensor, points: torch.Tensor, name: str = "homographies") -> torch.Tensor:
@@ -95,14 +109,17 @@ def rasterize(
         kernel_size: odd ``k``; ``None`` = the smallest odd size that holds every path
             (``2 (floor(max |d|) + 1) + 1``).
         dtype: of the kernels; ``None`` = that of ``displacements`` (the split is computed in
-            the precision of ``displacements`` either way).
+            the precision of ``displacements`` either way, at least float32).
 
     Returns:
         ``(P, k, k)`` kernels, each summing to 1.
 
     Raises:
-        InputValueError: ``kernel_size`` even or too small for the paths; negative weights or
-            weights that sum to zero.
+        InputValueError: ``kernel_size`` even or too small for the paths; no path point
+            (``S = 0``); NaN/Inf paths or weights, negative weights or weights that sum to zero;
+            kernels of more than :data:`MAX_KERNEL_ELEMENTS` elements in all.
+        ShapeError: ``displacements`` not ``(P, S, 2)``, ``weights`` not ``(S,)`` or ``(P, S)``.
+        InputTypeError: complex or boolean ``displacements`` or ``weights``.
 
     Example:
         >>> k = rasterize(torch.tensor([[[0.0, 0.0], [-1.0, 0.0]]]))
@@ -112,19 +129,28 @@ def rasterize(
     check_type(displacements, torch.Tensor, "displacements")
     sizes = check_shape(displacements, ["P", "S", 2], "displacements")
     p, s = sizes["P"], sizes["S"]
+    _check_real_tensor(displacements, "displacements")
+    if s == 0:
+        raise InputValueError(f"`displacements` must hold at least one path point (S >= 1), got shape {tuple(displacements.shape)}")
     d = displacements if displacements.is_floating_point() else displacements.to(torch.float64)
     out_dtype = d.dtype if dtype is None else dtype
+    if d.dtype in (torch.float16, torch.bfloat16):  # weights of 1 / S and the split need more bits
+        d = d.to(torch.float32)
     if weights is None:
-        weights = torch.full((p, s), 1.0 / max(s, 1), dtype=d.dtype, device=d.device)
+        weights = torch.full((p, s), 1.0 / s, dtype=d.dtype, device=d.device)
     else:
         check_type(weights, torch.Tensor, "weights")
-        weights = weights.to(d.dtype).expand(p, s) if weights.ndim == 1 else weights.to(d.dtype)
-        check_shape(weights, [p, s], "weights")
+        _check_real_tensor(weights, "weights")
+        if tuple(weights.shape) not in ((s,), (p, s)):
+            raise ShapeError(f"`weights` must have shape (S,) = ({s},) or (P, S) = ({p}, {s}), got {tuple(weights.shape)}")
+        weights = weights.to(d.dtype).expand(p, s)
+        if not bool(torch.isfinite(weights).all()):
+            raise InputValueError("`weights` must be finite, got NaN/Inf (or values too large for the paths' dtype)")
         if bool((weights < 0).any()):
             raise InputValueError("`weights` must be non-negative")
     totals = weights.sum(-1)
-    if bool((totals <= 0).any()):
-        raise InputValueError("`weights` must have a positive sum for every path")
+    if bool((totals <= 0).any()) or not bool(torch.isfinite(totals).all()):
+        raise InputValueError("`weights` must have a positive, finite sum for every path")
     extent = float(d.abs().max()) if d.numel() else 0.0
     if not math.isfinite(extent):
         raise InputValueError("`displacements` must be finite")
@@ -135,6 +161,12 @@ def rasterize(
         k = check_int(kernel_size, "kernel_size", minimum=1)
         if k % 2 == 0:
             raise InputValueError(f"`kernel_size` must be odd so that zero displacement is its centre, got {k}")
+    if p * k * k > MAX_KERNEL_ELEMENTS:
+        raise InputValueError(
+            f"the kernels would have {p} x {_big(k)} x {_big(k)} = {_big(p * k * k)} elements (limit "
+            f"MAX_KERNEL_ELEMENTS = {MAX_KERNEL_ELEMENTS:.3g}): the paths reach {extent:.4g} px; shorten the exposure, "
+            "use fewer cells or a smaller image (the blur is larger than any image it could apply to)"
+        )
     if k == 1:
         if extent > 0:
             raise InputValueError(f"`kernel_size` 1 is too small: the paths reach {extent:.2f} px (needs {needed})")
@@ -279,6 +311,11 @@ def psf_field(
         return float((paths[..., 1:, :] - paths[..., :-1, :]).norm(dim=-1).max()) if paths.shape[-2] > 1 else 0.0
 
     def samples_for(step: float, count: int) -> int:
+        if not math.isfinite(step):
+            raise InputValueError(
+                "the motion gives non-finite paths (NaN/Inf pixel positions) over the exposure: check the log's "
+                "values and sample times"
+            )
         wanted = 1 if step == 0 else max(2, math.ceil((count - 1) * step / max_step) + 1)
         if wanted > _MAX_SAMPLES:
             raise InputValueError(

@@ -1,0 +1,471 @@
+"""Quality and speed of hyper-Laplacian deconvolution beside Wiener and Richardson-Lucy.
+
+Scene: scikit-image's ``astronaut()`` resized to 768 x 1024 (H x W, or a crop with
+``--crop``), RGB; 0.1 s of :func:`torchdeblur.data.hand_shake` motion (its default RMS rates,
+``--seed``), an iPhone-like camera with a 3000 px focal length at 4032 px width scaled to the
+image (``f = 3000 W / 4032``), rotation only. The blurred image is the exact
+:func:`~torchdeblur.blur.projective_blur` through the homographies at the path samples of
+:func:`~torchdeblur.psf.psf_field` (same times and weights), then the seed's 8-bit noise:
+``clip(255 b + rint(N(0, 1)), 0, 255) / 255``. Every method gets the same noisy image and the
+same ``(3, 4)`` PSF field (``--grid``).
+
+Methods (all float32 unless ``--dtype float64``):
+
+- ``hyper_laplacian_field`` (per-region, the default) over its continuation length (number
+  of ``beta`` levels, ``beta_max = 2.83^(L-1)``; the default is 6 levels), and its
+  ``method="operator"`` variant (CG with the spatially-variant operator);
+- Richardson-Lucy with the spatially-variant operator and its adjoint
+  (``x <- x A^T(y / A x) / A^T 1``), over its iteration count;
+- Wiener per region (the same windows and tiles as the per-region hyper-Laplacian; constant
+  noise-to-signal ratio, smooth periodic extension of each tile), over the NSR.
+
+``torchdeblur.deconv`` had no Wiener or Richardson-Lucy when this was written; the two
+baselines here are local stand-ins (marked "local" in the table), written to be the strongest
+plain versions (RL with the exact operator, Wiener with the same boundary handling). Re-run
+with the package's implementations once they exist.
+
+PSNR and SSIM are computed on the interior (``--margin`` px from each edge, default 32), the
+restored images clipped to [0, 1] for the metrics only. Times are wall-clock medians of
+``--repeats`` runs on this machine (2 shared CPU cores). Writes ``results/hyper_laplacian_quality.md``
+and the plot ``results/hyper_laplacian_quality.png`` (PSNR against run time).
+
+``--tune`` instead measures the best data weight ``lam = c / sigma^2`` (sigma estimated from
+the image, as the default does) for uniform and spatially-variant blurs of three photos at
+four noise levels, fits a power law ``lam = a sigma^-p`` to the best values, says how much
+each rule loses against each case's best, and writes ``results/hyper_laplacian_tune.md``.
+
+    flock /tmp/torchdeblur-bench.lock python scripts/hyper_laplacian_quality.py [--quick]
+    flock /tmp/torchdeblur-bench.lock python scripts/hyper_laplacian_quality.py --tune
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Dict, List, Tuple
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from torchdeblur.blur import projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint  # noqa: E402
+from torchdeblur.camera import Camera  # noqa: E402
+from torchdeblur.data import hand_shake  # noqa: E402
+from torchdeblur.deconv.hyper_laplacian import (  # noqa: E402
+    LAMBDA_POWER,
+    LAMBDA_SCALE,
+    _fast_len,
+    default_lambda,
+    deconvolve_regions,
+    estimate_noise,
+    hyper_laplacian,
+    hyper_laplacian_field,
+    smooth_periodic_extension,
+)
+from torchdeblur.field import PSFField  # noqa: E402
+from torchdeblur.psf import homographies, psf_field  # noqa: E402
+
+RATE = 2.0 * math.sqrt(2.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# scene
+# ----------------------------------------------------------------------------------------------
+
+
+def photo(name: str, size: Tuple[int, int]) -> torch.Tensor:
+    """A scikit-image photo resized to ``size`` (H, W), ``(1, 3, H, W)`` float64 in [0, 1]."""
+    from skimage import data
+    from skimage.transform import resize
+
+    img = getattr(data, name)()
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=-1)
+    img = np.clip(resize(img, size, order=3, anti_aliasing=True), 0, 1)
+    return torch.from_numpy(img).permute(2, 0, 1)[None].to(torch.float64)
+
+
+def render(sharp: torch.Tensor, seed: int, grid, exposure: float = 0.1, start: float = 0.4, uniform: bool = False):
+    """Blur ``sharp`` (1, 3, H, W) float64 by hand shake; returns (blurred float64, field)."""
+    h, w = sharp.shape[-2:]
+    focal_px = 3000.0 * w / 4032.0
+    cam = Camera(focal_length_mm=focal_px * 0.0017, pixel_size_mm=0.0017, image_size=(h, w))
+    log = hand_shake(duration=1.0, rate=200.0, seed=seed)
+    field = psf_field(log, cam, exposure=(start, start + exposure), grid=grid, dtype=torch.float64)
+    if uniform:
+        gh, gw = field.grid
+        centre = field.kernels[gh // 2, gw // 2]
+        field = PSFField(kernels=centre[None, None].clone(), image_size=(h, w))
+        return spatially_variant_blur(sharp, field), field
+    hom = homographies(log, cam, field.times[0, 0].numpy())
+    return projective_blur(sharp, hom, field.weights[0, 0]), field
+
+
+def eight_bit_noise(blurred: torch.Tensor, seed: int, sigma_levels: float = 1.0) -> torch.Tensor:
+    """The seed's noise: ``clip(255 b + rint(sigma_levels N(0, 1)), 0, 255) / 255``."""
+    rng = np.random.default_rng(seed + 1000)
+    n = np.rint(sigma_levels * rng.normal(0.0, 1.0, blurred.shape))
+    return torch.from_numpy(np.clip(blurred.numpy() * 255.0 + n, 0, 255) / 255.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# metrics
+# ----------------------------------------------------------------------------------------------
+
+
+def psnr(x: torch.Tensor, ref: torch.Tensor, margin: int) -> float:
+    a = x.double().clamp(0, 1)[..., margin:-margin, margin:-margin]
+    b = ref.double()[..., margin:-margin, margin:-margin]
+    mse = float(((a - b) ** 2).mean())
+    return 10 * math.log10(1.0 / mse) if mse > 0 else float("inf")
+
+
+def ssim(x: torch.Tensor, ref: torch.Tensor, margin: int) -> float:
+    from skimage.metrics import structural_similarity
+
+    a = x.double().clamp(0, 1)[0, :, margin:-margin, margin:-margin].numpy()
+    b = ref.double()[0, :, margin:-margin, margin:-margin].numpy()
+    return float(structural_similarity(a, b, channel_axis=0, data_range=1.0))
+
+
+def timed(fn: Callable[[], torch.Tensor], repeats: int) -> Tuple[torch.Tensor, float]:
+    times = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, statistics.median(times)
+
+
+# ----------------------------------------------------------------------------------------------
+# baselines (local stand-ins while torchdeblur.deconv has none)
+# ----------------------------------------------------------------------------------------------
+
+
+def richardson_lucy_curve(y: torch.Tensor, field: PSFField, iterations: List[int], cb) -> None:
+    """RL with the spatially-variant operator; ``cb(n, x, elapsed)`` at each count in ``iterations``."""
+    t0 = time.perf_counter()
+    eps = torch.finfo(y.dtype).eps
+    norm = spatially_variant_blur_adjoint(torch.ones_like(y), field).clamp(min=eps)
+    x = y.clamp(min=eps).clone()
+    want = set(iterations)
+    for n in range(1, max(iterations) + 1):
+        x = x * spatially_variant_blur_adjoint(y / spatially_variant_blur(x, field).clamp(min=eps), field) / norm
+        if n in want:
+            elapsed = time.perf_counter() - t0
+            cb(n, x, elapsed)
+            t0 = time.perf_counter() - elapsed  # the callback's own time is not counted
+
+
+def richardson_lucy(y: torch.Tensor, field: PSFField, iterations: int) -> torch.Tensor:
+    out = []
+    richardson_lucy_curve(y, field, [iterations], lambda n, x, t: out.append(x))
+    return out[0]
+
+
+def wiener_regions(y: torch.Tensor, field: PSFField, nsr: float) -> torch.Tensor:
+    """Per-region Wiener ``conj(K) Y / (|K|^2 + nsr)`` with the smooth periodic extension of each tile."""
+
+    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
+        h, w = tiles.shape[-2:]
+        k = psfs.shape[-1]
+        r = k // 2
+        size = (_fast_len(h + 2 * r), _fast_len(w + 2 * r))
+        ext = smooth_periodic_extension(tiles, size)
+        pad = torch.nn.functional.pad(psfs[:, None], (0, size[1] - k, 0, size[0] - k))
+        kf = torch.fft.rfft2(torch.roll(pad, (-r, -r), dims=(-2, -1)))
+        x = torch.fft.irfft2(kf.conj() * torch.fft.rfft2(ext) / (kf.real ** 2 + kf.imag ** 2 + nsr), s=size)
+        return x[..., :h, :w]
+
+    return deconvolve_regions(y, field, solve)
+
+
+# ----------------------------------------------------------------------------------------------
+# main comparison
+# ----------------------------------------------------------------------------------------------
+
+
+def compare(args) -> int:
+    dtype = getattr(torch, args.dtype)
+    size = (768, 1024)
+    sharp = photo("astronaut", size)
+    if args.crop:
+        ch, cw = args.crop
+        top, left = (size[0] - ch) // 2, (size[1] - cw) // 2
+        sharp = sharp[..., top:top + ch, left:left + cw].contiguous()
+    t0 = time.perf_counter()
+    blurred, field = render(sharp, args.seed, tuple(args.grid))
+    t_render = time.perf_counter() - t0
+    noisy = eight_bit_noise(blurred, args.seed).to(dtype)
+    field = field.to(dtype)
+    ref = sharp
+    m = args.margin
+    sigma = float((estimate_noise(noisy) ** 2).mean().sqrt())
+    head = [
+        f"scene: astronaut {tuple(sharp.shape[-2:])} RGB, hand_shake seed {args.seed}, 0.1 s, f = {3000 * sharp.shape[-1] / 4032:.0f} px, "
+        f"grid {tuple(args.grid)}, k = {field.kernel_size}, largest displacement {field.meta.get('max_displacement_px', float('nan')):.1f} px "
+        f"(projective_blur + 8-bit noise, rendered in {t_render:.1f} s)",
+        f"noise: estimate_noise = {sigma * 255:.3f} / 255 (the seed's rint(N(0, 1)) has about 1.04 / 255); "
+        f"default lam = {LAMBDA_SCALE} sigma^-{LAMBDA_POWER} = {default_lambda(sigma):.0f}",
+        f"metrics on the interior ({m} px margin), restored images clipped to [0, 1] for the metrics; dtype {args.dtype}; "
+        f"times: median of {args.repeats} run(s), {torch.get_num_threads()} threads, this (shared) machine",
+    ]
+    for line in head:
+        print(line, flush=True)
+
+    curves: Dict[str, List[Tuple[float, float, str]]] = {}
+    rows = []
+
+    def row(name, setting, x, seconds):
+        p, s = psnr(x, ref, m), ssim(x, ref, m)
+        rows.append((name, setting, p, s, seconds))
+        print(f"{name:38s} {setting:28s} PSNR {p:6.2f} dB  SSIM {s:.4f}  {seconds:7.2f} s", flush=True)
+        return p
+
+    row("blurred (input)", "", noisy, 0.0)
+
+    # hyper-Laplacian, per region, over the continuation length
+    levels = [1, 2, 3, 4, 5, 6, 7, 8] if not args.quick else [2, 4, 6]
+    hl = {}
+    for n in levels:
+        beta_max = RATE ** (n - 1) * 1.0001
+        reps = args.repeats if n == 6 else 1
+        x, sec = timed(lambda: hyper_laplacian_field(noisy, field, beta_max=beta_max), reps)
+        p = psnr(x, ref, m)
+        hl[n] = (x, sec, p)
+        curves.setdefault("hyper-Laplacian (regions), levels 1..8", []).append((sec, p, str(n)))
+        print(f"  hyper_laplacian_field levels={n}: {p:.2f} dB {sec:.2f} s", flush=True)
+    x6, t6, _ = hl[6]
+    row("hyper_laplacian_field (default)", "6 levels, beta 1..181", x6, t6)
+    best_n = max(hl, key=lambda n: hl[n][2])
+    if best_n != 6:
+        row("hyper_laplacian_field (best length)", f"{best_n} levels", hl[best_n][0], hl[best_n][1])
+    for inner in ([2] if not args.quick else []):
+        x, sec = timed(lambda: hyper_laplacian_field(noisy, field, inner_iterations=inner), 1)
+        row("hyper_laplacian_field", f"6 levels x {inner} inner", x, sec)
+        curves.setdefault("hyper-Laplacian, other settings", []).append((sec, psnr(x, ref, m), f"{inner} inner"))
+    for alpha, label in ((0.5, "alpha 1/2"), (1.0, "alpha 1 (TV)")):
+        if args.quick:
+            break
+        x, sec = timed(lambda: hyper_laplacian_field(noisy, field, alpha=alpha), 1)
+        row("hyper_laplacian_field", label, x, sec)
+        curves.setdefault("hyper-Laplacian, other settings", []).append((sec, psnr(x, ref, m), label))
+    for cg in ([2, 4] if not args.quick else [4]):
+        x, sec = timed(lambda: hyper_laplacian_field(noisy, field, method="operator", cg_iterations=cg), 1)
+        row("hyper_laplacian_field (operator)", f"6 levels, CG {cg}", x, sec)
+        curves.setdefault("hyper-Laplacian (operator, CG)", []).append((sec, psnr(x, ref, m), f"CG {cg}"))
+
+    # Richardson-Lucy (local, spatially-variant operator)
+    counts = [1, 2, 3, 5, 7, 10, 15, 20, 25, 30, 40, 50, 60] if not args.quick else [5, 10, 20, 30]
+    rl = {}
+
+    def rl_cb(n, x, elapsed):
+        rl[n] = (x.clone(), elapsed, psnr(x, ref, m))
+        curves.setdefault("Richardson-Lucy (local, operator)", []).append((elapsed, rl[n][2], str(n)))
+        print(f"  richardson_lucy n={n}: {rl[n][2]:.2f} dB {elapsed:.2f} s", flush=True)
+
+    richardson_lucy_curve(noisy, field, counts, rl_cb)
+    n_best = max(rl, key=lambda n: rl[n][2])
+    x, sec = timed(lambda: richardson_lucy(noisy, field, n_best), args.repeats)
+    p_rl_best = row("Richardson-Lucy (local), best", f"{n_best} iterations", x, sec)
+    t_rl_best = sec
+    n_eq = max([n for n in rl if rl[n][1] <= t6 * 1.05] or [min(rl)])
+    row("Richardson-Lucy (local), equal time", f"{n_eq} iterations", rl[n_eq][0], rl[n_eq][1])
+
+    # Wiener per region (local)
+    nsrs = [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2] if not args.quick else [1e-3, 3e-3, 1e-2]
+    wi = {}
+    for nsr in nsrs:
+        x, sec = timed(lambda: wiener_regions(noisy, field, nsr), 1)
+        wi[nsr] = (x, sec, psnr(x, ref, m))
+        curves.setdefault("Wiener (local, regions), NSR sweep", []).append((sec, wi[nsr][2], f"{nsr:g}"))
+        print(f"  wiener nsr={nsr:g}: {wi[nsr][2]:.2f} dB {sec:.2f} s", flush=True)
+    nsr_best = max(wi, key=lambda k: wi[k][2])
+    x, sec = timed(lambda: wiener_regions(noisy, field, nsr_best), args.repeats)
+    row("Wiener (local, regions), best", f"NSR {nsr_best:g}", x, sec)
+
+    if not args.quick and dtype == torch.float32:  # the same two in float64, for the dtype's cost
+        n64, f64 = noisy.double(), field.to(torch.float64)
+        x, sec = timed(lambda: hyper_laplacian_field(n64, f64), 1)
+        row("hyper_laplacian_field (default), float64", "6 levels", x, sec)
+        x, sec = timed(lambda: richardson_lucy(n64, f64, n_best), 1)
+        row("Richardson-Lucy (local), float64", f"{n_best} iterations", x, sec)
+
+    p_hl = psnr(x6, ref, m)
+    verdict = (
+        f"hyper_laplacian_field default: {p_hl:.2f} dB in {t6:.2f} s; best Richardson-Lucy: {p_rl_best:.2f} dB in "
+        f"{t_rl_best:.2f} s -> {p_hl - p_rl_best:+.2f} dB at {t6 / t_rl_best:.2f}x its run time "
+        f"(target: >= +2 dB at <= 1x)"
+    )
+    print(verdict)
+
+    table = ["| method | setting | PSNR (dB) | SSIM | time (s) |", "|---|---|---:|---:|---:|"]
+    for name, setting, p, s, sec in rows:
+        table.append(f"| {name} | {setting} | {p:.2f} | {s:.4f} | {sec:.2f} |")
+    out_dir = Path(args.out).parent
+    out_dir.mkdir(parents=True, exist_ok=True)
+    text = "\n".join(
+        ["# Hyper-Laplacian deconvolution: quality and run time", ""]
+        + [f"- {line}" for line in head]
+        + ["", *table, "", verdict, "", "## curves (time s, PSNR dB, setting)", ""]
+        + [f"- {name}: " + ", ".join(f"({t:.2f}, {p:.2f}, {lab})" for t, p, lab in pts) for name, pts in curves.items()]
+        + [""]
+    )
+    Path(args.out).write_text(text)
+    print(f"written {args.out}")
+    plot(curves, rows, Path(args.out).with_suffix(".png"), head[0])
+    return 0
+
+
+def plot(curves, rows, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    for name, pts in curves.items():
+        t = [p[0] for p in pts]
+        v = [p[1] for p in pts]
+        style = "o-" if len(pts) > 2 else "s"
+        ax.plot(t, v, style, label=name, ms=4)
+        for tt, vv, lab in pts:
+            ax.annotate(lab, (tt, vv), fontsize=6, xytext=(2, 2), textcoords="offset points")
+    blurred = [r for r in rows if r[0].startswith("blurred")]
+    if blurred:
+        ax.axhline(blurred[0][2], color="gray", ls=":", label="blurred input")
+    ax.set_xscale("log")
+    ax.set_xlabel("run time (s, log scale)")
+    ax.set_ylabel("PSNR (dB, interior)")
+    ax.set_title(title[:110], fontsize=7)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    print(f"written {path}")
+
+
+# ----------------------------------------------------------------------------------------------
+# lam tuning
+# ----------------------------------------------------------------------------------------------
+
+
+def tune(args) -> int:
+    scales = [0.01, 0.02, 0.04, 0.08, 0.16, 0.32]
+    sigmas = [1.0, 2.0, 4.0, 8.0]  # 8-bit levels
+    photos = ["astronaut", "coffee", "rocket"]
+    cases = [(0, True), (0, False), (1, False)]  # (seed, uniform blur?)
+    crop = (384, 512)
+    m = args.margin
+    lines = ["| photo | blur | sigma (levels) | sigma est. | " + " | ".join(f"c={c:g}" for c in scales) + " | best c |",
+             "|---|---|---:|---:|" + "---:|" * len(scales) + "---:|"]
+    table = {}
+    sigma_est = {}
+    for name in photos:
+        from skimage import data
+
+        h0, w0 = getattr(data, name)().shape[:2]
+        full = photo(name, (round(1024 * h0 / w0), 1024))  # resized to 1024 px wide, f = 762 px as in the main scene
+        top, left = (full.shape[-2] - crop[0]) // 2, (full.shape[-1] - crop[1]) // 2
+        for seed, uniform in cases:
+            # blur the whole photo, then crop: the crop's blur is that of a 1024 px wide photo
+            blurred_full, field_full = render(full, seed, (3, 4), uniform=uniform)
+            sharp = full[..., top:top + crop[0], left:left + crop[1]]
+            blurred = blurred_full[..., top:top + crop[0], left:left + crop[1]]
+            kern = field_full.kernels
+            if uniform:
+                field = PSFField(kernels=kern.to(torch.float32), image_size=crop)
+            else:  # the crop's own field, one cell per 128 px as in the main scene
+                h, w = full.shape[-2:]
+                focal_px = 3000.0 * w / 4032.0
+                cam = Camera(focal_length_mm=focal_px * 0.0017, pixel_size_mm=0.0017, image_size=crop,
+                             principal_point=((w - 1) / 2 - left, (h - 1) / 2 - top))
+                log = hand_shake(duration=1.0, rate=200.0, seed=seed)
+                field = psf_field(log, cam, exposure=(0.4, 0.5), grid=(3, 4))
+            for s in sigmas:
+                noisy = eight_bit_noise(blurred, seed, s).to(torch.float32)
+                est = float((estimate_noise(noisy) ** 2).mean().sqrt())
+                sigma_est[(name, seed, uniform, s)] = max(est, 1 / 255)
+                vals = []
+                for c in scales:
+                    lam = c / max(est, 1 / 255) ** 2
+                    if uniform:
+                        x = hyper_laplacian(noisy, field.kernels[0, 0], lam=lam)
+                    else:
+                        x = hyper_laplacian_field(noisy, field, lam=lam)
+                    vals.append(psnr(x, sharp, m))
+                best = int(np.argmax(vals))
+                table[(name, seed, uniform, s)] = np.array(vals)
+                lines.append(
+                    f"| {name} | {'uniform' if uniform else 'projective'} seed {seed} (k={field.kernel_size}) | {s:g} | "
+                    f"{est * 255:.2f} | " + " | ".join(f"{v:.2f}" for v in vals) + f" | {scales[best]:g} |"
+                )
+                print(lines[-1], flush=True)
+    # the single c with the smallest worst-case loss against each case's best c
+    losses = {c: [max(v) - v[i] for v in table.values()] for i, c in enumerate(scales)}
+    summary = ["| rule | worst loss (dB) | mean loss (dB) |", "|---|---:|---:|"]
+    summary += [f"| lam = {c:g} / sigma^2 | {max(l):.2f} | {statistics.mean(l):.2f} |" for c, l in losses.items()]
+    # power law: the best lam of each case (parabola in log c through the best grid point and
+    # its neighbours), fitted as log lam = log a - p log sigma; losses read off the PSNR(c)
+    # curves by linear interpolation in log c
+    log_s = np.log(scales)
+    best_lam, est_sigma = [], []
+    for key, vals in table.items():
+        i = min(max(int(np.argmax(vals)), 1), len(scales) - 2)
+        a2, a1, _ = np.polyfit(log_s[i - 1:i + 2], vals[i - 1:i + 2], 2)
+        sig = sigma_est[key]
+        best_lam.append(math.exp(-a1 / (2 * a2)) / sig**2)
+        est_sigma.append(sig)
+    slope, icpt = np.polyfit(np.log(est_sigma), np.log(best_lam), 1)
+
+    def rule_losses(rule):
+        out = []
+        for key, vals in table.items():
+            sig = sigma_est[key]
+            out.append(max(vals) - float(np.interp(math.log(rule(sig) * sig**2), log_s, vals)))
+        return out
+
+    fitted = rule_losses(lambda sig: math.exp(icpt) * sig**slope)
+    default = rule_losses(lambda sig: float(default_lambda(sig)))
+    summary += [
+        f"| fit: lam = {math.exp(icpt):.3g} sigma^{slope:.2f} | {max(fitted):.2f} | {statistics.mean(fitted):.2f} |",
+        f"| default: lam = {LAMBDA_SCALE:g} sigma^-{LAMBDA_POWER:g} | {max(default):.2f} | {statistics.mean(default):.2f} |",
+    ]
+    text = "\n".join(
+        ["# hyper_laplacian: data weight lam = c / sigma_est^2", "",
+         f"PSNR (dB, interior {m} px margin) per c, {crop[0]}x{crop[1]} central crops of photos resized to 1024 px wide, "
+         f"f = 762 px, 0.1 s of hand_shake; sigma_est from estimate_noise (8-bit levels); columns: lam = c / sigma_est^2", ""]
+        + lines + ["", "Loss of one rule for all cases against each case's best c (read off by interpolation in log c):", ""] + summary + [""]
+    )
+    print("\n".join(summary))
+    out = Path(args.out).with_name("hyper_laplacian_tune.md")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"written {out}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--grid", type=int, nargs=2, default=(3, 4))
+    ap.add_argument("--crop", type=int, nargs=2, default=None, metavar=("H", "W"), help="central crop of the 768x1024 scene")
+    ap.add_argument("--margin", type=int, default=32)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
+    ap.add_argument("--quick", action="store_true", help="fewer settings")
+    ap.add_argument("--tune", action="store_true", help="measure the default lam scale instead")
+    ap.add_argument("--out", default=str(ROOT / "results" / "hyper_laplacian_quality.md"))
+    args = ap.parse_args(argv)
+    return tune(args) if args.tune else compare(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

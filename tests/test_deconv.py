@@ -1,0 +1,500 @@
+"""Behaviour of the deconvolvers: identities, stiff inputs, errors, dtypes, layouts, the field operator."""
+
+import math
+
+import pytest
+import torch
+
+from torchdeblur.blur import BORDER_TYPES, spatially_variant_blur, spatially_variant_blur_adjoint
+from torchdeblur.deconv import (
+    BORDERS,
+    METHODS,
+    RL_BORDERS,
+    FieldOperator,
+    deblur_field,
+    liu_jia_extension,
+    richardson_lucy,
+    richardson_lucy_field,
+    seed_stitch,
+    unsupervised_wiener,
+    wiener,
+    wiener_field,
+)
+from torchdeblur.deconv._fourier import psf_to_otf
+from torchdeblur.deconv.boundary import harmonic_fill
+from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+from torchdeblur.field import PSFField
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """These images are tiny: one thread is faster, and on a busy machine much faster (threads wait
+    for a core the other processes hold)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+H, W = 37, 53  # odd, non-square: an H/W swap shows
+
+
+def _gen(seed=0):
+    return torch.Generator().manual_seed(seed)
+
+
+def _motion_psf(k=7, dtype=torch.float64):
+    """An asymmetric, L-shaped motion PSF (k odd): flips and transposes show."""
+    psf = torch.zeros(k, k, dtype=dtype)
+    c = k // 2
+    psf[c, c:] = 1.0
+    psf[c:, -1] = 0.5
+    return psf / psf.sum()
+
+
+def _scene(b=1, c=2, h=H, w=W, dtype=torch.float64, seed=0):
+    """A smooth random image with edges, in [0.1, 0.9]."""
+    g = _gen(seed)
+    x = torch.rand(b, c, h // 4 + 2, w // 4 + 2, generator=g, dtype=dtype)
+    x = torch.nn.functional.interpolate(x, size=(h, w), mode="bilinear", align_corners=False)
+    x[..., h // 3 : h // 2, w // 4 : w // 2] += 0.3
+    return 0.1 + 0.8 * (x - x.min()) / (x.max() - x.min())
+
+
+def _valid_blur(x_big, psf, margin):
+    """Blur an image larger than the photo and crop: a real, non-periodic blur."""
+    k = psf.shape[-1]
+    out = torch.nn.functional.conv2d(x_big.reshape(-1, 1, *x_big.shape[-2:]), psf.flip(-1, -2)[None, None])
+    out = out.reshape(*x_big.shape[:-2], *out.shape[-2:])
+    m = margin - k // 2
+    return out[..., m : out.shape[-2] - m, m : out.shape[-1] - m]
+
+
+def _delta(k=5, dtype=torch.float64):
+    psf = torch.zeros(k, k, dtype=dtype)
+    psf[k // 2, k // 2] = 1.0
+    return psf
+
+
+# the methods of this package's registry (hyper_laplacian is tested in its own module); the
+# scikit-image per-region reference is slow (one NumPy call per region and channel): one test
+OURS = sorted(m for m in METHODS if m not in ("hyper_laplacian", "unsupervised_wiener_skimage"))
+DETERMINISTIC = ["richardson_lucy", "total_variation", "wiener"]
+
+SINGLE = {
+    "wiener": lambda y, p: wiener(y, p),
+    "richardson_lucy": lambda y, p: richardson_lucy(y, p, 10),
+    "unsupervised_wiener": lambda y, p: unsupervised_wiener(y, p, generator=0, max_num_iter=40),
+}
+
+
+# ----------------------------------------------------------------------------------------------
+# identities
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(SINGLE))
+def test_delta_psf_returns_the_input_single(name):
+    y = _scene()
+    out = SINGLE[name](y, _delta())
+    torch.testing.assert_close(out, y, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("border", BORDERS)
+def test_delta_psf_returns_the_input_every_wiener_border(border):
+    y = _scene()
+    torch.testing.assert_close(wiener(y, _delta(), border=border), y, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("border", RL_BORDERS)
+def test_delta_psf_returns_the_input_every_rl_border(border):
+    y = _scene()
+    torch.testing.assert_close(richardson_lucy(y, _delta(), 5, border=border, tv=1e-3), y, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", OURS + ["unsupervised_wiener_skimage"])
+def test_delta_field_returns_the_input(method):
+    y = _scene()
+    field = PSFField.from_kernels(_delta()[None, None].expand(2, 3, 5, 5).clone(), (H, W))
+    out = deblur_field(y, field, method, **({"num_iter": 3} if method == "richardson_lucy" else {}))
+    torch.testing.assert_close(out, y, rtol=0, atol=1e-6)
+
+
+def test_delta_in_a_mixed_batch_only_touches_its_image():
+    y = _scene(b=2)
+    psf = torch.stack([_delta(7), _motion_psf(7)])
+    out = wiener(y, psf, border="liu_jia")
+    torch.testing.assert_close(out[0], y[0], rtol=0, atol=1e-12)
+    assert (out[1] - y[1]).abs().max() > 1e-3
+
+
+# ----------------------------------------------------------------------------------------------
+# quality and conventions
+# ----------------------------------------------------------------------------------------------
+
+
+def test_psf_to_otf_is_true_convolution_with_the_centre_convention():
+    psf = torch.zeros(3, 5, dtype=torch.float64)
+    psf[1, 3] = 1.0  # displacement (dv, du) = (0, +1): the image moves right by one
+    x = torch.rand(H, W, dtype=torch.float64, generator=_gen())
+    y = torch.fft.irfft2(psf_to_otf(psf, (H, W)) * torch.fft.rfft2(x), s=(H, W))
+    torch.testing.assert_close(y, torch.roll(x, 1, dims=1))
+
+
+@pytest.mark.parametrize("border", ["masked", "liu_jia"])
+def test_wiener_restores_a_non_periodic_blur(border):
+    psf = _motion_psf(7)
+    big = _scene(h=H + 16, w=W + 16)
+    sharp = big[..., 8:-8, 8:-8]
+    y = _valid_blur(big, psf, 8)
+    out = wiener(y, psf, 1e-4, border=border)
+    inner = (slice(None), slice(None), slice(4, -4), slice(4, -4))
+    assert (out - sharp)[inner].abs().mean() < 0.3 * (y - sharp)[inner].abs().mean()
+
+
+def test_masked_border_beats_circular_on_a_non_periodic_blur():
+    psf = _motion_psf(9)
+    big = _scene(h=H + 20, w=W + 20, c=1)
+    sharp = big[..., 10:-10, 10:-10]
+    y = _valid_blur(big, psf, 10)
+    err = {b: float(((wiener(y, psf, 1e-3, border=b) - sharp) ** 2).mean()) for b in ("circular", "masked")}
+    assert err["masked"] < 0.5 * err["circular"]
+
+
+def test_richardson_lucy_extended_border_has_no_dark_frame():
+    """scikit-image issue #3859: zero padding without A^T 1 darkens a PSF-wide frame."""
+    psf = torch.ones(9, 9, dtype=torch.float64) / 81
+    y = torch.full((1, 1, H, W), 0.6, dtype=torch.float64)
+    ours = richardson_lucy(y, psf, 30)
+    zero = richardson_lucy(y, psf, 30, border="zero", init=0.5)
+    torch.testing.assert_close(ours, y, rtol=0, atol=1e-9)
+    assert float(zero[..., 0, 0]) < 0.55  # the dark corner of the textbook update
+
+
+def test_richardson_lucy_restores_and_stays_non_negative():
+    psf = _motion_psf(7)
+    big = _scene(h=H + 16, w=W + 16)
+    sharp = big[..., 8:-8, 8:-8]
+    y = _valid_blur(big, psf, 8)
+    for kwargs in ({}, {"accelerate": True}, {"tv": 2e-3}):
+        out = richardson_lucy(y, psf, 40, **kwargs)
+        assert float(out.min()) >= 0
+        assert (out - sharp).abs().mean() < 0.5 * (y - sharp).abs().mean(), kwargs
+
+
+def test_richardson_lucy_tol_stops_early_and_callback_sees_each_iteration():
+    seen = []
+    y = _scene()
+    richardson_lucy(y, _motion_psf(5), 200, tol=1e-2, callback=lambda i, x: seen.append(i))
+    assert 0 < len(seen) < 200
+
+
+def test_liu_jia_extension_is_periodic_and_smooth():
+    v = torch.linspace(0, 1, H, dtype=torch.float64)[:, None]
+    u = torch.linspace(0, 1, W, dtype=torch.float64)[None, :]
+    x = (torch.sin(3 * v) * torch.cos(2 * u))[None, None]
+    e = liu_jia_extension(x, (H + 20, W + 24))
+    torch.testing.assert_close(e[..., :H, :W], x, rtol=0, atol=0)
+    step = max(float((e - torch.roll(e, 1, -2)).abs().max()), float((e - torch.roll(e, 1, -1)).abs().max()))
+    inside = max(float((x[..., 1:, :] - x[..., :-1, :]).abs().max()), float((x[..., 1:] - x[..., :-1]).abs().max()))
+    assert step < 2 * inside  # no jump anywhere on the torus, the wrap included
+
+
+def test_harmonic_fill_solves_laplace():
+    f = torch.zeros(9, 12, dtype=torch.float64)
+    f[0] = torch.linspace(0, 1, 12, dtype=torch.float64)
+    f[:, -1] = 1.0
+    u = harmonic_fill(f)
+    lap = 4 * u[1:-1, 1:-1] - u[2:, 1:-1] - u[:-2, 1:-1] - u[1:-1, 2:] - u[1:-1, :-2]
+    assert float(lap.abs().max()) < 1e-12
+
+
+# ----------------------------------------------------------------------------------------------
+# stiff inputs: zeros in the transfer function, no noise, flat images, tiny images
+# ----------------------------------------------------------------------------------------------
+
+BOX = torch.ones(1, 9, dtype=torch.float64) / 9  # on 36 x 54, exact zeros at multiples of 54 / 9
+
+
+@pytest.mark.parametrize("name", sorted(SINGLE))
+def test_box_psf_with_exact_zeros_stays_finite(name):
+    y = _scene(h=36, w=54)
+    assert float(psf_to_otf(BOX, (36, 54)).abs().min()) < 1e-12
+    out = SINGLE[name](y, BOX)
+    assert bool(torch.isfinite(out).all())
+    out = wiener(y, BOX, border="circular")
+    assert bool(torch.isfinite(out).all())
+
+
+def test_noise_free_input_stays_finite_and_close():
+    sharp = _scene(c=1)
+    psf = _motion_psf(5)
+    y = torch.fft.irfft2(psf_to_otf(psf, (H, W)) * torch.fft.rfft2(sharp), s=(H, W))  # circular, no noise
+    out, chains = unsupervised_wiener(y, psf, border="circular", generator=0, max_num_iter=120, min_num_iter=100,
+                                      return_chains=True)
+    assert bool(torch.isfinite(out).all()) and bool(torch.isfinite(chains["noise"]).all())
+    assert float(chains["noise"].max()) <= 1 / torch.finfo(torch.float64).eps ** 2
+    assert float((out - sharp).abs().mean()) < 0.02
+    for fn in (lambda: wiener(y, psf), lambda: richardson_lucy(y, psf, 30)):
+        assert bool(torch.isfinite(fn()).all())
+
+
+def test_noise_precision_is_bounded():
+    y = torch.full((1, 1, 24, 30), 0.5, dtype=torch.float32)  # flat and noise-free: both precisions grow
+    out, chains = unsupervised_wiener(y, _motion_psf(5, torch.float32), generator=1, max_num_iter=60,
+                                      max_precision=1e6, return_chains=True)
+    assert float(chains["noise"].max()) <= 1e6 and float(chains["prior"].max()) <= 1e6
+    assert bool(torch.isfinite(out).all())
+
+
+@pytest.mark.parametrize("value", [0.0, 1.0])
+@pytest.mark.parametrize("name", sorted(SINGLE))
+def test_black_and_white_images_stay_finite(name, value):
+    y = torch.full((1, 3, H, W), value, dtype=torch.float64)
+    out = SINGLE[name](y, _motion_psf(5))
+    assert bool(torch.isfinite(out).all())
+    assert float((out - value).abs().max()) < 0.05
+
+
+@pytest.mark.parametrize("method", OURS)
+def test_black_and_white_fields_stay_finite(method):
+    field = PSFField.from_kernels(_motion_psf(5)[None, None].expand(2, 2, 5, 5).clone(), (H, W))
+    for value in (0.0, 1.0):
+        out = deblur_field(torch.full((1, 1, H, W), value, dtype=torch.float64), field, method)
+        assert bool(torch.isfinite(out).all())
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 17), (17, 1), (2, 3)])
+def test_tiny_images(shape):
+    y = torch.rand(1, 1, *shape, dtype=torch.float64, generator=_gen())
+    psf = _motion_psf(5)
+    for border in BORDERS:
+        assert bool(torch.isfinite(wiener(y, psf, border=border)).all()), border
+    assert bool(torch.isfinite(richardson_lucy(y, psf, 5)).all())
+    assert bool(torch.isfinite(unsupervised_wiener(y, psf, generator=0, max_num_iter=20)).all())
+
+
+def test_psf_larger_than_the_image():
+    y = torch.rand(1, 1, 9, 11, dtype=torch.float64, generator=_gen())
+    psf = _motion_psf(15)
+    assert bool(torch.isfinite(wiener(y, psf)).all())
+    assert bool(torch.isfinite(richardson_lucy(y, psf, 5)).all())
+
+
+# ----------------------------------------------------------------------------------------------
+# errors
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(SINGLE))
+def test_nan_input_refused(name):
+    y = _scene()
+    y[0, 0, 3, 4] = float("nan")
+    with pytest.raises(InputValueError, match="image"):
+        SINGLE[name](y, _motion_psf(5))
+
+
+def test_nan_field_input_refused():
+    y = _scene()
+    y[0, 1, 5, 5] = float("inf")
+    field = PSFField.from_kernels(_motion_psf(5)[None, None].expand(2, 2, 5, 5).clone(), (H, W))
+    for method in OURS:
+        with pytest.raises(InputValueError, match="blurred"):
+            deblur_field(y, field, method)
+
+
+def test_bad_arguments_are_refused_with_the_library_errors():
+    y, psf = _scene(), _motion_psf(5)
+    with pytest.raises(InputTypeError, match="uint8"):
+        wiener((y * 255).to(torch.uint8), psf)
+    with pytest.raises(InputValueError, match="border"):
+        wiener(y, psf, border="mirror")
+    with pytest.raises(InputValueError, match="balance"):
+        wiener(y, psf, 0.0)
+    with pytest.raises(ShapeError, match="psf"):
+        wiener(y, psf[None, None])
+    with pytest.raises(ShapeError, match="psf"):
+        wiener(y, psf.expand(3, 5, 5))  # batch of 3 PSFs for 1 image
+    with pytest.raises(InputValueError, match="psf"):
+        richardson_lucy(y, torch.zeros(5, 5, dtype=torch.float64))
+    with pytest.raises(InputValueError, match="tv"):
+        richardson_lucy(y, psf, tv=0.5)
+    with pytest.raises(InputValueError, match="psf"):
+        richardson_lucy(y, -psf)
+    with pytest.raises(InputTypeError, match="generator"):
+        unsupervised_wiener(y, psf, generator="seed")
+
+
+def test_registry_errors_name_the_choices():
+    field = PSFField.from_kernels(_motion_psf(5), (H, W))
+    with pytest.raises(InputValueError, match="'richardson_lucy'"):
+        deblur_field(_scene(), field, "lucy")
+    with pytest.raises(InputTypeError, match="num_iter"):
+        deblur_field(_scene(), field, "richardson_lucy", iterations=3)
+    with pytest.raises(ShapeError, match="image_size"):
+        deblur_field(_scene(h=H + 1), field, "wiener")
+    with pytest.raises(InputValueError, match="spatial"):
+        deblur_field(_scene(), field, "wiener", spatial="tiles")
+
+
+def test_negative_input_to_richardson_lucy_is_warned_about():
+    y = _scene() - 0.2
+    with pytest.warns(TorchDeblurWarning, match="negative"):
+        out = richardson_lucy(y, _motion_psf(5), 3)
+    assert float(out.min()) >= 0
+
+
+# ----------------------------------------------------------------------------------------------
+# dtypes and layouts
+# ----------------------------------------------------------------------------------------------
+
+FLOAT_CASES = {
+    "wiener masked": lambda y, p: wiener(y, p),
+    "wiener liu_jia": lambda y, p: wiener(y, p, border="liu_jia"),
+    "richardson_lucy": lambda y, p: richardson_lucy(y, p, 15, accelerate=True),
+    "unsupervised_wiener": lambda y, p: unsupervised_wiener(y, p, generator=0, max_num_iter=40),
+}
+
+
+@pytest.mark.parametrize("name", sorted(FLOAT_CASES))
+def test_float32_agrees_with_float64(name):
+    psf = _motion_psf(7)
+    y = _valid_blur(_scene(h=H + 16, w=W + 16), psf, 8)
+    out64 = FLOAT_CASES[name](y, psf)
+    out32 = FLOAT_CASES[name](y.float(), psf.float())
+    assert out32.dtype == torch.float32
+    tol = 5e-2 if name == "unsupervised_wiener" else 2e-3  # Monte Carlo: different draws per dtype
+    assert float((out32.double() - out64).abs().mean()) < tol * float(out64.abs().mean())
+
+
+def test_float16_is_computed_in_float32_and_returned_as_float16():
+    y = _scene().half()
+    out = wiener(y, _motion_psf(5).half(), border="liu_jia")
+    assert out.dtype == torch.float16 and bool(torch.isfinite(out).all())
+
+
+@pytest.mark.parametrize("layout", ["2d", "3d", "channels_last", "non_contiguous"])
+def test_layouts(layout):
+    y = _scene(b=1, c=3)
+    psf = _motion_psf(5)
+    ref = wiener(y, psf, border="liu_jia")
+    if layout == "2d":
+        out = wiener(y[0, 0], psf, border="liu_jia")
+        torch.testing.assert_close(out, ref[0, 0])
+    elif layout == "3d":
+        torch.testing.assert_close(wiener(y[0], psf, border="liu_jia"), ref[0])
+    elif layout == "channels_last":
+        torch.testing.assert_close(wiener(y.to(memory_format=torch.channels_last), psf, border="liu_jia"), ref)
+    else:
+        t = y.transpose(-1, -2).contiguous().transpose(-1, -2)
+        assert not t.is_contiguous()
+        torch.testing.assert_close(wiener(t, psf, border="liu_jia"), ref)
+
+
+def test_batched_psfs_equal_one_call_per_image():
+    y = _scene(b=2)
+    psf = torch.stack([_motion_psf(7), _motion_psf(7).flip(-1)])
+    for fn in (lambda a, p: wiener(a, p), lambda a, p: richardson_lucy(a, p, 5)):
+        both = fn(y, psf)
+        torch.testing.assert_close(both[0:1], fn(y[0:1], psf[0]))
+        torch.testing.assert_close(both[1:2], fn(y[1:2], psf[1]))
+
+
+@pytest.mark.parametrize("border", ["liu_jia", "masked"])
+def test_wiener_gradcheck(border):
+    y = _scene(b=1, c=1, h=5, w=6).requires_grad_(True)
+    psf = _motion_psf(3)
+    assert torch.autograd.gradcheck(lambda a: wiener(a, psf, 1e-2, border=border, num_iter=2), (y,), fast_mode=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# spatially variant
+# ----------------------------------------------------------------------------------------------
+
+
+def _field(b=None, grid=(2, 3), k=7, seed=0, dtype=torch.float64):
+    shape = (grid[0], grid[1], k, k) if b is None else (b, grid[0], grid[1], k, k)
+    kern = torch.rand(*shape, generator=_gen(seed), dtype=dtype) ** 4
+    return PSFField(kern / kern.sum((-2, -1), keepdim=True), (H, W))
+
+
+@pytest.mark.parametrize("grid, k, window, overlap", [((2, 3), 7, "hat", 1.0), ((3, 2), 6 + 3, "cosine", 0.5), ((1, 1), 5, "hat", 1.0),
+                                                      ((4, 5), 11, "hat", 0.0)])
+def test_field_operator_is_adjoint_and_equals_the_blur(grid, k, window, overlap):
+    field = _field(b=2, grid=grid, k=k)
+    op = FieldOperator(field.kernels, (H, W), window=window, overlap=overlap, dtype=torch.float64)
+    g = _gen(3)
+    x = torch.rand(2, 3, *op.domain, generator=g, dtype=torch.float64)
+    y = torch.rand(2, 3, H, W, generator=g, dtype=torch.float64)
+    lhs, rhs = (op.forward(x) * y).sum(), (x * op.adjoint(y)).sum()
+    assert abs(float(lhs - rhs)) <= 1e-12 * abs(float(lhs))
+    img = torch.rand(2, 3, H, W, generator=g, dtype=torch.float64)
+    for border in BORDER_TYPES:
+        ref = spatially_variant_blur(img, field, border_type=border, window=window, overlap=overlap)
+        torch.testing.assert_close(op.forward(op.pad(img, border)), ref)
+    # the adjoint of blur.py is ours folded back by the border rule: check on the photo's own pixels
+    ref_adj = spatially_variant_blur_adjoint(y, field, border_type="constant", window=window, overlap=overlap)
+    torch.testing.assert_close(op.crop(op.adjoint(y)), ref_adj)
+
+
+def test_uniform_field_per_region_equals_single_psf_inside():
+    psf = _motion_psf(5)
+    y = _scene(h=H + 30, w=W + 40)
+    field = PSFField.from_kernels(psf[None, None].expand(2, 2, 5, 5).clone(), tuple(y.shape[-2:]))
+    ref = wiener(y, psf)
+    out = wiener_field(y, field, border="masked", margin=15)
+    inner = (slice(None), slice(None), slice(12, -12), slice(12, -12))
+    assert float((out - ref)[inner].abs().max()) < 2e-3
+
+
+def test_uniform_field_richardson_lucy_equals_single_psf():
+    psf = _motion_psf(5)
+    y = _scene()
+    field = PSFField.from_kernels(psf[None, None].expand(3, 2, 5, 5).clone(), (H, W))
+    torch.testing.assert_close(richardson_lucy_field(y, field, 10), richardson_lucy(y, psf, 10), rtol=1e-8, atol=1e-8)
+
+
+def test_richardson_lucy_field_restores_a_spatially_variant_blur():
+    field = _field(grid=(2, 2), k=7)
+    sharp = _scene(c=1)
+    y = spatially_variant_blur(sharp, field, border_type="reflect")
+    out = richardson_lucy_field(y, field, 30)
+    inner = (slice(None), slice(None), slice(6, -6), slice(6, -6))
+    assert (out - sharp)[inner].abs().mean() < 0.6 * (y - sharp)[inner].abs().mean()
+
+
+def test_batched_field_equals_one_call_per_image():
+    field = _field(b=2)
+    y = _scene(b=2)
+    for method in DETERMINISTIC:
+        both = deblur_field(y, field, method)
+        for i in range(2):
+            one = deblur_field(y[i:i + 1], PSFField(field.kernels[i], (H, W)), method)
+            torch.testing.assert_close(both[i:i + 1], one, rtol=1e-7, atol=1e-7)
+
+
+def test_seed_stitch_uses_each_cells_psf_in_its_region():
+    field = _field(grid=(2, 3), k=5)
+    y = _scene()
+    calls = []
+
+    def fake(img, psf):
+        calls.append(psf.shape)
+        return torch.full_like(img, float(len(calls)))
+
+    out = seed_stitch(y, field, fake)
+    assert len(calls) == 6
+    assert float(out[0, 0, 0, 0]) == 1 and float(out[0, 0, -1, -1]) == 6
+    assert float(out[0, 0, 0, math.ceil(W / 3)]) == 2  # the second region starts at ceil(W / 3)
+    seeded = deblur_field(y, field, "wiener", spatial="seed", border="circular")
+    assert seeded.shape == y.shape
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+@pytest.mark.parametrize("method", DETERMINISTIC)
+def test_cuda_agrees_with_cpu(method):
+    field = _field(grid=(2, 2), k=7)
+    y = _scene()
+    cpu = deblur_field(y, field, method)
+    gpu = deblur_field(y.cuda(), field.to("cuda"), method)
+    assert gpu.device.type == "cuda"
+    torch.testing.assert_close(gpu.cpu(), cpu, rtol=1e-6, atol=1e-6)

@@ -1,0 +1,212 @@
+"""Image borders for FFT deconvolution: periodic extensions of a non-periodic blurred image.
+
+An FFT deconvolver assumes the blurred image is periodic, a circular convolution. A photo is
+not: its left and right columns do not meet, and near its border the blur mixed in light from
+outside the frame. Each function here extends an ``(H, W)`` image to an ``(N0, N1)`` torus
+(the image at ``[0, H) x [0, W)``, the band ``[H, N0)`` / ``[W, N1)`` wrapping round to its
+top and left edges) so that the jump at the seam becomes smooth; the deconvolver works on the
+torus and crops. :data:`PERIODIC_EXTENSIONS` is the registry the Wiener filters choose from.
+
+What each costs and gives is measured in :func:`torchdeblur.deconv.wiener` (table there).
+
+References:
+    R. Liu, J. Jia, "Reducing boundary artifacts in image deconvolution", ICIP 2008.
+    MATLAB ``edgetaper`` (Image Processing Toolbox): blend the image with its own circular blur
+    near the border, weighted by the PSF's autocorrelation.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Dict, Tuple
+
+import torch
+
+from ..blur import border_index
+from ._fourier import psf_to_otf
+
+Extension = Callable[[torch.Tensor, Tuple[int, int], torch.Tensor], torch.Tensor]
+
+
+def _interp(a: torch.Tensor, b: torch.Tensor, n: int) -> torch.Tensor:
+    """``n`` points strictly between ``a`` and ``b`` (..., ) on a straight line, ``(..., n)``."""
+    t = torch.arange(1, n + 1, dtype=a.dtype, device=a.device) / (n + 1)
+    return a[..., None] + (b - a)[..., None] * t
+
+
+def _dst1(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """Type-I discrete sine transform along ``dim``: ``X_k = sum_j x_j sin(pi j k / (n + 1))``.
+
+    Through the FFT of the odd extension ``[0, x, 0, -reversed(x)]`` of length ``2 (n + 1)``.
+    """
+    x = x.movedim(dim, -1)
+    z = torch.zeros_like(x[..., :1])
+    ext = torch.cat([z, x, z, -x.flip(-1)], dim=-1)
+    out = -torch.fft.fft(ext, dim=-1).imag[..., 1 : x.shape[-1] + 1] / 2
+    return out.movedim(-1, dim)
+
+
+def harmonic_fill(frame: torch.Tensor) -> torch.Tensor:
+    """Fill the inside of each ``(..., m, n)`` array so it is harmonic (zero 5-point Laplacian).
+
+    The first and last rows and columns are kept (Dirichlet data); the inside is the solution
+    of Laplace's equation, by a sine-transform Poisson solve (``O(m n log(m n))``). This is the
+    membrane of least squared gradient spanning the frame.
+
+    Example:
+        >>> f = torch.zeros(5, 6, dtype=torch.float64); f[:, -1] = 1.0   # right edge hot
+        >>> u = harmonic_fill(f)
+        >>> bool((u[1:-1, 1:-1] > 0).all() and (u[1:-1, 1:-1] < 1).all())
+        True
+    """
+    m, n = frame.shape[-2:]
+    if m <= 2 or n <= 2:
+        return frame
+    inner = frame[..., 1:-1, 1:-1]
+    # -Laplacian of the frame-only array at inner points: the sum of the frame neighbours
+    rhs = torch.zeros_like(inner)
+    rhs[..., 0, :] += frame[..., 0, 1:-1]
+    rhs[..., -1, :] += frame[..., -1, 1:-1]
+    rhs[..., :, 0] += frame[..., 1:-1, 0]
+    rhs[..., :, -1] += frame[..., 1:-1, -1]
+    p, q = m - 2, n - 2
+    lp = 2 - 2 * torch.cos(math.pi * torch.arange(1, p + 1, dtype=frame.dtype, device=frame.device) / (p + 1))
+    lq = 2 - 2 * torch.cos(math.pi * torch.arange(1, q + 1, dtype=frame.dtype, device=frame.device) / (q + 1))
+    spec = _dst1(_dst1(rhs, -2), -1) / (lp[:, None] + lq[None, :])
+    sol = _dst1(_dst1(spec, -2), -1) * (4.0 / ((p + 1) * (q + 1)))
+    out = frame.clone()
+    out[..., 1:-1, 1:-1] = sol
+    return out
+
+
+def liu_jia_extension(x: torch.Tensor, shape: Tuple[int, int], psf: torch.Tensor = None) -> torch.Tensor:
+    """Smooth periodic extension of Liu and Jia (2008): harmonic bands between opposite edges.
+
+    The band below the image (between its last row and, wrapping round, its first row) is the
+    harmonic membrane spanning those two rows, with straight lines down its left and right
+    sides; the band to the right likewise between the last and first columns; the corner
+    block spans the two bands' edges. The result is periodic and continuous, with the least
+    squared gradient in the bands, so the periodic image has no jump for the deconvolver to
+    ring on. This is the construction of ``wrap_boundary_liu`` in Xu and Jia's published code.
+
+    Args:
+        x: ``(..., H, W)``.
+        shape: ``(N0, N1)`` with ``N0 >= H``, ``N1 >= W``.
+        psf: unused (the registry's signature).
+
+    Returns:
+        ``(..., N0, N1)``, ``x`` at ``[:H, :W]``.
+
+    Example:
+        >>> x = torch.rand(2, 7, 9, dtype=torch.float64)
+        >>> e = liu_jia_extension(x, (12, 16))
+        >>> e.shape, bool(torch.equal(e[..., :7, :9], x))
+        (torch.Size([2, 12, 16]), True)
+    """
+    h, w = x.shape[-2:]
+    hw, ww = shape[0] - h, shape[1] - w
+    batch = x.shape[:-2]
+    if hw > 0:
+        a = x.new_zeros(*batch, hw + 2, w)
+        a[..., 0, :], a[..., -1, :] = x[..., -1, :], x[..., 0, :]
+        a[..., 1:-1, 0] = _interp(a[..., 0, 0], a[..., -1, 0], hw)
+        a[..., 1:-1, -1] = _interp(a[..., 0, -1], a[..., -1, -1], hw)
+        a = harmonic_fill(a)
+    if ww > 0:
+        b = x.new_zeros(*batch, h, ww + 2)
+        b[..., :, 0], b[..., :, -1] = x[..., :, -1], x[..., :, 0]
+        b[..., 0, 1:-1] = _interp(b[..., 0, 0], b[..., 0, -1], ww)
+        b[..., -1, 1:-1] = _interp(b[..., -1, 0], b[..., -1, -1], ww)
+        b = harmonic_fill(b)
+    top = torch.cat([x, b[..., :, 1:-1]], dim=-1) if ww > 0 else x
+    if hw == 0:
+        return top
+    if ww > 0:
+        c = x.new_zeros(*batch, hw + 2, ww + 2)
+        c[..., 0, :], c[..., -1, :] = b[..., -1, :], b[..., 0, :]
+        c[..., :, 0], c[..., :, -1] = a[..., :, -1], a[..., :, 0]
+        c = harmonic_fill(c)
+        bottom = torch.cat([a[..., 1:-1, :], c[..., 1:-1, 1:-1]], dim=-1)
+    else:
+        bottom = a[..., 1:-1, :]
+    return torch.cat([top, bottom], dim=-2)
+
+
+def _split_index(n: int, size: int, device) -> torch.Tensor:
+    """Torus positions ``0..n-1`` as image positions: the first half of the band continues past
+    the bottom/right edge, the second half wraps round to before the top/left edge."""
+    p = torch.arange(n, device=device)
+    after = size + (n - size + 1) // 2
+    return torch.where(p < after, p, p - n)
+
+
+def reflect_extension(x: torch.Tensor, shape: Tuple[int, int], psf: torch.Tensor = None) -> torch.Tensor:
+    """Mirror the image about its edge pixels into the band: half the band after the bottom
+    (right) edge, half before the top (left) edge. Continuous at the image edges, with a jump
+    in the middle of the band where the two mirrors meet.
+
+    Example:
+        >>> reflect_extension(torch.arange(4.0)[None], (1, 8))
+        tensor([[0., 1., 2., 3., 2., 1., 2., 1.]])
+    """
+    h, w = x.shape[-2:]
+    ri = border_index(_split_index(shape[0], h, x.device), h, "reflect")
+    ci = border_index(_split_index(shape[1], w, x.device), w, "reflect")
+    return x.index_select(-2, ri).index_select(-1, ci)
+
+
+def edgetaper(x: torch.Tensor, psf: torch.Tensor) -> torch.Tensor:
+    """MATLAB's ``edgetaper``: blend the image into its own circular blur near the border.
+
+    ``J = alpha x + (1 - alpha) (psf * x)`` (circular), ``alpha = a0 (outer) a1`` with
+    ``a_d = 1 - r_d / max r_d`` and ``r_d`` the circular autocorrelation of the PSF's
+    projection on axis ``d``: ``alpha`` is 0 on the border and 1 farther in than the PSF
+    reaches, so ``J`` is periodic-consistent with the blur at the border.
+
+    Args:
+        x: ``(B, C, H, W)``.
+        psf: ``(B or 1, 1, kh, kw)``.
+
+    Returns:
+        ``(B, C, H, W)``.
+    """
+    h, w = x.shape[-2:]
+    alpha = None
+    for dim, n in ((-2, h), (-1, w)):
+        proj = psf.sum(dim=-1 if dim == -2 else -2)  # (B, 1, k)
+        if n < 2:
+            a = torch.ones(*proj.shape[:-1], n, dtype=x.dtype, device=x.device)
+        else:
+            # fold the projection onto n - 1 bins (a PSF longer than the image wraps round)
+            bins = torch.remainder(torch.arange(proj.shape[-1], device=proj.device), n - 1)
+            folded = proj.new_zeros(*proj.shape[:-1], n - 1).index_add(-1, bins, proj)
+            spec = torch.fft.fft(folded, dim=-1)
+            r = torch.fft.ifft(spec.abs() ** 2, dim=-1).real
+            r = torch.cat([r, r[..., :1]], dim=-1)
+            a = 1 - r / r.amax(dim=-1, keepdim=True)
+        alpha = a[..., :, None] if alpha is None else alpha * a[..., None, :]
+    blurred = torch.fft.irfft2(psf_to_otf(psf, (h, w)) * torch.fft.rfft2(x), s=(h, w))
+    return alpha * x + (1 - alpha) * blurred
+
+
+def _circular(x: torch.Tensor, shape: Tuple[int, int], psf: torch.Tensor) -> torch.Tensor:
+    return x
+
+
+def _edgetaper(x: torch.Tensor, shape: Tuple[int, int], psf: torch.Tensor) -> torch.Tensor:
+    return edgetaper(x, psf)
+
+
+PERIODIC_EXTENSIONS: Dict[str, Extension] = {
+    "circular": _circular,
+    "reflect": reflect_extension,
+    "edgetaper": _edgetaper,
+    "liu_jia": liu_jia_extension,
+}
+"""Border name -> ``f(x (B, C, H, W), (N0, N1), psf (B|1, 1, kh, kw)) -> (B, C, N0, N1)``.
+
+``circular`` and ``edgetaper`` keep the image's own size (``(N0, N1) = (H, W)``); the others
+extend it by a band at least as wide as the PSF."""
+
+UNPADDED = ("circular", "edgetaper")
+"""Borders of :data:`PERIODIC_EXTENSIONS` that work on the image's own size."""

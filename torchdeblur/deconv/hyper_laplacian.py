@@ -1,0 +1,1009 @@
+"""Fast non-blind deconvolution with a hyper-Laplacian (sparse) gradient prior.
+
+Krishnan and Fergus (2009) restore ``x`` from ``y = k * x + n`` by minimising::
+
+    (lam / 2) ||k * x - y||^2 + sum_i |(dx * x)_i|^alpha + |(dy * x)_i|^alpha,   0 < alpha <= 2,
+
+the negative log-posterior of Gaussian noise and a heavy-tailed prior on image gradients
+(natural images have gradient histograms close to ``exp(-|g|^alpha)`` with ``alpha`` in
+``[1/2, 4/5]``). *Half-quadratic splitting* introduces auxiliary gradients ``w`` and a penalty
+``(beta / 2) ||w - dx * x||^2`` (the same for ``dy``), then alternates two easy steps while
+``beta`` grows along a continuation schedule:
+
+- **x-step** (quadratic in ``x``): one FFT solve,
+  ``X = (lam conj(K) Y + beta (conj(Dx) Wx + conj(Dy) Wy)) / (lam |K|^2 + beta (|Dx|^2 + |Dy|^2))``,
+  with the transfer functions computed once per call;
+- **w-step** (separable): one shrinkage per pixel, ``argmin_w |w|^alpha + (beta / 2)(w - v)^2``
+  (:func:`shrink`): closed forms for ``alpha`` = 1 (soft threshold), 1/2 (a cubic), 2/3 (a
+  quartic, solved by Ferrari's resolvent as in the paper) and 2; safeguarded Newton otherwise.
+
+A handful of FFTs per ``beta`` level (6 levels by default) make it one of the cheapest
+non-blind deconvolvers, and far sharper than Wiener filtering at the same cost.
+
+Convention:
+    Images are ``(B, C, H, W)`` floats in ``[0, 1]`` (also ``(C, H, W)``, ``(H, W)``). A PSF
+    is a *true convolution* kernel with odd size ``k`` and zero displacement on
+    ``(k // 2, k // 2)``: ``b(x) = sum_d K[c + d] x(x - d)``. Gradients are forward differences
+    ``(dx * x)[v, u] = x[v, u + 1] - x[v, u]`` (``dy`` the same along rows), periodic on the
+    (extended) FFT domain. Output is not clipped to ``[0, 1]``.
+
+Boundary handling:
+    ``torchdeblur/deconv/wiener.py`` did not exist when this was written, so the module has
+    its own (:func:`smooth_periodic_extension`): the image is extended by at least ``2 r``
+    pixels (``r = k // 2``) per axis, to an FFT-friendly size, with a smooth periodic
+    extension (reflections of both opposite edges blended by a raised-cosine ramp), so the FFT
+    sees no jump at the wrap-around. ``boundary="masked"`` (the default) then treats the
+    extension as unknown: after every x-step the pixels outside the image are replaced by the
+    blur of the current estimate, which majorises (and, at a fixed point, minimises) the data
+    term restricted to the image's own pixels. ``"smooth"`` keeps the extension fixed;
+    ``"periodic"`` assumes the image itself is periodic (no extension; used by the tests for
+    exact comparisons). When the Wiener path gains a shared boundary function, switch to it.
+
+References:
+    D. Krishnan, R. Fergus, "Fast Image Deconvolution using Hyper-Laplacian Priors",
+    NIPS 2009.
+    D. Geman, C. Yang, "Nonlinear image recovery with half-quadratic regularization",
+    IEEE Trans. Image Process. 4(7), 1995.
+    Y. Wang, J. Yang, W. Yin, Y. Zhang, "A new alternating minimization algorithm for total
+    variation image reconstruction", SIAM J. Imaging Sci. 1(3), 2008 (continuation on beta).
+    D. L. Donoho, "De-noising by soft-thresholding", IEEE Trans. Inf. Theory 41(3), 1995
+    (the MAD noise estimate).
+    R. Liu, J. Jia, "Reducing boundary artifacts in image deconvolution", ICIP 2008; M. S. C.
+    Almeida, M. A. T. Figueiredo, "Deconvolving images with unknown boundaries using the
+    alternating direction method of multipliers", IEEE Trans. Image Process. 22(8), 2013
+    (smooth extension; the unknown-boundary data term).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Callable, List, Optional, Sequence, Tuple, Union
+
+import torch
+
+from torchdeblur._check import as_image_batch, check_choice, check_finite, check_int, check_positive, check_type
+from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+from torchdeblur.field import PSFField
+
+__all__ = [
+    "LAMBDA_SCALE",
+    "LAMBDA_POWER",
+    "NOISE_FLOOR",
+    "BOUNDARIES",
+    "beta_schedule",
+    "default_lambda",
+    "estimate_noise",
+    "shrink",
+    "threshold",
+    "smooth_periodic_extension",
+    "hyper_laplacian",
+    "hyper_laplacian_field",
+    "FIELD_METHODS",
+    "deconvolve_regions",
+]
+
+LAMBDA_SCALE = 0.6
+"""``a`` of the default data weight ``lam = a sigma^-p`` (``sigma`` in image units, [0, 1]).
+
+In the MAP reading of the objective ``lam / 2 ||k * x - y||^2`` is the Gaussian likelihood
+with variance ``sigma^2`` over the prior's weight, so ``lam`` would scale as ``1 / sigma^2``.
+Measured (``scripts/hyper_laplacian_quality.py --tune``: uniform and spatially-variant
+hand-shake blurs of three scikit-image photos, ``sigma`` = 1, 2, 4, 8 / 255, ``alpha = 2/3``,
+the default schedule, ``sigma`` estimated by :func:`estimate_noise`), the best ``lam`` falls
+more slowly, about as ``sigma^-1.5``: ``1 / sigma^2`` with its best constant loses up to
+0.9 dB against each case's best ``lam``, ``0.6 sigma^-1.6`` at most 0.4 dB. At one 8-bit
+level (``sigma = 1/255``) it is ``lam = 4.3e3``."""
+
+LAMBDA_POWER = 1.6
+"""``p`` of the default data weight ``lam = LAMBDA_SCALE sigma^-p`` (see :data:`LAMBDA_SCALE`)."""
+
+NOISE_FLOOR = 1.0 / 255.0
+"""Smallest noise level ``sigma`` used for the default ``lam``: even a noise-free image is
+quantised and interpolated, and ``sigma^-p`` must stay bounded (an all-black image has
+``sigma = 0``). One 8-bit step."""
+
+BOUNDARIES = ("masked", "smooth", "periodic")
+"""Boundary models of :func:`hyper_laplacian` (see the module docstring)."""
+
+_DEFAULT_RATE = 2.0 * math.sqrt(2.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# noise level and the default data weight
+# ----------------------------------------------------------------------------------------------
+
+
+def estimate_noise(image: torch.Tensor) -> torch.Tensor:
+    """Noise standard deviation per image and channel, by the MAD of the finest Haar band.
+
+    The finest diagonal Haar wavelet coefficients
+    ``d = (x[2i, 2j] - x[2i, 2j+1] - x[2i+1, 2j] + x[2i+1, 2j+1]) / 2`` of white noise with
+    standard deviation ``sigma`` have standard deviation ``sigma`` too, while a (blurred)
+    image contributes little there; the robust estimate is ``median(|d|) / 0.6745`` (Donoho
+    1995), the estimator of :func:`skimage.restoration.estimate_sigma` with the Haar instead of
+    the Daubechies-2 wavelet and without PyWavelets (a test compares the two where PyWavelets
+    is installed). Sharp edges and fine texture add to it; a blurred image has little of
+    either. Images with one row or column use the 1-D band
+    ``(x[2j] - x[2j+1]) / sqrt(2)``; a single pixel gives 0.
+
+    Args:
+        image: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+
+    Returns:
+        ``(B, C)``, ``(C,)`` or ``()`` tensor (following the layout of ``image``), its dtype and
+        device: the estimated ``sigma`` in the units of ``image``.
+
+    Raises:
+        InputTypeError: not a floating-point tensor.
+        InputValueError: NaN or Inf in ``image``.
+
+    References:
+        D. L. Donoho, "De-noising by soft-thresholding", IEEE Trans. Inf. Theory, 1995.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> noisy = 0.5 + 0.02 * torch.randn(1, 1, 128, 160, generator=g, dtype=torch.float64)
+        >>> round(float(estimate_noise(noisy)), 3)
+        0.02
+    """
+    x, _ = as_image_batch(image, "image")
+    b, c, h, w = x.shape
+    if h >= 2 and w >= 2:
+        z = x[..., : h - h % 2, : w - w % 2]
+        d = (z[..., 0::2, 0::2] - z[..., 0::2, 1::2] - z[..., 1::2, 0::2] + z[..., 1::2, 1::2]) / 2
+    elif max(h, w) >= 2:
+        z = x.reshape(b, c, -1)
+        n = z.shape[-1] - z.shape[-1] % 2
+        d = (z[..., 0:n:2] - z[..., 1:n:2]) / math.sqrt(2.0)
+    else:
+        d = torch.zeros_like(x)
+    sigma = d.reshape(b, c, -1).abs().median(dim=-1).values / 0.6745
+    if image.ndim == 4:
+        return sigma
+    return sigma[0] if image.ndim == 3 else sigma[0, 0]
+
+
+def default_lambda(sigma: Union[float, torch.Tensor]) -> Union[float, torch.Tensor]:
+    """The default data weight ``lam = LAMBDA_SCALE * max(sigma, NOISE_FLOOR) ** -LAMBDA_POWER``.
+
+    ``LAMBDA_SCALE = 0.6``, ``LAMBDA_POWER = 1.6``, ``NOISE_FLOOR = 1/255``: measured, see
+    :data:`LAMBDA_SCALE`.
+
+    Args:
+        sigma: noise standard deviation (images in ``[0, 1]``): a number or a tensor.
+
+    Returns:
+        ``lam`` of the same kind (a float, or a tensor shaped like ``sigma``).
+
+    Example:
+        >>> round(default_lambda(1 / 255)), round(default_lambda(4 / 255))
+        (4252, 463)
+    """
+    if isinstance(sigma, torch.Tensor):
+        return LAMBDA_SCALE * sigma.clamp(min=NOISE_FLOOR) ** -LAMBDA_POWER
+    sigma = check_positive(sigma, "sigma", strict=False)
+    return LAMBDA_SCALE * max(sigma, NOISE_FLOOR) ** -LAMBDA_POWER
+
+
+def beta_schedule(beta_start: float = 1.0, beta_max: float = 256.0, beta_rate: float = _DEFAULT_RATE) -> List[float]:
+    """The continuation levels ``beta_start * beta_rate ** j <= beta_max`` (at least one).
+
+    Krishnan and Fergus use ``beta`` from 1 to 256 growing by ``2 sqrt(2)``: 6 levels.
+
+    Example:
+        >>> [round(b, 2) for b in beta_schedule()]
+        [1.0, 2.83, 8.0, 22.63, 64.0, 181.02]
+    """
+    beta_start = check_positive(beta_start, "beta_start")
+    beta_max = check_positive(beta_max, "beta_max")
+    beta_rate = check_positive(beta_rate, "beta_rate")
+    if beta_max < beta_start:
+        raise InputValueError(f"`beta_max` must be >= `beta_start` = {beta_start}, got {beta_max}")
+    if beta_rate <= 1.0 and beta_max > beta_start:
+        raise InputValueError(f"`beta_rate` must be > 1 when `beta_max` > `beta_start`, got {beta_rate}")
+    levels = [beta_start]
+    while levels[-1] * beta_rate <= beta_max * (1 + 1e-12):
+        levels.append(levels[-1] * beta_rate)
+    return levels
+
+
+# ----------------------------------------------------------------------------------------------
+# the w-step: per-pixel shrinkage
+# ----------------------------------------------------------------------------------------------
+
+
+def threshold(beta: float, alpha: float) -> float:
+    """The smallest ``|v|`` that :func:`shrink` does not set to 0.
+
+    For ``alpha < 1`` the minimiser jumps from 0 to ``w* = (2 (1 - alpha) / beta)^(1 / (2 - alpha))``
+    where the non-zero stationary point starts to beat ``w = 0`` (both ``g(w*) = g(0)`` and
+    ``g'(w*) = 0``), at ``|v| = w* + (alpha / beta) w*^(alpha - 1)``: for ``alpha = 2/3`` that is
+    ``(2/3) 24^(1/4) beta^(-3/4)``, for ``alpha = 1/2`` ``(54^(1/3) / 4) (2 / beta)^(2/3)``
+    (the L1/2 and L2/3 thresholds of Xu et al. 2012 and Cao, Sun, Xu 2013, in the
+    ``(beta / 2)`` scaling). ``alpha = 1``: ``1 / beta``; ``alpha > 1``: 0.
+
+    Example:
+        >>> round(threshold(1.0, 2 / 3), 6), round(threshold(1.0, 0.5), 6), threshold(4.0, 1.0)
+        (1.475576, 1.5, 0.25)
+    """
+    beta = check_positive(beta, "beta")
+    alpha = check_positive(alpha, "alpha")
+    if abs(alpha - 1.0) < 1e-12:
+        return 1.0 / beta
+    if alpha > 1.0:
+        return 0.0
+    jump = (2.0 * (1.0 - alpha) / beta) ** (1.0 / (2.0 - alpha))
+    return jump + alpha / beta * jump ** (alpha - 1.0)
+
+
+def _branch_half(a: torch.Tensor, beta: float) -> torch.Tensor:
+    """``alpha = 1/2``, ``a`` above the threshold: with ``w = z^2`` the stationary points solve
+    ``z^3 - a z + 1 / (2 beta) = 0``; its largest root (trigonometric form) is the minimum."""
+    rho = (-3.0 / (4.0 * beta)) * torch.sqrt(3.0 / a) / a
+    z = 2.0 * torch.sqrt(a / 3.0) * torch.cos(torch.acos(rho.clamp(-1.0, 1.0)) / 3.0)
+    return z * z
+
+
+def _branch_two_thirds(a: torch.Tensor, beta: float) -> torch.Tensor:
+    """``alpha = 2/3``, ``a`` above the threshold (Krishnan and Fergus' analytic case): with
+    ``w = z^3`` the stationary points solve the quartic ``z^4 - a z + c = 0``,
+    ``c = 2 / (3 beta)``. Ferrari: ``(z^2 + m)^2 = 2 m (z + a / (4 m))^2`` for the positive
+    root ``m`` of the resolvent cubic ``m^3 - c m - a^2 / 8 = 0``; above the threshold it has
+    one real root, ``m = sqrt(c / 3) (q + 1 / q)`` with ``q = (rho + sqrt(rho^2 - 1))^(1/3)``,
+    ``rho = 3 a^2 / (16 c) sqrt(3 / c) > 1`` (Cardano's cosh form). The minimum is the larger
+    root of ``z^2 - sqrt(2m) z + m - a / (2 sqrt(2m)) = 0``."""
+    c = 2.0 / (3.0 * beta)
+    rho = (3.0 / (16.0 * c) * math.sqrt(3.0 / c)) * a * a
+    q = (rho + torch.sqrt((rho * rho - 1.0).clamp(min=0.0))) ** (1.0 / 3.0)
+    m = math.sqrt(c / 3.0) * (q + 1.0 / q)
+    s = torch.sqrt(2.0 * m)
+    z = 0.5 * (s + torch.sqrt((2.0 * (a / s - m)).clamp(min=0.0)))
+    return z * z * z
+
+
+def _shrink_newton(a: torch.Tensor, beta: torch.Tensor, alpha: float, iterations: int) -> torch.Tensor:
+    """General ``alpha`` in ``(0, 2)``, ``a >= 0``: Newton on ``h(w) = alpha w^(alpha-1) + beta (w - a)``.
+
+    ``alpha < 1``: ``h`` is convex and increasing right of ``w_bar = (alpha (1 - alpha) / beta)
+    ^ (1 / (2 - alpha))``; from ``w = a`` (where ``h > 0``) Newton descends monotonically to the
+    local minimum, which is kept where it exists and beats ``w = 0``. ``1 < alpha < 2``: the
+    problem is convex, ``h`` concave and increasing from ``h(0) = -beta a``; after one step from
+    ``a`` (clamped into ``(0, a]``) the iterates rise monotonically to the root."""
+    tiny = torch.finfo(a.dtype).tiny
+    if alpha < 1.0:
+        w_bar = (alpha * (1.0 - alpha) / beta) ** (1.0 / (2.0 - alpha))
+        w_bar = w_bar * torch.ones_like(a)
+        w = a.clone()
+        for _ in range(iterations):
+            wc = w.clamp(min=tiny ** 0.5)
+            h = alpha * wc ** (alpha - 1.0) + beta * (wc - a)
+            dh = alpha * (alpha - 1.0) * wc ** (alpha - 2.0) + beta
+            w = torch.maximum(w - h / dh.clamp(min=tiny), w_bar)
+        # no root right of w_bar (or a <= w_bar): g increases on (0, inf) and the test fails
+        better = w ** alpha + beta * w * (0.5 * w - a) < 0
+        return torch.where(better, w, torch.zeros_like(a))
+    w = a.clone()
+    for i in range(iterations):
+        wc = w.clamp(min=tiny ** 0.5)
+        h = alpha * wc ** (alpha - 1.0) + beta * (wc - a)
+        dh = alpha * (alpha - 1.0) * wc ** (alpha - 2.0) + beta
+        w = (w - h / dh).clamp(min=0.0)
+        w = torch.minimum(w, a)
+    return torch.where(a > 0, w, torch.zeros_like(a))
+
+
+def shrink(v: torch.Tensor, beta: float, alpha: float = 2.0 / 3.0, *, iterations: int = 12) -> torch.Tensor:
+    """The w-step: ``argmin_w |w|^alpha + (beta / 2) (w - v)^2`` for every element of ``v``.
+
+    Closed forms: ``alpha = 1``: soft threshold ``sign(v) max(|v| - 1 / beta, 0)``;
+    ``alpha = 1/2``: the largest root of a cubic (trigonometric form); ``alpha = 2/3``: the
+    larger positive root of the quartic ``z^4 - |v| z + 2 / (3 beta)`` (``w = z^3``) by
+    Ferrari's resolvent (Krishnan and Fergus' analytic solution); ``alpha = 2``:
+    ``beta v / (beta + 2)``. For ``alpha < 1`` the non-zero stationary point is compared with
+    ``w = 0`` (the problem is not convex; the minimiser jumps from 0 at a threshold). Other
+    ``alpha`` in ``(0, 2]``: ``iterations`` safeguarded Newton steps, then the same choice.
+
+    Args:
+        v: tensor of any shape, float32 or float64 (the gradients ``dx * x``).
+        beta: penalty weight ``> 0`` (a number).
+        alpha: exponent of the prior, ``0 < alpha <= 2``.
+        iterations: Newton steps for ``alpha`` without a closed form.
+
+    Returns:
+        ``w`` like ``v``, with ``sign(w) = sign(v)`` and ``|w| <= |v|``.
+
+    Raises:
+        InputValueError: ``alpha`` outside ``(0, 2]``, ``beta <= 0``, NaN in ``v``.
+
+    References:
+        D. Krishnan, R. Fergus, "Fast Image Deconvolution using Hyper-Laplacian Priors",
+        NIPS 2009, section 3.
+
+    Example:
+        >>> v = torch.tensor([-2.0, -0.1, 0.0, 0.3, 2.0], dtype=torch.float64)
+        >>> shrink(v, 4.0, alpha=1.0).tolist()
+        [-1.75, -0.0, 0.0, 0.04999999999999999, 1.75]
+        >>> shrink(v, 4.0, alpha=2/3)[[1, 4]].tolist()  # small values go to 0, large ones shrink
+        [0.0, 1.8645888620646502]
+    """
+    check_type(v, torch.Tensor, "v")
+    if not v.is_floating_point():
+        raise InputTypeError(f"`v` must be a floating-point tensor, got dtype {v.dtype}")
+    alpha = check_positive(alpha, "alpha")
+    if alpha > 2.0:
+        raise InputValueError(f"`alpha` must be in (0, 2] (a sparse prior has alpha < 1; 2 is Gaussian), got {alpha}")
+    beta = check_positive(beta, "beta")
+    iterations = check_int(iterations, "iterations", minimum=1)
+    if bool(torch.isnan(v).any()):
+        raise InputValueError("`v` must not hold NaN")
+    return _shrink(v, beta, alpha, iterations)
+
+
+def _shrink(v: torch.Tensor, beta: float, alpha: float, iterations: int = 12) -> torch.Tensor:
+    """:func:`shrink` without the checks (the solver's inner loop)."""
+    a = v.abs()
+    if abs(alpha - 1.0) < 1e-12:
+        return torch.sign(v) * (a - 1.0 / beta).clamp(min=0.0)
+    if abs(alpha - 2.0) < 1e-12:
+        return v * (beta / (beta + 2.0))
+    if abs(alpha - 0.5) < 1e-12 or abs(alpha - 2.0 / 3.0) < 1e-12:
+        # closed form on the elements above the threshold only (the rest are 0): most image
+        # gradients are below it, so this is several times faster than evaluating everywhere
+        keep = a > threshold(beta, alpha)
+        sub = v[keep]
+        branch = _branch_half if alpha < 0.6 else _branch_two_thirds
+        out = torch.zeros_like(v)
+        out[keep] = branch(sub.abs(), beta) * torch.sign(sub)
+        return out
+    beta_t = torch.tensor(beta, dtype=v.dtype, device=v.device)
+    if alpha > 1.0:
+        return torch.sign(v) * _shrink_newton(a, beta_t, alpha, iterations)
+    keep = a > threshold(beta, alpha)
+    sub = v[keep]
+    out = torch.zeros_like(v)
+    out[keep] = _shrink_newton(sub.abs(), beta_t, alpha, iterations) * torch.sign(sub)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# boundary: smooth periodic extension
+# ----------------------------------------------------------------------------------------------
+
+
+def _fast_len(n: int) -> int:
+    """Smallest 2*3*5*7-smooth even integer ``>= n`` (fast real FFTs)."""
+    m = max(n + n % 2, 2)
+    while True:
+        r = m
+        for q in (2, 3, 5, 7):
+            while r % q == 0:
+                r //= q
+        if r == 1:
+            return m
+        m += 2
+
+
+def _reflect(positions: torch.Tensor, n: int) -> torch.Tensor:
+    """Indices of positions in an axis of ``n`` pixels mirrored about its edge pixels."""
+    if n == 1:
+        return torch.zeros_like(positions)
+    period = 2 * (n - 1)
+    m = torch.remainder(positions, period)
+    return torch.where(m < n, m, period - m)
+
+
+def _extend_axis(x: torch.Tensor, dim: int, total: int) -> torch.Tensor:
+    n = x.shape[dim]
+    pad = total - n
+    if pad <= 0:
+        return x
+    t = torch.arange(pad, device=x.device)
+    after = x.index_select(dim, _reflect(n + t, n))  # continues the last edge
+    before = x.index_select(dim, _reflect(t - pad, n))  # leads into the first edge (periodic wrap)
+    ramp = 0.5 - 0.5 * torch.cos(math.pi * (t.to(x.dtype) + 1.0) / (pad + 1.0))
+    shape = [1] * x.ndim
+    shape[dim] = pad
+    ramp = ramp.view(shape)
+    return torch.cat([x, (1.0 - ramp) * after + ramp * before], dim=dim)
+
+
+def smooth_periodic_extension(image: torch.Tensor, size: Tuple[int, int]) -> torch.Tensor:
+    """Extend an image to ``size`` so that its periodic continuation is smooth.
+
+    The image keeps the top-left corner; the ``P = size - (H, W)`` pixels after it along each
+    axis (rows first, then columns) blend the mirror image of the last rows (``x[H - 2 - t]``)
+    into the mirror image of the first rows as they are reached again through the wrap-around
+    (``x[P - t]``) with a raised-cosine ramp, so value and slope carry on across both seams.
+
+    Args:
+        image: ``(..., H, W)`` float tensor.
+        size: ``(Hp, Wp)`` with ``Hp >= H`` and ``Wp >= W``.
+
+    Returns:
+        ``(..., Hp, Wp)``; ``[..., :H, :W]`` is ``image``.
+
+    Example:
+        >>> x = torch.arange(4.0).view(1, 4).repeat(3, 1)
+        >>> smooth_periodic_extension(x, (3, 8))[0]
+        tensor([0.0000, 1.0000, 2.0000, 3.0000, 2.0000, 1.6910, 1.3090, 1.0000])
+    """
+    h, w = image.shape[-2:]
+    hp, wp = int(size[0]), int(size[1])
+    if hp < h or wp < w:
+        raise ShapeError(f"`size` must be at least the image's (H, W) = {(h, w)}, got {(hp, wp)}")
+    return _extend_axis(_extend_axis(image, image.ndim - 2, hp), image.ndim - 1, wp)
+
+
+# ----------------------------------------------------------------------------------------------
+# the solver
+# ----------------------------------------------------------------------------------------------
+
+
+def _compute_dtype(dtype: torch.dtype) -> torch.dtype:
+    return dtype if dtype in (torch.float32, torch.float64) else torch.float32
+
+
+def _prepare_psf(psf: torch.Tensor, b: int, c: int, dtype, device) -> torch.Tensor:
+    """Check the PSF and return it as ``(Bk, Ck, k, k)`` with ``Bk in {1, B}``, ``Ck in {1, C}``."""
+    check_type(psf, torch.Tensor, "psf")
+    if not psf.is_floating_point():
+        raise InputTypeError(f"`psf` must be a floating-point tensor, got dtype {psf.dtype}")
+    if psf.ndim < 2 or psf.ndim > 4:
+        raise ShapeError(f"`psf` must have shape (k, k), (B, k, k) or (B, C, k, k), got {tuple(psf.shape)}")
+    if psf.shape[-1] != psf.shape[-2] or psf.shape[-1] % 2 == 0:
+        raise ShapeError(
+            f"`psf` must be square with odd size k (zero displacement on (k // 2, k // 2)), got {tuple(psf.shape[-2:])}; "
+            "pad an even kernel with `PSFField.from_kernels`, which says where its centre goes"
+        )
+    check_finite(psf, "psf")
+    if bool((psf < 0).any()):
+        raise InputValueError(f"`psf` must be non-negative, got minimum {float(psf.min()):.3g}")
+    k = psf.shape[-1]
+    p = psf.reshape((1,) * (4 - psf.ndim) + tuple(psf.shape))
+    if psf.ndim == 3:  # (B, k, k): one PSF per image
+        p = psf[:, None]
+    if p.shape[0] not in (1, b) or p.shape[1] not in (1, c):
+        raise ShapeError(
+            f"`psf` of shape {tuple(psf.shape)} does not match a batch of {b} image(s) with {c} channel(s): "
+            "expected (k, k), (B, k, k) or (B, C, k, k) with B and C equal to the image's or 1"
+        )
+    sums = p.sum(dim=(-2, -1))
+    if bool((sums <= 0).any()):
+        raise InputValueError("`psf` must have a positive sum, got an all-zero kernel")
+    if bool(((sums - 1).abs() > 1e-3).any()):
+        warnings.warn(
+            f"`psf` does not sum to 1 (largest deviation {float((sums - 1).abs().max()):.3g}); it is used as given "
+            "and the restored image's brightness is divided by its sum",
+            TorchDeblurWarning,
+            stacklevel=3,
+        )
+    return p.to(dtype=dtype, device=device)
+
+
+def _otf(psf: torch.Tensor, size: Tuple[int, int]) -> torch.Tensor:
+    """Transfer function (rfft2) of a centred ``(…, k, k)`` kernel on an ``size`` periodic grid."""
+    k = psf.shape[-1]
+    r = k // 2
+    hp, wp = size
+    if k > hp or k > wp:
+        # a kernel larger than the grid: fold it periodically (exact circular convolution)
+        big = torch.zeros(*psf.shape[:-2], hp, wp, dtype=psf.dtype, device=psf.device)
+        rows = torch.remainder(torch.arange(k, device=psf.device) - r, hp)
+        cols = torch.remainder(torch.arange(k, device=psf.device) - r, wp)
+        tmp = torch.zeros(*psf.shape[:-2], hp, k, dtype=psf.dtype, device=psf.device).index_add(-2, rows, psf)
+        big = big.index_add(-1, cols, tmp)
+        return torch.fft.rfft2(big)
+    pad = torch.nn.functional.pad(psf, (0, wp - k, 0, hp - k))
+    return torch.fft.rfft2(torch.roll(pad, shifts=(-r, -r), dims=(-2, -1)))
+
+
+def _difference_otfs(size: Tuple[int, int], dtype, device) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Transfer functions of the forward differences ``x[u + 1] - x[u]`` along columns and rows."""
+    hp, wp = size
+    fu = torch.exp(2j * math.pi * torch.arange(wp // 2 + 1, dtype=torch.float64, device=device) / wp) - 1.0
+    fv = torch.exp(2j * math.pi * torch.arange(hp, dtype=torch.float64, device=device) / hp) - 1.0
+    cdtype = torch.complex64 if dtype == torch.float32 else torch.complex128
+    dx = fu[None, :].expand(hp, -1).to(cdtype)
+    dy = fv[:, None].expand(-1, wp // 2 + 1).to(cdtype)
+    return dx, dy
+
+
+def _grad(x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    return torch.roll(x, -1, dims=-1) - x, torch.roll(x, -1, dims=-2) - x
+
+
+def _grad_adjoint(wx: torch.Tensor, wy: torch.Tensor) -> torch.Tensor:
+    return (torch.roll(wx, 1, dims=-1) - wx) + (torch.roll(wy, 1, dims=-2) - wy)
+
+
+class _Fourier:
+    """Transfer functions of one problem, computed once: ``|K|^2``, ``|Dx|^2 + |Dy|^2``, ``conj(K)``."""
+
+    def __init__(self, psf: torch.Tensor, size: Tuple[int, int], lam: torch.Tensor):
+        self.size = size
+        self.k = _otf(psf, size)  # (Bk, Ck, Hp, Wp // 2 + 1)
+        self.k2 = self.k.real ** 2 + self.k.imag ** 2
+        dx, dy = _difference_otfs(size, psf.dtype, psf.device)
+        self.d2 = dx.real ** 2 + dx.imag ** 2 + dy.real ** 2 + dy.imag ** 2
+        self.lam = lam  # (Bl, Cl, 1, 1)
+        self.lam_k2 = lam * self.k2
+
+    def blur(self, x_hat: torch.Tensor) -> torch.Tensor:
+        return torch.fft.irfft2(self.k * x_hat, s=self.size)
+
+    def data_term(self, y: torch.Tensor) -> torch.Tensor:
+        """``lam conj(K) Y``."""
+        return self.lam * self.k.conj() * torch.fft.rfft2(y)
+
+    def x_step(self, data: torch.Tensor, wx: torch.Tensor, wy: torch.Tensor, beta: float) -> torch.Tensor:
+        """Solve ``(lam K^T K + beta D^T D) x = lam K^T y + beta D^T w``; returns ``X`` (Fourier)."""
+        rhs = data + beta * torch.fft.rfft2(_grad_adjoint(wx, wy))
+        return rhs / (self.lam_k2 + beta * self.d2)
+
+
+def _as_lambda(lam, sigma, y: torch.Tensor) -> torch.Tensor:
+    """``(B or 1, 1, 1, 1)`` data weights from ``lam`` / ``noise_sigma`` / the image itself."""
+    b = y.shape[0]
+    if lam is not None:
+        if isinstance(lam, torch.Tensor):
+            check_finite(lam, "lam")
+            if bool((lam <= 0).any()):
+                raise InputValueError("`lam` must be > 0")
+            if lam.numel() not in (1, b):
+                raise ShapeError(f"`lam` must be a number or hold 1 or B = {b} values, got shape {tuple(lam.shape)}")
+            return lam.to(dtype=y.dtype, device=y.device).reshape(-1, 1, 1, 1)
+        return torch.tensor(check_positive(lam, "lam"), dtype=y.dtype, device=y.device).reshape(1, 1, 1, 1)
+    if sigma is None:
+        s = estimate_noise(y)  # (B, C)
+        s = (s ** 2).mean(dim=1).sqrt()  # RMS over channels: one lam per image
+    elif isinstance(sigma, torch.Tensor):
+        check_finite(sigma, "noise_sigma")
+        if bool((sigma < 0).any()) or sigma.numel() not in (1, b):
+            raise InputValueError(f"`noise_sigma` must be >= 0 with 1 or B = {b} values, got shape {tuple(sigma.shape)}")
+        s = sigma.to(dtype=y.dtype, device=y.device).reshape(-1)
+    else:
+        s = torch.tensor(check_positive(sigma, "noise_sigma", strict=False), dtype=y.dtype, device=y.device).reshape(1)
+    return default_lambda(s).reshape(-1, 1, 1, 1)
+
+
+def _solve(
+    y: torch.Tensor,
+    psf: torch.Tensor,
+    lam: torch.Tensor,
+    alpha: float,
+    betas: Sequence[float],
+    inner_iterations: int,
+    boundary: str,
+    pad: Optional[int],
+    callback: Optional[Callable[[int, float, torch.Tensor], None]],
+) -> torch.Tensor:
+    """Half-quadratic splitting on ``(N, C, H, W)`` ``y`` (compute dtype) with checked inputs."""
+    _, _, h, w = y.shape
+    k = psf.shape[-1]
+    r = k // 2
+    if boundary == "periodic":
+        size = (h, w)
+        ext = y
+    else:
+        margin = 2 * r if pad is None else pad
+        size = (_fast_len(h + margin), _fast_len(w + margin)) if margin > 0 else (h, w)
+        ext = smooth_periodic_extension(y, size)
+    ops = _Fourier(psf, size, lam)
+    data = ops.data_term(ext)
+    x = ext
+    masked = boundary == "masked" and size != (h, w)
+    step = 0
+    for beta in betas:
+        for _ in range(inner_iterations):
+            gx, gy = _grad(x)
+            wx = _shrink(gx, beta, alpha)
+            wy = _shrink(gy, beta, alpha)
+            x_hat = ops.x_step(data, wx, wy, beta)
+            x = torch.fft.irfft2(x_hat, s=size)
+            if masked:
+                # the pixels outside the image are unknown: re-extend y with the blur of x there
+                kx = ops.blur(x_hat)
+                kx[..., :h, :w] = y
+                data = ops.data_term(kx)
+            step += 1
+            if callback is not None:
+                callback(step, beta, x[..., :h, :w])
+    return x[..., :h, :w]
+
+
+def _check_options(alpha, inner_iterations, boundary, pad, beta_start, beta_max, beta_rate):
+    alpha = check_positive(alpha, "alpha")
+    if alpha > 2.0:
+        raise InputValueError(f"`alpha` must be in (0, 2], got {alpha}")
+    inner_iterations = check_int(inner_iterations, "inner_iterations", minimum=1)
+    check_choice(boundary, BOUNDARIES, "boundary")
+    if pad is not None:
+        pad = check_int(pad, "pad", minimum=0)
+    return alpha, inner_iterations, pad, beta_schedule(beta_start, beta_max, beta_rate)
+
+
+def hyper_laplacian(
+    image: torch.Tensor,
+    psf: torch.Tensor,
+    lam: Optional[Union[float, torch.Tensor]] = None,
+    alpha: float = 2.0 / 3.0,
+    *,
+    noise_sigma: Optional[Union[float, torch.Tensor]] = None,
+    beta_start: float = 1.0,
+    beta_max: float = 256.0,
+    beta_rate: float = _DEFAULT_RATE,
+    inner_iterations: int = 1,
+    boundary: str = "masked",
+    pad: Optional[int] = None,
+    callback: Optional[Callable[[int, float, torch.Tensor], None]] = None,
+) -> torch.Tensor:
+    """Non-blind deconvolution with a hyper-Laplacian gradient prior (Krishnan and Fergus 2009).
+
+    Minimises ``(lam / 2) ||psf * x - y||^2 + sum |dx * x|^alpha + |dy * x|^alpha`` by
+    half-quadratic splitting: for each ``beta`` of :func:`beta_schedule` (``beta_start`` to
+    ``beta_max`` by ``beta_rate``: 6 levels by default), ``inner_iterations`` times a w-step
+    (:func:`shrink` of the gradients of ``x``) and an x-step (one FFT solve with the transfer
+    functions computed once per call). ``x`` starts from ``y``. All images and channels of the
+    batch are solved at once.
+
+    Args:
+        image: blurred ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor in
+            ``[0, 1]``; any device; float32 or float64 (others are computed in float32).
+        psf: true convolution kernel, odd ``k``, centre ``(k // 2, k // 2)``: ``(k, k)`` for
+            every image, ``(B, k, k)`` one per image, or ``(B, C, k, k)`` (``B``, ``C`` may be
+            1). Cast to the image's dtype and device. Should sum to 1 (warned otherwise).
+        lam: data weight ``> 0``: a number, or a tensor of ``B`` values (one per image).
+            ``None`` (default): ``default_lambda(sigma) = 0.6 max(sigma, 1/255)^-1.6``
+            (:data:`LAMBDA_SCALE`, :data:`LAMBDA_POWER`, :data:`NOISE_FLOOR`) with ``sigma``
+            from ``noise_sigma`` or, if that is ``None`` too, from :func:`estimate_noise`
+            (RMS over channels, per image).
+        alpha: prior exponent in ``(0, 2]``; ``2/3`` (default) and ``1/2`` have closed-form
+            w-steps, ``1`` is total variation (anisotropic), ``2`` a Gaussian (Wiener-like)
+            gradient prior.
+        noise_sigma: noise standard deviation of ``image`` (a number, or ``B`` values), used
+            for the default ``lam``.
+        beta_start, beta_max, beta_rate: the continuation schedule of the penalty weight.
+        inner_iterations: w/x-step pairs per ``beta`` level.
+        boundary: ``"masked"`` (default: smooth periodic extension by ``pad`` pixels, treated
+            as unknown and refreshed with the blur of the estimate), ``"smooth"`` (the same
+            extension, fixed) or ``"periodic"`` (the image is taken as periodic, no padding).
+        pad: extension in pixels per axis, at least this many (rounded up to a fast FFT size);
+            ``None`` = ``2 (k // 2)``.
+        callback: called after every x-step as ``callback(step, beta, x)`` with the current
+            ``(B, C, H, W)`` estimate (for error-against-iteration curves).
+
+    Returns:
+        The restored image in the layout, dtype and device of ``image`` (not clipped).
+
+    Raises:
+        InputTypeError: ``image`` or ``psf`` not a floating-point tensor.
+        ShapeError: ``psf`` not odd and square, or not matching the batch.
+        InputValueError: NaN/Inf in ``image`` or ``psf``; negative or all-zero ``psf``;
+            ``lam <= 0``; ``alpha`` outside ``(0, 2]``; bad schedule; unknown ``boundary``.
+
+    Convention:
+        True convolution (``b(x) = sum_d K[c + d] x(x - d)``); gradients are forward
+        differences; see the module docstring for the boundary models.
+
+    References:
+        D. Krishnan, R. Fergus, "Fast Image Deconvolution using Hyper-Laplacian Priors",
+        NIPS 2009.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> sharp = torch.zeros(1, 1, 37, 53, dtype=torch.float64); sharp[..., 10:25, 15:40] = 1.0
+        >>> psf = torch.zeros(7, 7, dtype=torch.float64); psf[3, :] = 1 / 7        # horizontal motion
+        >>> blurred = torch.nn.functional.conv2d(torch.nn.functional.pad(sharp, (3, 3, 3, 3), mode="replicate"),
+        ...                                      psf.flip(-1, -2)[None, None])
+        >>> restored = hyper_laplacian(blurred, psf, noise_sigma=0.0)
+        >>> bool((restored - sharp).abs().mean() < 0.5 * (blurred - sharp).abs().mean())
+        True
+    """
+    alpha, inner_iterations, pad, betas = _check_options(
+        alpha, inner_iterations, boundary, pad, beta_start, beta_max, beta_rate
+    )
+    x, restore = as_image_batch(image, "image")
+    dtype = _compute_dtype(x.dtype)
+    y = x.to(dtype)
+    b, c = y.shape[:2]
+    kern = _prepare_psf(psf, b, c, dtype, y.device)
+    lam_t = _as_lambda(lam, noise_sigma, y)
+    out = _solve(y, kern, lam_t, alpha, betas, inner_iterations, boundary, pad, callback)
+    return restore(out.to(image.dtype))
+
+
+# ----------------------------------------------------------------------------------------------
+# spatially variant: per region, blended with the partition-of-unity windows of blur.py
+# ----------------------------------------------------------------------------------------------
+
+
+def _tiles_1d(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
+    """Windows of one axis and equal-length tiles inside the image that hold their supports plus ``margin``."""
+    from torchdeblur.blur import partition_windows
+
+    win = partition_windows(size, cells, window=window, overlap=overlap, dtype=dtype, device=device)
+    length = min(win.length + 2 * margin, size)
+    starts = [min(max(s - margin, 0), size - length) for s in win.starts.tolist()]
+    dense = win.dense()  # (cells, size)
+    idx = torch.tensor(starts, device=device)[:, None] + torch.arange(length, device=device)
+    weights = torch.gather(dense, 1, idx)  # (cells, length): each window on its tile
+    return idx, weights
+
+
+def deconvolve_regions(
+    blurred: torch.Tensor,
+    field: PSFField,
+    deconvolve: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    *,
+    margin: Optional[int] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+) -> torch.Tensor:
+    """Per-region deconvolution with any single-PSF function, blended by smooth windows.
+
+    Each cell ``(i, j)`` of the field gets a tile of the blurred image: the support of its
+    window (the partition of unity of :func:`torchdeblur.blur.partition_windows`, the one
+    :func:`~torchdeblur.blur.spatially_variant_blur` uses) grown by ``margin`` pixels on each
+    side, shifted inwards where it would leave the image, so all tiles have one size. All tiles
+    of all images are deconvolved in *one* call ``deconvolve(tiles, psfs)`` with ``tiles``
+    ``(B * gh * gw, C, Th, Tw)`` and ``psfs`` ``(B * gh * gw, k, k)`` (one kernel per tile);
+    the results are weighted by their windows and added: ``x = sum_ij w_ij . x_ij``. Since the
+    windows sum to one, a uniform field gives the single-PSF result away from tile edges.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+        field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``, kernels
+            ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
+        deconvolve: ``f(tiles (N, C, Th, Tw), psfs (N, k, k)) -> (N, C, Th, Tw)``; it sees a
+            tile's outer edge as an image boundary (so it should handle boundaries).
+        margin: pixels of context around each window's support, discarded after the solve;
+            ``None`` = ``2 (k // 2)`` (the reach of the PSF's blur and of its inverse's
+            boundary ringing).
+        window, overlap: the windows, as :func:`~torchdeblur.blur.partition_windows`.
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred``.
+
+    Raises:
+        InputTypeError, ShapeError: as :func:`~torchdeblur.blur.spatially_variant_blur`.
+
+    Example:
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 3, 3) / 9, (37, 53))
+        >>> out = deconvolve_regions(torch.rand(1, 3, 37, 53), field, lambda t, p: t)   # identity "deconvolver"
+        >>> out.shape
+        torch.Size([1, 3, 37, 53])
+    """
+    x, restore = as_image_batch(blurred, "blurred")
+    if not isinstance(field, PSFField):
+        raise InputTypeError(
+            f"`field` must be a PSFField, got {type(field).__name__}; build one with PSFField.from_kernels(kernels, image_size)"
+        )
+    b, c, h, w = x.shape
+    if tuple(field.image_size) != (h, w):
+        raise ShapeError(f"`field` was built for image_size (H, W) = {tuple(field.image_size)}, but `blurred` has {(h, w)}")
+    kernels = field.kernels
+    if kernels.ndim == 5 and kernels.shape[0] != b:
+        raise ShapeError(f"`field.kernels` has {kernels.shape[0]} fields but `blurred` has {b} images")
+    kernels = kernels if kernels.ndim == 5 else kernels[None].expand(b, *kernels.shape)
+    dtype = _compute_dtype(x.dtype)
+    x = x.to(dtype)
+    kernels = kernels.to(dtype=dtype, device=x.device)
+    gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
+    margin = 2 * (k // 2) if margin is None else check_int(margin, "margin", minimum=0)
+    ri, rw = _tiles_1d(h, gh, margin, window, overlap, dtype, x.device)  # (gh, Th)
+    ci, cw = _tiles_1d(w, gw, margin, window, overlap, dtype, x.device)  # (gw, Tw)
+    th, tw = ri.shape[1], ci.shape[1]
+    tiles = x[:, :, ri.reshape(-1)][:, :, :, ci.reshape(-1)]  # (B, C, gh * Th, gw * Tw)
+    tiles = tiles.view(b, c, gh, th, gw, tw).permute(0, 2, 4, 1, 3, 5).reshape(b * gh * gw, c, th, tw)
+    out = deconvolve(tiles, kernels.reshape(b * gh * gw, k, k))
+    if tuple(out.shape) != tuple(tiles.shape):
+        raise ShapeError(f"`deconvolve` must return tiles of shape {tuple(tiles.shape)}, got {tuple(out.shape)}")
+    wts = rw[:, None, :, None] * cw[None, :, None, :]  # (gh, gw, Th, Tw)
+    out = out.to(dtype).view(b, gh, gw, c, th, tw) * wts[None, :, :, None]
+    out = out.permute(0, 3, 1, 4, 2, 5).reshape(b, c, gh * th, gw * tw)
+    rows = torch.zeros(b, c, h, gw * tw, dtype=dtype, device=x.device).index_add(2, ri.reshape(-1), out)
+    result = torch.zeros(b, c, h, w, dtype=dtype, device=x.device).index_add(3, ci.reshape(-1), rows)
+    return restore(result.to(blurred.dtype))
+
+
+FIELD_METHODS = ("regions", "operator")
+"""Ways :func:`hyper_laplacian_field` handles a spatially-variant blur (see there)."""
+
+
+def _grad_neumann(x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Forward differences on the image itself (the last column/row has none)."""
+    gx = torch.zeros_like(x)
+    gy = torch.zeros_like(x)
+    gx[..., :, :-1] = x[..., :, 1:] - x[..., :, :-1]
+    gy[..., :-1, :] = x[..., 1:, :] - x[..., :-1, :]
+    return gx, gy
+
+
+def _grad_neumann_adjoint(wx: torch.Tensor, wy: torch.Tensor) -> torch.Tensor:
+    out = torch.zeros_like(wx)
+    out[..., :, :-1] -= wx[..., :, :-1]
+    out[..., :, 1:] += wx[..., :, :-1]
+    out[..., :-1, :] -= wy[..., :-1, :]
+    out[..., 1:, :] += wy[..., :-1, :]
+    return out
+
+
+def _solve_operator(
+    y: torch.Tensor,
+    field: PSFField,
+    lam: torch.Tensor,
+    alpha: float,
+    betas: Sequence[float],
+    inner_iterations: int,
+    cg_iterations: int,
+    border_type: str,
+    window: str,
+    overlap: float,
+    callback: Optional[Callable[[int, float, torch.Tensor], None]],
+) -> torch.Tensor:
+    """Half-quadratic splitting with the spatially-variant operator ``A`` (efficient filter flow).
+
+    x-step: ``(lam A^T A + beta D^T D) x = lam A^T y + beta D^T w`` by preconditioned conjugate
+    gradients, warm-started from the previous ``x``; the preconditioner is the FFT solve with
+    the field's mean PSF (periodic). ``D`` are forward differences on the image (none across
+    its last row/column)."""
+    from torchdeblur.blur import spatially_variant_blur, spatially_variant_blur_adjoint
+
+    opts = dict(border_type=border_type, window=window, overlap=overlap)
+    fwd = lambda v: spatially_variant_blur(v, field, **opts)  # noqa: E731
+    adj = lambda v: spatially_variant_blur_adjoint(v, field, **opts)  # noqa: E731
+    h, w = y.shape[-2:]
+    kernels = field.kernels.to(dtype=y.dtype, device=y.device)
+    mean_psf = kernels.mean(dim=(-4, -3))  # (k, k) or (B, k, k)
+    mean_psf = mean_psf[:, None] if mean_psf.ndim == 3 else mean_psf[None, None]
+    pre = _Fourier(mean_psf, (h, w), lam)
+    aty = lam * adj(y)
+
+    def dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return (a * b).sum(dim=(-2, -1), keepdim=True)  # one system per image and channel
+
+    x = y.clone()
+    step = 0
+    for beta in betas:
+        denom = pre.lam_k2 + beta * pre.d2
+
+        def normal(v: torch.Tensor) -> torch.Tensor:
+            gx, gy = _grad_neumann(v)
+            return lam * adj(fwd(v)) + beta * _grad_neumann_adjoint(gx, gy)
+
+        def precondition(r: torch.Tensor) -> torch.Tensor:
+            return torch.fft.irfft2(torch.fft.rfft2(r) / denom, s=(h, w))
+
+        for _ in range(inner_iterations):
+            gx, gy = _grad_neumann(x)
+            rhs = aty + beta * _grad_neumann_adjoint(_shrink(gx, beta, alpha), _shrink(gy, beta, alpha))
+            r = rhs - normal(x)
+            z = precondition(r)
+            p = z
+            rz = dot(r, z)
+            tiny = torch.finfo(y.dtype).tiny
+            for it in range(cg_iterations):
+                q = normal(p)
+                a = rz / dot(p, q).clamp(min=tiny)
+                x = x + a * p
+                if it + 1 == cg_iterations:
+                    break
+                r = r - a * q
+                z = precondition(r)
+                rz_new = dot(r, z)
+                p = z + (rz_new / rz.clamp(min=tiny)) * p
+                rz = rz_new
+            step += 1
+            if callback is not None:
+                callback(step, beta, x)
+    return x
+
+
+def hyper_laplacian_field(
+    blurred: torch.Tensor,
+    field: PSFField,
+    lam: Optional[Union[float, torch.Tensor]] = None,
+    alpha: float = 2.0 / 3.0,
+    *,
+    method: str = "regions",
+    noise_sigma: Optional[Union[float, torch.Tensor]] = None,
+    beta_start: float = 1.0,
+    beta_max: float = 256.0,
+    beta_rate: float = _DEFAULT_RATE,
+    inner_iterations: int = 1,
+    boundary: str = "masked",
+    margin: Optional[int] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+    cg_iterations: int = 4,
+    border_type: str = "reflect",
+    callback: Optional[Callable[[int, float, torch.Tensor], None]] = None,
+) -> torch.Tensor:
+    """Hyper-Laplacian deconvolution of a spatially-variant blur.
+
+    ``method="regions"`` (default): :func:`deconvolve_regions` with the solver of
+    :func:`hyper_laplacian`: each cell's tile (its window's support plus ``margin`` pixels) is
+    deconvolved with the cell's PSF, all tiles of all images in one batched call, and the
+    results are blended with the partition-of-unity windows of
+    :func:`torchdeblur.blur.partition_windows`.
+
+    ``method="operator"``: the same splitting on the whole image with the spatially-variant
+    operator itself, :func:`~torchdeblur.blur.spatially_variant_blur` and its adjoint; the
+    x-step is solved by ``cg_iterations`` preconditioned conjugate-gradient steps (the FFT
+    solve with the mean PSF as preconditioner), warm-started. It models the field exactly
+    (no blending) at several times the cost; ``scripts/hyper_laplacian_quality.py`` measures
+    both, and the per-region default was as accurate at a fraction of the time.
+
+    Per region assumes that neighbouring cells have similar PSFs (as camera shake gives:
+    the field is smooth): between two cell centres the blur is a blend of their PSFs, which
+    each region's solve takes for its own. For fields that change abruptly from cell to cell
+    (e.g. a horizontal next to a vertical streak) use ``method="operator"``.
+
+    ``lam`` is set once per image (from the whole image's noise level), not per tile.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor in ``[0, 1]``.
+        field: :class:`~torchdeblur.field.PSFField`, kernels ``(gh, gw, k, k)`` or
+            ``(B, gh, gw, k, k)``, ``image_size == (H, W)``.
+        lam, alpha, noise_sigma, beta_start, beta_max, beta_rate, inner_iterations:
+            as :func:`hyper_laplacian`.
+        method: one of :data:`FIELD_METHODS`.
+        boundary: ``"regions"`` only: the boundary model of every tile's edges, as
+            :func:`hyper_laplacian`.
+        margin: ``"regions"`` only: context around each window's support, pixels; ``None`` =
+            ``2 (k // 2)``.
+        window, overlap: the windows, as :func:`~torchdeblur.blur.partition_windows` (the
+            defaults are those of :func:`~torchdeblur.blur.spatially_variant_blur`).
+        cg_iterations: ``"operator"`` only: CG steps per x-step.
+        border_type: ``"operator"`` only: the operator's border rule
+            (:data:`torchdeblur.blur.BORDER_TYPES`).
+        callback: ``"operator"`` only: ``callback(step, beta, x)`` after every x-step.
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred`` (not clipped).
+
+    Raises:
+        As :func:`hyper_laplacian` and :func:`deconvolve_regions`; InputValueError for an
+        unknown ``method``.
+
+    References:
+        D. Krishnan, R. Fergus, NIPS 2009; M. Hirsch et al., "Efficient filter flow for
+        space-variant multiframe blind deconvolution", CVPR 2010 (the windows).
+
+    Example:
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
+        >>> hyper_laplacian_field(torch.rand(1, 3, 37, 53), field).shape
+        torch.Size([1, 3, 37, 53])
+    """
+    check_choice(method, FIELD_METHODS, "method")
+    alpha, inner_iterations, _, betas = _check_options(
+        alpha, inner_iterations, boundary, None, beta_start, beta_max, beta_rate
+    )
+    cg_iterations = check_int(cg_iterations, "cg_iterations", minimum=1)
+    x, restore = as_image_batch(blurred, "blurred")
+    if not isinstance(field, PSFField):
+        raise InputTypeError(
+            f"`field` must be a PSFField, got {type(field).__name__}; build one with PSFField.from_kernels(kernels, image_size)"
+        )
+    dtype = _compute_dtype(x.dtype)
+    y = x.to(dtype)
+    b, c, h, w = y.shape
+    if tuple(field.image_size) != (h, w):
+        raise ShapeError(f"`field` was built for image_size (H, W) = {tuple(field.image_size)}, but `blurred` has {(h, w)}")
+    lam_img = _as_lambda(lam, noise_sigma, y).reshape(-1)  # (1 or B,)
+    if method == "operator":
+        out = _solve_operator(
+            y, field, lam_img.reshape(-1, 1, 1, 1), alpha, betas, inner_iterations, cg_iterations,
+            border_type, window, overlap, callback,
+        )
+        return restore(out.to(blurred.dtype))
+    gh, gw = field.grid
+    lam_tiles = lam_img.expand(b).repeat_interleave(gh * gw).reshape(-1, 1, 1, 1)
+
+    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
+        kern = _prepare_psf(psfs, tiles.shape[0], tiles.shape[1], dtype, tiles.device)
+        return _solve(tiles, kern, lam_tiles, alpha, betas, inner_iterations, boundary, None, None)
+
+    out = deconvolve_regions(y, field, solve, margin=margin, window=window, overlap=overlap)
+    return restore(out.to(blurred.dtype))

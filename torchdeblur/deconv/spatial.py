@@ -1,0 +1,524 @@
+"""Spatially-variant deconvolution over a :class:`~torchdeblur.field.PSFField`.
+
+Two ways, both on the partition-of-unity windows of the forward model
+(:func:`torchdeblur.blur.partition_windows`, the windows of
+:func:`~torchdeblur.blur.spatially_variant_blur`):
+
+- **per region** (``wiener``, ``unsupervised_wiener``): each cell's window support, grown by a
+  margin of real image around it, is deconvolved with the cell's PSF; the results are weighted
+  by the windows and added (:func:`~torchdeblur.deconv.hyper_laplacian.deconvolve_regions`).
+  Because the windows sum to one and overlap smoothly there are no seams, and every region is
+  one small FFT problem.
+- **with the forward operator** (``richardson_lucy``): Richardson-Lucy with the
+  spatially-variant blur ``A x = sum_ij K_ij * (w_ij . x)`` and its exact adjoint
+  (:class:`FieldOperator`). The estimate is one image, so there are no seams by construction,
+  and its domain reaches ``k // 2`` pixels beyond the photo (the light the blur brought in
+  from outside), so there is no border artefact either.
+
+:func:`deblur_field` picks a method from :data:`METHODS` (a registry, name -> function) and is
+what :func:`torchdeblur.deblur` calls.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from typing import Callable, Dict, Optional, Tuple, Union
+
+import numpy as np
+import torch
+
+from .._check import as_image_batch, check_choice, check_int, choose
+from ..blur import border_index, partition_windows
+from ..errors import InputTypeError, InputValueError, ShapeError
+from ..field import PSFField
+from ._fourier import fast_size
+from .hyper_laplacian import deconvolve_regions, hyper_laplacian, hyper_laplacian_field
+from .reference import unsupervised_wiener, unsupervised_wiener_skimage
+from .richardson_lucy import BlurOperator, check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
+from .total_variation import DEFAULT_WEIGHT, check_tv_options, total_variation, total_variation_iterations
+from .wiener import DEFAULT_BALANCE, compute_dtype, is_identity_psf, wiener
+
+__all__ = [
+    "FieldOperator",
+    "METHODS",
+    "SPATIAL",
+    "deblur_field",
+    "richardson_lucy_field",
+    "total_variation_field",
+    "unsupervised_wiener_field",
+    "unsupervised_wiener_skimage_field",
+    "wiener_field",
+    "seed_stitch",
+]
+
+
+def _check_field(field, x: torch.Tensor, name: str = "blurred") -> torch.Tensor:
+    """Kernels of ``field`` as ``(B or 1, gh, gw, k, k)``, checked against the image ``x``."""
+    if not isinstance(field, PSFField):
+        raise InputTypeError(
+            f"`field` must be a PSFField, got {type(field).__name__}; build one with PSFField.from_kernels(kernels, image_size)"
+        )
+    b, _, h, w = x.shape
+    if tuple(field.image_size) != (h, w):
+        raise ShapeError(f"`field` was built for image_size (H, W) = {tuple(field.image_size)}, but `{name}` has (H, W) = {(h, w)}")
+    kernels = field.kernels
+    if kernels.ndim == 5 and kernels.shape[0] != b:
+        raise ShapeError(f"`field.kernels` has a batch of {kernels.shape[0]} fields but `{name}` has {b} images")
+    return kernels if kernels.ndim == 5 else kernels[None]
+
+
+class FieldOperator:
+    """The spatially-variant blur of a field on an extended domain, and its adjoint, cached.
+
+    ``A x = crop(sum_ij K_ij * (w_ij . x))`` with ``x`` on ``[-R, H + R) x [-R, W + R)``
+    (``R = k // 2``; stored as a ``(H + 2R, W + 2R)`` array) and the windows ``w_ij`` of
+    :func:`~torchdeblur.blur.partition_windows` with ``margin=R``, exactly those of
+    :func:`~torchdeblur.blur.spatially_variant_blur`: applied to the image padded by a border
+    rule ``P``, ``A (P x)`` is that function's result. The tiles' kernel spectra and geometry
+    are computed once, so an iteration costs one FFT pair per tile for :meth:`forward` and one
+    for :meth:`adjoint`.
+
+    Args:
+        kernels: ``(B or 1, gh, gw, k, k)``, ``k`` odd.
+        image_size: ``(H, W)``.
+        window, overlap: as :func:`~torchdeblur.blur.partition_windows`.
+        dtype, device: of the computation.
+
+    Example:
+        >>> from torchdeblur.blur import spatially_variant_blur
+        >>> k = torch.rand(1, 2, 3, 5, 5, dtype=torch.float64); k /= k.sum((-2, -1), keepdim=True)
+        >>> op = FieldOperator(k, (37, 53), dtype=torch.float64)
+        >>> x = torch.rand(1, 2, 37, 53, dtype=torch.float64)
+        >>> ref = spatially_variant_blur(x, PSFField(k[0], (37, 53)), border_type="replicate")
+        >>> bool(torch.allclose(op.forward(op.pad(x, "replicate")), ref))
+        True
+    """
+
+    def __init__(self, kernels: torch.Tensor, image_size: Tuple[int, int], *, window: str = "hat",
+                 overlap: float = 1.0, dtype: torch.dtype = torch.float32, device=None):
+        self.h, self.w = image_size
+        k = kernels.shape[-1]
+        self.radius = r = k // 2
+        self.rows = partition_windows(self.h, kernels.shape[1], window=window, overlap=overlap, margin=r, dtype=dtype, device=device)
+        self.cols = partition_windows(self.w, kernels.shape[2], window=window, overlap=overlap, margin=r, dtype=dtype, device=device)
+        lr, lc = self.rows.length, self.cols.length
+        self.nfft = (fast_size(lr + k - 1), fast_size(lc + k - 1))
+        kern = kernels.to(dtype=dtype, device=device)
+        self.spectra = torch.fft.rfft2(kern, s=self.nfft)  # (Bk, gh, gw, N0, N1 // 2 + 1)
+        self.domain = (self.h + 2 * r, self.w + 2 * r)
+
+    def pad(self, x: torch.Tensor, border_type: str = "reflect") -> torch.Tensor:
+        """``(B, C, H, W) -> (B, C, H + 2R, W + 2R)`` by a border rule of :data:`torchdeblur.blur.BORDER_TYPES`."""
+        r = self.radius
+        ri = border_index(torch.arange(-r, self.h + r, device=x.device), self.h, border_type)
+        ci = border_index(torch.arange(-r, self.w + r, device=x.device), self.w, border_type)
+        xp = torch.nn.functional.pad(x, (0, 1, 0, 1))  # the zero slot of "constant"
+        return xp.index_select(-2, ri).index_select(-1, ci)
+
+    def crop(self, x: torch.Tensor) -> torch.Tensor:
+        """The photo's part of a domain array."""
+        r = self.radius
+        return x[..., r : r + self.h, r : r + self.w]
+
+    def _tiles(self):
+        r = self.radius
+        for i in range(self.rows.cells):
+            s0 = int(self.rows.starts[i])
+            for j in range(self.cols.cells):
+                s1 = int(self.cols.starts[j])
+                yield i, j, s0, s1, self.rows.weights[i][:, None] * self.cols.weights[j][None, :]
+
+    @staticmethod
+    def _clip(start: int, length: int, size: int) -> Tuple[int, int, int]:
+        """Overlap of ``[start, start + length)`` with ``[0, size)``: (first, last, offset into the tile)."""
+        lo, hi = max(start, 0), min(start + length, size)
+        return lo, hi, lo - start
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Blur a domain array ``(B, C, H + 2R, W + 2R)`` into ``(B, C, H, W)``."""
+        r, (lr, lc) = self.radius, (self.rows.length, self.cols.length)
+        out = x.new_zeros(*x.shape[:-2], self.h, self.w)
+        for i, j, s0, s1, win in self._tiles():
+            tile = x[..., s0 + r : s0 + r + lr, s1 + r : s1 + r + lc] * win
+            full = torch.fft.irfft2(torch.fft.rfft2(tile, s=self.nfft) * self.spectra[:, None, i, j], s=self.nfft)
+            v0, v1, a = self._clip(s0 - r, lr + 2 * r, self.h)
+            u0, u1, b = self._clip(s1 - r, lc + 2 * r, self.w)
+            out[..., v0:v1, u0:u1] += full[..., a : a + v1 - v0, b : b + u1 - u0]
+        return out
+
+    def adjoint(self, y: torch.Tensor) -> torch.Tensor:
+        """The transpose of :meth:`forward`: ``(B, C, H, W) -> (B, C, H + 2R, W + 2R)``."""
+        r, (lr, lc) = self.radius, (self.rows.length, self.cols.length)
+        out = y.new_zeros(*y.shape[:-2], *self.domain)
+        for i, j, s0, s1, win in self._tiles():
+            v0, v1, a = self._clip(s0 - r, lr + 2 * r, self.h)
+            u0, u1, b = self._clip(s1 - r, lc + 2 * r, self.w)
+            src = y.new_zeros(*y.shape[:-2], lr + 2 * r, lc + 2 * r)
+            src[..., a : a + v1 - v0, b : b + u1 - u0] = y[..., v0:v1, u0:u1]
+            corr = torch.fft.irfft2(torch.fft.rfft2(src, s=self.nfft) * self.spectra[:, None, i, j].conj(), s=self.nfft)
+            out[..., s0 + r : s0 + r + lr, s1 + r : s1 + r + lc] += corr[..., :lr, :lc] * win
+        return out
+
+    def as_blur_operator(self, border_type: str = "reflect") -> BlurOperator:
+        """This operator for :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy_iterations`,
+        starting guesses extended by ``border_type``."""
+        return BlurOperator(self.forward, self.adjoint, lambda y: self.pad(y, border_type), self.crop)
+
+
+def richardson_lucy_field(
+    blurred: torch.Tensor,
+    field: PSFField,
+    num_iter: int = 30,
+    *,
+    tv: float = 0.0,
+    accelerate: bool = False,
+    tol: Optional[float] = None,
+    init: Optional[Union[float, torch.Tensor]] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+    callback: Optional[Callable[[int, torch.Tensor], None]] = None,
+) -> torch.Tensor:
+    """Richardson-Lucy with the spatially-variant forward operator and its adjoint.
+
+    ``x <- x . A^T(y / A x) / A^T 1`` with ``A`` the efficient-filter-flow blur of the field
+    (:class:`FieldOperator`: the windows and kernels of
+    :func:`~torchdeblur.blur.spatially_variant_blur`) on a domain ``k // 2`` pixels wider than
+    the photo on every side. One image is estimated, so there are no seams; the border is the
+    masked (unknown-outside) model, so there is no dark frame.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor, non-negative.
+        field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``, kernels
+            ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
+        num_iter, tv, accelerate, tol, init, callback: as
+            :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy`.
+        window, overlap: the windows of the forward model (:func:`~torchdeblur.blur.partition_windows`);
+            ``overlap`` below 1 is cheaper (tiles ``(1 + overlap)`` cells wide) and less
+            faithful to a smoothly varying field.
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred``; non-negative.
+
+    Raises:
+        InputTypeError, ShapeError: bad image or field; InputValueError: bad options.
+
+    References:
+        M. Hirsch, S. Sra, B. Schoelkopf, S. Harmeling, "Efficient filter flow for space-variant
+        multiframe blind deconvolution", CVPR 2010. M. Bertero, P. Boccacci, Astron.
+        Astrophys. 437, 2005 (the normalised update on an extended domain).
+
+    Example:
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
+        >>> richardson_lucy_field(torch.rand(1, 3, 37, 53), field, 5).shape
+        torch.Size([1, 3, 37, 53])
+    """
+    num_iter, tv, tol = check_rl_options(num_iter, tv, tol)
+    x, restore = as_image_batch(blurred, "blurred")
+    kernels = _check_field(field, x)
+    if _identity_field(kernels):
+        return restore(x)
+    dtype = compute_dtype(x.dtype)
+    y = non_negative(x.to(dtype), "blurred")
+    op = FieldOperator(kernels, (y.shape[-2], y.shape[-1]), window=window, overlap=overlap, dtype=dtype, device=y.device)
+    out = richardson_lucy_iterations(
+        y, op.as_blur_operator(), num_iter, init=init, tv=tv, accelerate=accelerate, tol=tol, callback=callback
+    )
+    return restore(out.to(x.dtype))
+
+
+def _regions(blurred, field, solve, margin, window, overlap):
+    k = field.kernel_size
+    margin = 2 * k if margin is None else check_int(margin, "margin", minimum=0)
+    return deconvolve_regions(blurred, field, solve, margin=margin, window=window, overlap=overlap)
+
+
+def wiener_field(
+    blurred: torch.Tensor,
+    field: PSFField,
+    balance: float = DEFAULT_BALANCE,
+    *,
+    reg: Union[str, torch.Tensor] = "laplacian",
+    border: str = "liu_jia",
+    num_iter: int = 30,
+    margin: Optional[int] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+) -> torch.Tensor:
+    """Wiener-Hunt deconvolution per region, blended with the forward model's windows.
+
+    Each cell's window support plus ``margin`` pixels of the blurred image around it is
+    deconvolved with the cell's PSF by :func:`~torchdeblur.deconv.wiener.wiener` (all regions
+    of all images in one batched call), weighted by its window and added. A region's edges
+    inside the photo have real image beyond them and are handled like the photo's border
+    (``border``), far enough from the window (``margin``) that their error falls off.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+        field: :class:`~torchdeblur.field.PSFField`, ``image_size == (H, W)``.
+        balance, reg, border, num_iter: as :func:`~torchdeblur.deconv.wiener.wiener`;
+            ``border="liu_jia"`` (one FFT pair per region) by default, ``"masked"`` for the
+            unknown-boundary model (``2 num_iter`` FFT pairs per region).
+        margin: pixels of context around each window's support; ``None`` = ``2 k``.
+        window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred`` (not clipped).
+
+    Raises:
+        InputTypeError, ShapeError, InputValueError: as :func:`~torchdeblur.deconv.wiener.wiener`.
+
+    Example:
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
+        >>> wiener_field(torch.rand(1, 3, 37, 53), field).shape
+        torch.Size([1, 3, 37, 53])
+    """
+
+    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
+        return wiener(tiles, psfs, balance, reg=reg, border=border, num_iter=num_iter)
+
+    return _regions(blurred, field, solve, margin, window, overlap)
+
+
+def _identity_field(kernels: torch.Tensor) -> bool:
+    """Whether every kernel of a ``(B, gh, gw, k, k)`` field is a centred delta (no blur)."""
+    return bool(is_identity_psf(kernels.reshape(-1, 1, *kernels.shape[-2:])).all())
+
+
+def total_variation_field(
+    blurred: torch.Tensor,
+    field: PSFField,
+    weight: float = DEFAULT_WEIGHT,
+    *,
+    epsilon: float = 1e-2,
+    num_outer: int = 8,
+    num_inner: int = 10,
+    init: Optional[torch.Tensor] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+) -> torch.Tensor:
+    """Total-variation deconvolution with the spatially-variant forward operator and its adjoint.
+
+    :func:`~torchdeblur.deconv.total_variation.total_variation` with ``A`` the efficient-filter-flow
+    blur of the field (:class:`FieldOperator`) on a domain ``k // 2`` pixels wider than the photo:
+    ``argmin_x (1/2) ||A x - y||^2 + weight TV_epsilon(x)``, ``num_outer`` re-weightings of
+    ``num_inner`` conjugate-gradient steps (each a forward and an adjoint blur). One image is
+    estimated (no seams) and the border is unknown, not guessed (no ringing). The best method of
+    ``scripts/deblur_quality.py`` (see the README table).
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+        field: :class:`~torchdeblur.field.PSFField`, ``image_size == (H, W)``, kernels
+            ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
+        weight, epsilon, num_outer, num_inner, init: as
+            :func:`~torchdeblur.deconv.total_variation.total_variation`.
+        window, overlap: the forward model's windows (:func:`~torchdeblur.blur.partition_windows`).
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred`` (not clipped). A field
+        of centred deltas returns the image.
+
+    Raises:
+        InputTypeError, ShapeError, InputValueError: bad image, field or options.
+
+    References:
+        C. R. Vogel, M. E. Oman, SIAM J. Sci. Comput. 17(1), 1996; M. Hirsch et al., CVPR 2010.
+
+    Example:
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
+        >>> total_variation_field(torch.rand(1, 3, 37, 53), field, num_outer=2).shape
+        torch.Size([1, 3, 37, 53])
+    """
+    weight, epsilon, num_outer, num_inner = check_tv_options(weight, epsilon, num_outer, num_inner)
+    x, restore = as_image_batch(blurred, "blurred")
+    kernels = _check_field(field, x)
+    if _identity_field(kernels):
+        return restore(x)
+    dtype = compute_dtype(x.dtype)
+    y = x.to(dtype)
+    op = FieldOperator(kernels, (y.shape[-2], y.shape[-1]), window=window, overlap=overlap, dtype=dtype, device=y.device)
+    out = total_variation_iterations(y, op.as_blur_operator(), weight, epsilon, num_outer, num_inner, init)
+    return restore(out.to(x.dtype))
+
+
+def unsupervised_wiener_field(
+    blurred: torch.Tensor,
+    field: PSFField,
+    *,
+    reg: Union[str, torch.Tensor] = "laplacian",
+    border: str = "liu_jia",
+    threshold: float = 1e-4,
+    burnin: int = 15,
+    min_num_iter: int = 30,
+    max_num_iter: int = 200,
+    max_precision: Optional[float] = None,
+    generator: Optional[Union[torch.Generator, int]] = None,
+    margin: Optional[int] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+) -> torch.Tensor:
+    """Unsupervised Wiener-Hunt per region (the torch Gibbs sampler), blended with the windows.
+
+    Every region of every image and channel is its own chain of
+    :func:`~torchdeblur.deconv.reference.unsupervised_wiener`, all sampled at once; the
+    posterior means are weighted by the forward model's windows and added.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+        field: :class:`~torchdeblur.field.PSFField`, ``image_size == (H, W)``.
+        reg, border, threshold, burnin, min_num_iter, max_num_iter, max_precision, generator:
+            as :func:`~torchdeblur.deconv.reference.unsupervised_wiener`.
+        margin, window, overlap: as :func:`wiener_field`.
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred`` (not clipped).
+
+    Example:
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
+        >>> unsupervised_wiener_field(torch.rand(1, 3, 37, 53), field, generator=0).shape
+        torch.Size([1, 3, 37, 53])
+    """
+
+    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
+        return unsupervised_wiener(tiles, psfs, reg=reg, border=border, threshold=threshold, burnin=burnin,
+                                   min_num_iter=min_num_iter, max_num_iter=max_num_iter, max_precision=max_precision,
+                                   generator=generator)
+
+    return _regions(blurred, field, solve, margin, window, overlap)
+
+
+def unsupervised_wiener_skimage_field(
+    blurred: torch.Tensor,
+    field: PSFField,
+    *,
+    border: str = "liu_jia",
+    user_params: Optional[dict] = None,
+    rng=0,
+    margin: Optional[int] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+) -> torch.Tensor:
+    """scikit-image's unsupervised Wiener-Hunt per region, blended with the windows (NumPy, CPU).
+
+    :func:`~torchdeblur.deconv.reference.unsupervised_wiener_skimage` on every region (one call
+    per region and channel), weighted by the forward model's windows and added: the reference
+    for :func:`unsupervised_wiener_field`.
+
+    Args:
+        blurred, field: as :func:`wiener_field`.
+        border, user_params, rng: as :func:`~torchdeblur.deconv.reference.unsupervised_wiener_skimage`.
+        margin, window, overlap: as :func:`wiener_field`.
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred`` (not clipped).
+    """
+    generator = np.random.default_rng(rng)
+
+    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
+        return unsupervised_wiener_skimage(tiles, psfs, border=border, user_params=user_params, rng=generator)
+
+    return _regions(blurred, field, solve, margin, window, overlap)
+
+
+def seed_stitch(blurred: torch.Tensor, field: PSFField, deconvolve: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]) -> torch.Tensor:
+    """The seed's way: the whole image deconvolved once per PSF, hard-edged regions stitched.
+
+    Cell ``(i, j)`` of the output is rows ``ceil(i H / gh) <= v < ceil((i + 1) H / gh)`` (and
+    likewise columns) of ``deconvolve(blurred, psf_ij)``. Kept to measure what the windows fix:
+    ``gh * gw`` whole-image solves and seams at the region edges.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+        field: :class:`~torchdeblur.field.PSFField`.
+        deconvolve: ``f(image (B, C, H, W), psf (B, k, k)) -> (B, C, H, W)``.
+
+    Returns:
+        The stitched image in the layout of ``blurred``.
+    """
+    x, restore = as_image_batch(blurred, "blurred")
+    kernels = _check_field(field, x)
+    b, _, h, w = x.shape
+    gh, gw = kernels.shape[1:3]
+    out = torch.zeros_like(x)
+    for i in range(gh):
+        v0, v1 = math.ceil(i * h / gh), math.ceil((i + 1) * h / gh)
+        for j in range(gw):
+            u0, u1 = math.ceil(j * w / gw), math.ceil((j + 1) * w / gw)
+            psf = kernels[:, i, j].to(x).expand(b, -1, -1)
+            out[..., v0:v1, u0:u1] = deconvolve(x, psf)[..., v0:v1, u0:u1].to(x.dtype)
+    return restore(out)
+
+
+METHODS: Dict[str, Callable[..., torch.Tensor]] = {
+    "wiener": wiener_field,
+    "richardson_lucy": richardson_lucy_field,
+    "total_variation": total_variation_field,
+    "unsupervised_wiener": unsupervised_wiener_field,
+    "unsupervised_wiener_skimage": unsupervised_wiener_skimage_field,
+    "hyper_laplacian": hyper_laplacian_field,
+}
+"""Deconvolvers of :func:`deblur_field`: name -> ``f(blurred, field, **options)``."""
+
+SINGLE_PSF: Dict[str, Callable[..., torch.Tensor]] = {
+    "wiener": wiener,
+    "richardson_lucy": richardson_lucy,
+    "total_variation": total_variation,
+    "unsupervised_wiener": unsupervised_wiener,
+    "unsupervised_wiener_skimage": unsupervised_wiener_skimage,
+    "hyper_laplacian": hyper_laplacian,
+}
+"""The same methods for one PSF per image, ``f(image, psf (B, k, k), **options)``: the
+``spatial="seed"`` path."""
+
+SPATIAL = ("windows", "seed")
+"""How :func:`deblur_field` handles a field: ``"windows"`` (the methods of :data:`METHODS`) or
+``"seed"`` (:func:`seed_stitch` over the single-PSF method)."""
+
+
+def _check_options(fn: Callable, options: dict, method: str) -> None:
+    params = inspect.signature(fn).parameters
+    allowed = [n for n, p in params.items() if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)][2:]
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise InputTypeError(f"method {method!r} has no option(s) {unknown}; its options are {allowed}")
+
+
+def deblur_field(
+    blurred: torch.Tensor,
+    field: PSFField,
+    method: str = "richardson_lucy",
+    *,
+    spatial: str = "windows",
+    **options,
+) -> torch.Tensor:
+    """Deconvolve an image blurred by a known spatially-variant PSF field.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor, values in [0, 1].
+        field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``; kernels
+            ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
+        method: a name of :data:`METHODS`.
+        spatial: ``"windows"`` (default) or ``"seed"`` (:data:`SPATIAL`).
+        **options: the method's own keyword arguments (e.g. ``num_iter=30``), checked
+            against its signature: an unknown name raises, naming the allowed ones.
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred``.
+
+    Raises:
+        InputValueError: unknown ``method`` or ``spatial``; InputTypeError: unknown option;
+        and whatever the method raises.
+
+    Example:
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
+        >>> deblur_field(torch.rand(3, 37, 53), field, "wiener", balance=1e-2).shape
+        torch.Size([3, 37, 53])
+    """
+    check_choice(spatial, SPATIAL, "spatial")
+    if spatial == "seed":
+        single = choose(SINGLE_PSF, method, "method")
+        _check_options(single, options, method)
+        return seed_stitch(blurred, field, lambda img, psf: single(img, psf, **options))
+    fn = choose(METHODS, method, "method")
+    _check_options(fn, options, method)
+    return fn(blurred, field, **options)

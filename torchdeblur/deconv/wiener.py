@@ -1,0 +1,227 @@
+"""Wiener-Hunt deconvolution in torch: one PSF per image, batched, with border handling.
+
+The Wiener-Hunt filter restores ``x`` from ``y = k * x + n`` as the minimiser of
+``||k * x - y||^2 + balance ||d * x||^2`` with ``d`` a fixed regulariser (the Laplacian by
+default, as scikit-image): ``x = F^-1[conj(K) Y / (|K|^2 + balance |D|^2)]`` when the blur is
+circular. A photo's blur is not circular, and the border decides how good the result is; see
+:func:`wiener` for the measured choice.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Union
+
+import torch
+
+from .._check import as_image_batch, check_choice, check_int, check_positive
+from ._fourier import batch_psf, fast_size, psf_to_otf, regulariser_power
+from .boundary import PERIODIC_EXTENSIONS, UNPADDED, liu_jia_extension
+
+__all__ = ["BORDERS", "DEFAULT_BALANCE", "wiener", "conjugate_gradient", "compute_dtype", "is_identity_psf"]
+
+BORDERS = ("masked",) + tuple(PERIODIC_EXTENSIONS)
+"""Border handling of :func:`wiener`: ``"masked"`` (default) and the periodic extensions of
+:data:`torchdeblur.deconv.boundary.PERIODIC_EXTENSIONS`."""
+
+DEFAULT_BALANCE = 1e-3
+"""Default ``balance`` with the Laplacian regulariser: the best of a sweep on 8-bit images
+(noise ``rint(N(0, 1)) / 255``) blurred by motion PSFs of 31 to 61 px."""
+
+
+def compute_dtype(dtype: torch.dtype) -> torch.dtype:
+    """float32 and float64 are kept; half precisions are computed in float32."""
+    return dtype if dtype in (torch.float32, torch.float64) else torch.float32
+
+
+def is_identity_psf(psf: torch.Tensor) -> torch.Tensor:
+    """``(B,)`` bool: which of ``(B, 1, kh, kw)`` PSFs hold all their mass on the centre pixel.
+
+    Such a PSF is no blur; every deconvolver here returns its image unchanged for it.
+    """
+    kh, kw = psf.shape[-2:]
+    centre = psf[..., kh // 2, kw // 2]
+    rest = psf.abs().sum(dim=(-2, -1)) - centre.abs()
+    return ((rest <= torch.finfo(psf.dtype).eps * centre.abs()) & (centre != 0)).reshape(-1)
+
+
+def keep_identity(out: torch.Tensor, y: torch.Tensor, psf: torch.Tensor) -> torch.Tensor:
+    """``out`` with the images whose PSF is the identity replaced by their input ``y``."""
+    ident = is_identity_psf(psf)
+    if not bool(ident.any()):
+        return out
+    ident = ident.expand(y.shape[0]) if ident.numel() == 1 else ident
+    return torch.where(ident[:, None, None, None], y / psf.sum(dim=(-2, -1), keepdim=True), out)
+
+
+def _batched_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return (a * b).sum(dim=(-2, -1), keepdim=True)
+
+
+def conjugate_gradient(
+    normal: Callable[[torch.Tensor], torch.Tensor], rhs: torch.Tensor, x: torch.Tensor, num_iter: int
+) -> torch.Tensor:
+    """``num_iter`` conjugate-gradient steps on ``normal(x) = rhs``, every image and channel its own system.
+
+    Args:
+        normal: a symmetric positive semi-definite linear map on ``(..., H, W)`` tensors.
+        rhs: ``(..., H, W)``.
+        x: ``(..., H, W)`` starting point.
+        num_iter: steps; a system that is already solved (zero residual) stays put.
+
+    Returns:
+        ``(..., H, W)``.
+
+    Example:
+        >>> d = torch.tensor([1.0, 2.0, 4.0], dtype=torch.float64).view(1, 3)
+        >>> x = conjugate_gradient(lambda z: d * z, torch.ones(1, 3, dtype=torch.float64), torch.zeros(1, 3, dtype=torch.float64), 3)
+        >>> bool(torch.allclose(x, 1 / d))
+        True
+    """
+    tiny = torch.finfo(rhs.dtype).tiny
+    r = rhs - normal(x)
+    p = r
+    rr = _batched_dot(r, r)
+    for _ in range(num_iter):
+        q = normal(p)
+        pq = _batched_dot(p, q)
+        alpha = torch.where(pq > tiny, rr / pq.clamp_min(tiny), torch.zeros_like(pq))
+        x = x + alpha * p
+        r = r - alpha * q
+        rr_new = _batched_dot(r, r)
+        p = r + (rr_new / rr.clamp_min(tiny)) * p
+        rr = rr_new
+    return x
+
+
+def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: int) -> torch.Tensor:
+    """Conjugate gradients on ``min ||M (k * x) - y||^2 + balance ||d * x||^2`` over an extended ``x``."""
+    h, w = y.shape[-2:]
+    kh, kw = psf.shape[-2:]
+    shape = (fast_size(h + kh - 1), fast_size(w + kw - 1))
+    otf = psf_to_otf(psf, shape)
+    power = balance * regulariser_power(reg, shape, y.dtype, y.device)
+
+    def normal(z: torch.Tensor) -> torch.Tensor:
+        spec = torch.fft.rfft2(z)
+        blurred = torch.fft.irfft2(otf * spec, s=shape)
+        blurred = torch.nn.functional.pad(blurred[..., :h, :w], (0, shape[1] - w, 0, shape[0] - h))  # M^T M
+        return torch.fft.irfft2(otf.conj() * torch.fft.rfft2(blurred) + power * spec, s=shape)
+
+    data = torch.nn.functional.pad(y, (0, shape[1] - w, 0, shape[0] - h))
+    rhs = torch.fft.irfft2(otf.conj() * torch.fft.rfft2(data), s=shape)
+    x = liu_jia_extension(y, shape)  # start from the blurred image, smoothly extended
+    return conjugate_gradient(normal, rhs, x, num_iter)[..., :h, :w]
+
+
+def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str) -> torch.Tensor:
+    """The Wiener filter on the torus of a periodic extension of ``y``, cropped."""
+    h, w = y.shape[-2:]
+    kh, kw = psf.shape[-2:]
+    if border in UNPADDED:
+        shape = (h, w)
+    else:
+        band = max(kh, kw, 8)
+        shape = (fast_size(h + band), fast_size(w + band))
+    ext = PERIODIC_EXTENSIONS[border](y, shape, psf)
+    otf = psf_to_otf(psf, shape)
+    power = balance * regulariser_power(reg, shape, y.dtype, y.device)
+    filt = otf.conj() / (otf.abs() ** 2 + power)
+    return torch.fft.irfft2(filt * torch.fft.rfft2(ext), s=shape)[..., :h, :w]
+
+
+def wiener(
+    image: torch.Tensor,
+    psf: torch.Tensor,
+    balance: float = DEFAULT_BALANCE,
+    *,
+    reg: Union[str, torch.Tensor] = "laplacian",
+    border: str = "masked",
+    num_iter: int = 30,
+) -> torch.Tensor:
+    """Wiener-Hunt deconvolution of images blurred by one PSF each.
+
+    Minimises ``||k * x - y||^2 + balance ||d * x||^2`` (``d`` the regulariser; the Laplacian
+    gives scikit-image's ``wiener``). How the image's border is treated decides the quality on
+    real (non-periodic) blur:
+
+    - ``"masked"`` (default): the blur model of a photo, ``y = M (k * x)`` with ``x`` unknown
+      on a domain ``k - 1`` pixels larger and ``M`` keeping the observed pixels; solved by
+      conjugate gradients on the normal equations, ``num_iter`` iterations (each two FFT
+      pairs), starting from the Liu-Jia extension of ``y``.
+    - ``"liu_jia"``: one filter on a smooth periodic extension (Liu and Jia 2008), one FFT pair.
+    - ``"edgetaper"``: MATLAB's ``edgetaper`` then the circular filter.
+    - ``"reflect"``: mirrored padding, then the circular filter.
+    - ``"circular"``: the image taken as periodic (exactly scikit-image's ``wiener`` with
+      ``clip=False``).
+
+    Measured (``scripts/deblur_quality.py --borders``): grey astronaut 512 x 640 blurred with
+    asymmetric motion PSFs of size ``k`` (full convolution of a larger image, cropped), 8-bit
+    noise, ``balance = 1e-3``; PSNR in dB over the interior (``k`` px from the border):
+
+    ======  ========  ======  =======  ========  =========  =======
+    k       circular  masked  liu_jia  reflect   edgetaper  ideal*
+    ======  ========  ======  =======  ========  =========  =======
+    31      27.91     30.83   30.79    28.14     30.66      30.90
+    45      23.10     28.42   26.55    -         24.50      29.00
+    61      19.63     27.45   21.09    -         20.94      30.19
+    ======  ========  ======  =======  ========  =========  =======
+
+    (*) the same image blurred circularly: the circular filter's ideal. Any fixed periodic
+    extension leaves a residual in the band that the inverse filter amplifies across the whole
+    image; with long motion PSFs that error dominates, so the default solves the masked model.
+
+    Args:
+        image: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor (blurred).
+        psf: ``(kh, kw)`` for every image, or ``(B, kh, kw)`` one per image; true convolution
+            kernel, zero displacement on ``(kh // 2, kw // 2)``. A PSF with all its mass on the
+            centre pixel is no blur and returns its image unchanged.
+        balance: ``> 0``, weight of the regulariser (noise-to-signal ratio).
+        reg: ``"laplacian"``, ``"gradient"``, ``"identity"`` (:data:`~torchdeblur.deconv._fourier.REGULARISERS`)
+            or an impulse response tensor ``(rh, rw)``.
+        border: one of :data:`BORDERS`.
+        num_iter: conjugate-gradient iterations of ``border="masked"`` (ignored otherwise).
+
+    Returns:
+        The restored image in the layout, dtype and device of ``image`` (float16/bfloat16 are
+        computed in float32). Not clipped: values may leave ``[0, 1]``.
+
+    Raises:
+        InputTypeError: ``image`` or ``psf`` not floating point.
+        ShapeError: ``psf`` not ``(kh, kw)`` / ``(B, kh, kw)``.
+        InputValueError: NaN/Inf input, all-zero PSF, ``balance <= 0``, unknown ``border``/``reg``.
+
+    Convention:
+        True convolution, ``b(x) = sum_d K[c + d] x(x - d)``, ``c = (kh // 2, kw // 2)``; the
+        same PSF centring as scikit-image's ``uft.ir2tf`` for odd and even sizes.
+
+    References:
+        B. R. Hunt, "A matrix theory proof of the discrete convolution theorem", IEEE Trans.
+        Audio Electroacoust. 19(4), 1971. F. Orieux, J.-F. Giovannelli, T. Rodet, J. Opt. Soc.
+        Am. A 27(7), 2010 (the Wiener-Hunt form of scikit-image). R. Liu, J. Jia, "Reducing
+        boundary artifacts in image deconvolution", ICIP 2008. S. J. Reeves, "Fast image
+        restoration without boundary artifacts", IEEE Trans. Image Process. 14(10), 2005, and
+        A. Matakos, S. Ramani, J. A. Fessler, IEEE Trans. Image Process. 22(5), 2013 (the
+        masked, unknown-boundary model).
+
+    Example:
+        >>> psf = torch.zeros(5, 5, dtype=torch.float64); psf[2, 1:4] = 1 / 3
+        >>> x = torch.rand(2, 3, 37, 53, dtype=torch.float64)
+        >>> y = torch.fft.irfft2(torch.fft.rfft2(x) * torch.fft.rfft2(torch.roll(
+        ...     torch.nn.functional.pad(psf, (0, 48, 0, 32)), (-2, -2), (0, 1))), s=(37, 53))
+        >>> out = wiener(y, psf, 1e-6, reg="identity", border="circular")
+        >>> bool(torch.allclose(out, x, atol=1e-3))
+        True
+    """
+    check_choice(border, BORDERS, "border")
+    balance = check_positive(balance, "balance")
+    num_iter = check_int(num_iter, "num_iter", minimum=0)
+    x, restore = as_image_batch(image, "image")
+    dtype = compute_dtype(x.dtype)
+    y = x.to(dtype)
+    kern = batch_psf(psf, y.shape[0], dtype, y.device)
+    if border == "masked":
+        out = _masked(y, kern, balance, reg, num_iter)
+    else:
+        out = _direct(y, kern, balance, reg, border)
+    out = keep_identity(out, y, kern)
+    return restore(out.to(x.dtype))
