@@ -236,8 +236,7 @@ def compare(args) -> int:
     hl = {}
     for n in levels:
         beta_max = RATE ** (n - 1) * 1.0001
-        reps = args.repeats if n == 6 else 1
-        x, sec = timed(lambda: hyper_laplacian_field(noisy, field, beta_max=beta_max), reps)
+        x, sec = timed(lambda: hyper_laplacian_field(noisy, field, beta_max=beta_max), 1)
         p = psnr(x, ref, m)
         hl[n] = (x, sec, p)
         curves.setdefault("hyper-Laplacian (regions), levels 1..8", []).append((sec, p, str(n)))
@@ -273,9 +272,17 @@ def compare(args) -> int:
 
     richardson_lucy_curve(noisy, field, counts, rl_cb)
     n_best = max(rl, key=lambda n: rl[n][2])
-    x, sec = timed(lambda: richardson_lucy(noisy, field, n_best), args.repeats)
-    p_rl_best = row("Richardson-Lucy (local), best", f"{n_best} iterations", x, sec)
-    t_rl_best = sec
+    # the headline pair, timed interleaved (the machine is shared: load changes over minutes)
+    t_hl, t_rl = [], []
+    for _ in range(args.repeats):
+        x6, sec = timed(lambda: hyper_laplacian_field(noisy, field), 1)
+        t_hl.append(sec)
+        x, sec = timed(lambda: richardson_lucy(noisy, field, n_best), 1)
+        t_rl.append(sec)
+    t6 = statistics.median(t_hl)
+    t_rl_best = statistics.median(t_rl)
+    row("hyper_laplacian_field (default), again", "interleaved with the next row", x6, t6)
+    p_rl_best = row("Richardson-Lucy (local), best", f"{n_best} iterations", x, t_rl_best)
     n_eq = max([n for n in rl if rl[n][1] <= t6 * 1.05] or [min(rl)])
     row("Richardson-Lucy (local), equal time", f"{n_eq} iterations", rl[n_eq][0], rl[n_eq][1])
 
@@ -302,7 +309,7 @@ def compare(args) -> int:
     verdict = (
         f"hyper_laplacian_field default: {p_hl:.2f} dB in {t6:.2f} s; best Richardson-Lucy: {p_rl_best:.2f} dB in "
         f"{t_rl_best:.2f} s -> {p_hl - p_rl_best:+.2f} dB at {t6 / t_rl_best:.2f}x its run time "
-        f"(target: >= +2 dB at <= 1x)"
+        f"(target: >= +2 dB at <= 1x; both timed interleaved, median of {args.repeats})"
     )
     print(verdict)
 
@@ -334,7 +341,7 @@ def plot(curves, rows, path: Path, title: str) -> None:
     for name, pts in curves.items():
         t = [p[0] for p in pts]
         v = [p[1] for p in pts]
-        style = "o-" if len(pts) > 2 else "s"
+        style = "o-" if ("levels" in name or "Richardson" in name or "NSR" in name) else "s"
         ax.plot(t, v, style, label=name, ms=4)
         for tt, vv, lab in pts:
             ax.annotate(lab, (tt, vv), fontsize=6, xytext=(2, 2), textcoords="offset points")

@@ -919,7 +919,8 @@ MONTE_CARLO = ("unsupervised_wiener", "unsupervised_wiener_skimage")
 FIELD_OPTIONS = {"unsupervised_wiener": {"generator": 0}, "unsupervised_wiener_skimage": {"rng": 0}}
 XFAIL_FIELD = {
     ("hyper_laplacian", "no-motion-returns-input"): "deconv.hyper_laplacian_field changes the image for delta PSFs "
-                                                    "(by up to 0.1: the prior's denoising); no identity shortcut",
+                                                    "(max |y - x| about 0.03: the prior's denoising); no identity "
+                                                    "shortcut like wiener.keep_identity",
 }
 
 
@@ -1080,8 +1081,9 @@ XFAIL_SINGLE = {
                                 "(_fourier.batch_psf checks finiteness and a non-zero sum only)",
     ("unsupervised_wiener", "negative-psf"): "deconv.unsupervised_wiener accepts a PSF with negative entries "
                                              "(_fourier.batch_psf checks finiteness and a non-zero sum only)",
-    ("hyper_laplacian", "no-motion-returns-input"): "deconv.hyper_laplacian changes the image for a delta PSF (by "
-                                                    "up to 0.1: the prior's denoising); wiener.keep_identity is not applied",
+    ("hyper_laplacian", "no-motion-returns-input"): "deconv.hyper_laplacian changes the image for a delta PSF (max "
+                                                    "|y - x| about 0.03: the prior's denoising); wiener.keep_identity is "
+                                                    "not applied",
 }
 
 

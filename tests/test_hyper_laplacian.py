@@ -216,13 +216,13 @@ def test_delta_psf_with_weak_prior_returns_input():
     assert (out - x).abs().mean() < 2e-4
 
 
-def test_delta_psf_with_default_lambda_is_a_mild_denoiser():
+def test_delta_psf_returns_the_input_whatever_the_prior():
+    """No blur, nothing to remove: every deconvolver returns its input for a centred delta
+    (DESIGN section 9), the hyper-Laplacian included (it would otherwise denoise)."""
     x = _smooth_image(37, 53)
     delta = torch.zeros(3, 3, dtype=F64)
     delta[1, 1] = 1.0
-    out = hyper_laplacian(x, delta)
-    psnr = 10 * math.log10(1.0 / float(((out - x) ** 2).mean()))
-    assert psnr > 35.0
+    torch.testing.assert_close(hyper_laplacian(x, delta), x, rtol=0, atol=1e-12)
 
 
 def test_restores_sharper_than_blurred_on_odd_non_square():

@@ -5,26 +5,44 @@ The public API (DESIGN section 5)::
     log = td.read_imu(path)                          # or td.ImuLog(time=t, gyro=w, ...)
     cam = td.Camera.from_profile("iphone13-wide", image_size=(H, W))
     field = td.psf_field(log, cam, exposure=(t0, t1), grid=(3, 4))
-    H = td.homographies(log, cam, times)
+    blurred = td.spatially_variant_blur(image, field)
+    restored = td.deblur(blurred, field, method="wiener")
 """
 
 from . import errors
+from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .camera import Camera
 from .field import PSFField
 from .imu import ImuLog, read_imu
+from .metrics import psnr, ssim
 from .motion import Motion, estimate_gyro_bias
+from .pipeline import Deblur, PipelineConfig, Restoration, deblur, restore
+from .plan import Plan, make_plan
 from .psf import homographies, psf_field, rasterize
 
 __all__ = [
     "errors",
     "Camera",
+    "Deblur",
     "ImuLog",
     "Motion",
     "PSFField",
+    "PipelineConfig",
+    "Plan",
+    "Restoration",
+    "SpatiallyVariantBlur",
+    "deblur",
     "estimate_gyro_bias",
     "homographies",
+    "make_plan",
+    "projective_blur",
     "psf_field",
+    "psnr",
     "rasterize",
     "read_imu",
+    "restore",
+    "spatially_variant_blur",
+    "spatially_variant_blur_adjoint",
+    "ssim",
 ]
 __version__ = "0.1.0"

@@ -42,7 +42,7 @@ class PipelineConfig:
     """
 
     name: str = "default"
-    method: str = "richardson_lucy"
+    method: str = "hyper_laplacian"
     method_options: Dict[str, Any] = dc_field(default_factory=dict)
     spatial: str = "windows"
     grid: Optional[Tuple[int, int]] = None

@@ -1,7 +1,7 @@
 # The default pipeline: the plan chooses the grid; SO(3) integration; the best measured default
-# deconvolver (see README, "Error against run time").
+# deconvolver: hyper-Laplacian, +2.4 dB over Richardson-Lucy in less time (README).
 name: default
-method: richardson_lucy
+method: hyper_laplacian
 method_options: {}
 grid: null               # null = the plan's coarsest grid within field_tolerance
 integrator: so3

@@ -18,7 +18,9 @@ the negative log-posterior of Gaussian noise and a heavy-tailed prior on image g
   quartic, solved by Ferrari's resolvent as in the paper) and 2; safeguarded Newton otherwise.
 
 A handful of FFTs per ``beta`` level (6 levels by default) make it one of the cheapest
-non-blind deconvolvers, and far sharper than Wiener filtering at the same cost.
+sparse-prior deconvolvers: on the hand-shake scene of ``scripts/hyper_laplacian_quality.py``
+it is 2.4 dB above the best Richardson-Lucy at under half its run time, and 3.6 dB above the
+best Wiener filter at about five times the Wiener filter's.
 
 Convention:
     Images are ``(B, C, H, W)`` floats in ``[0, 1]`` (also ``(C, H, W)``, ``(H, W)``). A PSF
@@ -66,6 +68,8 @@ from torchdeblur._check import as_image_batch, check_choice, check_finite, check
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.field import PSFField
 
+from .wiener import is_identity_psf
+
 __all__ = [
     "LAMBDA_SCALE",
     "LAMBDA_POWER",
@@ -92,7 +96,7 @@ Measured (``scripts/hyper_laplacian_quality.py --tune``: uniform and spatially-v
 hand-shake blurs of three scikit-image photos, ``sigma`` = 1, 2, 4, 8 / 255, ``alpha = 2/3``,
 the default schedule, ``sigma`` estimated by :func:`estimate_noise`), the best ``lam`` falls
 more slowly, about as ``sigma^-1.5``: ``1 / sigma^2`` with its best constant loses up to
-0.9 dB against each case's best ``lam``, ``0.6 sigma^-1.6`` at most 0.4 dB. At one 8-bit
+0.9 dB against each case's best ``lam``, ``0.6 sigma^-1.6`` at most 0.44 dB (mean 0.16). At one 8-bit
 level (``sigma = 1/255``) it is ``lam = 4.3e3``."""
 
 LAMBDA_POWER = 1.6
@@ -609,7 +613,16 @@ def _solve(
             step += 1
             if callback is not None:
                 callback(step, beta, x[..., :h, :w])
-    return x[..., :h, :w]
+    return _keep_identity(x[..., :h, :w], y, psf)
+
+
+def _keep_identity(out: torch.Tensor, y: torch.Tensor, kern: torch.Tensor) -> torch.Tensor:
+    """``out`` with the images/channels whose PSF ``(B|1, C|1, k, k)`` is a centred delta
+    replaced by their input: no blur, nothing to remove (the rule of every deconvolver here)."""
+    ident = is_identity_psf(kern).reshape(kern.shape[:2])
+    if not bool(ident.any()):
+        return out
+    return torch.where(ident[..., None, None], y / kern.sum(dim=(-2, -1), keepdim=True), out)
 
 
 def _check_options(alpha, inner_iterations, boundary, pad, beta_start, beta_max, beta_rate):
@@ -992,7 +1005,9 @@ def hyper_laplacian_field(
     if tuple(field.image_size) != (h, w):
         raise ShapeError(f"`field` was built for image_size (H, W) = {tuple(field.image_size)}, but `blurred` has {(h, w)}")
     lam_img = _as_lambda(lam, noise_sigma, y).reshape(-1)  # (1 or B,)
-    if method == "operator":
+    # a field of centred deltas is no blur: the regions path returns the input tile by tile
+    no_blur = bool(is_identity_psf(field.kernels.reshape(-1, 1, *field.kernels.shape[-2:])).all())
+    if method == "operator" and not no_blur:
         out = _solve_operator(
             y, field, lam_img.reshape(-1, 1, 1, 1), alpha, betas, inner_iterations, cg_iterations,
             border_type, window, overlap, callback,

@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+import torch
+
+import torchdeblur as td
+from torchdeblur.errors import ConfigError, InputValueError, ShapeError
+from torchdeblur.pipeline import PipelineConfig
+
+METHODS = ["wiener", "richardson_lucy", "unsupervised_wiener", "hyper_laplacian"]
+
+
+def test_public_names_of_the_contract():
+    for name in ("ImuLog", "read_imu", "Camera", "psf_field", "PSFField", "homographies", "spatially_variant_blur",
+                 "projective_blur", "deblur", "SpatiallyVariantBlur", "Deblur"):
+        assert hasattr(td, name), name
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_returns_a_delta_blurred_input(method):
+    x = torch.rand(2, 3, 37, 53, generator=torch.Generator().manual_seed(0))
+    delta = torch.zeros(2, 2, 3, 3)
+    delta[..., 1, 1] = 1.0
+    field = td.PSFField.from_kernels(delta, (37, 53))
+    torch.testing.assert_close(td.deblur(x, field, method), x, rtol=0, atol=1e-5)
+
+
+def test_deblur_module_passes_every_argument_through(monkeypatch):
+    seen = {}
+
+    def fake(blurred, field, method, *, spatial, **options):
+        seen.update(method=method, spatial=spatial, options=options, kernels=field.kernels)
+        return blurred
+
+    import torchdeblur.deconv as deconv
+
+    monkeypatch.setattr(deconv, "deblur_field", fake)
+    field = td.PSFField.from_kernels(torch.ones(1, 1, 3, 3) / 9, (16, 16))
+    module = td.Deblur(field, method="richardson_lucy", options={"num_iter": 7}, spatial="seed")
+    module(torch.rand(1, 1, 16, 16))
+    assert seen["method"] == "richardson_lucy" and seen["spatial"] == "seed" and seen["options"] == {"num_iter": 7}
+    torch.testing.assert_close(seen["kernels"], field.kernels)
+    assert "kernels" in dict(module.named_buffers())
+    with pytest.raises(InputValueError, match="field"):
+        td.Deblur()(torch.rand(1, 1, 16, 16))
+
+
+def test_restore_runs_the_plan_and_skips_a_still_camera():
+    t = np.linspace(0, 1, 101)
+    cam = td.Camera(focal_length_mm=5.1, pixel_size_mm=0.0017 * 40, image_size=(45, 60))
+    still = td.ImuLog(time=t, gyro=np.zeros((101, 3)))
+    x = torch.rand(1, 1, 45, 60, generator=torch.Generator().manual_seed(1))
+    result = td.restore(x, still, cam, (0.2, 0.3))
+    assert result.image is x and result.field is None and not result.plan.deconvolve
+    moving = td.ImuLog(time=t, gyro=np.tile([0.0, 0.3, 0.1], (101, 1)))
+    result = td.restore(x, moving, cam, (0.2, 0.3), config="fast")
+    assert result.image.shape == x.shape and bool(torch.isfinite(result.image).all())
+    assert result.field.grid == result.plan.grid and set(result.seconds) == {"plan", "psf", "deconvolution"}
+    with pytest.raises(ShapeError, match="image_size"):
+        td.restore(torch.rand(1, 1, 40, 60), moving, cam, (0.2, 0.3))
+
+
+@pytest.mark.parametrize("name", ["default", "fast", "quality", "seed"])
+def test_pipeline_configs_load(name):
+    cfg = PipelineConfig.load(name)
+    assert cfg.name == name and cfg.method in td.deconv.METHODS
+
+
+def test_unknown_config_lists_the_known_ones():
+    with pytest.raises(ConfigError, match="default"):
+        PipelineConfig.load("no-such-pipeline")
