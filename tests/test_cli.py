@@ -87,3 +87,33 @@ def test_bundled_log_is_shipped():
     assert (ASSETS / "handshake.csv").is_file()
     data = np.genfromtxt(ASSETS / "handshake.csv", delimiter=",", names=True)
     assert data.shape == (101,) and set(data.dtype.names) == {"time", "gyro_x", "gyro_y", "gyro_z"}
+
+
+def test_exif_exposure_and_focal_length_are_read(tmp_path):
+    from PIL import Image
+
+    img = Image.fromarray(np.zeros((48, 64, 3), dtype=np.uint8))
+    exif = Image.Exif()
+    exif.get_ifd(0x8769).update({33434: 0.05, 37386: 5.1, 41989: 26})
+    path = tmp_path / "exif.jpg"
+    img.save(path, exif=exif)
+    image, info = read_image(path)
+    assert image.shape == (3, 48, 64) and image.dtype == torch.float32
+    assert info.exposure_time == pytest.approx(0.05) and info.focal_length_mm == pytest.approx(5.1)
+    assert info.focal_length_35mm == pytest.approx(26) and info.bits == 8
+
+
+def test_deblur_uses_the_exif_exposure_time(capsys, tmp_path, log_csv):
+    from PIL import Image
+
+    g = np.random.default_rng(0)
+    img = Image.fromarray((g.random((48, 64, 3)) * 255).astype(np.uint8))
+    exif = Image.Exif()
+    exif.get_ifd(0x8769).update({33434: 0.05})
+    photo = tmp_path / "p.jpg"
+    img.save(photo, exif=exif)
+    out = tmp_path / "restored.png"
+    rc, text, err = run(capsys, "deblur", photo, "--imu", log_csv, "--camera", "generic", "--exposure-start", 0.4,
+                        "--config", "fast", "-o", out)
+    assert rc == 0, err
+    assert out.is_file() and "plan" in text
