@@ -50,9 +50,10 @@ def one_torch_thread():
 
 
 def _params():
-    for c in CASES:
-        marks = [pytest.mark.xfail(reason=c.xfail, strict=False)] if c.xfail else []
-        yield pytest.param(c, id=c.name, marks=marks)
+    return [
+        pytest.param(c, id=c.name, marks=[pytest.mark.xfail(reason=c.xfail, strict=False)] if c.xfail else [])
+        for c in CASES
+    ]
 
 
 def _skip_if_missing(case) -> None:
