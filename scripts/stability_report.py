@@ -917,11 +917,7 @@ def deconv_missing(method: Optional[str] = None) -> Optional[str]:
 # blurred image's error: the method's own behaviour, bounded here, not hidden.
 MONTE_CARLO = ("unsupervised_wiener", "unsupervised_wiener_skimage")
 FIELD_OPTIONS = {"unsupervised_wiener": {"generator": 0}, "unsupervised_wiener_skimage": {"rng": 0}}
-XFAIL_FIELD = {
-    ("hyper_laplacian", "no-motion-returns-input"): "deconv.hyper_laplacian_field changes the image for delta PSFs "
-                                                    "(max |y - x| about 0.03: the prior's denoising); no identity "
-                                                    "shortcut like wiener.keep_identity",
-}
+XFAIL_FIELD: dict = {}
 
 
 def deblur(blurred, field, method):
@@ -1076,15 +1072,7 @@ def _blurred_single(dtype, k: torch.Tensor, size=(H, W), mode: str = "mirror", *
 
 
 _MC = "unsupervised_wiener"  # Monte-Carlo, see MONTE_CARLO
-XFAIL_SINGLE = {
-    ("wiener", "negative-psf"): "deconv.wiener accepts a PSF with negative entries without a word "
-                                "(_fourier.batch_psf checks finiteness and a non-zero sum only)",
-    ("unsupervised_wiener", "negative-psf"): "deconv.unsupervised_wiener accepts a PSF with negative entries "
-                                             "(_fourier.batch_psf checks finiteness and a non-zero sum only)",
-    ("hyper_laplacian", "no-motion-returns-input"): "deconv.hyper_laplacian changes the image for a delta PSF (max "
-                                                    "|y - x| about 0.03: the prior's denoising); wiener.keep_identity is "
-                                                    "not applied",
-}
+XFAIL_SINGLE: dict = {}
 
 
 def _single(name: str, m: str, **kwargs):

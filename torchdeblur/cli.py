@@ -28,23 +28,6 @@ def _progress(total: int, desc: str):
     return tqdm(total=total, desc=desc, unit="step", leave=False, disable=not sys.stderr.isatty())
 
 
-def add_noise(image: torch.Tensor, model: str, generator: torch.Generator) -> torch.Tensor:
-    """The command line's noise models: ``seed`` (the thesis' 8-bit model), ``gaussian``
-    (sigma 2/255), ``poisson-gaussian`` (1000 photons at full scale, read noise 2/255),
-    ``quantize`` (8 bits) and ``none``; the noisy images are clipped to [0, 1]."""
-    from . import noise
-    from ._check import choose
-
-    models = {
-        "seed": lambda: noise.seed_noise(image, generator=generator),
-        "gaussian": lambda: noise.gaussian_noise(image, 2 / 255, generator=generator, clip=True),
-        "poisson-gaussian": lambda: noise.poisson_gaussian_noise(image, 1000.0, 2 / 255, generator=generator, clip=True),
-        "quantize": lambda: noise.quantize(image),
-        "none": lambda: image,
-    }
-    return choose(models, model, "noise")()
-
-
 def _exposure(args, info) -> tuple:
     """The exposure window from --exposure S E, or --exposure-start S plus the EXIF time."""
     if args.exposure is not None:
@@ -94,6 +77,7 @@ def cmd_degrade(args) -> int:
     from .blur import projective_blur
     from .imu import read_imu
     from .io import read_image, write_image
+    from .noise import add_noise
     from .psf import homographies, psf_field
 
     out = Path(args.output)
@@ -105,7 +89,8 @@ def cmd_degrade(args) -> int:
     field = psf_field(log, cam, exposure, grid=(1, 1), distance=args.distance)
     hs = homographies(log, cam, field.times[0, 0].numpy() - cam.time_offset, distance=args.distance)
     blurred = projective_blur(image, hs, field.weights[0, 0])
-    blurred = add_noise(blurred, args.noise, torch.Generator().manual_seed(args.seed))
+    if args.noise != "none":
+        blurred = add_noise(blurred, args.noise, generator=args.seed).clamp(0, 1)
     write_image(out, blurred, force=args.force)
     print(f"wrote {out}: exact projective blur over {exposure[1] - exposure[0]:.4g} s, largest path "
           f"{field.meta['max_displacement_px']:.1f} px, noise {args.noise!r} (seed {args.seed})")
@@ -178,6 +163,7 @@ def cmd_demo(args) -> int:
     from .imu import read_imu
     from .io import write_image
     from .metrics import psnr, ssim
+    from .noise import add_noise
     from .pipeline import restore
     from .psf import homographies
 
@@ -197,7 +183,7 @@ def cmd_demo(args) -> int:
         reference = psf_field(log, cam, DEMO_EXPOSURE, grid=(1, 1))
         hs = homographies(log, cam, reference.times[0, 0].numpy())
         blurred = projective_blur(sharp[None], hs, reference.weights[0, 0])
-        blurred = add_noise(blurred, "seed", torch.Generator().manual_seed(0))
+        blurred = add_noise(blurred, "seed", generator=0)
         bar.update()
         t0 = time.perf_counter()
         result = restore(blurred, log, cam, DEMO_EXPOSURE, config=args.config)
@@ -259,7 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("image")
     _common(p)
     p.add_argument("-o", "--output", required=True)
-    p.add_argument("--noise", default="seed", help="seed (8-bit), gaussian, poisson-gaussian, quantize or none")
+    p.add_argument("--noise", default="seed", help="seed (the thesis' 8-bit model), gaussian (sigma 0.01), poisson-gaussian "
+                   "(1000 photons, read noise 0.002), quantize (8 bits) or none; clipped to [0, 1]")
     p.add_argument("--seed", type=int, default=0, help="noise seed (reproducible)")
     p.set_defaults(run=cmd_degrade)
 

@@ -111,6 +111,9 @@ def batch_psf(psf: torch.Tensor, batch: int, dtype: torch.dtype, device, name: s
     elif psf.shape[0] not in (1, batch):
         raise ShapeError(f"`{name}` must have shape (kh, kw) or (B, kh, kw) with B = {batch}, got {tuple(psf.shape)}")
     check_finite(psf, name)
+    if psf.numel() and float(psf.amin()) < 0:
+        raise InputValueError(f"`{name}` must be non-negative (a PSF spreads light, it does not take it away), "
+                              f"got minimum {float(psf.amin()):.3g}")
     if bool((psf.sum(dim=(-2, -1)) == 0).any()):
         raise InputValueError(f"`{name}` must have a non-zero sum, got an all-zero kernel")
     return psf.to(dtype=dtype, device=device)[:, None]
