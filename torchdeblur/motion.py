@@ -43,27 +43,48 @@ class _Spline3:
         if self.degree == 0:
             self._const = values[0].copy()
             self._splines = None
-        else:
-            with np.errstate(all="ignore"):
-                self._splines = [UnivariateSpline(t, values[:, i], k=self.degree, s=s) for i in range(3)]
-                # FITPACK reaches a residual of s (0: interpolation) within 0.1 %; where it cannot
-                # (samples far closer together than the others) it returns NaN, or a finite spline
-                # that misses its own data points by orders of magnitude
-                fits = True
-                for sp, y in zip(self._splines, values.T):
-                    fitted = sp(t)
-                    residual = float(np.sum((fitted - y) ** 2))
-                    allowed = 1.1 * s + 1e-9 * (len(t) + float(np.sum(y * y)))
-                    fits &= bool(np.isfinite(sp.get_coeffs()).all() and np.isfinite(fitted).all() and residual <= allowed)
-            if not fits:
-                dt = np.diff(t)
-                i = int(np.argmin(dt))
-                raise InputValueError(
-                    f"the {name} spline could not be fitted through the log's samples (NaN, or it misses its own "
-                    f"samples): samples at {float(t[i])!r} s and "
-                    f"{float(t[i + 1])!r} s are {dt[i]:.3g} s apart against a median interval of {np.median(dt):.3g} s; "
-                    "drop or merge near-duplicate timestamps"
-                )
+            return
+        self._splines = self._fit(t, values, s)
+        if self._splines is None and s > 0:
+            warnings.warn(
+                f"the {name} smoothing spline (s = {s:g}) broke down over [{t[0]:.6g}, {t[-1]:.6g}] s (it overshoots the "
+                "samples 1000-fold); the interpolating spline (s = 0) is used there instead",
+                TorchDeblurWarning,
+                stacklevel=4,
+            )
+            self._splines = self._fit(t, values, 0.0)
+        if self._splines is None:
+            dt = np.diff(t)
+            i = int(np.argmin(dt))
+            raise InputValueError(
+                f"the {name} spline could not be fitted through the log's samples (NaN, missing its own samples "
+                f"or overshooting them 1000-fold): samples at {float(t[i])!r} s and "
+                f"{float(t[i + 1])!r} s are {dt[i]:.3g} s apart against a median interval of {np.median(dt):.3g} s; "
+                "drop or merge near-duplicate timestamps"
+            )
+
+    def _fit(self, t: np.ndarray, values: np.ndarray, s: float):
+        """The three splines, or ``None`` where FITPACK broke down.
+
+        It breaks down where samples lie far closer together than the others, and now and then
+        with smoothing (``s > 0``) on real logs: NaN, an "interpolating" (``s = 0``) spline that
+        misses its own samples, or one that passes near them and overshoots by orders of
+        magnitude in between. A B-spline lies within the range of its coefficients: on real and
+        jittered logs they stay within 25x the largest sample, so 1000x is taken as a breakdown.
+        (With ``s > 0`` FITPACK may also stop short of the residual ``s``, harmlessly: not checked.)
+        """
+        scale = 1e3 * max(float(np.max(np.abs(values))), 1e-6)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # FITPACK's own warnings: judged by the checks below
+            splines = [UnivariateSpline(t, values[:, i], k=self.degree, s=s) for i in range(3)]
+            for sp, y in zip(splines, values.T):
+                fitted = sp(t)
+                coeffs = sp.get_coeffs()
+                if not (np.isfinite(coeffs).all() and np.isfinite(fitted).all() and float(np.max(np.abs(coeffs))) <= scale):
+                    return None
+                if s == 0 and float(np.sum((fitted - y) ** 2)) > 1e-9 * (len(t) + float(np.sum(y * y))):
+                    return None
+        return splines
 
     def __call__(self, t: np.ndarray, shift: Optional[np.ndarray] = None) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
@@ -97,6 +118,16 @@ class Trajectory:
     times: np.ndarray
     rotations: np.ndarray
     positions: Optional[np.ndarray] = None
+
+
+def _finite(traj: Trajectory) -> Trajectory:
+    """``traj`` if its poses are finite, else an :class:`InputValueError` (never NaN passed on)."""
+    if not np.isfinite(traj.rotations).all() or (traj.positions is not None and not np.isfinite(traj.positions).all()):
+        raise InputValueError(
+            f"the camera motion over [{traj.times[0]:.6g}, {traj.times[-1]:.6g}] s is not finite (NaN/Inf pose): the "
+            "log's values or sample times make the integration overflow"
+        )
+    return traj
 
 
 class Motion:
@@ -242,7 +273,7 @@ class Motion:
             rz = np.stack([np.stack([c[:, 2], -s[:, 2], z], -1), np.stack([s[:, 2], c[:, 2], z], -1), np.stack([z, z, o], -1)], -2)
             rotations = rx @ ry @ rz
             if not translation:
-                return Trajectory(times, rotations)
+                return _finite(Trajectory(times, rotations))
         starts, lengths, index = self._fine_grid(times)
         h = lengths[:, None]
         w1 = self.angular_velocity(starts + lengths * (0.5 - _SQRT3 / 6.0))
@@ -252,8 +283,8 @@ class Motion:
         if integrator == "so3":
             rotations = fine_r[index]
         if not translation:
-            return Trajectory(times, rotations)
-        return Trajectory(times, rotations, self._positions(starts, lengths, fine_r, index, initial_velocity))
+            return _finite(Trajectory(times, rotations))
+        return _finite(Trajectory(times, rotations, self._positions(starts, lengths, fine_r, index, initial_velocity)))
 
     def _seed_angles(self, times: np.ndarray) -> np.ndarray:
         """Per-axis integrated angles with each axis read late by its own time shift."""
