@@ -307,6 +307,16 @@ def _(dtype):
     psf_field(const_log([0.0, 10.0, 0.0]), camera(), (0.2, 0.3), grid=(3, 4), dtype=dtype)  # 1 rad: k = 9347
 
 
+@case("motion/too-many-integration-substeps", raises=InputValueError, match="needs 3e\\+07 substeps.*MAX_SUBSTEPS")
+def _(dtype):
+    # 2000 s at 300 rad/s (a gyro in deg/s read as rad/s, over a whole log): 3e7 substeps, 13 GB
+    t = np.linspace(-1000.0, 1000.0, 12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TorchDeblurWarning)  # "looks like deg/s"
+        log = ImuLog(time=t, gyro=np.tile([0.0, 300.0, 0.0], (12, 1)))
+    psf_field(log, camera((5, 5), focal_px=20.0), (-1000.0, 1000.0), grid=(1, 1), dtype=dtype)
+
+
 @case("motion/exposure-shorter-than-imu-interval", reference="analytic path end, px", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     rate, dur = 0.5, 1e-3  # 10 Hz log, exposure 1 ms between two samples
@@ -550,6 +560,34 @@ def _(dtype):
                   note=(f"noise 0.05 m/s^2 at 200 Hz: rms c = {rms_c[0] * 1e3:.2g} mm (0.5 s), {rms_c[1] * 1e3:.2g} mm (2 s), "
                         f"exponent {exponent:.2f}; sigma sqrt(dt/3) T^1.5 predicts {predicted[0] * 1e3:.2g}, "
                         f"{predicted[1] * 1e3:.2g} mm"))
+
+
+# 0.6 s of an iPhone's linear acceleration along x (Sensor Logger, m/s^2, 100 Hz), on which
+# FITPACK's smoothing spline with the seed's iPhone factor s = 0.0782 breaks down: it fits the
+# samples but reaches 1.5e7 m/s^2 between them near the end
+IPHONE_ACCEL_X = [
+    24.105, 26.134, 28.744, 30.648, 31.852, 32.214, 30.403, 27.363, 24.268, 22.926, 22.153, 21.126, 20.638, 20.071,
+    19.322, 19.188, 18.914, 18.267, 18.012, 18.429, 18.51, 18.319, 18.09, 17.523, 17.46, 17.398, 16.987, 15.834, 14.504,
+    13.001, 10.876, 9.206, 8.22, 7.475, 6.849, 5.719, 3.837, 0.97, -1.169, -1.545, -0.945, -0.514, 0.244, 0.566,
+    -0.031, -0.755, -2.229, -3.975, -8.68, -6.33, -1.573, -2.645, -0.97, 1.123, 1.934, 3.311, 4.053, 4.229, 4.295, 3.705,
+]
+
+
+@case("motion/smoothing-spline-breakdown", reference="paths vs the interpolating spline (s = 0), px", bound=1e-9,
+      warns=TorchDeblurWarning, warn_match="smoothing spline .* broke down", dtype_bound=1e-6)
+def _(dtype):
+    n = len(IPHONE_ACCEL_X)
+    t = np.arange(n) * 0.01
+    grav = np.tile([0.0, 1.0, 0.0], (n, 1))
+    accel = G * grav + np.stack([np.array(IPHONE_ACCEL_X), 0 * t, 0 * t], axis=-1)
+    log = ImuLog(time=t, gyro=np.zeros((n, 3)), accel=accel, gravity=grav)
+    smooth = camera(focal_px=100.0, accel_smoothing=0.0782)
+    a = psf_field(log, smooth, (0.045, 0.545), grid=(1, 1), distance=10.0, dtype=dtype)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TorchDeblurWarning)
+        b = psf_field(log, camera(focal_px=100.0), (0.045, 0.545), grid=(1, 1), distance=10.0, dtype=dtype)
+    return Result(a.kernels, max_abs(a.paths, b.paths), (a.paths,),
+                  note=f"blur {a.meta['max_displacement_px']:.1f} px (without the fallback the spline reaches 1.5e7 m/s^2)")
 
 
 @case("motion/translation-through-scene-plane", raises=ProjectionError, match="behind the camera")

@@ -29,6 +29,9 @@ from .rotation import cumulative_product, hat, rotvec_to_matrix
 STANDARD_GRAVITY = 9.80665  # m/s^2 per g
 INTEGRATORS = ("so3", "seed")
 INITIAL_VELOCITY = ("zero", "zero-mean")
+MAX_SUBSTEPS = 1_000_000
+"""Most integration substeps one :meth:`Motion.trajectory` call takes (about 0.5 GB at the peak):
+30 s at 200 Hz needs 24,000; beyond the limit the exposure is refused instead of exhausting memory."""
 _SQRT3 = math.sqrt(3.0)
 
 
@@ -217,7 +220,16 @@ class Motion:
         gaps = np.diff(times)
         # At most a quarter of the IMU interval and 0.02 rad per step (Magnus-4 error ~ angle^5).
         h_max = min(self.sample_dt / 4.0, 0.02 / max(self.max_rate, 1e-12), max(gaps.max(initial=0.0), 1e-300))
-        counts = np.where(gaps > 0, np.ceil(gaps / h_max), 0).astype(np.int64)
+        with np.errstate(over="ignore", invalid="ignore"):
+            wanted = np.where(gaps > 0, np.ceil(gaps / h_max), 0.0)
+        total = float(wanted.sum())
+        if not total <= MAX_SUBSTEPS:
+            raise InputValueError(
+                f"integrating the motion over [{times[0]:.6g}, {times[-1]:.6g}] s needs {total:.3g} substeps (limit "
+                f"MAX_SUBSTEPS = {MAX_SUBSTEPS:.3g}; each at most a quarter IMU interval and 0.02 rad): the camera turns "
+                f"at up to {self.max_rate:.3g} rad/s over {times[-1] - times[0]:.3g} s; shorten the exposure"
+            )
+        counts = wanted.astype(np.int64)
         lengths = np.repeat(np.where(counts > 0, gaps / np.maximum(counts, 1), 0.0), counts)
         starts = np.repeat(times[:-1], counts) + lengths * (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
         index = np.concatenate([[0], np.cumsum(counts)])
