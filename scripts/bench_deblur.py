@@ -18,7 +18,6 @@ threads torch is given (``OMP_NUM_THREADS``). Writes ``results/bench_deblur.md``
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import sys
 import time
@@ -65,7 +64,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--skip-skimage", action="store_true")
     ap.add_argument("--dtypes", default="float32,float64")
-    ap.add_argument("--overlaps", default="1.0,0.5,0.25,0.0")
+    ap.add_argument("--overlaps", default="1.0,0.25")
     ap.add_argument("--out", default=str(ROOT / "results" / "bench_deblur.md"))
     args = ap.parse_args(argv)
     f64 = field()
@@ -97,9 +96,9 @@ def main(argv=None) -> int:
             xd = op.pad(x)
             row("field operator forward", overlap, median_time(lambda: op.forward(xd), args.repeat))
             row("field operator adjoint", overlap, median_time(lambda: op.adjoint(x), args.repeat))
-            t2 = median_time(lambda: deblur_field(x, fl, "richardson_lucy", num_iter=2, overlap=overlap), args.repeat)
-            t6 = median_time(lambda: deblur_field(x, fl, "richardson_lucy", num_iter=6, overlap=overlap), args.repeat)
-            row("richardson_lucy, per iteration", overlap, (t6 - t2) / 4)
+            t1 = median_time(lambda: deblur_field(x, fl, "richardson_lucy", num_iter=1, overlap=overlap), 1)
+            t4 = median_time(lambda: deblur_field(x, fl, "richardson_lucy", num_iter=4, overlap=overlap), 1)
+            row("richardson_lucy, per iteration", overlap, (t4 - t1) / 3)
             del op, xd
 
     if not args.skip_skimage:

@@ -14,15 +14,12 @@ Methods (all float32 unless ``--dtype float64``):
 - ``hyper_laplacian_field`` (per-region, the default) over its continuation length (number
   of ``beta`` levels, ``beta_max = 2.83^(L-1)``; the default is 6 levels), and its
   ``method="operator"`` variant (CG with the spatially-variant operator);
-- Richardson-Lucy with the spatially-variant operator and its adjoint
-  (``x <- x A^T(y / A x) / A^T 1``), over its iteration count;
-- Wiener per region (the same windows and tiles as the per-region hyper-Laplacian; constant
-  noise-to-signal ratio, smooth periodic extension of each tile), over the NSR.
-
-``torchdeblur.deconv`` had no Wiener or Richardson-Lucy when this was written; the two
-baselines here are local stand-ins (marked "local" in the table), written to be the strongest
-plain versions (RL with the exact operator, Wiener with the same boundary handling). Re-run
-with the package's implementations once they exist.
+- :func:`~torchdeblur.deconv.spatial.richardson_lucy_field` (the field operator on an extended
+  domain) over its iteration count, plain and with its total-variation term (``tv=2e-3``);
+- :func:`~torchdeblur.deconv.spatial.wiener_field` (per region, Laplacian prior, Liu-Jia
+  border) over its ``balance``, and the best with the masked border;
+- :func:`~torchdeblur.deconv.spatial.total_variation_field` at its defaults (the default of
+  :func:`~torchdeblur.deconv.spatial.deblur_field`).
 
 PSNR and SSIM are computed on the interior (``--margin`` px from each edge, default 32), the
 restored images clipped to [0, 1] for the metrics only. Times are wall-clock medians of
@@ -54,20 +51,18 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from torchdeblur.blur import projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint  # noqa: E402
+from torchdeblur.blur import projective_blur, spatially_variant_blur  # noqa: E402
 from torchdeblur.camera import Camera  # noqa: E402
 from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.deconv.hyper_laplacian import (  # noqa: E402
     LAMBDA_POWER,
     LAMBDA_SCALE,
-    _fast_len,
     default_lambda,
-    deconvolve_regions,
     estimate_noise,
     hyper_laplacian,
     hyper_laplacian_field,
-    smooth_periodic_extension,
 )
+from torchdeblur.deconv.spatial import richardson_lucy_field, total_variation_field, wiener_field  # noqa: E402
 from torchdeblur.field import PSFField  # noqa: E402
 from torchdeblur.psf import homographies, psf_field  # noqa: E402
 
@@ -145,46 +140,23 @@ def timed(fn: Callable[[], torch.Tensor], repeats: int) -> Tuple[torch.Tensor, f
 
 
 # ----------------------------------------------------------------------------------------------
-# baselines (local stand-ins while torchdeblur.deconv has none)
+# baselines: the deconv package's Richardson-Lucy, Wiener and total variation over a field
 # ----------------------------------------------------------------------------------------------
 
 
-def richardson_lucy_curve(y: torch.Tensor, field: PSFField, iterations: List[int], cb) -> None:
-    """RL with the spatially-variant operator; ``cb(n, x, elapsed)`` at each count in ``iterations``."""
-    t0 = time.perf_counter()
-    eps = torch.finfo(y.dtype).eps
-    norm = spatially_variant_blur_adjoint(torch.ones_like(y), field).clamp(min=eps)
-    x = y.clamp(min=eps).clone()
+def richardson_lucy_curve(y: torch.Tensor, field: PSFField, iterations: List[int], cb, **options) -> None:
+    """:func:`richardson_lucy_field`; ``cb(n, x, elapsed)`` at each count in ``iterations``
+    (the callback's own time is not counted)."""
     want = set(iterations)
-    for n in range(1, max(iterations) + 1):
-        x = x * spatially_variant_blur_adjoint(y / spatially_variant_blur(x, field).clamp(min=eps), field) / norm
+    clock = {"start": time.perf_counter()}
+
+    def callback(n, x):
         if n in want:
-            elapsed = time.perf_counter() - t0
+            elapsed = time.perf_counter() - clock["start"]
             cb(n, x, elapsed)
-            t0 = time.perf_counter() - elapsed  # the callback's own time is not counted
+            clock["start"] = time.perf_counter() - elapsed
 
-
-def richardson_lucy(y: torch.Tensor, field: PSFField, iterations: int) -> torch.Tensor:
-    out = []
-    richardson_lucy_curve(y, field, [iterations], lambda n, x, t: out.append(x))
-    return out[0]
-
-
-def wiener_regions(y: torch.Tensor, field: PSFField, nsr: float) -> torch.Tensor:
-    """Per-region Wiener ``conj(K) Y / (|K|^2 + nsr)`` with the smooth periodic extension of each tile."""
-
-    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
-        h, w = tiles.shape[-2:]
-        k = psfs.shape[-1]
-        r = k // 2
-        size = (_fast_len(h + 2 * r), _fast_len(w + 2 * r))
-        ext = smooth_periodic_extension(tiles, size)
-        pad = torch.nn.functional.pad(psfs[:, None], (0, size[1] - k, 0, size[0] - k))
-        kf = torch.fft.rfft2(torch.roll(pad, (-r, -r), dims=(-2, -1)))
-        x = torch.fft.irfft2(kf.conj() * torch.fft.rfft2(ext) / (kf.real ** 2 + kf.imag ** 2 + nsr), s=size)
-        return x[..., :h, :w]
-
-    return deconvolve_regions(y, field, solve)
+    richardson_lucy_field(y, field, max(iterations), callback=callback, **options)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -261,14 +233,14 @@ def compare(args) -> int:
         row("hyper_laplacian_field (operator)", f"6 levels, CG {cg}", x, sec)
         curves.setdefault("hyper-Laplacian (operator, CG)", []).append((sec, psnr(x, ref, m), f"CG {cg}"))
 
-    # Richardson-Lucy (local, spatially-variant operator)
+    # Richardson-Lucy (torchdeblur.deconv.spatial.richardson_lucy_field: the field operator, extended domain)
     counts = [1, 2, 3, 5, 7, 10, 15, 20, 25, 30, 40, 50, 60] if not args.quick else [5, 10, 20, 30]
     rl = {}
 
-    def rl_cb(n, x, elapsed):
-        rl[n] = (x.clone(), elapsed, psnr(x, ref, m))
-        curves.setdefault("Richardson-Lucy (local, operator)", []).append((elapsed, rl[n][2], str(n)))
-        print(f"  richardson_lucy n={n}: {rl[n][2]:.2f} dB {elapsed:.2f} s", flush=True)
+    def rl_cb(n, x, elapsed, label="Richardson-Lucy (richardson_lucy_field)", store=rl):
+        store[n] = (x.clone(), elapsed, psnr(x, ref, m))
+        curves.setdefault(label, []).append((elapsed, store[n][2], str(n)))
+        print(f"  {label} n={n}: {store[n][2]:.2f} dB {elapsed:.2f} s", flush=True)
 
     richardson_lucy_curve(noisy, field, counts, rl_cb)
     n_best = max(rl, key=lambda n: rl[n][2])
@@ -277,33 +249,51 @@ def compare(args) -> int:
     for _ in range(args.repeats):
         x6, sec = timed(lambda: hyper_laplacian_field(noisy, field), 1)
         t_hl.append(sec)
-        x, sec = timed(lambda: richardson_lucy(noisy, field, n_best), 1)
+        x, sec = timed(lambda: richardson_lucy_field(noisy, field, n_best), 1)
         t_rl.append(sec)
     t6 = statistics.median(t_hl)
     t_rl_best = statistics.median(t_rl)
-    row("hyper_laplacian_field (default), again", "interleaved with the next row", x6, t6)
-    p_rl_best = row("Richardson-Lucy (local), best", f"{n_best} iterations", x, t_rl_best)
+    row("hyper_laplacian_field (default), again", "timed interleaved with the next row", x6, t6)
+    p_rl_best = row("richardson_lucy_field, best", f"{n_best} iterations", x, t_rl_best)
+    if 30 in rl:
+        row("richardson_lucy_field, default", "30 iterations", rl[30][0], rl[30][1])
     n_eq = max([n for n in rl if rl[n][1] <= t6 * 1.05] or [min(rl)])
-    row("Richardson-Lucy (local), equal time", f"{n_eq} iterations", rl[n_eq][0], rl[n_eq][1])
+    row("richardson_lucy_field, equal time", f"{n_eq} iterations", rl[n_eq][0], rl[n_eq][1])
+    if not args.quick:  # RL with its total-variation term (Dey et al.), the value its docstring suggests
+        rl_tv = {}
+        richardson_lucy_curve(noisy, field, [10, 20, 30, 40, 60], lambda n, x, e: rl_cb(n, x, e, "Richardson-Lucy, tv=2e-3", rl_tv), tv=2e-3)
+        n_tv = max(rl_tv, key=lambda n: rl_tv[n][2])
+        row("richardson_lucy_field, tv=2e-3, best", f"{n_tv} iterations", rl_tv[n_tv][0], rl_tv[n_tv][1])
 
-    # Wiener per region (local)
-    nsrs = [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2] if not args.quick else [1e-3, 3e-3, 1e-2]
+    # Wiener per region (torchdeblur.deconv.spatial.wiener_field: Laplacian prior, Liu-Jia border)
+    balances = [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2] if not args.quick else [1e-4, 1e-3, 1e-2]
     wi = {}
-    for nsr in nsrs:
-        x, sec = timed(lambda: wiener_regions(noisy, field, nsr), 1)
-        wi[nsr] = (x, sec, psnr(x, ref, m))
-        curves.setdefault("Wiener (local, regions), NSR sweep", []).append((sec, wi[nsr][2], f"{nsr:g}"))
-        print(f"  wiener nsr={nsr:g}: {wi[nsr][2]:.2f} dB {sec:.2f} s", flush=True)
-    nsr_best = max(wi, key=lambda k: wi[k][2])
-    x, sec = timed(lambda: wiener_regions(noisy, field, nsr_best), args.repeats)
-    row("Wiener (local, regions), best", f"NSR {nsr_best:g}", x, sec)
+    for bal in balances:
+        x, sec = timed(lambda: wiener_field(noisy, field, bal), 1)
+        wi[bal] = (x, sec, psnr(x, ref, m))
+        curves.setdefault("Wiener (wiener_field), balance sweep", []).append((sec, wi[bal][2], f"{bal:g}"))
+        print(f"  wiener_field balance={bal:g}: {wi[bal][2]:.2f} dB {sec:.2f} s", flush=True)
+    bal_best = max(wi, key=lambda k: wi[k][2])
+    x, sec = timed(lambda: wiener_field(noisy, field, bal_best), args.repeats)
+    row("wiener_field, best", f"balance {bal_best:g}", x, sec)
+    if 1e-3 in wi:
+        row("wiener_field, default", "balance 1e-3", wi[1e-3][0], wi[1e-3][1])
+    if not args.quick:
+        x, sec = timed(lambda: wiener_field(noisy, field, bal_best, border="masked"), 1)
+        row("wiener_field, best, masked border", f"balance {bal_best:g}", x, sec)
+        curves.setdefault("other methods", []).append((sec, psnr(x, ref, m), "Wiener masked"))
 
-    if not args.quick and dtype == torch.float32:  # the same two in float64, for the dtype's cost
+    # total variation with the field operator
+    x, sec = timed(lambda: total_variation_field(noisy, field), 1)
+    row("total_variation_field, default", "weight 6e-4, 8 x 10 CG", x, sec)
+    curves.setdefault("other methods", []).append((sec, psnr(x, ref, m), "TV default"))
+
+    if not args.quick and dtype == torch.float32:  # the headline pair in float64, for the dtype's cost
         n64, f64 = noisy.double(), field.to(torch.float64)
         x, sec = timed(lambda: hyper_laplacian_field(n64, f64), 1)
         row("hyper_laplacian_field (default), float64", "6 levels", x, sec)
-        x, sec = timed(lambda: richardson_lucy(n64, f64, n_best), 1)
-        row("Richardson-Lucy (local), float64", f"{n_best} iterations", x, sec)
+        x, sec = timed(lambda: richardson_lucy_field(n64, f64, n_best), 1)
+        row("richardson_lucy_field, float64", f"{n_best} iterations", x, sec)
 
     p_hl = psnr(x6, ref, m)
     verdict = (
@@ -341,7 +331,7 @@ def plot(curves, rows, path: Path, title: str) -> None:
     for name, pts in curves.items():
         t = [p[0] for p in pts]
         v = [p[1] for p in pts]
-        style = "o-" if ("levels" in name or "Richardson" in name or "NSR" in name) else "s"
+        style = "o-" if ("levels" in name or "Richardson" in name or "sweep" in name) else "s"
         ax.plot(t, v, style, label=name, ms=4)
         for tt, vv, lab in pts:
             ax.annotate(lab, (tt, vv), fontsize=6, xytext=(2, 2), textcoords="offset points")

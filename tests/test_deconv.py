@@ -16,6 +16,8 @@ from torchdeblur.deconv import (
     richardson_lucy,
     richardson_lucy_field,
     seed_stitch,
+    total_variation,
+    total_variation_field,
     unsupervised_wiener,
     wiener,
     wiener_field,
@@ -83,6 +85,7 @@ DETERMINISTIC = ["richardson_lucy", "total_variation", "wiener"]
 SINGLE = {
     "wiener": lambda y, p: wiener(y, p),
     "richardson_lucy": lambda y, p: richardson_lucy(y, p, 10),
+    "total_variation": lambda y, p: total_variation(y, p, num_outer=3),
     "unsupervised_wiener": lambda y, p: unsupervised_wiener(y, p, generator=0, max_num_iter=40),
 }
 
@@ -179,6 +182,27 @@ def test_richardson_lucy_restores_and_stays_non_negative():
         out = richardson_lucy(y, psf, 40, **kwargs)
         assert float(out.min()) >= 0
         assert (out - sharp).abs().mean() < 0.5 * (y - sharp).abs().mean(), kwargs
+
+
+def test_total_variation_restores_a_non_periodic_blur_and_denoises():
+    psf = _motion_psf(7)
+    big = _scene(h=H + 16, w=W + 16, c=1)
+    sharp = big[..., 8:-8, 8:-8]
+    y = _valid_blur(big, psf, 8) + 0.01 * torch.randn(1, 1, H, W, generator=_gen(4), dtype=torch.float64)
+    inner = (slice(None), slice(None), slice(4, -4), slice(4, -4))
+    tv = total_variation(y, psf, 2e-3)
+    ls = total_variation(y, psf, 0.0)  # least squares, stopped early: keeps more noise
+    assert (tv - sharp)[inner].abs().mean() < 0.5 * (y - sharp)[inner].abs().mean()
+    assert (tv - sharp)[inner].abs().mean() < (ls - sharp)[inner].abs().mean()
+
+
+def test_total_variation_field_restores_a_spatially_variant_blur():
+    field = _field(grid=(2, 2), k=7)
+    sharp = _scene(c=1)
+    y = spatially_variant_blur(sharp, field, border_type="reflect")
+    out = total_variation_field(y, field, 1e-4)
+    inner = (slice(None), slice(None), slice(6, -6), slice(6, -6))
+    assert (out - sharp)[inner].abs().mean() < 0.4 * (y - sharp)[inner].abs().mean()
 
 
 def test_richardson_lucy_tol_stops_early_and_callback_sees_each_iteration():
@@ -351,6 +375,7 @@ FLOAT_CASES = {
     "wiener masked": lambda y, p: wiener(y, p),
     "wiener liu_jia": lambda y, p: wiener(y, p, border="liu_jia"),
     "richardson_lucy": lambda y, p: richardson_lucy(y, p, 15, accelerate=True),
+    "total_variation": lambda y, p: total_variation(y, p, num_outer=3),
     "unsupervised_wiener": lambda y, p: unsupervised_wiener(y, p, generator=0, max_num_iter=40),
 }
 

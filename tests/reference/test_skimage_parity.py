@@ -9,9 +9,10 @@
   so its two steps are centred one pixel apart; ours uses ``k // 2`` for both (as its ``wiener``).
 - ``unsupervised_wiener`` (torch Gibbs sampler) vs ``skimage.restoration.unsupervised_wiener``:
   different random streams, so the posterior means agree within the Monte-Carlo error. Stated
-  tolerance: the relative L2 distance between ours and scikit-image's is at most 1.5 times
-  scikit-image's own seed-to-seed distance (measured: ours ~0.030, scikit-image seed to seed
-  ~0.031 on this problem), and the mean noise / prior precisions after burn-in agree within 10 %.
+  tolerance, 3 seeds each: the mean relative L2 distance between ours and scikit-image's is at
+  most 1.2 times scikit-image's own seed-to-seed distance (measured: 0.0307 and 0.0307), and the
+  mean noise and prior precisions after burn-in agree within 3 % (measured over 6 seeds: 0.04 %
+  and 0.2 %).
 """
 
 import numpy as np
@@ -86,10 +87,10 @@ def test_richardson_lucy_matches_skimage_zero_border(shape, psf_shape):
     assert _rel(out, ref) < 1e-4
 
 
-def _gibbs_problem():
+def _gibbs_problem(width=127):
     from skimage import color, data, transform
 
-    img = transform.resize(color.rgb2gray(data.astronaut()), (96, 128), anti_aliasing=True)
+    img = transform.resize(color.rgb2gray(data.astronaut()), (96, width), anti_aliasing=True)
     rng = np.random.default_rng(0)
     psf = _asymmetric_psf(rng, (7, 5))
     blurred = torch.fft.irfft2(psf_to_otf(torch.from_numpy(psf), img.shape) * torch.fft.rfft2(torch.from_numpy(img)), s=img.shape)
@@ -97,18 +98,21 @@ def _gibbs_problem():
 
 
 def test_unsupervised_wiener_posterior_mean_matches_skimage():
+    """Odd width: there scikit-image's ``image_quad_norm`` is the exact Parseval sum, as ours
+    (for even widths it counts the Nyquist column twice, which lowers its ``gx`` by ~2 %)."""
     y, psf = _gibbs_problem()
-    refs = [sk_unsupervised_wiener(y, psf, clip=False, rng=seed) for seed in range(3)]
-    spread = max(_rel(refs[i][0], refs[0][0]) for i in (1, 2))
-    ours, chains = unsupervised_wiener(torch.from_numpy(y), torch.from_numpy(psf), border="circular", generator=0,
-                                       return_chains=True)
-    ours = ours.numpy()
-    assert max(_rel(ours, r[0]) for r in refs) < 1.5 * spread
+    seeds = range(3)
+    refs = [sk_unsupervised_wiener(y, psf, clip=False, rng=seed) for seed in seeds]
+    ours = [unsupervised_wiener(torch.from_numpy(y), torch.from_numpy(psf), border="circular", generator=seed,
+                                return_chains=True) for seed in seeds]
+    spread = np.mean([_rel(refs[i][0], refs[j][0]) for i in seeds for j in seeds if i != j])
+    distance = np.mean([_rel(o[0].numpy(), r[0]) for o in ours for r in refs])
+    assert distance < 1.2 * spread  # measured: 0.0307 against 0.0307
     burn = 16
     for key in ("noise", "prior"):
         theirs = np.mean([np.mean(r[1][key][burn:]) for r in refs])
-        mine = float(chains[key][burn:, 0, 0].mean())
-        assert abs(mine - theirs) < 0.1 * theirs, key
+        mine = np.mean([float(o[1][key][burn:, 0, 0].mean()) for o in ours])
+        assert abs(mine - theirs) < 0.03 * theirs, key  # measured over 6 seeds: 0.04 % and 0.2 %
 
 
 def test_unsupervised_wiener_skimage_wrapper_is_skimage_on_circular_data():

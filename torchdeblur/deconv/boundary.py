@@ -23,9 +23,21 @@ from typing import Callable, Dict, Tuple
 import torch
 
 from ..blur import border_index
-from ._fourier import psf_to_otf
+from ._fourier import fast_size, psf_to_otf
 
 Extension = Callable[[torch.Tensor, Tuple[int, int], torch.Tensor], torch.Tensor]
+
+
+def extension_shape(size: Tuple[int, int], psf_size: Tuple[int, int]) -> Tuple[int, int]:
+    """The torus an ``(H, W)`` image is extended to: a band at least as wide as the PSF (and 8 px),
+    rounded up to fast FFT sizes.
+
+    Example:
+        >>> extension_shape((37, 53), (5, 7))
+        (45, 64)
+    """
+    band = max(psf_size[0], psf_size[1], 8)
+    return fast_size(size[0] + band), fast_size(size[1] + band)
 
 
 def _interp(a: torch.Tensor, b: torch.Tensor, n: int) -> torch.Tensor:

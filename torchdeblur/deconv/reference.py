@@ -16,7 +16,6 @@ image with circular boundaries; the seed used it on the whole image once per PSF
 
 from __future__ import annotations
 
-import math
 from typing import Dict, Optional, Tuple, Union
 
 import numpy as np
@@ -24,8 +23,8 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive
 from ..errors import InputTypeError
-from ._fourier import batch_psf, fast_size, psf_to_otf, regulariser_power
-from .boundary import liu_jia_extension
+from ._fourier import batch_psf, psf_to_otf, regulariser_power
+from .boundary import extension_shape, liu_jia_extension
 from .wiener import compute_dtype, keep_identity
 
 __all__ = ["GIBBS_BORDERS", "unsupervised_wiener", "unsupervised_wiener_skimage", "gamma_sample"]
@@ -39,8 +38,7 @@ def _extend(y: torch.Tensor, psf: torch.Tensor, border: str) -> Tuple[torch.Tens
     h, w = y.shape[-2:]
     if border == "circular":
         return y, (h, w)
-    band = max(psf.shape[-2], psf.shape[-1], 8)
-    shape = (fast_size(h + band), fast_size(w + band))
+    shape = extension_shape((h, w), tuple(psf.shape[-2:]))
     return liu_jia_extension(y, shape), shape
 
 

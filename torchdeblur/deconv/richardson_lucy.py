@@ -18,21 +18,23 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import Callable, Optional, Union
+from typing import Callable, Optional, Tuple, Union
 
 import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive
-from ..errors import ShapeError, TorchDeblurWarning
+from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from ._fourier import batch_psf, fast_size, psf_to_otf
 from .boundary import reflect_extension
-from .wiener import compute_dtype, keep_identity
+from .wiener import batched_dot, compute_dtype, keep_identity
 
 __all__ = [
     "RL_BORDERS",
     "TV_EPSILON",
     "BlurOperator",
     "convolution_operator",
+    "forward_differences",
+    "forward_differences_adjoint",
     "richardson_lucy",
     "richardson_lucy_iterations",
     "total_variation_curvature",
@@ -64,6 +66,35 @@ class BlurOperator:
     crop: Callable[[torch.Tensor], torch.Tensor]
 
 
+def forward_differences(z: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    """``(dx, dy)``: forward differences along the last two dimensions, zero on the last column/row (Neumann)."""
+    dx = torch.zeros_like(z)
+    dy = torch.zeros_like(z)
+    dx[..., :, :-1] = z[..., :, 1:] - z[..., :, :-1]
+    dy[..., :-1, :] = z[..., 1:, :] - z[..., :-1, :]
+    return dx, dy
+
+
+def forward_differences_adjoint(px: torch.Tensor, py: torch.Tensor) -> torch.Tensor:
+    """``D^T (px, py)``, the transpose of :func:`forward_differences` (minus the divergence).
+
+    Example:
+        >>> z, p, q = torch.rand(3, 5, 6, dtype=torch.float64).unbind(0)
+        >>> dx, dy = forward_differences(z)
+        >>> lhs = (dx * p).sum() + (dy * q).sum()
+        >>> bool(torch.isclose(lhs, (z * forward_differences_adjoint(p, q)).sum()))
+        True
+    """
+    px = px.clone()
+    py = py.clone()
+    px[..., :, -1] = 0
+    py[..., -1, :] = 0
+    out = -px - py
+    out[..., :, 1:] += px[..., :, :-1]
+    out[..., 1:, :] += py[..., :-1, :]
+    return out
+
+
 def total_variation_curvature(x: torch.Tensor, epsilon: float = TV_EPSILON) -> torch.Tensor:
     """``div(grad x / |grad x|)`` over the last two dimensions (forward differences, Neumann border).
 
@@ -72,21 +103,9 @@ def total_variation_curvature(x: torch.Tensor, epsilon: float = TV_EPSILON) -> t
         >>> total_variation_curvature(x).abs().sum(-1).squeeze().round(decimals=3)   # on the step
         tensor([0., 6., 6., 0., 0.], dtype=torch.float64)
     """
-    dx = torch.zeros_like(x)
-    dy = torch.zeros_like(x)
-    dx[..., :, :-1] = x[..., :, 1:] - x[..., :, :-1]
-    dy[..., :-1, :] = x[..., 1:, :] - x[..., :-1, :]
+    dx, dy = forward_differences(x)
     mag = torch.sqrt(dx * dx + dy * dy + epsilon**2)
-    nx, ny = dx / mag, dy / mag
-    div = nx.clone()
-    div[..., :, 1:] -= nx[..., :, :-1]
-    div += ny
-    div[..., 1:, :] -= ny[..., :-1, :]
-    return div
-
-
-def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    return (a * b).sum(dim=(-2, -1), keepdim=True)
+    return -forward_differences_adjoint(dx / mag, dy / mag)
 
 
 def richardson_lucy_iterations(
@@ -140,7 +159,7 @@ def richardson_lucy_iterations(
     x_prev = g1 = g2 = None
     for it in range(num_iter):
         if accelerate and g2 is not None:
-            alpha = (_dot(g1, g2) / _dot(g2, g2).clamp_min(torch.finfo(y.dtype).tiny)).clamp(0.0, 1.0)
+            alpha = (batched_dot(g1, g2) / batched_dot(g2, g2).clamp_min(torch.finfo(y.dtype).tiny)).clamp(0.0, 1.0)
             point = (x + alpha * (x - x_prev)).clamp_min(0.0)
         else:
             point = x
@@ -211,8 +230,6 @@ def check_rl_options(num_iter, tv, tol) -> tuple:
     num_iter = check_int(num_iter, "num_iter", minimum=0)
     tv = check_positive(tv, "tv", strict=False)
     if tv >= 0.25:
-        from ..errors import InputValueError
-
         raise InputValueError(
             f"`tv` must be < 0.25 (the curvature term reaches 4 in magnitude and must stay below A^T 1 = 1), got {tv}"
         )
@@ -292,7 +309,7 @@ def richardson_lucy(
 
     Raises:
         InputTypeError, ShapeError: bad ``image``/``psf`` types or shapes.
-        InputValueError: NaN/Inf, all-zero PSF, negative ``num_iter``/``tv``/``tol``,
+        InputValueError: NaN/Inf, negative or all-zero PSF, negative ``num_iter``/``tv``/``tol``,
             ``tv >= 0.25``, unknown ``border``.
 
     Convention:
@@ -321,10 +338,6 @@ def richardson_lucy(
     dtype = compute_dtype(x.dtype)
     y = non_negative(x.to(dtype), "image")
     kern = batch_psf(psf, y.shape[0], dtype, y.device)
-    if bool((kern < 0).any()):
-        from ..errors import InputValueError
-
-        raise InputValueError(f"`psf` must be non-negative for Richardson-Lucy, got minimum {float(kern.min()):.3g}")
     op = convolution_operator(y.shape[-2:], kern, border)
     out = richardson_lucy_iterations(
         y, op, num_iter, init=init, normalize=border != "zero", tv=tv, accelerate=accelerate, tol=tol, callback=callback

@@ -10,45 +10,31 @@ fixed-point ("lagged diffusivity") iteration of Vogel and Oman, which decreases 
 at every outer step.
 
 With the spatially-variant operator of a PSF field (:class:`~torchdeblur.deconv.spatial.FieldOperator`)
-this is the best measured method of ``scripts/deblur_quality.py``: one image is estimated, so
-there are no seams, and the border is modelled, so it does not ring.
+this is the best measured method of ``scripts/deblur_quality.py`` (30.6-33.8 dB, SSIM
+0.91-0.92 on three 0.8 MP hand-shake scenes with 16-18 dB input): one image is estimated, so
+there are no seams, and the border is modelled, so it does not ring. Cost: ``num_outer *
+num_inner`` forward and adjoint blurs (80 by default).
 """
 
 from __future__ import annotations
 
-from typing import Optional, Union
+from typing import Optional
 
 import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive
 from ..errors import ShapeError
 from ._fourier import batch_psf
-from .richardson_lucy import RL_BORDERS, BlurOperator, convolution_operator
+from .richardson_lucy import RL_BORDERS, BlurOperator, convolution_operator, forward_differences, forward_differences_adjoint
 from .wiener import compute_dtype, conjugate_gradient, keep_identity
 
 __all__ = ["DEFAULT_WEIGHT", "total_variation", "total_variation_iterations"]
 
 DEFAULT_WEIGHT = 6e-4
-"""Default ``weight``: the best of a sweep on the hand-shake scene of
-``scripts/deblur_quality.py`` (8-bit noise, ``rint(N(0, 1)) / 255``). The weight of a MAP
-estimate scales with the noise variance: for noise of standard deviation ``s`` (image units)
-take about ``6e-4 (255 s)^2``."""
-
-
-def _grad(z: torch.Tensor):
-    dx = torch.zeros_like(z)
-    dy = torch.zeros_like(z)
-    dx[..., :, :-1] = z[..., :, 1:] - z[..., :, :-1]
-    dy[..., :-1, :] = z[..., 1:, :] - z[..., :-1, :]
-    return dx, dy
-
-
-def _grad_adjoint(px: torch.Tensor, py: torch.Tensor) -> torch.Tensor:
-    """``D^T p`` for the forward differences of :func:`_grad` (minus the divergence)."""
-    out = -px - py
-    out[..., :, 1:] += px[..., :, :-1]
-    out[..., 1:, :] += py[..., :-1, :]
-    return out
+"""Default ``weight``: the best of a sweep (3e-5 to 2e-3) on the first hand-shake scene of
+``scripts/deblur_quality.py`` (seed 5, 8-bit noise ``rint(N(0, 1)) / 255``); the other two
+scenes there were not used to choose it. The weight of a MAP estimate scales with the noise
+variance: for noise of standard deviation ``s`` (image units) take about ``6e-4 (255 s)^2``."""
 
 
 def check_tv_options(weight, epsilon, num_outer, num_inner) -> tuple:
@@ -87,12 +73,12 @@ def total_variation_iterations(
     x = op.extend(y if init is None else init.to(y))
     rhs = op.adjoint(y)
     for _ in range(num_outer):
-        dx, dy = _grad(x)
+        dx, dy = forward_differences(x)
         diffusivity = torch.rsqrt(dx * dx + dy * dy + epsilon**2)
 
         def normal(z: torch.Tensor, w: torch.Tensor = diffusivity) -> torch.Tensor:
-            gx, gy = _grad(z)
-            return op.adjoint(op.forward(z)) + weight * _grad_adjoint(w * gx, w * gy)
+            gx, gy = forward_differences(z)
+            return op.adjoint(op.forward(z)) + weight * forward_differences_adjoint(w * gx, w * gy)
 
         x = conjugate_gradient(normal, rhs, x, num_inner)
     return op.crop(x)

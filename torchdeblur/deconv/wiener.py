@@ -15,7 +15,7 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive
 from ._fourier import batch_psf, fast_size, psf_to_otf, regulariser_power
-from .boundary import PERIODIC_EXTENSIONS, UNPADDED, liu_jia_extension
+from .boundary import PERIODIC_EXTENSIONS, UNPADDED, extension_shape, liu_jia_extension
 
 __all__ = ["BORDERS", "DEFAULT_BALANCE", "wiener", "conjugate_gradient", "compute_dtype", "is_identity_psf"]
 
@@ -53,7 +53,8 @@ def keep_identity(out: torch.Tensor, y: torch.Tensor, psf: torch.Tensor) -> torc
     return torch.where(ident[:, None, None, None], y / psf.sum(dim=(-2, -1), keepdim=True), out)
 
 
-def _batched_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+def batched_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``<a, b>`` over the last two dimensions, one per image and channel (kept as ``(..., 1, 1)``)."""
     return (a * b).sum(dim=(-2, -1), keepdim=True)
 
 
@@ -80,14 +81,14 @@ def conjugate_gradient(
     tiny = torch.finfo(rhs.dtype).tiny
     r = rhs - normal(x)
     p = r
-    rr = _batched_dot(r, r)
+    rr = batched_dot(r, r)
     for _ in range(num_iter):
         q = normal(p)
-        pq = _batched_dot(p, q)
+        pq = batched_dot(p, q)
         alpha = torch.where(pq > tiny, rr / pq.clamp_min(tiny), torch.zeros_like(pq))
         x = x + alpha * p
         r = r - alpha * q
-        rr_new = _batched_dot(r, r)
+        rr_new = batched_dot(r, r)
         p = r + (rr_new / rr.clamp_min(tiny)) * p
         rr = rr_new
     return x
@@ -117,11 +118,7 @@ def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str
     """The Wiener filter on the torus of a periodic extension of ``y``, cropped."""
     h, w = y.shape[-2:]
     kh, kw = psf.shape[-2:]
-    if border in UNPADDED:
-        shape = (h, w)
-    else:
-        band = max(kh, kw, 8)
-        shape = (fast_size(h + band), fast_size(w + band))
+    shape = (h, w) if border in UNPADDED else extension_shape((h, w), (kh, kw))
     ext = PERIODIC_EXTENSIONS[border](y, shape, psf)
     otf = psf_to_otf(psf, shape)
     power = balance * regulariser_power(reg, shape, y.dtype, y.device)
@@ -154,21 +151,26 @@ def wiener(
     - ``"circular"``: the image taken as periodic (exactly scikit-image's ``wiener`` with
       ``clip=False``).
 
-    Measured (``scripts/deblur_quality.py --borders``): grey astronaut 512 x 640 blurred with
-    asymmetric motion PSFs of size ``k`` (full convolution of a larger image, cropped), 8-bit
-    noise, ``balance = 1e-3``; PSNR in dB over the interior (``k`` px from the border):
+    Measured (``scripts/deblur_quality.py --borders``): grey astronaut 512 x 640 blurred by full
+    convolution of a larger image (then cropped) with asymmetric motion PSFs of size ``k``,
+    8-bit noise, ``balance = 1e-3``; PSNR in dB over the interior (``k`` px from the border);
+    time for one 512 x 640 image on 2 CPU threads:
 
-    ======  ========  ======  =======  ========  =========  =======
-    k       circular  masked  liu_jia  reflect   edgetaper  ideal*
-    ======  ========  ======  =======  ========  =========  =======
-    31      27.91     30.83   30.79    28.14     30.66      30.90
-    45      23.10     28.42   26.55    -         24.50      29.00
-    61      19.63     27.45   21.09    -         20.94      30.19
-    ======  ========  ======  =======  ========  =========  =======
+    ====  ========  =======  =========  =======  ======  ==============
+    k     circular  reflect  edgetaper  liu_jia  masked  circular ideal
+    ====  ========  =======  =========  =======  ======  ==============
+    31    31.10     32.69    34.04      34.40    34.37   34.52
+    45    16.84     18.79    25.01      27.85    31.27   32.05
+    61    13.30     10.01    17.88      26.24    30.68   32.95
+    time  0.2 s     0.2 s    0.1-0.5 s  0.2-0.9  4.5 s
+    ====  ========  =======  =========  =======  ======  ==============
 
-    (*) the same image blurred circularly: the circular filter's ideal. Any fixed periodic
+    "circular ideal": the same crop blurred circularly, the circular filter's best case. A fixed
     extension leaves a residual in the band that the inverse filter amplifies across the whole
-    image; with long motion PSFs that error dominates, so the default solves the masked model.
+    image; with short PSFs Liu-Jia's extension is as good as the ideal, with long motion PSFs
+    that residual dominates and only the masked model stays within 1-2 dB of the ideal. So
+    ``masked`` is the default and ``liu_jia`` the fast choice (the per-region filter of
+    :func:`~torchdeblur.deconv.spatial.wiener_field` uses it).
 
     Args:
         image: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor (blurred).
@@ -188,7 +190,7 @@ def wiener(
     Raises:
         InputTypeError: ``image`` or ``psf`` not floating point.
         ShapeError: ``psf`` not ``(kh, kw)`` / ``(B, kh, kw)``.
-        InputValueError: NaN/Inf input, all-zero PSF, ``balance <= 0``, unknown ``border``/``reg``.
+        InputValueError: NaN/Inf input, negative or all-zero PSF, ``balance <= 0``, unknown ``border``/``reg``.
 
     Convention:
         True convolution, ``b(x) = sum_d K[c + d] x(x - d)``, ``c = (kh // 2, kw // 2)``; the
