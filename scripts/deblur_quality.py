@@ -98,23 +98,32 @@ METHODS = [  # (label, function of (noisy, field))
     ("unsupervised_wiener (torch, per region)", lambda y, f: deblur_field(y, f, "unsupervised_wiener", generator=0)),
     ("richardson_lucy (field operator, 30 it.)", lambda y, f: deblur_field(y, f, "richardson_lucy")),
     ("richardson_lucy (field operator, 40 it., tv 2e-3)", lambda y, f: deblur_field(y, f, "richardson_lucy", num_iter=40, tv=2e-3)),
-    ("hyper_laplacian (per region, defaults)", lambda y, f: deblur_field(y, f, "hyper_laplacian")),
+    ("hyper_laplacian (per region)", lambda y, f: deblur_field(y, f, "hyper_laplacian", solver="regions")),
+    ("hyper_laplacian (defaults: field operator for k >= 33)", lambda y, f: deblur_field(y, f, "hyper_laplacian")),
     ("total_variation (field operator, defaults)", lambda y, f: deblur_field(y, f, "total_variation")),
 ]
 QUICK = {"windowed Richardson-Lucy (per region, 30 it.)", "wiener (per region, liu_jia)",
+         "hyper_laplacian (defaults: field operator for k >= 33)",
          "richardson_lucy (field operator, 30 it.)", "total_variation (field operator, defaults)"}
 
 
 def run_scene(seed: int, rate_xy: float, quick: bool, cache: Path):
     x = sharp_image()
-    hom, peaks = homographies(seed, rate_xy)
+    probe = torch.cat([cell_centres((H_IMG, W_IMG), (12, 16)).reshape(-1, 2),
+                       torch.tensor([[0.0, 0.0], [W_IMG - 1.0, 0.0], [0.0, H_IMG - 1.0], [W_IMG - 1.0, H_IMG - 1.0]],
+                                    dtype=torch.float64)])
+    rate = 4000.0
+    while True:  # sample the exposure finely enough that no image point moves more than 0.25 px per step
+        hom, peaks = homographies(seed, rate_xy, samples_per_s=rate)
+        d = displacements(hom, probe)
+        step = float((d[:, 1:] - d[:, :-1]).norm(dim=-1).max())
+        if step <= 0.25:
+            break
+        rate = math.ceil(rate * step / 0.24 / 1000) * 1000.0
     field = true_field(hom)
-    d = displacements(hom, torch.cat([cell_centres((H_IMG, W_IMG), (12, 16)).reshape(-1, 2),
-                                      torch.tensor([[0.0, 0.0], [W_IMG - 1.0, H_IMG - 1.0]], dtype=torch.float64)]))
-    step = float((d[:, 1:] - d[:, :-1]).norm(dim=-1).max())
     length = float((d[:, 1:] - d[:, :-1]).norm(dim=-1).sum(1).max())
     k = field.kernel_size
-    blurred_path = cache / f"deblur_quality_blurred_{seed}_{rate_xy}.pt"
+    blurred_path = cache / f"deblur_quality_blurred_{seed}_{rate_xy}_{hom.shape[0]}.pt"
     t0 = time.perf_counter()
     if blurred_path.is_file():
         blurred = torch.load(blurred_path)

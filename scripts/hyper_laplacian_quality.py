@@ -13,7 +13,7 @@ Methods (all float32 unless ``--dtype float64``):
 
 - ``hyper_laplacian_field`` (per-region, the default) over its continuation length (number
   of ``beta`` levels, ``beta_max = 2.83^(L-1)``; the default is 6 levels), and its
-  ``method="operator"`` variant (CG with the spatially-variant operator);
+  ``solver="operator"`` variant (CG with the spatially-variant operator);
 - :func:`~torchdeblur.deconv.spatial.richardson_lucy_field` (the field operator on an extended
   domain) over its iteration count, plain and with its total-variation term (``tv=2e-3``);
 - :func:`~torchdeblur.deconv.spatial.wiener_field` (per region, Laplacian prior, Liu-Jia
@@ -229,7 +229,7 @@ def compare(args) -> int:
         row("hyper_laplacian_field", label, x, sec)
         curves.setdefault("hyper-Laplacian, other settings", []).append((sec, psnr(x, ref, m), label))
     for cg in ([2, 4] if not args.quick else [4]):
-        x, sec = timed(lambda: hyper_laplacian_field(noisy, field, method="operator", cg_iterations=cg), 1)
+        x, sec = timed(lambda: hyper_laplacian_field(noisy, field, solver="operator", cg_iterations=cg), 1)
         row("hyper_laplacian_field (operator)", f"6 levels, CG {cg}", x, sec)
         curves.setdefault("hyper-Laplacian (operator, CG)", []).append((sec, psnr(x, ref, m), f"CG {cg}"))
 

@@ -91,6 +91,19 @@ def fuzz(target: str):
 
 
 @pytest.fixture(autouse=True, scope="module")
+def small_kernel_limit():
+    """The property does not depend on the limit's value; a small one keeps each example's
+    kernels in megabytes (the default, 2**28 elements, allows a gigabyte), so the refusal is
+    exercised often and nothing swaps on a shared machine."""
+    import torchdeblur.psf as psf
+
+    before = psf.MAX_KERNEL_ELEMENTS
+    psf.MAX_KERNEL_ELEMENTS = 2**22
+    yield
+    psf.MAX_KERNEL_ELEMENTS = before
+
+
+@pytest.fixture(autouse=True, scope="module")
 def one_torch_thread():
     """Tiny tensors: one intra-op thread. On a shared 2-core machine two threads make small FFTs
     hundreds of times slower whenever the other core is busy (measured: 15 ms instead of 0.05 ms
@@ -845,3 +858,25 @@ def test_projective_blur_weights_beyond_float32_range_are_refused():
         warnings.simplefilter("ignore", TorchDeblurWarning)
         with pytest.raises(TorchDeblurError, match="`weights`"):
             blur.projective_blur(torch.rand(1, 1, 9, 11), np.eye(3)[None], np.array([1e300]))
+
+
+# ----------------------------------------------------------------------------------------------
+# found by fuzzing: finite float64 kernels beyond float32's range, cast to a float32 image's dtype
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["wiener", "richardson_lucy", "total_variation", "unsupervised_wiener", "hyper_laplacian"])
+def test_deblur_kernels_beyond_float32_range(method):
+    methods = _deconv_methods()
+    if methods is None or method not in methods:
+        pytest.skip(f"method {method!r} is not in torchdeblur.deconv.METHODS")
+    from torchdeblur.pipeline import deblur
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TorchDeblurWarning)
+        field = PSFField.from_kernels(torch.full((3, 4, 5, 5), 1e39, dtype=torch.float64), (37, 53))
+        try:
+            y = deblur(torch.rand(1, 1, 37, 53), field, method=method, options=FIELD_OPTIONS.get(method))
+        except TorchDeblurError:
+            return
+    assert_finite(y, method)

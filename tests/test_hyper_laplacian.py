@@ -13,11 +13,10 @@ from torchdeblur.field import PSFField
 from torchdeblur.deconv.hyper_laplacian import (
     LAMBDA_POWER,
     LAMBDA_SCALE,
+    LONG_PSF,
     NOISE_FLOOR,
     _Fourier,
     _grad,
-    _grad_neumann,
-    _grad_neumann_adjoint,
     beta_schedule,
     default_lambda,
     deconvolve_regions,
@@ -119,13 +118,15 @@ def test_x_step_equals_dense_solve(k):
     assert torch.allclose(gy.reshape(-1), dy @ y.reshape(-1))
 
 
-def test_neumann_gradient_adjoint():
+def test_forward_differences_adjoint():
+    from torchdeblur.deconv.richardson_lucy import forward_differences, forward_differences_adjoint
+
     g = _gen(2)
     x = torch.randn(2, 3, 9, 11, generator=g, dtype=F64)
     wx, wy = torch.randn(2, 2, 3, 9, 11, generator=g, dtype=F64)
-    gx, gy = _grad_neumann(x)
+    gx, gy = forward_differences(x)
     lhs = (gx * wx).sum() + (gy * wy).sum()
-    rhs = (x * _grad_neumann_adjoint(wx, wy)).sum()
+    rhs = (x * forward_differences_adjoint(wx, wy)).sum()
     assert torch.isclose(lhs, rhs, rtol=1e-12)
 
 
@@ -453,7 +454,7 @@ def test_field_uniform_matches_single_psf():
     field = PSFField(kernels=psf.expand(2, 2, 5, 5).clone(), image_size=(h, w))
     single = hyper_laplacian(blurred, psf, lam=2000.0)
     regions = hyper_laplacian_field(blurred, field, lam=2000.0)
-    operator = hyper_laplacian_field(blurred, field, lam=2000.0, method="operator", cg_iterations=4)
+    operator = hyper_laplacian_field(blurred, field, lam=2000.0, solver="operator", cg_iterations=4)
     inner = (slice(None), slice(None), slice(8, -8), slice(8, -8))
     assert float((regions - single)[inner].abs().mean()) < 2e-3
     err = lambda z: float(((z - sharp)[inner] ** 2).mean())  # noqa: E731
@@ -488,14 +489,45 @@ def test_field_variant_restores_and_refuses_bad_input():
     regions = hyper_laplacian_field(blurred.float(), field, lam=3000.0)
     assert regions.dtype == torch.float32 and regions.shape == (1, 3, h, w)
     assert err(regions) < 0.5 * err(blurred)
-    operator = hyper_laplacian_field(blurred, field, lam=3000.0, method="operator", cg_iterations=3)
+    operator = hyper_laplacian_field(blurred, field, lam=3000.0, solver="operator", cg_iterations=3)
     assert err(operator) < 0.5 * err(blurred)
     with pytest.raises(ShapeError, match="image_size"):
         hyper_laplacian_field(blurred[..., :-1], field)
     with pytest.raises(InputTypeError, match="PSFField"):
         hyper_laplacian_field(blurred, field.kernels)
-    with pytest.raises(InputValueError, match="method"):
-        hyper_laplacian_field(blurred, field, method="global")
+    with pytest.raises(InputValueError, match="solver"):
+        hyper_laplacian_field(blurred, field, solver="global")
+
+
+def test_field_operator_estimates_the_light_from_outside_the_photo():
+    """A long PSF near the photo's border: the blurred photo holds light from outside it. The
+    operator variant estimates that light on its extended domain; the regions' fixed
+    extensions guess it, and the guess rings into the photo."""
+    from torchdeblur.blur import spatially_variant_blur
+
+    h, w, pad = 48, 64, 12
+    streak = _smooth_field(h + 2 * pad, w + 2 * pad, grid=(1, 1), length=16.0).kernels  # k = 35
+    field = PSFField(kernels=streak.expand(2, 2, -1, -1).clone(), image_size=(h + 2 * pad, w + 2 * pad))
+    big = _smooth_image(h + 2 * pad, w + 2 * pad, noise=0.0)
+    blurred = spatially_variant_blur(big, field)[..., pad:-pad, pad:-pad]
+    sharp = big[..., pad:-pad, pad:-pad]
+    small = PSFField(kernels=field.kernels, image_size=(h, w))
+    band = torch.ones(h, w, dtype=torch.bool)
+    band[8:-8, 8:-8] = False  # the 8 px next to the border
+    err = lambda z: float(((z - sharp)[..., band] ** 2).mean())  # noqa: E731
+    regions = hyper_laplacian_field(blurred, small, lam=3000.0, solver="regions")
+    operator = hyper_laplacian_field(blurred, small, lam=3000.0, solver="operator")
+    assert err(operator) < 0.5 * err(regions)  # measured: 0.26
+    assert err(operator) < 0.1 * err(blurred)  # measured: 0.036
+    assert small.kernel_size >= LONG_PSF  # so the default is the operator
+    assert torch.equal(hyper_laplacian_field(blurred, small, lam=3000.0), operator)
+    short = PSFField(kernels=torch.ones(2, 2, 5, 5, dtype=F64) / 25, image_size=(h, w))
+    assert torch.equal(hyper_laplacian_field(blurred, short, lam=3000.0),
+                       hyper_laplacian_field(blurred, short, lam=3000.0, solver="regions"))
+    # the solver reaches it through deblur_field's options (whose own `method` names the deconvolver)
+    from torchdeblur.deconv import deblur_field
+
+    assert torch.equal(deblur_field(blurred, small, "hyper_laplacian", lam=3000.0, solver="regions"), regions)
 
 
 # ----------------------------------------------------------------------------------------------

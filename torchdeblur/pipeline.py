@@ -104,8 +104,10 @@ def deblur(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` floating point, values in [0, 1].
         field: :class:`PSFField` with ``image_size == (H, W)``; kernels ``(gh, gw, k, k)`` or
             ``(B, gh, gw, k, k)``.
-        method: ``"wiener"``, ``"richardson_lucy"``, ``"unsupervised_wiener"`` (the
-            scikit-image reference path) or ``"hyper_laplacian"``.
+        method: a name of :data:`torchdeblur.deconv.METHODS`: ``"wiener"`` (the fastest),
+            ``"richardson_lucy"``, ``"total_variation"``, ``"hyper_laplacian"`` (the
+            pipeline's default), ``"unsupervised_wiener"`` or ``"unsupervised_wiener_skimage"``
+            (the scikit-image reference path).
         options: keyword arguments of the method (e.g. ``{"num_iter": 30}``).
         spatial: ``"windows"`` (default) or ``"seed"`` (the thesis' hard stitch, for comparison).
 

@@ -68,7 +68,8 @@ from torchdeblur._check import as_image_batch, check_choice, check_finite, check
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.field import PSFField
 
-from .wiener import is_identity_psf
+from .richardson_lucy import forward_differences, forward_differences_adjoint
+from .wiener import batched_dot, is_identity_psf
 
 __all__ = [
     "LAMBDA_SCALE",
@@ -83,7 +84,9 @@ __all__ = [
     "smooth_periodic_extension",
     "hyper_laplacian",
     "hyper_laplacian_field",
-    "FIELD_METHODS",
+    "FIELD_SOLVERS",
+    "LONG_PSF",
+    "SCHEDULES",
     "deconvolve_regions",
 ]
 
@@ -820,97 +823,83 @@ def deconvolve_regions(
     return restore(result.to(blurred.dtype))
 
 
-FIELD_METHODS = ("regions", "operator")
-"""Ways :func:`hyper_laplacian_field` handles a spatially-variant blur (see there)."""
+FIELD_SOLVERS = ("auto", "regions", "operator")
+"""Ways :func:`hyper_laplacian_field` handles a spatially-variant blur (its ``solver``; see there).
+Not ``method``: that name is :func:`~torchdeblur.deconv.spatial.deblur_field`'s, which passes
+the options on."""
 
+LONG_PSF = 33
+"""Kernel size from which ``solver="auto"`` of :func:`hyper_laplacian_field` uses the operator.
+Measured on 768 x 1024 hand-shake scenes: at k = 17 the regions are 0.2 dB better in a third
+of the operator's time (``scripts/hyper_laplacian_quality.py``); at k = 51-71 the operator is
+3.6-6.8 dB better (``scripts/deblur_quality.py``). 33 lies between; no scene in between was
+measured."""
 
-def _grad_neumann(x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
-    """Forward differences on the image itself (the last column/row has none)."""
-    gx = torch.zeros_like(x)
-    gy = torch.zeros_like(x)
-    gx[..., :, :-1] = x[..., :, 1:] - x[..., :, :-1]
-    gy[..., :-1, :] = x[..., 1:, :] - x[..., :-1, :]
-    return gx, gy
-
-
-def _grad_neumann_adjoint(wx: torch.Tensor, wy: torch.Tensor) -> torch.Tensor:
-    out = torch.zeros_like(wx)
-    out[..., :, :-1] -= wx[..., :, :-1]
-    out[..., :, 1:] += wx[..., :, :-1]
-    out[..., :-1, :] -= wy[..., :-1, :]
-    out[..., 1:, :] += wy[..., :-1, :]
-    return out
+SCHEDULES = {"regions": (1.0, 256.0), "operator": (8.0, 2048.0)}
+"""Default ``(beta_start, beta_max)`` of :func:`hyper_laplacian_field` per solver. The regions
+use Krishnan and Fergus' 1 to 256 (6 levels). With the operator (``scripts/deblur_quality.py``,
+seed 5, k = 55): starting at 8 instead of 1 gained 0.2 dB and going on to 1448 another 1.0 dB
+(31.6 -> 33.5 dB at 8 CG steps)."""
 
 
 def _solve_operator(
     y: torch.Tensor,
-    field: PSFField,
+    op,
+    mean_psf: torch.Tensor,
     lam: torch.Tensor,
     alpha: float,
     betas: Sequence[float],
     inner_iterations: int,
     cg_iterations: int,
-    border_type: str,
-    window: str,
-    overlap: float,
     callback: Optional[Callable[[int, float, torch.Tensor], None]],
 ) -> torch.Tensor:
-    """Half-quadratic splitting with the spatially-variant operator ``A`` (efficient filter flow).
+    """Half-quadratic splitting with a blur operator ``A`` from an extended domain to the photo.
 
-    x-step: ``(lam A^T A + beta D^T D) x = lam A^T y + beta D^T w`` by preconditioned conjugate
-    gradients, warm-started from the previous ``x``; the preconditioner is the FFT solve with
-    the field's mean PSF (periodic). ``D`` are forward differences on the image (none across
-    its last row/column)."""
-    from torchdeblur.blur import spatially_variant_blur, spatially_variant_blur_adjoint
-
-    opts = dict(border_type=border_type, window=window, overlap=overlap)
-    fwd = lambda v: spatially_variant_blur(v, field, **opts)  # noqa: E731
-    adj = lambda v: spatially_variant_blur_adjoint(v, field, **opts)  # noqa: E731
-    h, w = y.shape[-2:]
-    kernels = field.kernels.to(dtype=y.dtype, device=y.device)
-    mean_psf = kernels.mean(dim=(-4, -3))  # (k, k) or (B, k, k)
-    mean_psf = mean_psf[:, None] if mean_psf.ndim == 3 else mean_psf[None, None]
-    pre = _Fourier(mean_psf, (h, w), lam)
-    aty = lam * adj(y)
-
-    def dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        return (a * b).sum(dim=(-2, -1), keepdim=True)  # one system per image and channel
-
-    x = y.clone()
+    ``op`` is a :class:`~torchdeblur.deconv.richardson_lucy.BlurOperator` (for a field, the
+    efficient-filter-flow blur of :class:`~torchdeblur.deconv.spatial.FieldOperator` on a
+    domain ``k // 2`` pixels wider than the photo: the light the blur brought in from outside
+    is estimated, not guessed). x-step: ``(lam A^T A + beta D^T D) x = lam A^T y + beta D^T w``
+    by ``cg_iterations`` preconditioned conjugate-gradient steps, warm-started from the previous
+    ``x``; the preconditioner is the FFT solve with ``mean_psf`` (periodic, on the domain). ``D``
+    are forward differences on the domain (none across its last row/column)."""
+    x = op.extend(y)
+    domain = tuple(x.shape[-2:])
+    pre = _Fourier(mean_psf, domain, lam)
+    aty = lam * op.adjoint(y)
+    tiny = torch.finfo(y.dtype).tiny
     step = 0
     for beta in betas:
         denom = pre.lam_k2 + beta * pre.d2
 
         def normal(v: torch.Tensor) -> torch.Tensor:
-            gx, gy = _grad_neumann(v)
-            return lam * adj(fwd(v)) + beta * _grad_neumann_adjoint(gx, gy)
+            gx, gy = forward_differences(v)
+            return lam * op.adjoint(op.forward(v)) + beta * forward_differences_adjoint(gx, gy)
 
         def precondition(r: torch.Tensor) -> torch.Tensor:
-            return torch.fft.irfft2(torch.fft.rfft2(r) / denom, s=(h, w))
+            return torch.fft.irfft2(torch.fft.rfft2(r) / denom, s=domain)
 
         for _ in range(inner_iterations):
-            gx, gy = _grad_neumann(x)
-            rhs = aty + beta * _grad_neumann_adjoint(_shrink(gx, beta, alpha), _shrink(gy, beta, alpha))
+            gx, gy = forward_differences(x)
+            rhs = aty + beta * forward_differences_adjoint(_shrink(gx, beta, alpha), _shrink(gy, beta, alpha))
             r = rhs - normal(x)
             z = precondition(r)
             p = z
-            rz = dot(r, z)
-            tiny = torch.finfo(y.dtype).tiny
+            rz = batched_dot(r, z)
             for it in range(cg_iterations):
                 q = normal(p)
-                a = rz / dot(p, q).clamp(min=tiny)
+                a = rz / batched_dot(p, q).clamp(min=tiny)
                 x = x + a * p
                 if it + 1 == cg_iterations:
                     break
                 r = r - a * q
                 z = precondition(r)
-                rz_new = dot(r, z)
+                rz_new = batched_dot(r, z)
                 p = z + (rz_new / rz.clamp(min=tiny)) * p
                 rz = rz_new
             step += 1
             if callback is not None:
-                callback(step, beta, x)
-    return x
+                callback(step, beta, op.crop(x))
+    return op.crop(x)
 
 
 def hyper_laplacian_field(
@@ -919,39 +908,50 @@ def hyper_laplacian_field(
     lam: Optional[Union[float, torch.Tensor]] = None,
     alpha: float = 2.0 / 3.0,
     *,
-    method: str = "regions",
+    solver: str = "auto",
     noise_sigma: Optional[Union[float, torch.Tensor]] = None,
-    beta_start: float = 1.0,
-    beta_max: float = 256.0,
+    beta_start: Optional[float] = None,
+    beta_max: Optional[float] = None,
     beta_rate: float = _DEFAULT_RATE,
     inner_iterations: int = 1,
     boundary: str = "masked",
     margin: Optional[int] = None,
     window: str = "hat",
     overlap: float = 1.0,
-    cg_iterations: int = 4,
+    cg_iterations: int = 8,
     border_type: str = "reflect",
     callback: Optional[Callable[[int, float, torch.Tensor], None]] = None,
 ) -> torch.Tensor:
     """Hyper-Laplacian deconvolution of a spatially-variant blur.
 
-    ``method="regions"`` (default): :func:`deconvolve_regions` with the solver of
+    ``solver="auto"`` (default): ``"operator"`` for kernels of :data:`LONG_PSF` pixels or more,
+    ``"regions"`` below.
+
+    ``solver="regions"``: :func:`deconvolve_regions` with the solver of
     :func:`hyper_laplacian`: each cell's tile (its window's support plus ``margin`` pixels) is
     deconvolved with the cell's PSF, all tiles of all images in one batched call, and the
     results are blended with the partition-of-unity windows of
     :func:`torchdeblur.blur.partition_windows`.
 
-    ``method="operator"``: the same splitting on the whole image with the spatially-variant
-    operator itself, :func:`~torchdeblur.blur.spatially_variant_blur` and its adjoint; the
-    x-step is solved by ``cg_iterations`` preconditioned conjugate-gradient steps (the FFT
-    solve with the mean PSF as preconditioner), warm-started. It models the field exactly
-    (no blending) at several times the cost; ``scripts/hyper_laplacian_quality.py`` measures
-    both, and the per-region default was as accurate at a fraction of the time.
+    ``solver="operator"``: the same splitting on one image with the spatially-variant
+    operator itself (:class:`~torchdeblur.deconv.spatial.FieldOperator`, the blur of
+    :func:`~torchdeblur.blur.spatially_variant_blur` and its exact adjoint) on a domain
+    ``k // 2`` pixels wider than the photo: the light the blur brought in from outside is
+    estimated, not guessed, so neither tile edges nor the photo's border ring. The x-step is
+    solved by ``cg_iterations`` preconditioned conjugate-gradient steps (the FFT solve with the
+    field's mean PSF as preconditioner), warm-started; its schedule is longer (``beta`` 8 to
+    1448, 6 levels). Each CG step is one forward and one adjoint blur, so it costs several times
+    the per-region solve: ``"auto"`` picks it for long PSFs, where the regions'
+    fixed extensions fail. Measured (``scripts/deblur_quality.py``, three
+    768 x 1024 hand-shake scenes, exact projective blur, k = 51-71, 8-bit noise, input
+    16.1-18.0 dB): 30.5-33.5 dB / SSIM 0.905-0.922 in about 15 s against 25.4-26.9 dB /
+    0.81-0.85 per region; on short PSFs (``scripts/hyper_laplacian_quality.py``, k = 17) the
+    two are within a few tenths of a dB and the regions take a third of the time.
 
     Per region assumes that neighbouring cells have similar PSFs (as camera shake gives:
     the field is smooth): between two cell centres the blur is a blend of their PSFs, which
     each region's solve takes for its own. For fields that change abruptly from cell to cell
-    (e.g. a horizontal next to a vertical streak) use ``method="operator"``.
+    (e.g. a horizontal next to a vertical streak) use ``solver="operator"``.
 
     ``lam`` is set once per image (from the whole image's noise level), not per tile.
 
@@ -959,9 +959,11 @@ def hyper_laplacian_field(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor in ``[0, 1]``.
         field: :class:`~torchdeblur.field.PSFField`, kernels ``(gh, gw, k, k)`` or
             ``(B, gh, gw, k, k)``, ``image_size == (H, W)``.
-        lam, alpha, noise_sigma, beta_start, beta_max, beta_rate, inner_iterations:
-            as :func:`hyper_laplacian`.
-        method: one of :data:`FIELD_METHODS`.
+        lam, alpha, noise_sigma, beta_rate, inner_iterations: as :func:`hyper_laplacian`.
+        solver: one of :data:`FIELD_SOLVERS`.
+        beta_start, beta_max: the continuation schedule (:func:`beta_schedule`); ``None`` =
+            the solver's own, :data:`SCHEDULES` (``"regions"``: 1 to 256, ``"operator"``: 8 to
+            2048).
         boundary: ``"regions"`` only: the boundary model of every tile's edges, as
             :func:`hyper_laplacian`.
         margin: ``"regions"`` only: context around each window's support, pixels; ``None`` =
@@ -969,7 +971,7 @@ def hyper_laplacian_field(
         window, overlap: the windows, as :func:`~torchdeblur.blur.partition_windows` (the
             defaults are those of :func:`~torchdeblur.blur.spatially_variant_blur`).
         cg_iterations: ``"operator"`` only: CG steps per x-step.
-        border_type: ``"operator"`` only: the operator's border rule
+        border_type: ``"operator"`` only: how the starting guess is extended beyond the photo
             (:data:`torchdeblur.blur.BORDER_TYPES`).
         callback: ``"operator"`` only: ``callback(step, beta, x)`` after every x-step.
 
@@ -978,7 +980,7 @@ def hyper_laplacian_field(
 
     Raises:
         As :func:`hyper_laplacian` and :func:`deconvolve_regions`; InputValueError for an
-        unknown ``method``.
+        unknown ``solver``.
 
     References:
         D. Krishnan, R. Fergus, NIPS 2009; M. Hirsch et al., "Efficient filter flow for
@@ -989,16 +991,20 @@ def hyper_laplacian_field(
         >>> hyper_laplacian_field(torch.rand(1, 3, 37, 53), field).shape
         torch.Size([1, 3, 37, 53])
     """
-    check_choice(method, FIELD_METHODS, "method")
-    alpha, inner_iterations, _, betas = _check_options(
-        alpha, inner_iterations, boundary, None, beta_start, beta_max, beta_rate
-    )
-    cg_iterations = check_int(cg_iterations, "cg_iterations", minimum=1)
-    x, restore = as_image_batch(blurred, "blurred")
+    check_choice(solver, FIELD_SOLVERS, "solver")
     if not isinstance(field, PSFField):
         raise InputTypeError(
             f"`field` must be a PSFField, got {type(field).__name__}; build one with PSFField.from_kernels(kernels, image_size)"
         )
+    if solver == "auto":
+        solver = "operator" if field.kernel_size >= LONG_PSF else "regions"
+    default_start, default_max = SCHEDULES[solver]
+    alpha, inner_iterations, _, betas = _check_options(
+        alpha, inner_iterations, boundary, None, default_start if beta_start is None else beta_start,
+        default_max if beta_max is None else beta_max, beta_rate,
+    )
+    cg_iterations = check_int(cg_iterations, "cg_iterations", minimum=1)
+    x, restore = as_image_batch(blurred, "blurred")
     dtype = _compute_dtype(x.dtype)
     y = x.to(dtype)
     b, c, h, w = y.shape
@@ -1007,10 +1013,17 @@ def hyper_laplacian_field(
     lam_img = _as_lambda(lam, noise_sigma, y).reshape(-1)  # (1 or B,)
     # a field of centred deltas is no blur: the regions path returns the input tile by tile
     no_blur = bool(is_identity_psf(field.kernels.reshape(-1, 1, *field.kernels.shape[-2:])).all())
-    if method == "operator" and not no_blur:
+    if solver == "operator" and not no_blur:
+        from .spatial import FieldOperator  # spatial builds on this module
+
+        kernels = field.kernels if field.kernels.ndim == 5 else field.kernels[None]
+        if kernels.shape[0] not in (1, b):
+            raise ShapeError(f"`field.kernels` has a batch of {kernels.shape[0]} fields but `blurred` has {b} images")
+        op = FieldOperator(kernels, (h, w), window=window, overlap=overlap, dtype=dtype, device=y.device)
+        mean_psf = kernels.to(dtype=dtype, device=y.device).mean(dim=(1, 2))[:, None]  # (B or 1, 1, k, k)
         out = _solve_operator(
-            y, field, lam_img.reshape(-1, 1, 1, 1), alpha, betas, inner_iterations, cg_iterations,
-            border_type, window, overlap, callback,
+            y, op.as_blur_operator(border_type), mean_psf, lam_img.reshape(-1, 1, 1, 1),
+            alpha, betas, inner_iterations, cg_iterations, callback,
         )
         return restore(out.to(blurred.dtype))
     gh, gw = field.grid

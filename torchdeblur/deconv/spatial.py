@@ -4,16 +4,25 @@ Two ways, both on the partition-of-unity windows of the forward model
 (:func:`torchdeblur.blur.partition_windows`, the windows of
 :func:`~torchdeblur.blur.spatially_variant_blur`):
 
-- **per region** (``wiener``, ``unsupervised_wiener``): each cell's window support, grown by a
-  margin of real image around it, is deconvolved with the cell's PSF; the results are weighted
-  by the windows and added (:func:`~torchdeblur.deconv.hyper_laplacian.deconvolve_regions`).
-  Because the windows sum to one and overlap smoothly there are no seams, and every region is
-  one small FFT problem.
-- **with the forward operator** (``richardson_lucy``): Richardson-Lucy with the
-  spatially-variant blur ``A x = sum_ij K_ij * (w_ij . x)`` and its exact adjoint
-  (:class:`FieldOperator`). The estimate is one image, so there are no seams by construction,
-  and its domain reaches ``k // 2`` pixels beyond the photo (the light the blur brought in
-  from outside), so there is no border artefact either.
+- **per region** (``wiener``, ``unsupervised_wiener``, ``hyper_laplacian`` for short PSFs):
+  each cell's window support, grown by a margin of real image around it, is deconvolved with
+  the cell's PSF; the results are weighted by the windows and added
+  (:func:`~torchdeblur.deconv.hyper_laplacian.deconvolve_regions`). Because the windows sum to
+  one and overlap smoothly there are no seams, and every region is one small FFT problem.
+- **with the forward operator** (``richardson_lucy``, ``total_variation``, ``hyper_laplacian``
+  for long PSFs): iterative solvers with the spatially-variant blur
+  ``A x = sum_ij K_ij * (w_ij . x)`` and its exact adjoint (:class:`FieldOperator`). The
+  estimate is one image, so there are no seams by construction, and its domain reaches
+  ``k // 2`` pixels beyond the photo (the light the blur brought in from outside), so there is
+  no border artefact either.
+
+Measured on three hand-shake scenes of ``scripts/deblur_quality.py`` (768 x 1024 RGB, exact
+projective blur, 3 x 4 true PSFs of 51-71 px, 8-bit noise, input 16.1-18.0 dB), interior PSNR
+/ SSIM: ``total_variation`` 30.6-33.8 dB / 0.906-0.925 (about 20 s), ``hyper_laplacian``
+(the operator at these sizes) 30.5-33.5 / 0.905-0.922 (about 15 s), masked per-region
+``wiener`` 28.0-31.0 / 0.80-0.84, ``richardson_lucy`` (30 it.) 25.9-28.9 / 0.80-0.85, the
+naive windowed Richardson-Lucy 25.8-28.0 / 0.80-0.84, and the seed's way (whole image per
+PSF, periodic, hard stitch) 12.7-15.2 / 0.23-0.37, worse than its input.
 
 :func:`deblur_field` picks a method from :data:`METHODS` (a registry, name -> function) and is
 what :func:`torchdeblur.deblur` calls.
@@ -105,6 +114,11 @@ class FieldOperator:
         lr, lc = self.rows.length, self.cols.length
         self.nfft = (fast_size(lr + k - 1), fast_size(lc + k - 1))
         kern = kernels.to(dtype=dtype, device=device)
+        if not bool(torch.isfinite(kern).all()):
+            raise InputValueError(
+                f"`field.kernels` do not fit in {dtype} (largest magnitude {float(kernels.abs().max()):.3g}); a PSF sums "
+                "to 1: normalise the kernels, or deconvolve in float64"
+            )
         self.spectra = torch.fft.rfft2(kern, s=self.nfft)  # (Bk, gh, gw, N0, N1 // 2 + 1)
         self.domain = (self.h + 2 * r, self.w + 2 * r)
 
@@ -154,8 +168,7 @@ class FieldOperator:
         for i, j, s0, s1, win in self._tiles():
             v0, v1, a = self._clip(s0 - r, lr + 2 * r, self.h)
             u0, u1, b = self._clip(s1 - r, lc + 2 * r, self.w)
-            src = y.new_zeros(*y.shape[:-2], lr + 2 * r, lc + 2 * r)
-            src[..., a : a + v1 - v0, b : b + u1 - u0] = y[..., v0:v1, u0:u1]
+            src = torch.nn.functional.pad(y[..., v0:v1, u0:u1], (b, lc + 2 * r - b - (u1 - u0), a, lr + 2 * r - a - (v1 - v0)))
             corr = torch.fft.irfft2(torch.fft.rfft2(src, s=self.nfft) * self.spectra[:, None, i, j].conj(), s=self.nfft)
             out[..., s0 + r : s0 + r + lr, s1 + r : s1 + r + lc] += corr[..., :lr, :lc] * win
         return out
@@ -486,7 +499,7 @@ def _check_options(fn: Callable, options: dict, method: str) -> None:
 def deblur_field(
     blurred: torch.Tensor,
     field: PSFField,
-    method: str = "richardson_lucy",
+    method: str = "hyper_laplacian",
     *,
     spatial: str = "windows",
     **options,
@@ -497,8 +510,11 @@ def deblur_field(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor, values in [0, 1].
         field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``; kernels
             ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
-        method: a name of :data:`METHODS`.
-        spatial: ``"windows"`` (default) or ``"seed"`` (:data:`SPATIAL`).
+        method: a name of :data:`METHODS` (default ``"hyper_laplacian"``, the pipeline's
+            default; ``"wiener"`` is the fastest).
+        spatial: ``"windows"`` (default) or ``"seed"`` (:data:`SPATIAL`): with ``"seed"`` the
+            method's single-PSF function (:data:`SINGLE_PSF`) runs on the whole image once per
+            cell and the regions are stitched (:func:`seed_stitch`).
         **options: the method's own keyword arguments (e.g. ``num_iter=30``), checked
             against its signature: an unknown name raises, naming the allowed ones.
 
