@@ -4,7 +4,8 @@
   (:func:`torchdeblur.data.hand_shake`, ``f = 3000 px``, 0.1 s): per-region Wiener
   (``deblur_field(..., "wiener")``) and one Richardson-Lucy iteration with the field operator
   (forward + adjoint), against the *FFT floor* measured in the same run: one ``rfft2`` +
-  ``irfft2`` of the whole image at a fast size. Several window overlaps (the cost of the
+  ``irfft2`` of the whole image at a fast size (the inverse by
+  :func:`torchdeblur.deconv._fourier.irfft2`, as in the deconvolvers). Several window overlaps (the cost of the
   windows grows as ``(1 + overlap)^2``).
 - Single PSF, 12 MP grey ``(3024, 4032)``: scikit-image's ``wiener``, ``richardson_lucy`` (30
   iterations) and ``unsupervised_wiener`` against ours on the same image and PSF.
@@ -31,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.deconv import FieldOperator, deblur_field, richardson_lucy, unsupervised_wiener, wiener  # noqa: E402
-from torchdeblur.deconv._fourier import fast_size  # noqa: E402
+from torchdeblur.deconv._fourier import fast_size, irfft2  # noqa: E402
 from torchdeblur.field import PSFField, cell_centres  # noqa: E402
 from torchdeblur.psf import displacements, rasterize  # noqa: E402
 from torchdeblur.rotation import cumulative_product, rotvec_to_matrix  # noqa: E402
@@ -81,9 +82,12 @@ def main(argv=None) -> int:
         x = torch.rand(1, 3, H, W, generator=gen, dtype=torch.float32).to(dtype)
         fl = f64.to(dtype)
         size = (fast_size(H), fast_size(W))
-        floor = median_time(lambda: torch.fft.irfft2(torch.fft.rfft2(x, s=size), s=size), args.repeat)
-        native = median_time(lambda: torch.fft.irfft2(torch.fft.rfft2(x), s=(H, W)), args.repeat)
-        print(f"{name}: floor {floor:.3f} s at {size} (native {H}x{W}: {native:.3f} s)", flush=True)
+        # the floor takes the faster inverse transform the deconvolvers use (irfft2: scipy's on the CPU)
+        floor = median_time(lambda: irfft2(torch.fft.rfft2(x, s=size), size), args.repeat)
+        torch_only = median_time(lambda: torch.fft.irfft2(torch.fft.rfft2(x, s=size), s=size), args.repeat)
+        native = median_time(lambda: irfft2(torch.fft.rfft2(x), (H, W)), args.repeat)
+        print(f"{name}: floor {floor:.3f} s at {size} (torch's own inverse: {torch_only:.3f} s; native {H}x{W}: "
+              f"{native:.3f} s)", flush=True)
 
         def row(label, overlap, seconds):
             lines.append(f"| {name} | {floor:.3f} | {label} | {overlap} | {seconds:.3f} | {seconds / floor:.2f} |")

@@ -523,3 +523,18 @@ def test_cuda_agrees_with_cpu(method):
     gpu = deblur_field(y.cuda(), field.to("cuda"), method)
     assert gpu.device.type == "cuda"
     torch.testing.assert_close(gpu.cpu(), cpu, rtol=1e-6, atol=1e-6)
+
+
+def test_irfft2_matches_torch_and_keeps_gradients():
+    from torchdeblur.deconv._fourier import irfft2
+
+    x = torch.rand(2, 3, 17, 24, generator=_gen(40), dtype=torch.float64)
+    spec = torch.fft.rfft2(x)
+    for s in (spec, spec.transpose(-1, -2).contiguous().transpose(-1, -2), spec.conj().conj(), spec.to(torch.complex64)):
+        out = irfft2(s, (17, 24))
+        assert out.dtype == (torch.float32 if s.dtype == torch.complex64 else torch.float64)
+        assert torch.allclose(out.double(), x, atol=1e-6)
+    assert torch.allclose(irfft2(spec, (17, 24), norm="ortho"), torch.fft.irfft2(spec, s=(17, 24), norm="ortho"))
+    leaf = x.clone().requires_grad_(True)
+    irfft2(torch.fft.rfft2(leaf) * 2.0, (17, 24)).sum().backward()  # needs a gradient: torch's own transform
+    assert torch.allclose(leaf.grad, torch.full_like(x, 2.0))

@@ -23,7 +23,7 @@ from typing import Callable, Dict, Tuple
 import torch
 
 from ..blur import border_index
-from ._fourier import fast_size, psf_to_otf
+from ._fourier import fast_size, irfft2, psf_to_otf
 
 Extension = Callable[[torch.Tensor, Tuple[int, int], torch.Tensor], torch.Tensor]
 
@@ -197,7 +197,7 @@ def edgetaper(x: torch.Tensor, psf: torch.Tensor) -> torch.Tensor:
             r = torch.cat([r, r[..., :1]], dim=-1)
             a = 1 - r / r.amax(dim=-1, keepdim=True)
         alpha = a[..., :, None] if alpha is None else alpha * a[..., None, :]
-    blurred = torch.fft.irfft2(psf_to_otf(psf, (h, w)) * torch.fft.rfft2(x), s=(h, w))
+    blurred = irfft2(psf_to_otf(psf, (h, w)) * torch.fft.rfft2(x), s=(h, w))
     return alpha * x + (1 - alpha) * blurred
 
 

@@ -68,6 +68,7 @@ from torchdeblur._check import as_image_batch, check_choice, check_finite, check
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.field import PSFField
 
+from ._fourier import irfft2
 from .richardson_lucy import forward_differences, forward_differences_adjoint
 from .wiener import batched_dot, is_identity_psf
 
@@ -537,7 +538,7 @@ class _Fourier:
         self.lam_k2 = lam * self.k2
 
     def blur(self, x_hat: torch.Tensor) -> torch.Tensor:
-        return torch.fft.irfft2(self.k * x_hat, s=self.size)
+        return irfft2(self.k * x_hat, s=self.size)
 
     def data_term(self, y: torch.Tensor) -> torch.Tensor:
         """``lam conj(K) Y``."""
@@ -607,7 +608,7 @@ def _solve(
             wx = _shrink(gx, beta, alpha)
             wy = _shrink(gy, beta, alpha)
             x_hat = ops.x_step(data, wx, wy, beta)
-            x = torch.fft.irfft2(x_hat, s=size)
+            x = irfft2(x_hat, s=size)
             if masked:
                 # the pixels outside the image are unknown: re-extend y with the blur of x there
                 kx = ops.blur(x_hat)
@@ -876,7 +877,7 @@ def _solve_operator(
             return lam * op.adjoint(op.forward(v)) + beta * forward_differences_adjoint(gx, gy)
 
         def precondition(r: torch.Tensor) -> torch.Tensor:
-            return torch.fft.irfft2(torch.fft.rfft2(r) / denom, s=domain)
+            return irfft2(torch.fft.rfft2(r) / denom, s=domain)
 
         for _ in range(inner_iterations):
             gx, gy = forward_differences(x)

@@ -23,7 +23,7 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive
 from ..errors import InputTypeError
-from ._fourier import batch_psf, psf_to_otf, regulariser_power
+from ._fourier import batch_psf, irfft2, psf_to_otf, regulariser_power
 from .boundary import extension_shape, liu_jia_extension
 from .wiener import compute_dtype, keep_identity
 
@@ -275,7 +275,7 @@ def unsupervised_wiener(
         if not bool(active.any()):
             break
     mean = total / count.clamp_min(1)[..., None, None]
-    out = torch.fft.irfft2(mean, s=shape, norm="ortho")[..., :h, :w]
+    out = irfft2(mean, s=shape, norm="ortho")[..., :h, :w]
     out = keep_identity(out, y, kern)
     out = restore(out.to(x.dtype))
     if return_chains:

@@ -24,7 +24,7 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
-from ._fourier import batch_psf, fast_size, psf_to_otf
+from ._fourier import batch_psf, fast_size, irfft2, psf_to_otf
 from .boundary import reflect_extension
 from .wiener import batched_dot, compute_dtype, keep_identity
 
@@ -156,6 +156,7 @@ def richardson_lucy_iterations(
         seen = norm > eps**0.5 * norm.amax(dim=(-2, -1), keepdim=True)
         norm = torch.where(seen, norm, torch.ones_like(norm))
         x = torch.where(seen, x, torch.zeros_like(x))
+        inv_norm = 1.0 / norm
     x_prev = g1 = g2 = None
     for it in range(num_iter):
         if accelerate and g2 is not None:
@@ -163,15 +164,16 @@ def richardson_lucy_iterations(
             point = (x + alpha * (x - x_prev)).clamp_min(0.0)
         else:
             point = x
-        ratio = y / op.forward(point).clamp_min(eps)
-        step = op.adjoint(ratio).clamp_min(0.0)  # FFT rounding can dip below zero where the ratio is 0
+        # (in place only on this iteration's own temporaries)
+        ratio = y / op.forward(point).clamp_min_(eps)
+        step = op.adjoint(ratio).clamp_min_(0.0)  # FFT rounding can dip below zero where the ratio is 0
         if norm is None:
             new = point * step
         elif tv > 0:
             denom = norm - tv * total_variation_curvature(point)
             new = point * step / torch.maximum(denom, 0.5 * norm)
         else:
-            new = point * step / norm
+            new = (point * inv_norm).mul_(step)
         if accelerate:
             g2, g1 = g1, new - point
         x_prev, x = x, new
@@ -203,23 +205,24 @@ def convolution_operator(shape_hw, psf: torch.Tensor, border: str) -> BlurOperat
     else:
         torus = (fast_size(h + kh - 1), fast_size(w + kw - 1))
     otf = psf_to_otf(psf, torus)
+    otf_adjoint = otf.conj().resolve_conj()  # materialised once: a lazy conj costs a copy per product
 
     def conv(z, spec_filter):
-        return torch.fft.irfft2(spec_filter * torch.fft.rfft2(z, s=torus), s=torus)
+        return irfft2(spec_filter * torch.fft.rfft2(z, s=torus), s=torus)
 
     if border == "circular":
-        return BlurOperator(lambda x: conv(x, otf), lambda r: conv(r, otf.conj()), lambda y: y, lambda x: x)
+        return BlurOperator(lambda x: conv(x, otf), lambda r: conv(r, otf_adjoint), lambda y: y, lambda x: x)
     if border == "zero":  # x on the image, zero outside: scipy.signal.convolve(mode="same")
         return BlurOperator(
             lambda x: conv(x, otf)[..., :h, :w],
-            lambda r: conv(r, otf.conj())[..., :h, :w],
+            lambda r: conv(r, otf_adjoint)[..., :h, :w],
             lambda y: y,
             lambda x: x,
         )
     # extended: x on the torus, the photo its [0, H) x [0, W) corner; blur then keep the photo
     return BlurOperator(
         lambda x: conv(x, otf)[..., :h, :w],
-        lambda r: conv(r, otf.conj()),
+        lambda r: conv(r, otf_adjoint),
         lambda y: reflect_extension(y, torus),
         lambda x: x[..., :h, :w],
     )

@@ -41,7 +41,7 @@ from .._check import as_image_batch, check_choice, check_int, choose
 from ..blur import border_index, partition_windows
 from ..errors import InputTypeError, InputValueError, ShapeError
 from ..field import PSFField
-from ._fourier import fast_size
+from ._fourier import fast_size, irfft2
 from .hyper_laplacian import deconvolve_regions, hyper_laplacian, hyper_laplacian_field
 from .reference import unsupervised_wiener, unsupervised_wiener_skimage
 from .richardson_lucy import BlurOperator, check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
@@ -155,7 +155,7 @@ class FieldOperator:
         out = x.new_zeros(*x.shape[:-2], self.h, self.w)
         for i, j, s0, s1, win in self._tiles():
             tile = x[..., s0 + r : s0 + r + lr, s1 + r : s1 + r + lc] * win
-            full = torch.fft.irfft2(torch.fft.rfft2(tile, s=self.nfft) * self.spectra[:, None, i, j], s=self.nfft)
+            full = irfft2(torch.fft.rfft2(tile, s=self.nfft) * self.spectra[:, None, i, j], s=self.nfft)
             v0, v1, a = self._clip(s0 - r, lr + 2 * r, self.h)
             u0, u1, b = self._clip(s1 - r, lc + 2 * r, self.w)
             out[..., v0:v1, u0:u1] += full[..., a : a + v1 - v0, b : b + u1 - u0]
@@ -169,7 +169,7 @@ class FieldOperator:
             v0, v1, a = self._clip(s0 - r, lr + 2 * r, self.h)
             u0, u1, b = self._clip(s1 - r, lc + 2 * r, self.w)
             src = torch.nn.functional.pad(y[..., v0:v1, u0:u1], (b, lc + 2 * r - b - (u1 - u0), a, lr + 2 * r - a - (v1 - v0)))
-            corr = torch.fft.irfft2(torch.fft.rfft2(src, s=self.nfft) * self.spectra[:, None, i, j].conj(), s=self.nfft)
+            corr = irfft2(torch.fft.rfft2(src, s=self.nfft) * self.spectra[:, None, i, j].conj(), s=self.nfft)
             out[..., s0 + r : s0 + r + lr, s1 + r : s1 + r + lc] += corr[..., :lr, :lc] * win
         return out
 

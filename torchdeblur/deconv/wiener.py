@@ -14,7 +14,7 @@ from typing import Callable, Union
 import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive
-from ._fourier import batch_psf, fast_size, psf_to_otf, regulariser_power
+from ._fourier import batch_psf, fast_size, irfft2, psf_to_otf, regulariser_power
 from .boundary import PERIODIC_EXTENSIONS, UNPADDED, extension_shape, liu_jia_extension
 
 __all__ = ["BORDERS", "DEFAULT_BALANCE", "wiener", "conjugate_gradient", "compute_dtype", "is_identity_psf"]
@@ -104,12 +104,12 @@ def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: i
 
     def normal(z: torch.Tensor) -> torch.Tensor:
         spec = torch.fft.rfft2(z)
-        blurred = torch.fft.irfft2(otf * spec, s=shape)
+        blurred = irfft2(otf * spec, s=shape)
         blurred = torch.nn.functional.pad(blurred[..., :h, :w], (0, shape[1] - w, 0, shape[0] - h))  # M^T M
-        return torch.fft.irfft2(otf.conj() * torch.fft.rfft2(blurred) + power * spec, s=shape)
+        return irfft2(otf.conj() * torch.fft.rfft2(blurred) + power * spec, s=shape)
 
     data = torch.nn.functional.pad(y, (0, shape[1] - w, 0, shape[0] - h))
-    rhs = torch.fft.irfft2(otf.conj() * torch.fft.rfft2(data), s=shape)
+    rhs = irfft2(otf.conj() * torch.fft.rfft2(data), s=shape)
     x = liu_jia_extension(y, shape)  # start from the blurred image, smoothly extended
     return conjugate_gradient(normal, rhs, x, num_iter)[..., :h, :w]
 
@@ -123,7 +123,7 @@ def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str
     otf = psf_to_otf(psf, shape)
     power = balance * regulariser_power(reg, shape, y.dtype, y.device)
     filt = otf.conj() / (otf.abs() ** 2 + power)
-    return torch.fft.irfft2(filt * torch.fft.rfft2(ext), s=shape)[..., :h, :w]
+    return irfft2(filt * torch.fft.rfft2(ext), s=shape)[..., :h, :w]
 
 
 def wiener(
