@@ -59,7 +59,10 @@ def check_shape(x: Array, spec: Sequence[Union[str, int]], name: str) -> dict:
 def check_finite(x: Array, name: str) -> None:
     """Raise :class:`InputValueError` if ``x`` holds NaN or Inf, saying how many."""
     if isinstance(x, torch.Tensor):
-        bad = int((~torch.isfinite(x)).sum()) if x.is_floating_point() or x.is_complex() else 0
+        # one pass first: NaN and Inf always reach the sum; a finite sum means every value is
+        # finite (a sum that overflows is counted exactly)
+        inexact = x.is_floating_point() or x.is_complex()
+        bad = int((~torch.isfinite(x)).sum()) if inexact and not bool(torch.isfinite(x.sum())) else 0
     else:
         arr = np.asarray(x)
         bad = int((~np.isfinite(arr)).sum()) if np.issubdtype(arr.dtype, np.inexact) else 0
