@@ -99,11 +99,11 @@ METHODS = [  # (label, function of (noisy, field))
     ("richardson_lucy (field operator, 30 it.)", lambda y, f: deblur_field(y, f, "richardson_lucy")),
     ("richardson_lucy (field operator, 40 it., tv 2e-3)", lambda y, f: deblur_field(y, f, "richardson_lucy", num_iter=40, tv=2e-3)),
     ("hyper_laplacian (per region)", lambda y, f: deblur_field(y, f, "hyper_laplacian", solver="regions")),
-    ("hyper_laplacian (defaults: field operator for k >= 33)", lambda y, f: deblur_field(y, f, "hyper_laplacian")),
+    ("hyper_laplacian (defaults: field operator for k >= 45)", lambda y, f: deblur_field(y, f, "hyper_laplacian")),
     ("total_variation (field operator, defaults)", lambda y, f: deblur_field(y, f, "total_variation")),
 ]
 QUICK = {"windowed Richardson-Lucy (per region, 30 it.)", "wiener (per region, liu_jia)",
-         "hyper_laplacian (defaults: field operator for k >= 33)",
+         "hyper_laplacian (defaults: field operator for k >= 45)",
          "richardson_lucy (field operator, 30 it.)", "total_variation (field operator, defaults)"}
 
 

@@ -519,9 +519,11 @@ def test_field_operator_estimates_the_light_from_outside_the_photo():
     operator = hyper_laplacian_field(blurred, small, lam=3000.0, solver="operator")
     assert err(operator) < 0.5 * err(regions)  # measured: 0.26
     assert err(operator) < 0.1 * err(blurred)  # measured: 0.036
-    assert small.kernel_size >= LONG_PSF  # so the default is the operator
-    assert torch.equal(hyper_laplacian_field(blurred, small, lam=3000.0), operator)
-    short = PSFField(kernels=torch.ones(2, 2, 5, 5, dtype=F64) / 25, image_size=(h, w))
+    # solver="auto": the operator from LONG_PSF on, the regions below
+    long = PSFField(kernels=torch.ones(2, 2, LONG_PSF, LONG_PSF, dtype=F64) / LONG_PSF**2, image_size=(h, w))
+    assert torch.equal(hyper_laplacian_field(blurred, long, lam=3000.0),
+                       hyper_laplacian_field(blurred, long, lam=3000.0, solver="operator"))
+    short = PSFField(kernels=torch.ones(2, 2, LONG_PSF - 2, LONG_PSF - 2, dtype=F64) / (LONG_PSF - 2) ** 2, image_size=(h, w))
     assert torch.equal(hyper_laplacian_field(blurred, short, lam=3000.0),
                        hyper_laplacian_field(blurred, short, lam=3000.0, solver="regions"))
     # the solver reaches it through deblur_field's options (whose own `method` names the deconvolver)

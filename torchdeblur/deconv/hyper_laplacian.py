@@ -19,8 +19,9 @@ the negative log-posterior of Gaussian noise and a heavy-tailed prior on image g
 
 A handful of FFTs per ``beta`` level (6 levels by default) make it one of the cheapest
 sparse-prior deconvolvers: on the hand-shake scene of ``scripts/hyper_laplacian_quality.py``
-it is 2.4 dB above the best Richardson-Lucy at under half its run time, and 3.6 dB above the
-best Wiener filter at about five times the Wiener filter's.
+(k = 17) it is 2.4 dB above the best Richardson-Lucy at about half its run time, and 0.9 dB
+above the best per-region Wiener filter at about ten times the Wiener filter's. For long PSFs
+see :func:`hyper_laplacian_field`'s operator solver.
 
 Convention:
     Images are ``(B, C, H, W)`` floats in ``[0, 1]`` (also ``(C, H, W)``, ``(H, W)``). A PSF
@@ -829,11 +830,12 @@ FIELD_SOLVERS = ("auto", "regions", "operator")
 Not ``method``: that name is :func:`~torchdeblur.deconv.spatial.deblur_field`'s, which passes
 the options on."""
 
-LONG_PSF = 33
+LONG_PSF = 45
 """Kernel size from which ``solver="auto"`` of :func:`hyper_laplacian_field` uses the operator.
-Measured on 768 x 1024 hand-shake scenes: at k = 17 the regions are 0.2 dB better in a third
-of the operator's time (``scripts/hyper_laplacian_quality.py``); at k = 51-71 the operator is
-3.6-6.8 dB better (``scripts/deblur_quality.py``). 33 lies between; no scene in between was
+Measured on hand-shake scenes (PSNR, regions against operator): k = 17, 38.53 against
+38.34 dB (``scripts/hyper_laplacian_quality.py``); k = 35, 31.45 against 31.03 dB (the
+``torchdeblur demo`` crop, 6 x 8 grid); k = 51-71, 25.4-27.0 against 30.5-33.5 dB
+(``scripts/deblur_quality.py``). 45 lies between the last two; no scene in between was
 measured."""
 
 SCHEDULES = {"regions": (1.0, 256.0), "operator": (8.0, 2048.0)}
