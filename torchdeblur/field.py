@@ -200,3 +200,33 @@ class PSFField:
         from .viz import plot_field
 
         return plot_field(self, image=image, path=path, title=title)
+
+
+def field_kernels_for(field, x: torch.Tensor, name: str = "blurred") -> torch.Tensor:
+    """The kernels of ``field`` as ``(B or 1, gh, gw, k, k)``, checked against an image batch.
+
+    Args:
+        field: should be a :class:`PSFField`.
+        x: ``(B, C, H, W)`` the image it is applied to.
+        name: the image's argument name, for the messages.
+
+    Raises:
+        InputTypeError: ``field`` is not a :class:`PSFField`.
+        ShapeError: ``field.image_size != (H, W)``, or a batch of fields that is not ``B``.
+
+    Example:
+        >>> f = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
+        >>> field_kernels_for(f, torch.rand(4, 3, 37, 53)).shape
+        torch.Size([1, 2, 3, 5, 5])
+    """
+    if not isinstance(field, PSFField):
+        raise InputTypeError(
+            f"`field` must be a PSFField, got {type(field).__name__}; build one with PSFField.from_kernels(kernels, image_size)"
+        )
+    b, _, h, w = x.shape
+    if tuple(field.image_size) != (h, w):
+        raise ShapeError(f"`field` was built for image_size (H, W) = {tuple(field.image_size)}, but `{name}` has (H, W) = {(h, w)}")
+    kernels = field.kernels
+    if kernels.ndim == 5 and kernels.shape[0] != b:
+        raise ShapeError(f"`field.kernels` has a batch of {kernels.shape[0]} fields but `{name}` has {b} images")
+    return kernels if kernels.ndim == 5 else kernels[None]

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Optional
-
 import torch
 import torch.nn.functional as F
 
-from ._check import as_image_batch, check_int, check_shape
+from ._check import as_image_batch, check_int
 from .errors import ShapeError
 
 

@@ -67,7 +67,7 @@ import torch
 
 from torchdeblur._check import as_image_batch, check_choice, check_finite, check_int, check_positive, check_type
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
-from torchdeblur.field import PSFField
+from torchdeblur.field import PSFField, field_kernels_for
 
 from ._fourier import irfft2
 from .richardson_lucy import forward_differences, forward_differences_adjoint
@@ -468,7 +468,6 @@ def _prepare_psf(psf: torch.Tensor, b: int, c: int, dtype, device) -> torch.Tens
     check_finite(psf, "psf")
     if bool((psf < 0).any()):
         raise InputValueError(f"`psf` must be non-negative, got minimum {float(psf.min()):.3g}")
-    k = psf.shape[-1]
     p = psf.reshape((1,) * (4 - psf.ndim) + tuple(psf.shape))
     if psf.ndim == 3:  # (B, k, k): one PSF per image
         p = psf[:, None]
@@ -793,17 +792,9 @@ def deconvolve_regions(
         torch.Size([1, 3, 37, 53])
     """
     x, restore = as_image_batch(blurred, "blurred")
-    if not isinstance(field, PSFField):
-        raise InputTypeError(
-            f"`field` must be a PSFField, got {type(field).__name__}; build one with PSFField.from_kernels(kernels, image_size)"
-        )
     b, c, h, w = x.shape
-    if tuple(field.image_size) != (h, w):
-        raise ShapeError(f"`field` was built for image_size (H, W) = {tuple(field.image_size)}, but `blurred` has {(h, w)}")
-    kernels = field.kernels
-    if kernels.ndim == 5 and kernels.shape[0] != b:
-        raise ShapeError(f"`field.kernels` has {kernels.shape[0]} fields but `blurred` has {b} images")
-    kernels = kernels if kernels.ndim == 5 else kernels[None].expand(b, *kernels.shape)
+    kernels = field_kernels_for(field, x)
+    kernels = kernels.expand(b, *kernels.shape[1:])
     dtype = _compute_dtype(x.dtype)
     x = x.to(dtype)
     kernels = kernels.to(dtype=dtype, device=x.device)
@@ -995,10 +986,8 @@ def hyper_laplacian_field(
         torch.Size([1, 3, 37, 53])
     """
     check_choice(solver, FIELD_SOLVERS, "solver")
-    if not isinstance(field, PSFField):
-        raise InputTypeError(
-            f"`field` must be a PSFField, got {type(field).__name__}; build one with PSFField.from_kernels(kernels, image_size)"
-        )
+    x, restore = as_image_batch(blurred, "blurred")
+    kernels = field_kernels_for(field, x)  # (B or 1, gh, gw, k, k)
     if solver == "auto":
         solver = "operator" if field.kernel_size >= LONG_PSF else "regions"
     default_start, default_max = SCHEDULES[solver]
@@ -1007,21 +996,15 @@ def hyper_laplacian_field(
         default_max if beta_max is None else beta_max, beta_rate,
     )
     cg_iterations = check_int(cg_iterations, "cg_iterations", minimum=1)
-    x, restore = as_image_batch(blurred, "blurred")
     dtype = _compute_dtype(x.dtype)
     y = x.to(dtype)
     b, c, h, w = y.shape
-    if tuple(field.image_size) != (h, w):
-        raise ShapeError(f"`field` was built for image_size (H, W) = {tuple(field.image_size)}, but `blurred` has {(h, w)}")
     lam_img = _as_lambda(lam, noise_sigma, y).reshape(-1)  # (1 or B,)
     # a field of centred deltas is no blur: the regions path returns the input tile by tile
     no_blur = bool(is_identity_psf(field.kernels.reshape(-1, 1, *field.kernels.shape[-2:])).all())
     if solver == "operator" and not no_blur:
         from .spatial import FieldOperator  # spatial builds on this module
 
-        kernels = field.kernels if field.kernels.ndim == 5 else field.kernels[None]
-        if kernels.shape[0] not in (1, b):
-            raise ShapeError(f"`field.kernels` has a batch of {kernels.shape[0]} fields but `blurred` has {b} images")
         op = FieldOperator(kernels, (h, w), window=window, overlap=overlap, dtype=dtype, device=y.device)
         mean_psf = kernels.to(dtype=dtype, device=y.device).mean(dim=(1, 2))[:, None]  # (B or 1, 1, k, k)
         out = _solve_operator(

@@ -39,8 +39,8 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, choose
 from ..blur import border_index, partition_windows
-from ..errors import InputTypeError, InputValueError, ShapeError
-from ..field import PSFField
+from ..errors import InputTypeError, InputValueError
+from ..field import PSFField, field_kernels_for
 from ._fourier import fast_size, irfft2
 from .hyper_laplacian import deconvolve_regions, hyper_laplacian, hyper_laplacian_field
 from .reference import unsupervised_wiener, unsupervised_wiener_skimage
@@ -60,21 +60,6 @@ __all__ = [
     "wiener_field",
     "seed_stitch",
 ]
-
-
-def _check_field(field, x: torch.Tensor, name: str = "blurred") -> torch.Tensor:
-    """Kernels of ``field`` as ``(B or 1, gh, gw, k, k)``, checked against the image ``x``."""
-    if not isinstance(field, PSFField):
-        raise InputTypeError(
-            f"`field` must be a PSFField, got {type(field).__name__}; build one with PSFField.from_kernels(kernels, image_size)"
-        )
-    b, _, h, w = x.shape
-    if tuple(field.image_size) != (h, w):
-        raise ShapeError(f"`field` was built for image_size (H, W) = {tuple(field.image_size)}, but `{name}` has (H, W) = {(h, w)}")
-    kernels = field.kernels
-    if kernels.ndim == 5 and kernels.shape[0] != b:
-        raise ShapeError(f"`field.kernels` has a batch of {kernels.shape[0]} fields but `{name}` has {b} images")
-    return kernels if kernels.ndim == 5 else kernels[None]
 
 
 class FieldOperator:
@@ -136,7 +121,6 @@ class FieldOperator:
         return x[..., r : r + self.h, r : r + self.w]
 
     def _tiles(self):
-        r = self.radius
         for i in range(self.rows.cells):
             s0 = int(self.rows.starts[i])
             for j in range(self.cols.cells):
@@ -228,7 +212,7 @@ def richardson_lucy_field(
     """
     num_iter, tv, tol = check_rl_options(num_iter, tv, tol)
     x, restore = as_image_batch(blurred, "blurred")
-    kernels = _check_field(field, x)
+    kernels = field_kernels_for(field, x)
     if _identity_field(kernels):
         return restore(x)
     dtype = compute_dtype(x.dtype)
@@ -344,7 +328,7 @@ def total_variation_field(
     """
     weight, epsilon, num_outer, num_inner = check_tv_options(weight, epsilon, num_outer, num_inner)
     x, restore = as_image_batch(blurred, "blurred")
-    kernels = _check_field(field, x)
+    kernels = field_kernels_for(field, x)
     if _identity_field(kernels):
         return restore(x)
     dtype = compute_dtype(x.dtype)
@@ -449,7 +433,7 @@ def seed_stitch(blurred: torch.Tensor, field: PSFField, deconvolve: Callable[[to
         The stitched image in the layout of ``blurred``.
     """
     x, restore = as_image_batch(blurred, "blurred")
-    kernels = _check_field(field, x)
+    kernels = field_kernels_for(field, x)
     b, _, h, w = x.shape
     gh, gw = kernels.shape[1:3]
     out = torch.zeros_like(x)
