@@ -67,6 +67,7 @@ import torch
 
 from torchdeblur._check import as_image_batch, check_choice, check_finite, check_int, check_positive, check_type
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+from torchdeblur.engine import FieldOperator
 from torchdeblur.field import PSFField, field_kernels_for
 
 from ._fourier import irfft2
@@ -1003,8 +1004,6 @@ def hyper_laplacian_field(
     # a field of centred deltas is no blur: the regions path returns the input tile by tile
     no_blur = bool(is_identity_psf(field.kernels.reshape(-1, 1, *field.kernels.shape[-2:])).all())
     if solver == "operator" and not no_blur:
-        from .spatial import FieldOperator  # spatial builds on this module
-
         op = FieldOperator(kernels, (h, w), window=window, overlap=overlap, dtype=dtype, device=y.device)
         mean_psf = kernels.to(dtype=dtype, device=y.device).mean(dim=(1, 2))[:, None]  # (B or 1, 1, k, k)
         out = _solve_operator(

@@ -38,10 +38,9 @@ import numpy as np
 import torch
 
 from .._check import as_image_batch, check_choice, check_int, choose
-from ..blur import border_index, partition_windows
+from ..engine import FieldOperator
 from ..errors import InputTypeError, InputValueError
 from ..field import PSFField, field_kernels_for
-from ._fourier import fast_size, irfft2
 from .hyper_laplacian import deconvolve_regions, hyper_laplacian, hyper_laplacian_field
 from .reference import unsupervised_wiener, unsupervised_wiener_skimage
 from .richardson_lucy import BlurOperator, check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
@@ -60,107 +59,6 @@ __all__ = [
     "wiener_field",
     "seed_stitch",
 ]
-
-
-class FieldOperator:
-    """The spatially-variant blur of a field on an extended domain, and its adjoint, cached.
-
-    ``A x = crop(sum_ij K_ij * (w_ij . x))`` with ``x`` on ``[-R, H + R) x [-R, W + R)``
-    (``R = k // 2``; stored as a ``(H + 2R, W + 2R)`` array) and the windows ``w_ij`` of
-    :func:`~torchdeblur.blur.partition_windows` with ``margin=R``, exactly those of
-    :func:`~torchdeblur.blur.spatially_variant_blur`: applied to the image padded by a border
-    rule ``P``, ``A (P x)`` is that function's result. The tiles' kernel spectra and geometry
-    are computed once, so an iteration costs one FFT pair per tile for :meth:`forward` and one
-    for :meth:`adjoint`.
-
-    Args:
-        kernels: ``(B or 1, gh, gw, k, k)``, ``k`` odd.
-        image_size: ``(H, W)``.
-        window, overlap: as :func:`~torchdeblur.blur.partition_windows`.
-        dtype, device: of the computation.
-
-    Example:
-        >>> from torchdeblur.blur import spatially_variant_blur
-        >>> k = torch.rand(1, 2, 3, 5, 5, dtype=torch.float64); k /= k.sum((-2, -1), keepdim=True)
-        >>> op = FieldOperator(k, (37, 53), dtype=torch.float64)
-        >>> x = torch.rand(1, 2, 37, 53, dtype=torch.float64)
-        >>> ref = spatially_variant_blur(x, PSFField(k[0], (37, 53)), border_type="replicate")
-        >>> bool(torch.allclose(op.forward(op.pad(x, "replicate")), ref))
-        True
-    """
-
-    def __init__(self, kernels: torch.Tensor, image_size: Tuple[int, int], *, window: str = "hat",
-                 overlap: float = 1.0, dtype: torch.dtype = torch.float32, device=None):
-        self.h, self.w = image_size
-        k = kernels.shape[-1]
-        self.radius = r = k // 2
-        self.rows = partition_windows(self.h, kernels.shape[1], window=window, overlap=overlap, margin=r, dtype=dtype, device=device)
-        self.cols = partition_windows(self.w, kernels.shape[2], window=window, overlap=overlap, margin=r, dtype=dtype, device=device)
-        lr, lc = self.rows.length, self.cols.length
-        self.nfft = (fast_size(lr + k - 1), fast_size(lc + k - 1))
-        kern = kernels.to(dtype=dtype, device=device)
-        if not bool(torch.isfinite(kern).all()):
-            raise InputValueError(
-                f"`field.kernels` do not fit in {dtype} (largest magnitude {float(kernels.abs().max()):.3g}); a PSF sums "
-                "to 1: normalise the kernels, or deconvolve in float64"
-            )
-        self.spectra = torch.fft.rfft2(kern, s=self.nfft)  # (Bk, gh, gw, N0, N1 // 2 + 1)
-        self.domain = (self.h + 2 * r, self.w + 2 * r)
-
-    def pad(self, x: torch.Tensor, border_type: str = "reflect") -> torch.Tensor:
-        """``(B, C, H, W) -> (B, C, H + 2R, W + 2R)`` by a border rule of :data:`torchdeblur.blur.BORDER_TYPES`."""
-        r = self.radius
-        ri = border_index(torch.arange(-r, self.h + r, device=x.device), self.h, border_type)
-        ci = border_index(torch.arange(-r, self.w + r, device=x.device), self.w, border_type)
-        xp = torch.nn.functional.pad(x, (0, 1, 0, 1))  # the zero slot of "constant"
-        return xp.index_select(-2, ri).index_select(-1, ci)
-
-    def crop(self, x: torch.Tensor) -> torch.Tensor:
-        """The photo's part of a domain array."""
-        r = self.radius
-        return x[..., r : r + self.h, r : r + self.w]
-
-    def _tiles(self):
-        for i in range(self.rows.cells):
-            s0 = int(self.rows.starts[i])
-            for j in range(self.cols.cells):
-                s1 = int(self.cols.starts[j])
-                yield i, j, s0, s1, self.rows.weights[i][:, None] * self.cols.weights[j][None, :]
-
-    @staticmethod
-    def _clip(start: int, length: int, size: int) -> Tuple[int, int, int]:
-        """Overlap of ``[start, start + length)`` with ``[0, size)``: (first, last, offset into the tile)."""
-        lo, hi = max(start, 0), min(start + length, size)
-        return lo, hi, lo - start
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Blur a domain array ``(B, C, H + 2R, W + 2R)`` into ``(B, C, H, W)``."""
-        r, (lr, lc) = self.radius, (self.rows.length, self.cols.length)
-        out = x.new_zeros(*x.shape[:-2], self.h, self.w)
-        for i, j, s0, s1, win in self._tiles():
-            tile = x[..., s0 + r : s0 + r + lr, s1 + r : s1 + r + lc] * win
-            full = irfft2(torch.fft.rfft2(tile, s=self.nfft) * self.spectra[:, None, i, j], s=self.nfft)
-            v0, v1, a = self._clip(s0 - r, lr + 2 * r, self.h)
-            u0, u1, b = self._clip(s1 - r, lc + 2 * r, self.w)
-            out[..., v0:v1, u0:u1] += full[..., a : a + v1 - v0, b : b + u1 - u0]
-        return out
-
-    def adjoint(self, y: torch.Tensor) -> torch.Tensor:
-        """The transpose of :meth:`forward`: ``(B, C, H, W) -> (B, C, H + 2R, W + 2R)``."""
-        r, (lr, lc) = self.radius, (self.rows.length, self.cols.length)
-        out = y.new_zeros(*y.shape[:-2], *self.domain)
-        for i, j, s0, s1, win in self._tiles():
-            v0, v1, a = self._clip(s0 - r, lr + 2 * r, self.h)
-            u0, u1, b = self._clip(s1 - r, lc + 2 * r, self.w)
-            src = torch.nn.functional.pad(y[..., v0:v1, u0:u1], (b, lc + 2 * r - b - (u1 - u0), a, lr + 2 * r - a - (v1 - v0)))
-            corr = irfft2(torch.fft.rfft2(src, s=self.nfft) * self.spectra[:, None, i, j].conj(), s=self.nfft)
-            out[..., s0 + r : s0 + r + lr, s1 + r : s1 + r + lc] += corr[..., :lr, :lc] * win
-        return out
-
-    def as_blur_operator(self, border_type: str = "reflect") -> BlurOperator:
-        """This operator for :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy_iterations`,
-        starting guesses extended by ``border_type``."""
-        return BlurOperator(self.forward, self.adjoint, lambda y: self.pad(y, border_type), self.crop)
 
 
 def richardson_lucy_field(

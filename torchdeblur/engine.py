@@ -1,0 +1,327 @@
+"""The spatially-variant operator engine: one tile driver for every field blur and its adjoint.
+
+A :class:`~torchdeblur.field.PSFField` blurs by efficient filter flow (Hirsch et al. 2010),
+``A x = crop(sum_ij K_ij * (w_ij . x))``: the windows ``w_ij`` of
+:func:`~torchdeblur.windows.partition_windows` (a partition of unity centred on the cell
+centres) cut the image into tiles, each tile is convolved with its cell's kernel and the
+results are added. :class:`FieldOperator` is that operator on an *extended domain* (the image
+plus the margin the kernels reach beyond it) with its exact adjoint. It is the only tile driver
+of the package: :func:`~torchdeblur.blur.spatially_variant_blur` and its adjoint apply it to a
+border-padded image, and every iterative field deconvolver iterates with it.
+
+What the cost depends on, and what it does not:
+
+- **Kernel support, measured.** The kernels are cropped to the bounding box of their non-zero
+  entries (the union over the field), so a tile's transform is its window's support plus the
+  path's actual extent, not plus ``k - 1`` (a 0.1 s hand shake fills a fraction of its ``k x k``
+  box; a purely horizontal streak has one row).
+- **Memory by chunks.** Tiles are transformed in chunks whose spectra fit ``max_bytes``
+  (:data:`CHUNK_BYTES` by default), whatever the grid: a 24 x 32 field of 287 px kernels costs
+  a chunk of tiles at a time, not the whole grid.
+- **Kernel transforms cached.** The kernels' spectra are computed once per operator (when they
+  fit in ``max_bytes``; else once per chunk and call), so an iterative solver pays one FFT pair
+  per tile for :meth:`FieldOperator.forward` and one for :meth:`FieldOperator.adjoint`.
+- **Batched.** Batch, channels and the tiles of a chunk go through one batched transform;
+  tiles are cut and overlap-added with index gathers (no Python loop over pixels or tiles
+  within a chunk).
+- **Small kernels directly.** Below :data:`FFT_FROM_KERNEL_SIZE` (measured) a tile is
+  convolved directly with kornia's ``filter2d`` instead.
+
+Convention:
+    Images ``(B, C, H, W)``. Kernels ``(Bk, gh, gw, k, k)`` (``Bk`` 1 or ``B``), true
+    convolution ``b(x) = sum_d K[c + d] x(x - d)`` with ``c = (k // 2, k // 2)``. The domain is
+    image rows ``-top ... H + bottom - 1`` and columns ``-left ... W + right - 1``, stored as a
+    ``(H + top + bottom, W + left + right)`` array (:attr:`FieldOperator.margins`).
+
+References:
+    M. Hirsch, S. Sra, B. Schoelkopf, S. Harmeling, "Efficient filter flow for space-variant
+    multiframe blind deconvolution", CVPR 2010. J. G. Nagy, D. P. O'Leary, SIAM J. Sci. Comput.
+    19(4), 1998.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, Optional, Tuple
+
+import torch
+import torch.nn.functional as F
+from kornia.filters import filter2d
+
+from ._fft import fast_size, irfft2
+from .errors import InputValueError
+from .windows import border_index, gather_padded, partition_windows
+
+__all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "FieldOperator", "kernel_support"]
+
+CHUNK_BYTES = 512 * 2**20
+"""Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
+memory beyond its input, output and cached kernel spectra."""
+
+FFT_FROM_KERNEL_SIZE = {torch.float32: 15, torch.float64: 5}
+"""Kernel extent from which ``method="auto"`` convolves tiles by FFT instead of directly (kornia
+``filter2d``), by compute dtype. Measured on 2 CPU threads (``scripts/bench_blur.py``, "method
+crossover", 768 x 1024 RGB, 3 x 4 grid): in float32 direct is faster up to k = 13; PyTorch's
+CPU float64 convolution has no fast kernel, so there FFT wins from k = 5 on. GPUs convolve
+float64 fast too: there the float32 rule is used."""
+
+METHODS = ("auto", "fft", "direct")
+"""How tiles are convolved: by FFT, directly, or chosen by :data:`FFT_FROM_KERNEL_SIZE`."""
+
+
+def kernel_support(kernels: torch.Tensor) -> Tuple[Tuple[int, int], Tuple[int, int]]:
+    """Bounding box of the non-zero entries of all kernels: ``((row0, row1), (col0, col1))``, half-open.
+
+    Args:
+        kernels: ``(..., k, k)``, not all zero.
+
+    Example:
+        >>> k = torch.zeros(2, 7, 7); k[0, 3, 1:5] = 1; k[1, 2, 3] = 1
+        >>> kernel_support(k)
+        ((2, 4), (1, 5))
+    """
+    mass = kernels.detach().abs().reshape(-1, *kernels.shape[-2:]).sum(0)
+    rows = torch.nonzero(mass.sum(1) > 0).flatten()
+    cols = torch.nonzero(mass.sum(0) > 0).flatten()
+    if rows.numel() == 0:
+        c = kernels.shape[-1] // 2
+        return (c, c + 1), (c, c + 1)
+    return (int(rows[0]), int(rows[-1]) + 1), (int(cols[0]), int(cols[-1]) + 1)
+
+
+@dataclass(frozen=True)
+class _Axis:
+    """The tiles of one axis that share a length: domain indices, windows, transform length."""
+
+    cells: torch.Tensor  # (n,) int64 cell indices
+    index: torch.Tensor  # (n, L) int64 domain indices of the tile samples
+    weights: torch.Tensor  # (n, L) window values there
+    nfft: int  # transform length >= L + extent - 1
+
+    @property
+    def length(self) -> int:
+        return int(self.index.shape[1])
+
+
+def _axis_tiles(size: int, cells: int, before: int, after: int, extent: int, window: str, overlap: float,
+                dtype, device) -> Tuple[_Axis, ...]:
+    """Tiles of one axis over the domain ``[-before, size + after)``, grouped by transform length.
+
+    A tile holds its window's support within the domain; tiles whose transforms have the same
+    fast length form one group (the interior tiles; the edge ones are shorter), each group as
+    long as its longest support.
+    """
+    margin = max(before, after)
+    win = partition_windows(size, cells, window=window, overlap=overlap, margin=margin, dtype=torch.float64)
+    dense = win.dense()[:, margin - before: margin + size + after]  # (cells, D): domain index 0 = position -before
+    domain = size + before + after
+    supports = []
+    for i in range(cells):
+        nz = torch.nonzero(dense[i] > 0).flatten()
+        supports.append((int(nz[0]), int(nz[-1]) + 1) if nz.numel() else (0, 1))
+    groups: Dict[int, list] = {}
+    for i, (lo, hi) in enumerate(supports):
+        groups.setdefault(fast_size(hi - lo + extent - 1), []).append(i)
+    out = []
+    for nfft, members in sorted(groups.items()):
+        length = max(supports[i][1] - supports[i][0] for i in members)
+        starts = torch.tensor([min(supports[i][0], domain - length) for i in members])
+        index = starts[:, None] + torch.arange(length)
+        weights = torch.gather(dense[members], 1, index)
+        out.append(_Axis(torch.tensor(members, device=device), index.to(device), weights.to(dtype=dtype, device=device),
+                         fast_size(length + extent - 1)))
+    return tuple(out)
+
+
+class FieldOperator:
+    """The efficient-filter-flow blur of a field on its extended domain, and its exact adjoint.
+
+    ``forward`` maps a domain array ``x`` (the image and the margin its kernels reach beyond it)
+    to ``crop(sum_ij K_ij * (w_ij . x))`` on the image; ``adjoint`` is its transpose. Applied
+    to the image padded by a border rule (:meth:`pad`), ``forward`` is
+    :func:`~torchdeblur.blur.spatially_variant_blur`. Built once per field, it keeps the
+    tile geometry and the kernels' spectra for every later call.
+
+    Args:
+        kernels: ``(Bk, gh, gw, k, k)``, ``k`` odd, non-negative, finite in ``dtype``.
+        image_size: ``(H, W)``.
+        window, overlap: the windows, as :func:`~torchdeblur.windows.partition_windows`.
+        dtype, device: of the computation (``kernels`` are cast).
+        method: one of :data:`METHODS`.
+        max_bytes: bound on the transforms of one chunk of tiles (:data:`CHUNK_BYTES` if
+            ``None``); kernel spectra are cached when they fit in it too.
+
+    Attributes:
+        margins: ``(top, bottom, left, right)``: how far the domain reaches beyond the image,
+            the kernels' measured support (at most ``k // 2``).
+        domain: ``(H + top + bottom, W + left + right)``.
+        radius: ``k // 2``.
+
+    Raises:
+        InputValueError: kernels that overflow ``dtype``; unknown ``method``.
+
+    Example:
+        >>> k = torch.rand(1, 2, 3, 5, 5, dtype=torch.float64); k /= k.sum((-2, -1), keepdim=True)
+        >>> op = FieldOperator(k, (37, 53), dtype=torch.float64)
+        >>> x, y = torch.rand(2, 3, *op.domain, dtype=torch.float64), torch.rand(2, 3, 37, 53, dtype=torch.float64)
+        >>> bool(torch.isclose((op.forward(x) * y).sum(), (x * op.adjoint(y)).sum(), rtol=1e-12))
+        True
+    """
+
+    def __init__(self, kernels: torch.Tensor, image_size: Tuple[int, int], *, window: str = "hat",
+                 overlap: float = 1.0, dtype: torch.dtype = torch.float32, device=None, method: str = "auto",
+                 max_bytes: Optional[int] = None):
+        if method not in METHODS:
+            raise InputValueError(f"`method` must be one of {METHODS}, got {method!r}")
+        self.h, self.w = (int(image_size[0]), int(image_size[1]))
+        k = kernels.shape[-1]
+        self.radius = c = k // 2
+        (r0, r1), (c0, c1) = kernel_support(kernels)
+        # b(x) = sum_d K[c + d] x(x - d) reads x from x - (r1 - 1 - c) to x - (r0 - c)
+        top, bottom, left, right = max(0, r1 - 1 - c), max(0, c - r0), max(0, c1 - 1 - c), max(0, c - c0)
+        self.margins = (top, bottom, left, right)
+        self.domain = (self.h + top + bottom, self.w + left + right)
+        kern = kernels[..., r0:r1, c0:c1].to(dtype=dtype, device=device)
+        if not bool(torch.isfinite(kern).all()):
+            raise InputValueError(
+                f"`field.kernels` do not fit in {dtype} (largest magnitude {float(kernels.abs().max()):.3g}); a PSF "
+                "sums to 1: normalise the kernels, or compute in float64"
+            )
+        self.kernels = kern  # (Bk, gh, gw, kr, kc)
+        self.extent = (r1 - r0, c1 - c0)
+        # full convolution of a tile starting at domain index s lands at output index s + n, which is
+        # image position s + n - top + (r0 - c); the image starts at output index top + c - r0
+        self.offset = (top + c - r0, left + c - c0)
+        self.rows = _axis_tiles(self.h, kernels.shape[1], top, bottom, self.extent[0], window, overlap, dtype, device)
+        self.cols = _axis_tiles(self.w, kernels.shape[2], left, right, self.extent[1], window, overlap, dtype, device)
+        if method == "auto":
+            rule = dtype if torch.device(device or "cpu").type == "cpu" else torch.float32
+            method = "fft" if max(self.extent) >= FFT_FROM_KERNEL_SIZE.get(rule, 15) else "direct"
+        self.method = method
+        self.max_bytes = CHUNK_BYTES if max_bytes is None else int(max_bytes)
+        self.dtype = dtype
+        self._spectra: Dict[Tuple[int, int], torch.Tensor] = {}
+        cached = sum(self.kernels.shape[0] * rg.cells.numel() * cg.cells.numel() * rg.nfft * (cg.nfft // 2 + 1)
+                     for rg in self.rows for cg in self.cols) * 2 * self.kernels.element_size()
+        self._cache = method == "fft" and cached <= self.max_bytes
+
+    # -- geometry ------------------------------------------------------------------------------
+
+    def pad(self, x: torch.Tensor, border_type: str = "reflect") -> torch.Tensor:
+        """``(B, C, H, W) -> (B, C, *domain)`` by a border rule of :data:`torchdeblur.windows.BORDER_TYPES`."""
+        top, bottom, left, right = self.margins
+        ri = border_index(torch.arange(-top, self.h + bottom, device=x.device), self.h, border_type)
+        ci = border_index(torch.arange(-left, self.w + right, device=x.device), self.w, border_type)
+        return gather_padded(gather_padded(x, -2, ri), -1, ci)
+
+    def pad_adjoint(self, y: torch.Tensor, border_type: str = "reflect") -> torch.Tensor:
+        """The transpose of :meth:`pad`: ``(B, C, *domain) -> (B, C, H, W)``."""
+        top, bottom, left, right = self.margins
+        ri = border_index(torch.arange(-top, self.h + bottom, device=y.device), self.h, border_type)
+        ci = border_index(torch.arange(-left, self.w + right, device=y.device), self.w, border_type)
+        rows = y.new_zeros(*y.shape[:-2], self.h + 1, y.shape[-1]).index_add(-2, ri, y)
+        out = y.new_zeros(*y.shape[:-2], self.h + 1, self.w + 1).index_add(-1, ci, rows)
+        return out[..., : self.h, : self.w]
+
+    def crop(self, x: torch.Tensor) -> torch.Tensor:
+        """The image's part of a domain array."""
+        top, _, left, _ = self.margins
+        return x[..., top: top + self.h, left: left + self.w]
+
+    def as_blur_operator(self, border_type: str = "reflect"):
+        """This operator for the iterative solvers, starting guesses extended by ``border_type``."""
+        from .deconv.richardson_lucy import BlurOperator
+
+        return BlurOperator(self.forward, self.adjoint, lambda y: self.pad(y, border_type), self.crop)
+
+    # -- the tile loop -------------------------------------------------------------------------
+
+    def _spectrum(self, rg: _Axis, cg: _Axis, ri: slice, ci: slice) -> torch.Tensor:
+        """Kernel spectra ``(Bk, nr, nc, Nr, Nc // 2 + 1)`` of a chunk of tiles (cached per group)."""
+        key = (int(rg.cells[0]), int(cg.cells[0]))
+        if self._cache:
+            if key not in self._spectra:
+                kern = self.kernels.index_select(1, rg.cells).index_select(2, cg.cells)
+                self._spectra[key] = torch.fft.rfft2(kern, s=(rg.nfft, cg.nfft))
+            return self._spectra[key][:, ri, ci]
+        kern = self.kernels.index_select(1, rg.cells[ri]).index_select(2, cg.cells[ci])
+        return torch.fft.rfft2(kern, s=(rg.nfft, cg.nfft))
+
+    def _chunks(self, rg: _Axis, cg: _Axis, batch: int):
+        """Rectangular chunks ``(row slice, col slice)`` of a group's tiles within ``max_bytes``."""
+        per_tile = batch * rg.nfft * (cg.nfft // 2 + 1) * 2 * self.kernels.element_size() * 3  # input, spectrum, output
+        nr, nc = rg.cells.numel(), cg.cells.numel()
+        cols = max(1, min(nc, self.max_bytes // per_tile))
+        rows = max(1, min(nr, self.max_bytes // (per_tile * cols)))
+        for a in range(0, nr, rows):
+            for b in range(0, nc, cols):
+                yield slice(a, min(a + rows, nr)), slice(b, min(b + cols, nc))
+
+    def _convolve(self, tiles: torch.Tensor, rg: _Axis, cg: _Axis, ri: slice, ci: slice, adjoint: bool) -> torch.Tensor:
+        """Full convolution ``(B, C, nr, nc, L) -> (.., L + e - 1)`` or its transpose, the valid correlation."""
+        er, ec = self.extent
+        if self.method == "fft":
+            s = (rg.nfft, cg.nfft)
+            kspec = self._spectrum(rg, cg, ri, ci)[:, None]
+            kspec = kspec.conj() if adjoint else kspec
+            spec = torch.fft.rfft2(tiles, s=s)
+            spec = spec * kspec if (spec.requires_grad or kspec.requires_grad) else spec.mul_(kspec)
+            out = irfft2(spec, s)
+            lr, lc = tiles.shape[-2:]
+            return out[..., : lr - er + 1, : lc - ec + 1] if adjoint else out[..., : lr + er - 1, : lc + ec - 1]
+        b, c, nr, nc, lr, lc = tiles.shape
+        kern = self.kernels.index_select(1, rg.cells[ri]).index_select(2, cg.cells[ci])
+        kern = kern[:, None].expand(b, c, nr, nc, er, ec).reshape(-1, er, ec)
+        flat = tiles.reshape(-1, 1, lr, lc)
+        if not adjoint:
+            flat = F.pad(flat, (ec - 1, ec - 1, er - 1, er - 1))
+        out = filter2d(flat, kern, padding="valid", behaviour="corr" if adjoint else "conv")
+        return out.view(b, c, nr, nc, out.shape[-2], out.shape[-1])
+
+    @staticmethod
+    def _cut(x: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
+        """Tiles ``(B, C, nr, nc, Lr, Lc)`` at index grids ``rows (nr, Lr)`` x ``cols (nc, Lc)``."""
+        nr, lr = rows.shape
+        nc, lc = cols.shape
+        t = x.index_select(-2, rows.reshape(-1)).index_select(-1, cols.reshape(-1))
+        return t.view(*x.shape[:-2], nr, lr, nc, lc).transpose(-3, -2)
+
+    @staticmethod
+    def _paste(canvas: torch.Tensor, tiles: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
+        """Overlap-add tiles ``(B, C, nr, nc, Lr, Lc)`` into ``canvas`` at index grids: the transpose of :meth:`_cut`."""
+        *lead, nr, nc, lr, lc = tiles.shape
+        flat = tiles.transpose(-3, -2).reshape(*lead, nr * lr, nc * lc)
+        band = canvas.new_zeros(*lead, nr * lr, canvas.shape[-1]).index_add_(-1, cols.reshape(-1), flat)
+        return canvas.index_add(-2, rows.reshape(-1), band)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Blur a domain array ``(B, C, *domain)`` into ``(B, C, H, W)``."""
+        er, ec = self.extent
+        canvas = x.new_zeros(*x.shape[:-2], self.domain[0] + er - 1, self.domain[1] + ec - 1)
+        for rg in self.rows:
+            for cg in self.cols:
+                for ri, ci in self._chunks(rg, cg, x.shape[0] * x.shape[1]):
+                    tiles = self._cut(x, rg.index[ri], cg.index[ci])
+                    tiles = tiles * (rg.weights[ri, None, :, None] * cg.weights[None, ci, None, :])
+                    out = self._convolve(tiles, rg, cg, ri, ci, adjoint=False)
+                    orows = rg.index[ri, :1] + torch.arange(rg.length + er - 1, device=x.device)
+                    ocols = cg.index[ci, :1] + torch.arange(cg.length + ec - 1, device=x.device)
+                    canvas = self._paste(canvas, out, orows, ocols)
+        a, b = self.offset
+        return canvas[..., a: a + self.h, b: b + self.w]
+
+    def adjoint(self, y: torch.Tensor) -> torch.Tensor:
+        """The transpose of :meth:`forward`: ``(B, C, H, W) -> (B, C, *domain)``."""
+        er, ec = self.extent
+        a, b = self.offset
+        canvas = F.pad(y, (b, self.domain[1] + ec - 1 - b - self.w, a, self.domain[0] + er - 1 - a - self.h))
+        out = y.new_zeros(*y.shape[:-2], *self.domain)
+        for rg in self.rows:
+            for cg in self.cols:
+                for ri, ci in self._chunks(rg, cg, y.shape[0] * y.shape[1]):
+                    orows = rg.index[ri, :1] + torch.arange(rg.length + er - 1, device=y.device)
+                    ocols = cg.index[ci, :1] + torch.arange(cg.length + ec - 1, device=y.device)
+                    corr = self._convolve(self._cut(canvas, orows, ocols), rg, cg, ri, ci, adjoint=True)
+                    corr = corr * (rg.weights[ri, None, :, None] * cg.weights[None, ci, None, :])
+                    out = self._paste(out, corr, rg.index[ri], cg.index[ci])
+        return out
