@@ -51,7 +51,7 @@ from torchdeblur.errors import (  # noqa: E402
     TorchDeblurWarning,
 )
 from torchdeblur.field import PSFField  # noqa: E402
-from torchdeblur.imu import ImuLog, read_imu  # noqa: E402
+from torchdeblur.imu import STANDARD_GRAVITY, ImuLog, read_imu  # noqa: E402
 from torchdeblur.motion import Motion  # noqa: E402
 from torchdeblur.psf import displacements, homographies, psf_field, rasterize  # noqa: E402
 
@@ -132,7 +132,6 @@ def case(name: str, **kwargs):
 F_PX = 3000.0  # focal length, pixels (5.1 mm / 1.7 um)
 PIX_MM = 0.0017
 H, W = 37, 53  # odd, non-square
-G = 9.80665
 
 
 def camera(size=(H, W), focal_px: float = F_PX, **kw) -> Camera:
@@ -450,7 +449,7 @@ def _(dtype):
 
 @case("motion/inf-accel-sample", raises=InputValueError, match=r"`accel` must be finite, got .*inf.* at index 2")
 def _(dtype):
-    a = np.tile([0.0, G, 0.0], (6, 1))
+    a = np.tile([0.0, STANDARD_GRAVITY, 0.0], (6, 1))
     a[2, 1] = np.inf
     ImuLog(time=np.arange(6) * 0.01, gyro=np.zeros((6, 3)), accel=a)
 
@@ -486,7 +485,7 @@ def _(dtype):
     ta = 0.0013 + np.arange(0, 60) * 0.0213  # accelerometer 47 Hz, another start
     lin = np.stack([a0 + a1 * ta, 0 * ta, 0 * ta], axis=-1)
     grav = np.tile([0.0, 1.0, 0.0], (ta.size, 1))
-    log = ImuLog.from_streams(gyro=(tg, np.zeros((tg.size, 3))), accel=(ta, lin + G * grav), gravity=(ta, grav))
+    log = ImuLog.from_streams(gyro=(tg, np.zeros((tg.size, 3))), accel=(ta, lin + STANDARD_GRAVITY * grav), gravity=(ta, grav))
     t0, t1 = 0.2, 0.3
     fld = psf_field(log, camera(focal_px=300.0), (t0, t1), grid=(1, 1), distance=d, dtype=dtype)
     T = t1 - t0
@@ -499,7 +498,7 @@ def _(dtype):
 def _(dtype):
     tg = np.arange(0.0, 1.0, 0.005)
     ta = 5.0 + np.arange(0, 20) * 0.02
-    ImuLog.from_streams(gyro=(tg, np.zeros((tg.size, 3))), accel=(ta, np.tile([0.0, G, 0.0], (ta.size, 1))))
+    ImuLog.from_streams(gyro=(tg, np.zeros((tg.size, 3))), accel=(ta, np.tile([0.0, STANDARD_GRAVITY, 0.0], (ta.size, 1))))
 
 
 @case("motion/exposure-outside-log", raises=ExposureError, match=r"not covered by the IMU log.*ends 0.1 s after the last sample")
@@ -515,7 +514,7 @@ def _(dtype):
 def _biased_accel_log(T: float, bias: float, rate_hz: float = 200.0) -> ImuLog:
     t = np.arange(0.0, T + 0.5 / rate_hz, 1.0 / rate_hz)
     grav = np.tile([0.0, 1.0, 0.0], (t.size, 1))
-    return ImuLog(time=t, gyro=np.zeros((t.size, 3)), accel=G * grav + [bias, 0.0, 0.0], gravity=grav)
+    return ImuLog(time=t, gyro=np.zeros((t.size, 3)), accel=STANDARD_GRAVITY * grav + [bias, 0.0, 0.0], gravity=grav)
 
 
 for _T in (0.1, 1.0, 5.0):
@@ -579,7 +578,7 @@ def _(dtype):
     n = len(IPHONE_ACCEL_X)
     t = np.arange(n) * 0.01
     grav = np.tile([0.0, 1.0, 0.0], (n, 1))
-    accel = G * grav + np.stack([np.array(IPHONE_ACCEL_X), 0 * t, 0 * t], axis=-1)
+    accel = STANDARD_GRAVITY * grav + np.stack([np.array(IPHONE_ACCEL_X), 0 * t, 0 * t], axis=-1)
     log = ImuLog(time=t, gyro=np.zeros((n, 3)), accel=accel, gravity=grav)
     smooth = camera(focal_px=100.0, accel_smoothing=0.0782)
     a = psf_field(log, smooth, (0.045, 0.545), grid=(1, 1), distance=10.0, dtype=dtype)
@@ -594,7 +593,7 @@ def _(dtype):
 def _(dtype):
     t = np.linspace(0.0, 1.0, 101)
     grav = np.tile([0.0, 1.0, 0.0], (101, 1))
-    log = ImuLog(time=t, gyro=np.zeros((101, 3)), accel=G * grav + [0.0, 0.0, 50.0], gravity=grav)  # 6 m forward
+    log = ImuLog(time=t, gyro=np.zeros((101, 3)), accel=STANDARD_GRAVITY * grav + [0.0, 0.0, 50.0], gravity=grav)  # 6 m forward
     psf_field(log, camera(), (0.0, 0.5), grid=(1, 1), distance=1.0, dtype=dtype)
 
 

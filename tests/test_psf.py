@@ -7,7 +7,7 @@ import torch
 from torchdeblur.camera import Camera
 from torchdeblur.errors import ExposureError, InputValueError, ProjectionError
 from torchdeblur.field import PSFField, cell_centres
-from torchdeblur.imu import ImuLog
+from torchdeblur.imu import STANDARD_GRAVITY, ImuLog
 from torchdeblur.psf import displacements, homographies, psf_field, rasterize
 
 F_MM, PIX_MM = 5.1, 0.0017  # f = 3000 px
@@ -17,7 +17,7 @@ H, W = 37, 53
 def constant_rate_log(omega, duration=1.0, n=101, accel=None):
     t = np.linspace(0.0, duration, n)
     grav = None if accel is None else np.tile([0.0, 1.0, 0.0], (n, 1))  # 1 g along camera y (down)
-    acc = None if accel is None else np.tile(accel, (n, 1)) + 9.80665 * grav
+    acc = None if accel is None else np.tile(accel, (n, 1)) + STANDARD_GRAVITY * grav
     return ImuLog(time=t, gyro=np.tile(np.asarray(omega, dtype=float), (n, 1)), accel=acc, gravity=grav)
 
 

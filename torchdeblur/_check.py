@@ -159,3 +159,92 @@ def as_float64_array(x: Any, name: str, *, ndim: int) -> np.ndarray:
         raise ShapeError(f"`{name}` must have {ndim} dimension(s), got shape {arr.shape}")
     check_finite(arr, name)
     return arr
+
+
+def as_real_array(x: Any, name: str) -> np.ndarray:
+    """A float64 copy of a numeric array-like of any shape; refuses bool, complex, strings and dates.
+
+    Stricter than :func:`as_float64_array`: nothing is turned into a number that was not one
+    (``None`` entries, booleans, datetimes), and no dimension count is imposed.
+    """
+    if x is None:
+        raise InputTypeError(f"`{name}` must be a numeric array, got None")
+    if isinstance(x, torch.Tensor):
+        if x.is_complex() or x.dtype == torch.bool:
+            raise InputTypeError(f"`{name}` must be a real numeric array, got a tensor of dtype {x.dtype}")
+        return x.detach().cpu().to(torch.float64).numpy().copy()
+    try:
+        arr = np.asarray(x)
+    except (TypeError, ValueError) as exc:  # ragged nested lists
+        raise InputTypeError(
+            f"`{name}` must be a numeric array, got {type(x).__name__} that NumPy cannot read: {exc}") from None
+    kind = arr.dtype.kind
+    if kind in "iuf":
+        return arr.astype(np.float64, copy=True)
+    if kind == "O":
+        if any(v is None for v in arr.flat):  # NumPy would turn None into NaN
+            raise InputTypeError(f"`{name}` must be a numeric array, got None entries")
+        try:
+            return arr.astype(np.float64)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise InputTypeError(
+                f"`{name}` must be a numeric array, got {type(x).__name__} with non-numeric entries: {exc}") from None
+    what = {"b": "booleans", "c": "complex numbers (the imaginary part would be lost)", "U": "strings",
+            "S": "bytes", "M": "datetimes (convert to seconds first)", "m": "timedeltas (convert to seconds first)"}
+    raise InputTypeError(f"`{name}` must be a real numeric array, got {what.get(kind, f'dtype {arr.dtype}')}")
+
+
+def format_row(row: np.ndarray) -> str:
+    """One sample for a message: ``(D,)`` as ``[a, b, c]``, a scalar or ``(1,)`` as ``a`` (6 digits)."""
+    row = np.atleast_1d(row)
+    return "[" + ", ".join(f"{v:.6g}" for v in row) + "]" if row.size > 1 else f"{row[0]:.6g}"
+
+
+def check_finite_rows(arr: np.ndarray, name: str, hint: str = "") -> None:
+    """Raise :class:`InputValueError` naming the first row of ``arr`` (``(N, ...)``) with NaN/Inf.
+
+    ``hint`` is appended to the message (e.g. how to repair the input).
+    """
+    bad = ~np.isfinite(arr)
+    if arr.ndim > 1:
+        bad = bad.any(axis=tuple(range(1, arr.ndim)))
+    if bad.any():
+        rows = np.flatnonzero(bad)
+        i = int(rows[0])
+        raise InputValueError(
+            f"`{name}` must be finite, got {format_row(arr[i])} at index {i} ({rows.size} non-finite row(s) in all){hint}"
+        )
+
+
+def check_increasing(t: np.ndarray, name: str, hint: str = "") -> None:
+    """Raise :class:`InputValueError` naming the first index where ``t`` (``(N,)``) does not increase.
+
+    The message says whether it is a duplicated or an unsorted timestamp; ``hint`` is appended.
+    """
+    if t.size < 2:
+        return
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = np.flatnonzero(~(np.diff(t) > 0))
+    if bad.size:
+        i = int(bad[0]) + 1
+        dup = t[i] == t[i - 1]
+        raise InputValueError(
+            f"`{name}` must be strictly increasing, but {name}[{i}] = {float(t[i])!r} {'==' if dup else '<'} "
+            f"{name}[{i - 1}] = {float(t[i - 1])!r} ({'duplicated timestamp' if dup else 'unsorted'}; "
+            f"first bad index {i}, {bad.size} in all){hint}"
+        )
+
+
+def check_real(value: Any, name: str) -> float:
+    """``float(value)`` for a finite real scalar (Python, NumPy or 0-d tensor), else raise."""
+    if isinstance(value, torch.Tensor) and value.numel() == 1 and not value.is_complex():
+        value = value.item()
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        value = value.item()
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputTypeError(f"`{name}` must be a real number, got {type(value).__name__}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise InputValueError(f"`{name}` must be a finite number, got {out}")
+    return out
+

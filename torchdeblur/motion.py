@@ -24,9 +24,9 @@ from scipy.interpolate import UnivariateSpline
 
 from ._check import as_float64_array, check_choice
 from .errors import ExposureError, InputValueError, TorchDeblurWarning
+from .imu import STANDARD_GRAVITY
 from .rotation import cumulative_product, hat, rotvec_to_matrix
 
-STANDARD_GRAVITY = 9.80665  # m/s^2 per g
 INTEGRATORS = ("so3", "seed")
 INITIAL_VELOCITY = ("zero", "zero-mean")
 MAX_SUBSTEPS = 1_000_000

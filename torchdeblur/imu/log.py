@@ -1,0 +1,558 @@
+"""ImuLog: gyroscope (and optional accelerometer, gravity) samples on one timeline.
+
+Checks and never repairs in the constructor; :meth:`ImuLog.sanitized` repairs (sorting,
+dropping duplicated and non-finite rows), :meth:`ImuLog.from_streams` aligns sensors logged on
+their own times or rates onto the gyroscope's timeline. The conventions (frames, units, signs,
+gaps) are those of :mod:`torchdeblur.imu`.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+
+import numpy as np
+
+from .._check import as_real_array, check_finite_rows, check_increasing, check_real
+from ..errors import ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+
+__all__ = ["ImuLog", "STANDARD_GRAVITY", "DEFAULT_GAP_FACTOR"]
+
+STANDARD_GRAVITY = 9.80665
+"""Standard gravity, m/s² per g (fixed by the 3rd CGPM, 1901); the g of the gravity channel."""
+
+DEFAULT_GAP_FACTOR = 2.5
+"""An interval longer than this many median sample intervals is a gap."""
+
+_GYRO_DEG_S_LIMIT = 35.0  # rad/s; 2000 deg/s, the full range of phone gyroscopes, is 34.9 rad/s
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+def _check_factor(factor: Any, name: str = "factor") -> float:
+    f = check_real(factor, name)
+    if f <= 1.0:
+        raise InputValueError(f"`{name}` must be > 1 (a multiple of the median sample interval), got {f}")
+    return f
+
+
+_REPAIR_HINT = "; ImuLog.sanitized(...) or read_imu(..., repair=True) sorts, drops duplicates and NaN rows"
+
+
+def _validated(time: Any, gyro: Any, accel: Any, gravity: Any, names: Tuple[str, str, str, str],
+               hint: str = _REPAIR_HINT) -> tuple:
+    """Convert and check the four arrays of one timeline; return them (read-only float64)."""
+    n_time, n_gyro, n_accel, n_gravity = names
+    t = as_real_array(time, n_time)
+    if t.ndim != 1:
+        raise ShapeError(f"`{n_time}` must have shape (N,), got {t.shape}")
+    if t.size == 0:
+        raise ShapeError(f"`{n_time}` must hold at least 1 sample, got shape {t.shape}")
+    n = t.size
+    out = [t]
+    for arr, name in ((gyro, n_gyro), (accel, n_accel), (gravity, n_gravity)):
+        if arr is None and name != n_gyro:
+            out.append(None)
+            continue
+        a = as_real_array(arr, name)
+        if a.shape != (n, 3):
+            raise ShapeError(f"`{name}` must have shape (N, 3) with N = {n} (the length of `{n_time}`), got {a.shape}")
+        out.append(a)
+    for a, name in zip(out, names):
+        if a is not None:
+            check_finite_rows(a, name, hint)
+    check_increasing(t, n_time, hint)
+    for a in out:
+        if a is not None:
+            a.flags.writeable = False
+    return tuple(out)
+
+
+def warn_input(msg: str, stacklevel: int = 3) -> None:
+    """A :class:`TorchDeblurWarning` ``stacklevel`` frames above the caller (questionable but usable input)."""
+    warnings.warn(msg, TorchDeblurWarning, stacklevel=stacklevel + 1)
+
+
+def _warn_units(gyro: np.ndarray, accel: Optional[np.ndarray], gravity: Optional[np.ndarray], stacklevel: int) -> None:
+    """Warn where the values look like the wrong unit (deg/s gyro, m/s² gravity, g accel)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        peak = float(np.max(np.abs(gyro)))
+        if peak > _GYRO_DEG_S_LIMIT:
+            warn_input(
+                f"`gyro` reaches |{peak:.4g}| rad/s, above {_GYRO_DEG_S_LIMIT:g} rad/s (2000 deg/s, the range of phone "
+                "gyroscopes): it looks like deg/s; convert with np.deg2rad(gyro)", stacklevel)
+        if gravity is not None:
+            g = float(np.median(np.linalg.norm(gravity, axis=1)))
+            if 4.0 <= g <= 20.0:
+                warn_input(f"`gravity` has median norm {g:.4g}: it looks like m/s², but gravity is in g; divide by "
+                      f"{STANDARD_GRAVITY}", stacklevel)
+            elif not 0.5 <= g <= 1.5:
+                warn_input(f"`gravity` has median norm {g:.4g}, expected about 1 (gravity is in g)", stacklevel)
+        if accel is not None:
+            a = float(np.median(np.linalg.norm(accel, axis=1)))
+            if 0.5 <= a <= 2.0:
+                warn_input(f"`accel` has median norm {a:.4g}: it looks like g, but accel is in m/s²; multiply by "
+                      f"{STANDARD_GRAVITY}", stacklevel)
+            elif a < 0.5:
+                warn_input(f"`accel` has median norm {a:.4g} m/s²: it looks like user acceleration with gravity removed, "
+                      "but accel is the total (gravity included, about 9.8 m/s² at rest)", stacklevel)
+
+
+def gap_intervals(t: np.ndarray, factor: float) -> np.ndarray:
+    """``(G, 2)`` array of ``(t[i], t[i + 1])`` where ``t[i + 1] - t[i] > factor * median dt``."""
+    if t.size < 2:
+        return np.empty((0, 2))
+    with np.errstate(over="ignore", invalid="ignore"):
+        dt = np.diff(t)
+        idx = np.flatnonzero(dt > factor * np.median(dt))
+    return np.stack([t[idx], t[idx + 1]], axis=1)
+
+
+def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Linear interpolation of each column of ``fp`` (M, 3) from ``xp`` (M,) to ``x`` (N,)."""
+    if xp.shape == x.shape and np.array_equal(xp, x):
+        return fp.copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.stack([np.interp(x, xp, fp[:, j]) for j in range(fp.shape[1])], axis=1)
+
+
+def repair_index(t: np.ndarray, arrays: List[np.ndarray]) -> Tuple[np.ndarray, Dict[str, int]]:
+    """Indices that sort ``t`` (``(N,)``), drop non-finite rows (of ``t`` or any ``(N, 3)`` array)
+    and duplicated timestamps (the first one kept), and the counts of each."""
+    finite = np.isfinite(t)
+    for a in arrays:
+        finite &= np.isfinite(a).all(axis=1)
+    idx = np.flatnonzero(finite)
+    tt = t[idx]
+    unsorted = int(np.sum(np.diff(tt) < 0)) if tt.size > 1 else 0
+    order = np.argsort(tt, kind="stable")
+    idx, tt = idx[order], tt[order]
+    dup = np.zeros(tt.size, dtype=bool)
+    if tt.size > 1:
+        dup[1:] = np.diff(tt) == 0
+    idx = idx[~dup]
+    counts = {"nonfinite": int(t.size - finite.sum()), "unsorted": unsorted, "duplicates": int(dup.sum()),
+              "kept": int(idx.size), "total": int(t.size)}
+    return idx, counts
+
+
+def repair_message(where: str, c: Dict[str, int]) -> Optional[str]:
+    """The warning text for :func:`repair_index`'s counts ``c``; ``None`` where nothing was repaired."""
+    if not (c["nonfinite"] or c["unsorted"] or c["duplicates"]):
+        return None
+    return (f"{where}: dropped {c['nonfinite']} row(s) with NaN/Inf, sorted {c['unsorted']} out-of-order "
+            f"timestamp(s), dropped {c['duplicates']} duplicated timestamp(s) (the first of each kept); "
+            f"{c['kept']} of {c['total']} samples remain")
+
+
+def _unpack_stream(pair: Any, name: str) -> Tuple[np.ndarray, np.ndarray]:
+    if not isinstance(pair, (tuple, list)) or len(pair) != 2:
+        raise InputTypeError(
+            f"`{name}` must be a pair (time, values) of arrays (M,) and (M, 3), got {type(pair).__name__}")
+    t, v, *_ = _validated(pair[0], pair[1], None, None, (f"{name}[0]", f"{name}[1]", "", ""), hint="")
+    return t, v
+
+
+def align_streams(t_g: np.ndarray, w: np.ndarray, others: Dict[str, Tuple[np.ndarray, np.ndarray]], gap_factor: float):
+    """Put the ``others`` streams on the gyro timeline; see :meth:`ImuLog.from_streams`.
+
+    Args:
+        t_g, w: ``(M,)`` gyro times and ``(M, 3)`` values, checked.
+        others: name -> ``(K,)`` times and ``(K, 3)`` values, checked, on the same clock.
+        gap_factor: > 1, see :meth:`ImuLog.gaps`.
+
+    Returns:
+        ``(t, w, values, info)``: the kept ``(N,)`` gyro times and ``(N, 3)`` rates, each other
+        stream interpolated to ``(N, 3)``, and what was cropped or dropped.
+    """
+    spans = {"gyro": (t_g[0], t_g[-1])}
+    spans.update({k: (t[0], t[-1]) for k, (t, _) in others.items()})
+    lo = max(a for a, _ in spans.values())
+    hi = min(b for _, b in spans.values())
+    listing = ", ".join(f"`{k}` spans [{a:.6g}, {b:.6g}] s" for k, (a, b) in spans.items())
+    if lo > hi:
+        raise InputValueError(f"the streams do not overlap in time: {listing}; are they on one clock?")
+    keep = (t_g >= lo) & (t_g <= hi)
+    cropped = int(t_g.size - keep.sum())
+    in_gaps = np.zeros_like(keep)
+    for t, _ in others.values():
+        for a, b in gap_intervals(t, gap_factor):
+            in_gaps |= (t_g > a) & (t_g < b)
+    dropped = int((keep & in_gaps).sum())
+    keep &= ~in_gaps
+    if not keep.any():
+        raise InputValueError(
+            f"no `gyro` sample lies in the span [{lo:.6g}, {hi:.6g}] s that all streams cover ({listing})")
+    t = t_g[keep]
+    values = {k: _interp_rows(t, tk, vk) for k, (tk, vk) in others.items()}
+    sizes = {"gyro": t_g.size, **{k: tk.size for k, (tk, _) in others.items()}}
+    info = {"cropped": cropped, "dropped_in_gaps": dropped,
+            "streams": {k: {"samples": int(sizes[k]), "span": (float(a), float(b))} for k, (a, b) in spans.items()}}
+    return t, w[keep], values, info
+
+
+# --------------------------------------------------------------------------------------------
+# ImuLog
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class ImuLog:
+    """Gyroscope, and optionally accelerometer and gravity, samples on one timeline.
+
+    The constructor checks and never repairs: use :meth:`sanitized` (or
+    ``read_imu(..., repair=True)``) for logs with unsorted, duplicated or NaN samples. Arrays are
+    copied to read-only float64; a single sample (``N = 1``) is allowed.
+
+    Args:
+        time: ``(N,)`` seconds, strictly increasing.
+        gyro: ``(N, 3)`` angular velocity, rad/s.
+        accel: ``(N, 3)`` total acceleration (gravity included), m/s², or ``None``.
+        gravity: ``(N, 3)`` gravity vector, g, or ``None``.
+        meta: where the log came from (``format``, ``source``, ``time_origin``, ...); copied.
+
+    Raises:
+        ShapeError: an array has the wrong shape (message names it and the shape).
+        InputValueError: NaN/Inf (names the index), ``time`` not strictly increasing (names the
+            first bad index).
+        InputTypeError: non-numeric, boolean or complex arrays; ``meta`` not a mapping.
+
+    Warns:
+        TorchDeblurWarning: ``gyro`` above 35 rad/s (looks like deg/s), ``gravity`` with median
+            norm near 9.8 (looks like m/s²), ``accel`` with median norm near 1 (looks like g) or
+            near 0 (gravity removed).
+
+    Convention:
+        IMU (device) frame as the device reports it; seconds, rad/s, m/s² (total), g. All arrays
+        share ``time``. See the module docstring for the sign of ``accel`` and ``gravity``.
+
+    Example:
+        >>> import numpy as np
+        >>> t = np.arange(5) / 100.0
+        >>> log = ImuLog(time=t, gyro=np.zeros((5, 3)))
+        >>> len(log), round(log.rate, 9), log.accel is None
+        (5, 100.0, True)
+        >>> log.require_span(0.0, 0.02)
+        >>> ImuLog(time=[0.0, 0.0], gyro=np.zeros((2, 3)))  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        torchdeblur.errors.InputValueError: `time` must be strictly increasing, but time[1] = 0.0 == time[0] = 0.0 ...
+    """
+
+    time: np.ndarray
+    gyro: np.ndarray
+    accel: Optional[np.ndarray] = None
+    gravity: Optional[np.ndarray] = None
+    meta: Optional[Mapping[str, Any]] = None
+
+    def __post_init__(self) -> None:
+        t, w, a, g = _validated(self.time, self.gyro, self.accel, self.gravity, ("time", "gyro", "accel", "gravity"))
+        if self.meta is not None and not isinstance(self.meta, Mapping):
+            raise InputTypeError(f"`meta` must be a mapping (dict) or None, got {type(self.meta).__name__}")
+        for key, value in (("time", t), ("gyro", w), ("accel", a), ("gravity", g), ("meta", dict(self.meta or {}))):
+            object.__setattr__(self, key, value)
+        _warn_units(w, a, g, stacklevel=4)
+
+    def _derive(self, **changes: Any) -> "ImuLog":
+        """A new log from already-validated arrays (no unit warnings a second time)."""
+        new = object.__new__(type(self))
+        for key in ("time", "gyro", "accel", "gravity", "meta"):
+            value = changes.get(key, getattr(self, key))
+            if isinstance(value, np.ndarray):
+                value = np.array(value, dtype=np.float64)
+                value.flags.writeable = False
+            elif key == "meta":
+                value = dict(value)
+            object.__setattr__(new, key, value)
+        return new
+
+    # ----- size and rate -----
+
+    def __len__(self) -> int:
+        return int(self.time.size)
+
+    def __repr__(self) -> str:
+        chans = ", ".join(k for k in ("gyro", "accel", "gravity") if getattr(self, k) is not None)
+        rate = f", {self.rate:.4g} Hz" if len(self) > 1 else ""
+        fmt = f", format={self.meta['format']!r}" if "format" in self.meta else ""
+        return f"ImuLog({len(self)} samples, [{self.time[0]:.6g}, {self.time[-1]:.6g}] s{rate}, {chans}{fmt})"
+
+    @property
+    def duration(self) -> float:
+        """``time[-1] - time[0]``, seconds (0 for a single sample)."""
+        return float(self.time[-1] - self.time[0])
+
+    @property
+    def rate(self) -> float:
+        """Median sample rate, Hz: ``1 / median(diff(time))``.
+
+        Raises:
+            InputValueError: the log has a single sample.
+        """
+        if len(self) < 2:
+            raise InputValueError("`rate` needs at least 2 samples, the log has 1")
+        return float(1.0 / np.median(np.diff(self.time)))
+
+    def gaps(self, factor: float = DEFAULT_GAP_FACTOR) -> np.ndarray:
+        """Intervals between consecutive samples longer than ``factor`` median intervals.
+
+        Args:
+            factor: > 1, in median sample intervals.
+
+        Returns:
+            ``(G, 2)`` array of ``(time[i], time[i + 1])``, seconds, one row per gap; the index
+            of a gap's first sample is ``np.searchsorted(log.time, gaps[:, 0])``.
+
+        Example:
+            >>> log = ImuLog(time=[0.0, 0.01, 0.02, 0.10, 0.11], gyro=np.zeros((5, 3)))
+            >>> log.gaps().tolist()
+            [[0.02, 0.1]]
+        """
+        return gap_intervals(self.time, _check_factor(factor))
+
+    def require_span(
+        self, start: float, end: float, name: str = "exposure", *, gap_factor: float = DEFAULT_GAP_FACTOR
+    ) -> None:
+        """Raise :class:`ExposureError` unless the log covers ``[start, end]`` without a gap.
+
+        Args:
+            start, end: seconds on this log's timeline, ``start <= end`` (equal: one instant).
+            name: what the window is, for the message.
+            gap_factor: > 1; a gap is an interval longer than that many median intervals.
+
+        Raises:
+            ExposureError: ``end < start``, the window reaches outside ``[time[0], time[-1]]``,
+                or a gap overlaps it (the motion there is unknown: it is not integrated across).
+
+        Example:
+            >>> log = ImuLog(time=[0.0, 0.01, 0.02, 0.10, 0.11], gyro=np.zeros((5, 3)))
+            >>> log.require_span(0.0, 0.02)
+            >>> log.require_span(0.0, 0.05)  # doctest: +ELLIPSIS
+            Traceback (most recent call last):
+            ...
+            torchdeblur.errors.ExposureError: `exposure` [0, 0.05] s crosses a gap in the IMU log ...
+        """
+        start, end = check_real(start, f"{name} start"), check_real(end, f"{name} end")
+        factor = _check_factor(gap_factor, "gap_factor")
+        window = f"`{name}` [{start:.6g}, {end:.6g}] s"
+        if end < start:
+            raise ExposureError(f"{window} is empty: its end is before its start")
+        t0, t1 = float(self.time[0]), float(self.time[-1])
+        if start < t0 or end > t1:
+            side = []
+            if start < t0:
+                side.append(f"starts {t0 - start:.6g} s before the first sample")
+            if end > t1:
+                side.append(f"ends {end - t1:.6g} s after the last sample")
+            origin = ""
+            if "time_origin" in self.meta:
+                origin = (f" (time is re-based: t = 0 is {self.meta['time_origin']!r} s on the source clock, "
+                          "meta['time_origin'])")
+            raise ExposureError(
+                f"{window} is not covered by the IMU log, which spans [{t0:.6g}, {t1:.6g}] s{origin}: it "
+                + " and ".join(side)
+            )
+        gaps = gap_intervals(self.time, factor)
+        hit = gaps[(gaps[:, 0] < end) & (gaps[:, 1] > start)] if gaps.size else gaps
+        if hit.size:
+            a, b = hit[0]
+            dt = float(np.median(np.diff(self.time)))
+            raise ExposureError(
+                f"{window} crosses a gap in the IMU log from {a:.6g} s to {b:.6g} s ({b - a:.4g} s, "
+                f"{(b - a) / dt:.3g}x the median sample interval); the motion there is unknown"
+                + (f" ({len(hit)} gaps in the window)" if len(hit) > 1 else "")
+            )
+
+    # ----- derived logs -----
+
+    def slice(self, start: float, end: float, margin: float = 0.0) -> "ImuLog":
+        """The samples covering ``[start - margin, end + margin]``, on the same timeline.
+
+        Keeps every sample inside the window and the nearest sample beyond each end (where the
+        log has one), so the result covers the window wherever this log does: a window that
+        passes :meth:`require_span` here passes it on the slice too.
+
+        Args:
+            start, end: seconds, ``start <= end``.
+            margin: seconds >= 0 added on both sides (room for splines).
+
+        Returns:
+            ImuLog with the same ``meta``.
+
+        Raises:
+            ExposureError: ``end < start`` or the window does not overlap the log.
+
+        Example:
+            >>> log = ImuLog(time=np.arange(10) * 0.01, gyro=np.zeros((10, 3)))
+            >>> log.slice(0.025, 0.045).time.round(3).tolist()
+            [0.02, 0.03, 0.04, 0.05]
+        """
+        start, end = check_real(start, "start"), check_real(end, "end")
+        margin = check_real(margin, "margin")
+        if margin < 0:
+            raise InputValueError(f"`margin` must be >= 0, got {margin}")
+        if end < start:
+            raise ExposureError(f"the window [{start:.6g}, {end:.6g}] s is empty: `end` is before `start`")
+        lo, hi = start - margin, end + margin
+        t = self.time
+        if hi < t[0] or lo > t[-1]:
+            raise ExposureError(
+                f"the window [{lo:.6g}, {hi:.6g}] s (margin included) does not overlap the IMU log, which spans "
+                f"[{t[0]:.6g}, {t[-1]:.6g}] s"
+            )
+        i0 = max(int(np.searchsorted(t, lo, side="right")) - 1, 0)
+        i1 = min(int(np.searchsorted(t, hi, side="left")) + 1, t.size)
+        part = np.s_[i0:i1]
+        return self._derive(
+            time=t[part], gyro=self.gyro[part],
+            accel=None if self.accel is None else self.accel[part],
+            gravity=None if self.gravity is None else self.gravity[part],
+        )
+
+    def shifted(self, dt: float) -> "ImuLog":
+        """The same log with ``time + dt`` (e.g. a measured IMU-to-camera clock offset).
+
+        ``meta["time_shift"]`` accumulates the shifts, so a sample's time on the source clock
+        stays ``meta["time_origin"] + time - meta["time_shift"]``.
+
+        Example:
+            >>> ImuLog(time=[0.0, 0.01], gyro=np.zeros((2, 3))).shifted(0.5).time.tolist()
+            [0.5, 0.51]
+        """
+        dt = check_real(dt, "dt")
+        with np.errstate(over="ignore"):
+            t = self.time + dt
+        check_finite_rows(t, "time + dt")
+        check_increasing(t, "time + dt", " (the shift is too large for float64 to keep the samples apart)")
+        meta = dict(self.meta)
+        meta["time_shift"] = float(meta.get("time_shift", 0.0)) + dt
+        return self._derive(time=t, meta=meta)
+
+    def to_csv(self, path: PathLike) -> Path:
+        """Write the generic CSV of DESIGN section 5 (the timeline as is); :func:`read_imu` reads it back.
+
+        Values are written with 17 significant digits, so the round trip is exact.
+
+        Returns:
+            the path written.
+        """
+        cols = ["time", "gyro_x", "gyro_y", "gyro_z"]
+        data = [self.time[:, None], self.gyro]
+        for label, arr in (("accel", self.accel), ("gravity", self.gravity)):
+            if arr is not None:
+                cols += [f"{label}_{a}" for a in "xyz"]
+                data.append(arr)
+        path = Path(path)
+        np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+        return path
+
+    # ----- other constructors -----
+
+    @classmethod
+    def from_streams(
+        cls,
+        gyro: Tuple[Any, Any],
+        accel: Optional[Tuple[Any, Any]] = None,
+        gravity: Optional[Tuple[Any, Any]] = None,
+        *,
+        meta: Optional[Mapping[str, Any]] = None,
+        gap_factor: float = DEFAULT_GAP_FACTOR,
+    ) -> "ImuLog":
+        """Put sensors logged at their own times or rates onto the gyroscope's timeline.
+
+        The result keeps the gyroscope samples inside the span that every stream covers (cropped
+        to ``[max of starts, min of ends]``) and linearly interpolates the others there. Gyro
+        samples that fall inside a gap of another stream are dropped rather than bridged, so the
+        gap stays visible to :meth:`gaps` and :meth:`require_span`.
+
+        Args:
+            gyro: ``(t, w)``: ``(M,)`` seconds and ``(M, 3)`` rad/s.
+            accel: ``(t, a)``: ``(K,)`` seconds and ``(K, 3)`` m/s² (total), or ``None``.
+            gravity: ``(t, g)``: ``(L,)`` seconds and ``(L, 3)`` g, or ``None``.
+            meta: copied into the log; ``meta["alignment"]`` records what was cropped/dropped.
+            gap_factor: > 1, see :meth:`gaps`.
+
+        Returns:
+            ImuLog on (a subset of) the gyro timeline.
+
+        Raises:
+            InputValueError: the streams do not overlap (the message lists each stream's span),
+                or a stream is unsorted / not finite (named ``gyro[0]``, ``accel[1]``, ...).
+            ShapeError, InputTypeError: as the constructor.
+
+        Convention:
+            All streams must be on one clock, in seconds; no clock offset is estimated here.
+
+        Example:
+            >>> tg = np.arange(0.0, 1.0, 0.01)                    # gyro, 100 Hz
+            >>> ta = np.arange(0.003, 1.2, 0.02)                  # accel, 50 Hz, other start
+            >>> a = np.stack([9.8 + ta, ta * 0, ta * 0], axis=1)
+            >>> log = ImuLog.from_streams(gyro=(tg, np.zeros((100, 3))), accel=(ta, a))
+            >>> round(float(log.time[0]), 3), round(float(log.accel[0, 0] - log.time[0]), 12)
+            (0.01, 9.8)
+        """
+        factor = _check_factor(gap_factor, "gap_factor")
+        t_g, w = _unpack_stream(gyro, "gyro")
+        others = {k: _unpack_stream(s, k) for k, s in (("accel", accel), ("gravity", gravity)) if s is not None}
+        t, w, values, info = align_streams(t_g, w, others, factor)
+        if meta is not None and not isinstance(meta, Mapping):
+            raise InputTypeError(f"`meta` must be a mapping (dict) or None, got {type(meta).__name__}")
+        meta = dict(meta or {})
+        meta.setdefault("alignment", info)
+        return cls(t, w, accel=values.get("accel"), gravity=values.get("gravity"), meta=meta)
+
+    @classmethod
+    def sanitized(
+        cls,
+        time: Any,
+        gyro: Any,
+        accel: Any = None,
+        gravity: Any = None,
+        meta: Optional[Mapping[str, Any]] = None,
+    ) -> "ImuLog":
+        """Repair then construct: sort by time, drop rows with NaN/Inf and duplicated timestamps.
+
+        The first of duplicated timestamps is kept. A :class:`TorchDeblurWarning` says how many
+        rows were sorted or dropped; ``meta["repair"]`` holds the counts.
+
+        Raises:
+            InputValueError: no valid sample remains. Otherwise as the constructor.
+
+        Example:
+            >>> import warnings
+            >>> with warnings.catch_warnings(record=True) as caught:
+            ...     warnings.simplefilter("always")
+            ...     log = ImuLog.sanitized([0.0, 0.02, 0.01, 0.01], np.zeros((4, 3)))
+            >>> log.time.tolist(), log.meta["repair"]["duplicates"], len(caught)
+            ([0.0, 0.01, 0.02], 1, 1)
+        """
+        t = as_real_array(time, "time")
+        if t.ndim != 1:
+            raise ShapeError(f"`time` must have shape (N,), got {t.shape}")
+        arrays = {}
+        for name, arr in (("gyro", gyro), ("accel", accel), ("gravity", gravity)):
+            if arr is None and name != "gyro":
+                continue
+            a = as_real_array(arr, name)
+            if a.shape != (t.size, 3):
+                raise ShapeError(
+                    f"`{name}` must have shape (N, 3) with N = {t.size} (the length of `time`), got {a.shape}")
+            arrays[name] = a
+        if meta is not None and not isinstance(meta, Mapping):
+            raise InputTypeError(f"`meta` must be a mapping (dict) or None, got {type(meta).__name__}")
+        idx, counts = repair_index(t, list(arrays.values()))
+        if idx.size == 0:
+            raise InputValueError(
+                f"`time`, `gyro`, ...: no valid sample remains after dropping {counts['nonfinite']} row(s) "
+                "with NaN/Inf")
+        msg = repair_message("ImuLog.sanitized", counts)
+        if msg:
+            warn_input(msg, stacklevel=2)
+        meta = dict(meta or {})
+        meta["repair"] = counts
+        return cls(t[idx], arrays["gyro"][idx], accel=arrays["accel"][idx] if "accel" in arrays else None,
+                   gravity=arrays["gravity"][idx] if "gravity" in arrays else None, meta=meta)
+
