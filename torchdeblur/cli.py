@@ -74,11 +74,9 @@ def cmd_deblur(args) -> int:
 
 
 def cmd_degrade(args) -> int:
-    from .blur import projective_blur
+    from .data import degrade
     from .imu import read_imu
     from .io import read_image, write_image
-    from .noise import add_noise
-    from .psf import homographies, psf_field
 
     out = Path(args.output)
     _check_output(out, args.force)
@@ -86,14 +84,11 @@ def cmd_degrade(args) -> int:
     log = read_imu(args.imu)
     cam = _camera(args, tuple(image.shape[-2:]), info)
     exposure = _exposure(args, info)
-    field = psf_field(log, cam, exposure, grid=(1, 1), distance=args.distance)
-    hs = homographies(log, cam, field.times[0, 0].numpy() - cam.time_offset, distance=args.distance)
-    blurred = projective_blur(image, hs, field.weights[0, 0])
-    if args.noise != "none":
-        blurred = add_noise(blurred, args.noise, generator=args.seed).clamp(0, 1)
-    write_image(out, blurred, force=args.force)
+    noise = None if args.noise == "none" else args.noise
+    result = degrade(image, log, cam, exposure, distance=args.distance, noise=noise, generator=args.seed)
+    write_image(out, result.blurred, force=args.force)
     print(f"wrote {out}: exact projective blur over {exposure[1] - exposure[0]:.4g} s, largest path "
-          f"{field.meta['max_displacement_px']:.1f} px, noise {args.noise!r} (seed {args.seed})")
+          f"{result.field.meta['max_displacement_px']:.1f} px, noise {args.noise!r} (seed {args.seed})")
     return 0
 
 
@@ -158,14 +153,12 @@ def demo_sharp_image() -> torch.Tensor:
 
 
 def cmd_demo(args) -> int:
-    from .blur import projective_blur
     from .camera import Camera
+    from .data import degrade
     from .imu import read_imu
     from .io import write_image
     from .metrics import psnr, ssim
-    from .noise import add_noise
     from .pipeline import restore
-    from .psf import homographies
 
     out = Path(args.out)
     names = ["sharp.png", "blurred.png", "restored.png", "comparison.png", "psf_field.png", "plan.txt", "metrics.json"]
@@ -178,12 +171,7 @@ def cmd_demo(args) -> int:
         cam = Camera.from_profile("iphone13-wide", image_size=DEMO_SIZE)
         bar.update()
         # the exact blur: the average of the sharp image warped by the camera's homographies
-        from .psf import psf_field
-
-        reference = psf_field(log, cam, DEMO_EXPOSURE, grid=(1, 1))
-        hs = homographies(log, cam, reference.times[0, 0].numpy())
-        blurred = projective_blur(sharp[None], hs, reference.weights[0, 0])
-        blurred = add_noise(blurred, "seed", generator=0)
+        blurred = degrade(sharp[None], log, cam, DEMO_EXPOSURE, noise="seed", generator=0).blurred
         bar.update()
         t0 = time.perf_counter()
         result = restore(blurred, log, cam, DEMO_EXPOSURE, config=args.config)
