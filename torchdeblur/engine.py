@@ -22,8 +22,7 @@ What the cost depends on, and what it does not:
   fit in ``max_bytes``; else once per chunk and call), so an iterative solver pays one FFT pair
   per tile for :meth:`FieldOperator.forward` and one for :meth:`FieldOperator.adjoint`.
 - **Batched.** Batch, channels and the tiles of a chunk go through one batched transform;
-  tiles are cut and overlap-added with index gathers (no Python loop over pixels or tiles
-  within a chunk).
+  tiles are cut (window applied in the same pass) and overlap-added as slices, one copy each.
 - **Small kernels directly.** Below :data:`FFT_FROM_KERNEL_SIZE` (measured) a tile is
   convolved directly with kornia's ``filter2d`` instead.
 
@@ -94,13 +93,13 @@ class _Axis:
     """The tiles of one axis that share a length: domain indices, windows, transform length."""
 
     cells: torch.Tensor  # (n,) int64 cell indices
-    index: torch.Tensor  # (n, L) int64 domain indices of the tile samples
-    weights: torch.Tensor  # (n, L) window values there
+    starts: Tuple[int, ...]  # domain index of each tile's first sample
+    weights: torch.Tensor  # (n, L) window values on the tiles
     nfft: int  # transform length >= L + extent - 1
 
     @property
     def length(self) -> int:
-        return int(self.index.shape[1])
+        return int(self.weights.shape[1])
 
 
 def _axis_tiles(size: int, cells: int, before: int, after: int, extent: int, window: str, overlap: float,
@@ -128,8 +127,8 @@ def _axis_tiles(size: int, cells: int, before: int, after: int, extent: int, win
         starts = torch.tensor([min(supports[i][0], domain - length) for i in members])
         index = starts[:, None] + torch.arange(length)
         weights = torch.gather(dense[members], 1, index)
-        out.append(_Axis(torch.tensor(members, device=device), index.to(device), weights.to(dtype=dtype, device=device),
-                         fast_size(length + extent - 1)))
+        out.append(_Axis(torch.tensor(members, device=device), tuple(starts.tolist()),
+                         weights.to(dtype=dtype, device=device), fast_size(length + extent - 1)))
     return tuple(out)
 
 
@@ -210,6 +209,8 @@ class FieldOperator:
     def pad(self, x: torch.Tensor, border_type: str = "reflect") -> torch.Tensor:
         """``(B, C, H, W) -> (B, C, *domain)`` by a border rule of :data:`torchdeblur.windows.BORDER_TYPES`."""
         top, bottom, left, right = self.margins
+        if _native_pad(self.margins, (self.h, self.w), border_type):
+            return F.pad(x, (left, right, top, bottom), mode=border_type)
         ri = border_index(torch.arange(-top, self.h + bottom, device=x.device), self.h, border_type)
         ci = border_index(torch.arange(-left, self.w + right, device=x.device), self.w, border_type)
         return gather_padded(gather_padded(x, -2, ri), -1, ci)
@@ -217,6 +218,8 @@ class FieldOperator:
     def pad_adjoint(self, y: torch.Tensor, border_type: str = "reflect") -> torch.Tensor:
         """The transpose of :meth:`pad`: ``(B, C, *domain) -> (B, C, H, W)``."""
         top, bottom, left, right = self.margins
+        if _native_pad(self.margins, (self.h, self.w), border_type):
+            return _fold(_fold(y, -2, top, bottom, self.h, border_type), -1, left, right, self.w, border_type)
         ri = border_index(torch.arange(-top, self.h + bottom, device=y.device), self.h, border_type)
         ci = border_index(torch.arange(-left, self.w + right, device=y.device), self.w, border_type)
         rows = y.new_zeros(*y.shape[:-2], self.h + 1, y.shape[-1]).index_add(-2, ri, y)
@@ -279,20 +282,31 @@ class FieldOperator:
         return out.view(b, c, nr, nc, out.shape[-2], out.shape[-1])
 
     @staticmethod
-    def _cut(x: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
-        """Tiles ``(B, C, nr, nc, Lr, Lc)`` at index grids ``rows (nr, Lr)`` x ``cols (nc, Lc)``."""
-        nr, lr = rows.shape
-        nc, lc = cols.shape
-        t = x.index_select(-2, rows.reshape(-1)).index_select(-1, cols.reshape(-1))
-        return t.view(*x.shape[:-2], nr, lr, nc, lc).transpose(-3, -2)
+    def _cut(x: torch.Tensor, rows, cols, length: Tuple[int, int], windows: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Tiles ``(B, C, nr, nc, Lr, Lc)`` of ``x`` starting at ``rows`` x ``cols`` (domain indices),
+        multiplied by ``windows`` ``(nr, nc, Lr, Lc)`` in the same pass."""
+        lr, lc = length
+        if torch.is_grad_enabled() and (x.requires_grad or (windows is not None and windows.requires_grad)):
+            pieces = [x[..., r: r + lr, c: c + lc] * (1 if windows is None else windows[i, j])
+                      for i, r in enumerate(rows) for j, c in enumerate(cols)]
+            return torch.stack(pieces, dim=-3).view(*x.shape[:-2], len(rows), len(cols), lr, lc)
+        out = x.new_empty(*x.shape[:-2], len(rows), len(cols), lr, lc)
+        for i, r in enumerate(rows):
+            for j, c in enumerate(cols):
+                piece = x[..., r: r + lr, c: c + lc]
+                if windows is None:
+                    out[..., i, j, :, :].copy_(piece)
+                else:
+                    torch.mul(piece, windows[i, j], out=out[..., i, j, :, :])
+        return out
 
     @staticmethod
-    def _paste(canvas: torch.Tensor, tiles: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
-        """Overlap-add tiles ``(B, C, nr, nc, Lr, Lc)`` into ``canvas`` at index grids: the transpose of :meth:`_cut`."""
-        *lead, nr, nc, lr, lc = tiles.shape
-        flat = tiles.transpose(-3, -2).reshape(*lead, nr * lr, nc * lc)
-        band = canvas.new_zeros(*lead, nr * lr, canvas.shape[-1]).index_add_(-1, cols.reshape(-1), flat)
-        return canvas.index_add(-2, rows.reshape(-1), band)
+    def _paste(canvas: torch.Tensor, tiles: torch.Tensor, rows, cols) -> None:
+        """Overlap-add tiles ``(B, C, nr, nc, Lr, Lc)`` into ``canvas`` in place, the transpose of :meth:`_cut`."""
+        lr, lc = tiles.shape[-2:]
+        for i, r in enumerate(rows):
+            for j, c in enumerate(cols):
+                canvas[..., r: r + lr, c: c + lc] += tiles[..., i, j, :, :]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Blur a domain array ``(B, C, *domain)`` into ``(B, C, H, W)``."""
@@ -301,12 +315,11 @@ class FieldOperator:
         for rg in self.rows:
             for cg in self.cols:
                 for ri, ci in self._chunks(rg, cg, x.shape[0] * x.shape[1]):
-                    tiles = self._cut(x, rg.index[ri], cg.index[ci])
-                    tiles = tiles * (rg.weights[ri, None, :, None] * cg.weights[None, ci, None, :])
+                    windows = rg.weights[ri, None, :, None] * cg.weights[None, ci, None, :]
+                    tiles = self._cut(x, rg.starts[ri], cg.starts[ci], (rg.length, cg.length), windows)
                     out = self._convolve(tiles, rg, cg, ri, ci, adjoint=False)
-                    orows = rg.index[ri, :1] + torch.arange(rg.length + er - 1, device=x.device)
-                    ocols = cg.index[ci, :1] + torch.arange(cg.length + ec - 1, device=x.device)
-                    canvas = self._paste(canvas, out, orows, ocols)
+                    del tiles
+                    self._paste(canvas, out, rg.starts[ri], cg.starts[ci])
         a, b = self.offset
         return canvas[..., a: a + self.h, b: b + self.w]
 
@@ -319,9 +332,33 @@ class FieldOperator:
         for rg in self.rows:
             for cg in self.cols:
                 for ri, ci in self._chunks(rg, cg, y.shape[0] * y.shape[1]):
-                    orows = rg.index[ri, :1] + torch.arange(rg.length + er - 1, device=y.device)
-                    ocols = cg.index[ci, :1] + torch.arange(cg.length + ec - 1, device=y.device)
-                    corr = self._convolve(self._cut(canvas, orows, ocols), rg, cg, ri, ci, adjoint=True)
+                    tiles = self._cut(canvas, rg.starts[ri], cg.starts[ci], (rg.length + er - 1, cg.length + ec - 1))
+                    corr = self._convolve(tiles, rg, cg, ri, ci, adjoint=True)
+                    del tiles
                     corr = corr * (rg.weights[ri, None, :, None] * cg.weights[None, ci, None, :])
-                    out = self._paste(out, corr, rg.index[ri], cg.index[ci])
+                    self._paste(out, corr, rg.starts[ri], cg.starts[ci])
         return out
+
+
+def _native_pad(margins: Tuple[int, int, int, int], size: Tuple[int, int], border_type: str) -> bool:
+    """Whether :func:`torch.nn.functional.pad` pads by ``margins`` (and :func:`_fold` transposes it)."""
+    n = min(size)
+    widest = max(margins)
+    return border_type in ("replicate", "constant") or (border_type == "reflect" and widest < n) or (
+        border_type == "circular" and widest <= n)
+
+
+def _fold(y: torch.Tensor, dim: int, lo: int, hi: int, n: int, border_type: str) -> torch.Tensor:
+    """Transpose of padding one axis by ``(lo, hi)``: add each margin sample onto the pixel it copies."""
+    out = y.narrow(dim, lo, n).clone()
+    before, after = y.narrow(dim, 0, lo), y.narrow(dim, lo + n, hi)
+    if border_type == "reflect":  # position -m -> m, n - 1 + m -> n - 1 - m
+        out.narrow(dim, 1, lo).add_(before.flip(dim))
+        out.narrow(dim, n - 1 - hi, hi).add_(after.flip(dim))
+    elif border_type == "replicate":
+        out.narrow(dim, 0, 1).add_(before.sum(dim, keepdim=True))
+        out.narrow(dim, n - 1, 1).add_(after.sum(dim, keepdim=True))
+    elif border_type == "circular":
+        out.narrow(dim, n - lo, lo).add_(before)
+        out.narrow(dim, 0, hi).add_(after)
+    return out  # constant: the margins were zeros, nothing flows back
