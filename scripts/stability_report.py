@@ -6,12 +6,12 @@ result whose error against a reference (an analytic answer, the exact projective
 scikit-image, a float64 run, the sharp image) is within a stated bound. ``tests/test_stability.py``
 imports :data:`CASES` from here and asserts each expectation; this script runs the same cases and
 prints a markdown table (case, outcome, error against the reference, float32 vs float64
-difference, time), also written to ``results/stability.md``.
+difference, time), also written to ``scripts/results/stability_report.md`` (committed).
 
-Deconvolution cases go through :func:`torchdeblur.pipeline.deblur` and are reported as skipped
-while :mod:`torchdeblur.deconv` has no ``deblur_field`` (or lacks the method).
+Field deconvolution cases go through :func:`torchdeblur.pipeline.deblur`, one set per method of
+:data:`torchdeblur.deconv.METHODS`; single-PSF cases call the deconvolvers themselves.
 
-    flock /tmp/torchdeblur-bench.lock python scripts/stability_report.py [--out results/stability.md]
+    flock /tmp/torchdeblur-bench.lock python scripts/stability_report.py [--out scripts/results/stability_report.md]
 
 Finishes in well under two minutes on 2 CPU cores.
 """
@@ -19,7 +19,6 @@ Finishes in well under two minutes on 2 CPU cores.
 from __future__ import annotations
 
 import argparse
-import importlib
 import math
 import re
 import sys
@@ -28,7 +27,6 @@ import time
 import traceback
 import warnings
 from dataclasses import dataclass, field as dc_field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, List, Optional, Tuple
 
@@ -38,8 +36,12 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+RESULTS = ROOT / "scripts" / "results"
 
-from torchdeblur.camera import Camera  # noqa: E402
+from torchdeblur import projective_blur, spatially_variant_blur  # noqa: E402
+from torchdeblur.deconv import METHODS as DECONV_METHODS  # noqa: E402
+from torchdeblur.deconv import richardson_lucy, unsupervised_wiener, unsupervised_wiener_skimage, wiener  # noqa: E402
+from torchdeblur.deconv.hyper_laplacian import hyper_laplacian  # noqa: E402
 from torchdeblur.errors import (  # noqa: E402
     ExposureError,
     ImuFormatError,
@@ -53,7 +55,21 @@ from torchdeblur.errors import (  # noqa: E402
 from torchdeblur.field import PSFField  # noqa: E402
 from torchdeblur.imu import STANDARD_GRAVITY, ImuLog, read_imu  # noqa: E402
 from torchdeblur.motion import Motion  # noqa: E402
+from torchdeblur.pipeline import deblur as pipeline_deblur  # noqa: E402
 from torchdeblur.psf import displacements, homographies, psf_field, rasterize  # noqa: E402
+from torchdeblur.windows import partition_windows  # noqa: E402
+
+from _scenes import (  # noqa: E402
+    FOCAL_PX,
+    SIZE,
+    asym_kernel,
+    camera,
+    constant_rate_log,
+    delta_kernel,
+    normalised,
+    smooth_rate,
+    tiled_photo,
+)
 
 # ----------------------------------------------------------------------------------------------
 # case objects
@@ -91,7 +107,6 @@ class Case:
         warns, warn_match: a library warning the case must give (else it must give none).
         dtype_bound: largest ``max |float32 run - float64 run|`` of ``Result.output``; ``None``
             where dtype does not enter.
-        requires: returns a reason to skip (a missing module), or ``None``.
         xfail: why the case fails today (a bug in a module owned by someone else), or ``""``.
     """
 
@@ -104,7 +119,6 @@ class Case:
     warns: Optional[type] = None
     warn_match: str = ""
     dtype_bound: Optional[float] = None
-    requires: Optional[Callable[[], Optional[str]]] = None
     xfail: str = ""
 
     @property
@@ -129,62 +143,7 @@ def case(name: str, **kwargs):
 # shared inputs
 # ----------------------------------------------------------------------------------------------
 
-F_PX = 3000.0  # focal length, pixels (5.1 mm / 1.7 um)
-PIX_MM = 0.0017
-H, W = 37, 53  # odd, non-square
-
-
-def camera(size=(H, W), focal_px: float = F_PX, **kw) -> Camera:
-    return Camera(focal_length_mm=focal_px * PIX_MM, pixel_size_mm=PIX_MM, image_size=size, **kw)
-
-
-def const_log(omega, duration: float = 1.0, rate_hz: float = 100.0, t0: float = 0.0) -> ImuLog:
-    n = int(round(duration * rate_hz)) + 1
-    t = t0 + np.arange(n) / rate_hz
-    return ImuLog(time=t, gyro=np.tile(np.asarray(omega, dtype=np.float64), (n, 1)))
-
-
-def smooth_rate(t: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """A smooth 3-axis angular velocity, rad/s."""
-    t = np.asarray(t, dtype=np.float64)
-    return scale * np.stack([0.2 * np.sin(7 * t + 0.3), 0.3 * np.cos(5 * t), 0.1 * np.sin(3 * t + 1.0)], axis=-1)
-
-
-@lru_cache(maxsize=None)
-def _camera_photo() -> np.ndarray:
-    import skimage.data
-
-    return skimage.data.camera().astype(np.float64) / 255.0
-
-
-def scene(h: int = H, w: int = W, dtype=torch.float64, channels: int = 1, batch: int = 1) -> torch.Tensor:
-    """A natural image (scikit-image's ``camera``, every 6th pixel), ``(B, C, h, w)`` in [0, 1]."""
-    img = _camera_photo()[100::6, 60::6]
-    reps = (math.ceil(h / img.shape[0]), math.ceil(w / img.shape[1]))
-    img = np.tile(img, reps)[:h, :w]
-    x = torch.from_numpy(np.ascontiguousarray(img)).to(dtype)
-    out = torch.stack([torch.roll(x, (3 * i, 5 * i), (0, 1)) for i in range(batch * channels)])
-    return out.reshape(batch, channels, h, w)
-
-
-def normalised(k: torch.Tensor) -> torch.Tensor:
-    return k / k.sum(dim=(-2, -1), keepdim=True)
-
-
-def asym_kernel(k: int, seed: int = 0, lead=()) -> torch.Tensor:
-    """An asymmetric positive kernel (a bent line plus a little everywhere), float64, sums to 1."""
-    g = torch.Generator().manual_seed(seed)
-    ker = 0.02 * torch.rand(*lead, k, k, generator=g, dtype=torch.float64)
-    c = k // 2
-    for i in range(k):
-        ker[..., c + (i - c) // 3, i] += 1.0 + i / k
-    return normalised(ker)
-
-
-def delta_kernel(k: int = 3) -> torch.Tensor:
-    d = torch.zeros(k, k, dtype=torch.float64)
-    d[k // 2, k // 2] = 1.0
-    return d
+H, W = SIZE
 
 
 def ndi_convolve(x: torch.Tensor, k: torch.Tensor, mode: str = "mirror") -> torch.Tensor:
@@ -206,8 +165,6 @@ def eff_reference(x: torch.Tensor, kernels: torch.Tensor, window: str = "hat") -
     reflect border: pad, weight by the windows (their product over the padded extent), convolve
     each piece with SciPy, crop."""
     from scipy import ndimage
-
-    from torchdeblur.blur import partition_windows
 
     gh, gw, k, _ = kernels.shape
     r = k // 2
@@ -235,12 +192,8 @@ def rms(a, b=None) -> float:
     return float(d.pow(2).mean().sqrt())
 
 
-def blur_module():
-    return importlib.import_module("torchdeblur.blur")
-
-
 def blur(x, field, **kw):
-    return blur_module().spatially_variant_blur(x, field, **kw)
+    return spatially_variant_blur(x, field, **kw)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -251,9 +204,9 @@ def blur(x, field, **kw):
 @case("motion/rate-10rad/s-pan", reference="analytic path end -f tan(w T), px", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     rate, dur = 10.0, 1e-3  # 30 px in 1 ms
-    fld = psf_field(const_log([0.0, rate, 0.0]), camera(), (0.2, 0.2 + dur), grid=(1, 1), dtype=dtype)
+    fld = psf_field(constant_rate_log([0.0, rate, 0.0]), camera(), (0.2, 0.2 + dur), grid=(1, 1), dtype=dtype)
     end = float(fld.paths[0, 0, -1, 0])
-    return Result(fld.kernels, abs(end + F_PX * math.tan(rate * dur)), (fld.paths,),
+    return Result(fld.kernels, abs(end + FOCAL_PX * math.tan(rate * dur)), (fld.paths,),
                   note=f"k = {fld.kernel_size}, {fld.meta['samples']} samples")
 
 
@@ -285,25 +238,25 @@ def _(dtype):
 def _(dtype):
     # 10 rad/s about an oblique axis for 1.5 ms: about 45 px of blur, PSFs vary over the image
     omega = 10.0 * np.array([0.3, 1.0, 0.6]) / np.linalg.norm([0.3, 1.0, 0.6])
-    log = const_log(omega, rate_hz=200.0)
+    log = constant_rate_log(omega, rate_hz=200.0)
     cam = camera((61, 81))
     fld = psf_field(log, cam, (0.2, 0.2015), grid=(3, 4), dtype=dtype)
     times = fld.times[0, 0].numpy()
     hs = homographies(log, cam, times)
-    x = scene(61, 81, dtype)
+    x = tiled_photo(61, 81, dtype)
     approx = blur(x, fld)
-    exact = blur_module().projective_blur(x, hs, fld.weights[0, 0])
+    exact = projective_blur(x, hs, fld.weights[0, 0])
     return Result(approx, rms(approx, exact) / rms(exact, x), note=f"blur {fld.meta['max_displacement_px']:.1f} px, k = {fld.kernel_size}")
 
 
 @case("motion/rate-10rad/s-behind-camera", raises=ProjectionError, match="behind the camera")
 def _(dtype):
-    psf_field(const_log([0.0, 10.0, 0.0]), camera(), (0.2, 0.5), grid=(3, 4), dtype=dtype)  # 3 rad: past 90 deg
+    psf_field(constant_rate_log([0.0, 10.0, 0.0]), camera(), (0.2, 0.5), grid=(3, 4), dtype=dtype)  # 3 rad: past 90 deg
 
 
 @case("motion/kernel-too-large-for-memory", raises=InputValueError, match="MAX_KERNEL_ELEMENTS")
 def _(dtype):
-    psf_field(const_log([0.0, 10.0, 0.0]), camera(), (0.2, 0.3), grid=(3, 4), dtype=dtype)  # 1 rad: k = 9347
+    psf_field(constant_rate_log([0.0, 10.0, 0.0]), camera(), (0.2, 0.3), grid=(3, 4), dtype=dtype)  # 1 rad: k = 9347
 
 
 @case("motion/too-many-integration-substeps", raises=InputValueError, match="needs 3e\\+07 substeps.*MAX_SUBSTEPS")
@@ -319,21 +272,21 @@ def _(dtype):
 @case("motion/exposure-shorter-than-imu-interval", reference="analytic path end, px", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     rate, dur = 0.5, 1e-3  # 10 Hz log, exposure 1 ms between two samples
-    fld = psf_field(const_log([0.0, rate, 0.0], rate_hz=10.0), camera(), (0.21, 0.21 + dur), grid=(1, 1), dtype=dtype)
-    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + F_PX * math.tan(rate * dur)), (fld.paths,))
+    fld = psf_field(constant_rate_log([0.0, rate, 0.0], rate_hz=10.0), camera(), (0.21, 0.21 + dur), grid=(1, 1), dtype=dtype)
+    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + FOCAL_PX * math.tan(rate * dur)), (fld.paths,))
 
 
 @case("motion/exposure-zero-length", reference="delta kernel, max abs", bound=0.0, dtype_bound=0.0)
 def _(dtype):
-    fld = psf_field(const_log([0.3, 0.5, 0.0]), camera(), (0.21, 0.21), grid=(2, 3), dtype=dtype)
+    fld = psf_field(constant_rate_log([0.3, 0.5, 0.0]), camera(), (0.21, 0.21), grid=(2, 3), dtype=dtype)
     return Result(fld.kernels, max_abs(fld.kernels, delta_kernel(fld.kernel_size).expand_as(fld.kernels)))
 
 
 @case("motion/exposure-several-seconds", reference="analytic path end -f tan(w T), px", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     rate, dur = 0.002, 5.0  # a slow 5 s pan: 30 px
-    fld = psf_field(const_log([0.0, rate, 0.0], duration=7.0), camera(), (1.0, 1.0 + dur), grid=(1, 1), dtype=dtype)
-    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + F_PX * math.tan(rate * dur)), (fld.paths,),
+    fld = psf_field(constant_rate_log([0.0, rate, 0.0], duration=7.0), camera(), (1.0, 1.0 + dur), grid=(1, 1), dtype=dtype)
+    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + FOCAL_PX * math.tan(rate * dur)), (fld.paths,),
                   note=f"{fld.meta['samples']} samples")
 
 
@@ -359,7 +312,7 @@ def _(dtype):
     a, b, (t0, t1) = 0.02, 0.05, (0.25, 0.35)  # 10 Hz: only the sample at 0.3 s lies inside
     fld = psf_field(_linear_rate_log(10.0, a, b), camera(), (t0, t1), grid=(1, 1), dtype=dtype)
     theta = a * (t1 - t0) + 0.5 * b * (t1**2 - t0**2)
-    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + F_PX * math.tan(theta)), (fld.paths,))
+    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + FOCAL_PX * math.tan(theta)), (fld.paths,))
 
 
 @case("motion/log-with-one-sample-instant", reference="delta kernel, max abs", bound=0.0)
@@ -437,7 +390,7 @@ def _(dtype):
 @case("motion/gap-beside-exposure", reference="analytic path end, px", bound=1e-6)
 def _(dtype):
     fld = psf_field(_gap_log(), camera(), (0.62, 0.72), grid=(1, 1), dtype=dtype)
-    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + F_PX * math.tan(0.05 * 0.1)), (fld.paths,))
+    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + FOCAL_PX * math.tan(0.05 * 0.1)), (fld.paths,))
 
 
 @case("motion/nan-gyro-sample", raises=InputValueError, match=r"`gyro` must be finite, got \[nan, 0, 0\] at index 3")
@@ -474,7 +427,7 @@ def _(dtype):
     with tempfile.TemporaryDirectory() as tmp:
         log = read_imu(_csv_with_nan(Path(tmp)), repair=True)
     fld = psf_field(log, camera(), (0.01, 0.06), grid=(1, 1), dtype=dtype)
-    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + F_PX * math.tan(0.1 * 0.05)), (fld.paths,))
+    return Result(fld.kernels, abs(float(fld.paths[0, 0, -1, 0]) + FOCAL_PX * math.tan(0.1 * 0.05)), (fld.paths,))
 
 
 @case("motion/gyro-accel-different-clocks-and-rates", reference="translation path vs analytic -f c(T) / d, px", bound=1e-5,
@@ -503,12 +456,12 @@ def _(dtype):
 
 @case("motion/exposure-outside-log", raises=ExposureError, match=r"not covered by the IMU log.*ends 0.1 s after the last sample")
 def _(dtype):
-    psf_field(const_log([0.0, 0.1, 0.0]), camera(), (0.9, 1.1), grid=(1, 1), dtype=dtype)
+    psf_field(constant_rate_log([0.0, 0.1, 0.0]), camera(), (0.9, 1.1), grid=(1, 1), dtype=dtype)
 
 
 @case("motion/exposure-reversed", raises=InputValueError, match="t_end >= t_start")
 def _(dtype):
-    psf_field(const_log([0.0, 0.1, 0.0]), camera(), (0.5, 0.4), grid=(1, 1), dtype=dtype)
+    psf_field(constant_rate_log([0.0, 0.1, 0.0]), camera(), (0.5, 0.4), grid=(1, 1), dtype=dtype)
 
 
 def _biased_accel_log(T: float, bias: float, rate_hz: float = 200.0) -> ImuLog:
@@ -524,7 +477,7 @@ for _T in (0.1, 1.0, 5.0):
         bias = 0.02  # m/s^2, a typical phone accelerometer bias
         m = Motion(_biased_accel_log(T, bias), camera(), (0.0, T), translation=True)
         c = m.trajectory(np.array([0.0, T]), translation=True).positions[-1, 0]
-        drift_px = F_PX * c / 2.0
+        drift_px = FOCAL_PX * c / 2.0
         return Result(c, abs(c / (0.5 * bias * T**2) - 1),
                       note=f"bias 0.02 m/s^2: drift {c * 1e3:.3g} mm = {drift_px:.3g} px at 2 m (grows as T^2)")
 
@@ -599,14 +552,14 @@ def _(dtype):
 
 @case("motion/homographies-behind-camera-displacements", raises=ProjectionError, match="behind the camera")
 def _(dtype):
-    hs = homographies(const_log([0.0, 10.0, 0.0]), camera(), np.linspace(0.1, 0.4, 7))
+    hs = homographies(constant_rate_log([0.0, 10.0, 0.0]), camera(), np.linspace(0.1, 0.4, 7))
     displacements(hs, torch.tensor([[26.0, 18.0]], dtype=torch.float64))
 
 
 @case("motion/homographies-behind-camera-projective-blur", raises=ProjectionError, match="behind the camera")
 def _(dtype):
-    hs = homographies(const_log([0.0, 10.0, 0.0]), camera(), np.linspace(0.1, 0.4, 7))
-    blur_module().projective_blur(scene(dtype=dtype), hs)
+    hs = homographies(constant_rate_log([0.0, 10.0, 0.0]), camera(), np.linspace(0.1, 0.4, 7))
+    projective_blur(tiled_photo(dtype=dtype), hs)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -616,21 +569,21 @@ def _(dtype):
 
 @case("psf/no-motion-delta-field", reference="delta kernels, max abs", bound=0.0)
 def _(dtype):
-    fld = psf_field(const_log([0.0, 0.0, 0.0]), camera(), (0.2, 0.3), grid=(3, 4), dtype=dtype)
+    fld = psf_field(constant_rate_log([0.0, 0.0, 0.0]), camera(), (0.2, 0.3), grid=(3, 4), dtype=dtype)
     return Result(fld.kernels, max_abs(fld.kernels, delta_kernel(fld.kernel_size).expand_as(fld.kernels)))
 
 
 @case("psf/no-motion-blur-returns-input", reference="the input, max abs", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     fld = PSFField.from_kernels(delta_kernel(3).to(dtype).expand(3, 4, 3, 3), (H, W))
-    x = scene(dtype=dtype)
+    x = tiled_photo(dtype=dtype)
     return Result(blur(x, fld), max_abs(blur(x, fld), x))
 
 
 @case("psf/larger-than-image", reference="scipy.ndimage.convolve (mirror), max abs", bound=1e-5, dtype_bound=1e-5)
 def _(dtype):
     k = asym_kernel(61)  # 61 x 61 on a 37 x 53 image
-    x = scene(dtype=dtype)
+    x = tiled_photo(dtype=dtype)
     y = blur(x, PSFField.from_kernels(k.to(dtype), (H, W)))
     return Result(y, max_abs(y, ndi_convolve(x, k)))
 
@@ -642,7 +595,7 @@ def _(dtype):
     for i in range(3):
         for j in range(4):
             k[i, j] = torch.rot90(k[i, j], (i + j) % 4)
-    x = scene(dtype=dtype)
+    x = tiled_photo(dtype=dtype)
     y = blur(x, PSFField.from_kernels(k.to(dtype), (H, W)))
     return Result(y, max_abs(y[0, 0], eff_reference(x[0, 0], k)))
 
@@ -650,17 +603,17 @@ def _(dtype):
 @case("psf/psf_field-larger-than-image", reference="analytic path end, px", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     rate, dur = 0.5, 0.05  # 75 px of pan on a 37 x 53 image
-    fld = psf_field(const_log([0.0, rate, 0.0]), camera(), (0.2, 0.2 + dur), grid=(3, 4), dtype=dtype)
-    centre = psf_field(const_log([0.0, rate, 0.0]), camera(), (0.2, 0.2 + dur), grid=(1, 1), dtype=dtype)
-    y = blur(scene(dtype=dtype), fld)
-    return Result(fld.kernels, abs(float(centre.paths[0, 0, -1, 0]) + F_PX * math.tan(rate * dur)), (y,),
+    fld = psf_field(constant_rate_log([0.0, rate, 0.0]), camera(), (0.2, 0.2 + dur), grid=(3, 4), dtype=dtype)
+    centre = psf_field(constant_rate_log([0.0, rate, 0.0]), camera(), (0.2, 0.2 + dur), grid=(1, 1), dtype=dtype)
+    y = blur(tiled_photo(dtype=dtype), fld)
+    return Result(fld.kernels, abs(float(centre.paths[0, 0, -1, 0]) + FOCAL_PX * math.tan(rate * dur)), (y,),
                   note=f"k = {fld.kernel_size} on a {H} x {W} image")
 
 
 @case("psf/box-blur", reference="scipy.ndimage.convolve (mirror), max abs", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     k = torch.full((7, 7), 1 / 49, dtype=torch.float64)  # its transfer function has exact zeros
-    x = scene(dtype=dtype)
+    x = tiled_photo(dtype=dtype)
     y = blur(x, PSFField.from_kernels(k.to(dtype), (H, W)))
     return Result(y, max_abs(y, ndi_convolve(x, k)))
 
@@ -702,7 +655,7 @@ def _(dtype):
 def _(dtype):
     k = asym_kernel(8)[:4, :4]
     k = normalised(k + 0.01 * torch.arange(16, dtype=torch.float64).reshape(4, 4))
-    x = scene(dtype=dtype)
+    x = tiled_photo(dtype=dtype)
     fld = PSFField.from_kernels(k.to(dtype), (H, W))
     y = blur(x, fld)
     return Result(y, max_abs(y, ndi_convolve(x, k)), note=f"padded to k = {fld.kernel_size}")
@@ -767,7 +720,7 @@ def eff_constant_bound(field: PSFField) -> float:
 
 @case("image/clipped-highlights", reference="excursion outside [0, 1] / EFF constant bound", bound=1.0, dtype_bound=1e-5)
 def _(dtype):
-    x = (1.6 * scene(dtype=torch.float64)).clamp(max=1.0).to(dtype)  # a quarter of the pixels at 1
+    x = (1.6 * tiled_photo(dtype=torch.float64)).clamp(max=1.0).to(dtype)  # a quarter of the pixels at 1
     fld = _field(dtype)
     y = blur(x, fld)
     excursion = max(float(y.max()) - 1.0, -float(y.min()), 0.0)
@@ -813,7 +766,7 @@ def _(dtype):
 @case("image/1xN", reference="scipy.ndimage.convolve (mirror), max abs", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     k = asym_kernel(5)
-    x = scene(1, W, dtype)
+    x = tiled_photo(1, W, dtype)
     y = blur(x, PSFField.from_kernels(k.to(dtype), (1, W)))
     return Result(y, max_abs(y, ndi_convolve(x, k)))
 
@@ -821,14 +774,14 @@ def _(dtype):
 @case("image/Nx1", reference="scipy.ndimage.convolve (mirror), max abs", bound=1e-6, dtype_bound=1e-6)
 def _(dtype):
     k = asym_kernel(5)
-    x = scene(H, 1, dtype)
+    x = tiled_photo(H, 1, dtype)
     y = blur(x, PSFField.from_kernels(k.to(dtype), (H, 1)))
     return Result(y, max_abs(y, ndi_convolve(x, k)))
 
 
 @case("image/1x1-psf_field", reference="kernel sums vs 1, max abs", bound=1e-6)
 def _(dtype):
-    fld = psf_field(const_log([0.0, 0.5, 0.0]), camera((1, 1)), (0.2, 0.21), grid=(1, 1), dtype=dtype)
+    fld = psf_field(constant_rate_log([0.0, 0.5, 0.0]), camera((1, 1)), (0.2, 0.21), grid=(1, 1), dtype=dtype)
     y = blur(torch.full((1, 1), 0.7, dtype=dtype), fld)
     return Result(fld.kernels, max_abs(fld.kernels.sum((-2, -1)), torch.ones(1, 1)), (y,), note=f"k = {fld.kernel_size}")
 
@@ -840,14 +793,14 @@ def _(dtype):
 
 @case("image/nan-pixel", raises=InputValueError, match="`image` must be finite, got 1 NaN/Inf")
 def _(dtype):
-    x = scene(dtype=dtype)
+    x = tiled_photo(dtype=dtype)
     x[0, 0, 3, 4] = math.nan
     blur(x, _field(dtype))
 
 
 @case("image/float16", reference="float64 run (float16 output, float32 compute), max abs", bound=2e-3)
 def _(dtype):
-    x = scene(dtype=torch.float64)
+    x = tiled_photo(dtype=torch.float64)
     y16 = blur(x.half(), _field(torch.float16))
     if y16.dtype != torch.float16:
         raise AssertionError(f"float16 in, {y16.dtype} out")
@@ -856,7 +809,7 @@ def _(dtype):
 
 @case("image/bfloat16", reference="float64 run, max abs", bound=1e-2)
 def _(dtype):
-    x = scene(dtype=torch.float64)
+    x = tiled_photo(dtype=torch.float64)
     y = blur(x.bfloat16(), _field(torch.float32))
     if y.dtype != torch.bfloat16:
         raise AssertionError(f"bfloat16 in, {y.dtype} out")
@@ -865,7 +818,7 @@ def _(dtype):
 
 @case("image/float64", reference="SciPy EFF reference, max abs", bound=1e-12)
 def _(dtype):
-    x = scene(dtype=torch.float64)
+    x = tiled_photo(dtype=torch.float64)
     fld = _field(torch.float64, k=9)
     y = blur(x, fld)
     return Result(y, max_abs(y[0, 0], eff_reference(x[0, 0], fld.kernels)))
@@ -873,7 +826,7 @@ def _(dtype):
 
 @case("image/non-contiguous", reference="the contiguous input's result, max abs", bound=0.0, dtype_bound=1e-6)
 def _(dtype):
-    x = scene(W, H, dtype, channels=2).transpose(-1, -2)  # (1, 2, H, W), strides swapped
+    x = tiled_photo(W, H, dtype, channels=2).transpose(-1, -2)  # (1, 2, H, W), strides swapped
     if x.is_contiguous():
         raise AssertionError("input should be non-contiguous")
     fld = _field(dtype)
@@ -882,7 +835,7 @@ def _(dtype):
 
 @case("image/strided-slice", reference="the contiguous input's result, max abs", bound=0.0, dtype_bound=1e-6)
 def _(dtype):
-    big = scene(2 * H, 2 * W, dtype, channels=3)
+    big = tiled_photo(2 * H, 2 * W, dtype, channels=3)
     x = big[:, ::2, ::2, ::2]  # (1, 2, H, W), every other channel, row and column
     fld = _field(dtype)
     return Result(blur(x, fld), max_abs(blur(x, fld), blur(x.contiguous(), fld)))
@@ -890,14 +843,14 @@ def _(dtype):
 
 @case("image/channels-last", reference="the contiguous input's result, max abs", bound=0.0, dtype_bound=1e-6)
 def _(dtype):
-    x = scene(dtype=dtype, channels=3, batch=2).contiguous(memory_format=torch.channels_last)
+    x = tiled_photo(dtype=dtype, channels=3, batch=2).contiguous(memory_format=torch.channels_last)
     fld = _field(dtype)
     return Result(blur(x, fld), max_abs(blur(x, fld), blur(x.contiguous(), fld)))
 
 
 @case("image/batch-mixing-fields", reference="each image with its own field alone, max abs", bound=0.0, dtype_bound=1e-6)
 def _(dtype):
-    x = scene(dtype=dtype, channels=2, batch=3)
+    x = tiled_photo(dtype=dtype, channels=2, batch=3)
     ker = torch.stack([asym_kernel(k, seed=s, lead=(3, 4)) for k, s in ((5, 0), (5, 1), (5, 2))]).to(dtype)
     ker[1] = torch.flip(ker[1], (-1,))
     y = blur(x, PSFField(ker, (H, W)))
@@ -908,43 +861,19 @@ def _(dtype):
 @case("image/batch-field-size-mismatch", raises=ShapeError, match="batch of 2 fields.*batch of 3 images")
 def _(dtype):
     ker = asym_kernel(5, lead=(2, 3, 4)).to(dtype)
-    blur(scene(dtype=dtype, batch=3), PSFField(ker, (H, W)))
+    blur(tiled_photo(dtype=dtype, batch=3), PSFField(ker, (H, W)))
 
 
 @case("image/field-for-another-size", raises=ShapeError, match=r"built for image_size \(H, W\) = \(37, 53\)")
 def _(dtype):
-    blur(scene(53, 37, dtype), _field(dtype))
+    blur(tiled_photo(53, 37, dtype), _field(dtype))
 
 
 # ----------------------------------------------------------------------------------------------
-# deconvolution (through torchdeblur.pipeline.deblur; skipped until torchdeblur.deconv exists)
+# deconvolution (fields through torchdeblur.pipeline.deblur)
 # ----------------------------------------------------------------------------------------------
 
-def _registered_methods() -> Tuple[str, ...]:
-    """DESIGN section 5's four methods, then any other that ``torchdeblur.deconv.METHODS`` registers."""
-    named = ("wiener", "richardson_lucy", "unsupervised_wiener", "hyper_laplacian")
-    try:
-        extra = tuple(importlib.import_module("torchdeblur.deconv").METHODS)
-    except Exception:  # noqa: BLE001 (absent or being written: the four are skipped then)
-        extra = ()
-    return tuple(dict.fromkeys(named + extra))
-
-
-METHODS = _registered_methods()
-
-
-def deconv_missing(method: Optional[str] = None) -> Optional[str]:
-    """Why the deconvolution cases cannot run yet (``None``: they can)."""
-    try:
-        deconv = importlib.import_module("torchdeblur.deconv")
-    except Exception as exc:  # noqa: BLE001 (a module being written may fail in any way)
-        return f"torchdeblur.deconv cannot be imported ({type(exc).__name__}: {exc})"
-    if not hasattr(deconv, "deblur_field"):
-        return "torchdeblur.deconv has no deblur_field yet"
-    known = getattr(deconv, "METHODS", None)
-    if method is not None and known is not None and method not in known:
-        return f"method {method!r} is not in torchdeblur.deconv.METHODS {tuple(known)}"
-    return None
+METHODS = tuple(DECONV_METHODS)
 
 
 # Monte-Carlo methods (Gibbs samplers): their estimate carries sampling noise of a few 1e-4 on
@@ -958,13 +887,11 @@ XFAIL_FIELD: dict = {}
 
 
 def deblur(blurred, field, method):
-    from torchdeblur.pipeline import deblur as _deblur
-
-    return _deblur(blurred, field, method=method, options=FIELD_OPTIONS.get(method))
+    return pipeline_deblur(blurred, field, method=method, options=FIELD_OPTIONS.get(method))
 
 
 def _blurred(dtype, k: torch.Tensor, size=(H, W), **kw):
-    x = scene(*size, dtype=torch.float64, **kw)
+    x = tiled_photo(*size, dtype=torch.float64, **kw)
     fld64 = PSFField.from_kernels(k, size)
     b = blur(x, fld64)
     return x.to(dtype), b.to(dtype), PSFField.from_kernels(k.to(dtype), size)
@@ -972,7 +899,7 @@ def _blurred(dtype, k: torch.Tensor, size=(H, W), **kw):
 
 def _field_case(name: str, m: str, **kwargs):
     """``case`` for the field method ``m`` through :func:`torchdeblur.pipeline.deblur`."""
-    return case(f"deconv/{m}/{name}", requires=lambda: deconv_missing(m), xfail=XFAIL_FIELD.get((m, name), ""), **kwargs)
+    return case(f"deconv/{m}/{name}", xfail=XFAIL_FIELD.get((m, name), ""), **kwargs)
 
 
 for _m in METHODS:
@@ -982,7 +909,7 @@ for _m in METHODS:
 
     @_field_case("no-motion-returns-input", _m, reference="the input, max abs", bound=1e-5, dtype_bound=1e-5)
     def _(dtype, m=_m):
-        x = scene(dtype=dtype)
+        x = tiled_photo(dtype=dtype)
         y = deblur(x, PSFField.from_kernels(delta_kernel(3).to(dtype).expand(3, 4, 3, 3), (H, W)), m)
         return Result(y, max_abs(y, x))
 
@@ -1014,7 +941,7 @@ for _m in METHODS:
     @_field_case("clipped-highlights", _m, reference="RMS vs sharp (clipped scene) / RMS(blurred - sharp)", bound=1.5,
                  dtype_bound=_dt)
     def _(dtype, m=_m):
-        sharp = (1.6 * scene()).clamp(max=1.0)
+        sharp = (1.6 * tiled_photo()).clamp(max=1.0)
         k = asym_kernel(9)
         b = (1.3 * blur(sharp, PSFField.from_kernels(k, (H, W)))).clamp(max=1.0)  # saturated after the blur too
         y = deblur(b.to(dtype), PSFField.from_kernels(k.to(dtype), (H, W)), m)
@@ -1072,39 +999,30 @@ for _m in METHODS:
     def _(dtype, m=_m):
         ker = torch.stack([asym_kernel(5, seed=s, lead=(3, 4)) for s in range(2)])
         ker[1] = torch.flip(ker[1], (-1,))
-        x = scene(dtype=torch.float64, batch=2)
+        x = tiled_photo(dtype=torch.float64, batch=2)
         b = blur(x, PSFField(ker, (H, W))).to(dtype)
         y = deblur(b, PSFField(ker.to(dtype), (H, W)), m)
         err = max(max_abs(y[i], deblur(b[i:i + 1], PSFField(ker[i].to(dtype), (H, W)), m)[0]) for i in range(2))
         return Result(y, err)
 
 
-# single-PSF deconvolvers (torchdeblur.deconv), each as it exists
+# single-PSF deconvolvers: name -> (function, options)
 SINGLE_PSF = {
-    "wiener": ("torchdeblur.deconv", "wiener", {}),
-    "richardson_lucy": ("torchdeblur.deconv", "richardson_lucy", {}),
-    "unsupervised_wiener": ("torchdeblur.deconv", "unsupervised_wiener", {"generator": 0}),
-    "hyper_laplacian": ("torchdeblur.deconv.hyper_laplacian", "hyper_laplacian", {}),
+    "wiener": (wiener, {}),
+    "richardson_lucy": (richardson_lucy, {}),
+    "unsupervised_wiener": (unsupervised_wiener, {"generator": 0}),
+    "hyper_laplacian": (hyper_laplacian, {}),
 }
 
 
-def single_missing(method: str) -> Optional[str]:
-    module, name, _ = SINGLE_PSF[method]
-    try:
-        mod = importlib.import_module(module)
-    except Exception as exc:  # noqa: BLE001 (a module being written may fail in any way)
-        return f"{module} cannot be imported ({type(exc).__name__}: {exc})"
-    return None if callable(getattr(mod, name, None)) else f"{module}.{name} does not exist yet"
-
-
 def deconvolve(image, psf, method):
-    """``torchdeblur.deconv.<method>(image, psf)``: one PSF ``(kh, kw)`` for the whole image."""
-    module, name, options = SINGLE_PSF[method]
-    return getattr(importlib.import_module(module), name)(image, psf, **options)
+    """``SINGLE_PSF[method](image, psf)``: one PSF ``(kh, kw)`` for the whole image."""
+    fn, options = SINGLE_PSF[method]
+    return fn(image, psf, **options)
 
 
 def _blurred_single(dtype, k: torch.Tensor, size=(H, W), mode: str = "mirror", **kw):
-    x = scene(*size, dtype=torch.float64, **kw)
+    x = tiled_photo(*size, dtype=torch.float64, **kw)
     return x.to(dtype), ndi_convolve(x, k, mode).to(dtype), k.to(dtype)
 
 
@@ -1114,8 +1032,7 @@ XFAIL_SINGLE: dict = {}
 
 def _single(name: str, m: str, **kwargs):
     """``case`` for the single-PSF method ``m``, with its known failure if any."""
-    return case(f"deconv-psf/{m}/{name}", requires=lambda: single_missing(m), xfail=XFAIL_SINGLE.get((m, name), ""),
-                **kwargs)
+    return case(f"deconv-psf/{m}/{name}", xfail=XFAIL_SINGLE.get((m, name), ""), **kwargs)
 
 
 for _m in SINGLE_PSF:
@@ -1124,7 +1041,7 @@ for _m in SINGLE_PSF:
 
     @_single("no-motion-returns-input", _m, reference="the input, max abs", bound=1e-5, dtype_bound=1e-5)
     def _(dtype, m=_m):
-        x = scene(dtype=dtype)
+        x = tiled_photo(dtype=dtype)
         y = deconvolve(x, delta_kernel(5).to(dtype), m)
         return Result(y, max_abs(y, x))
 
@@ -1160,7 +1077,7 @@ for _m in SINGLE_PSF:
     @_single("clipped-highlights", _m, reference="RMS vs sharp (clipped scene) / RMS(blurred - sharp)", bound=1.5,
              dtype_bound=_dt)
     def _(dtype, m=_m):
-        sharp = (1.6 * scene()).clamp(max=1.0)
+        sharp = (1.6 * tiled_photo()).clamp(max=1.0)
         k = asym_kernel(9)
         b = (1.3 * ndi_convolve(sharp, k)).clamp(max=1.0)
         y = deconvolve(b.to(dtype), k.to(dtype), m)
@@ -1195,7 +1112,7 @@ for _m in SINGLE_PSF:
 
     @_single("nan-pixel", _m, raises=InputValueError, match="must be finite")
     def _(dtype, m=_m):
-        x = scene(dtype=dtype)
+        x = tiled_photo(dtype=dtype)
         x[0, 0, 2, 2] = math.nan
         deconvolve(x, asym_kernel(5).to(dtype), m)
 
@@ -1203,11 +1120,11 @@ for _m in SINGLE_PSF:
     def _(dtype, m=_m):
         k = asym_kernel(5).to(dtype)
         k[0, 0] = math.nan
-        deconvolve(scene(dtype=dtype), k, m)
+        deconvolve(tiled_photo(dtype=dtype), k, m)
 
     @_single("negative-psf", _m, raises=InputValueError, match="non-negative")
     def _(dtype, m=_m):
-        deconvolve(scene(dtype=dtype), (asym_kernel(5) - 0.01).to(dtype), m)
+        deconvolve(tiled_photo(dtype=dtype), (asym_kernel(5) - 0.01).to(dtype), m)
 
     @_single("float16", _m, reference="float32 run, max abs", bound=0.15 if _mc else 2e-2)
     def _(dtype, m=_m):
@@ -1227,12 +1144,9 @@ for _m in SINGLE_PSF:
         return Result(ref, max(max_abs(cl, ref), max_abs(nc, ref)))
 
 
-@case("deconv-psf/unsupervised_wiener/noise-free-circular", reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0,
-      requires=lambda: single_missing("unsupervised_wiener"))
+@case("deconv-psf/unsupervised_wiener/noise-free-circular", reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0)
 def _(dtype):
     # an exactly periodic, noise-free blur: scikit-image's noise precision grows until it overflows (NaN)
-    from torchdeblur.deconv import unsupervised_wiener
-
     x, b, k = _blurred_single(dtype, asym_kernel(9), mode="wrap")
     y, chains = unsupervised_wiener(b, k, border="circular", generator=0, return_chains=True)
     return Result(y, rms(y, x) / rms(b, x), (chains["noise"],),
@@ -1240,10 +1154,8 @@ def _(dtype):
 
 
 @case("deconv-psf/unsupervised_wiener/noise-free-vs-scikit-image", reference="RMS vs unsupervised_wiener_skimage",
-      bound=0.02, requires=lambda: single_missing("unsupervised_wiener"))
+      bound=0.02)
 def _(dtype):
-    from torchdeblur.deconv import unsupervised_wiener, unsupervised_wiener_skimage
-
     x, b, k = _blurred_single(torch.float64, asym_kernel(9))
     ours = unsupervised_wiener(b, k, generator=0)
     ref = unsupervised_wiener_skimage(b, k, rng=0)
@@ -1273,8 +1185,8 @@ class Outcome:
     """What one run of a case gave (for the report)."""
 
     case: Case
-    status: str  # "ok", "FAIL", "skip", "xfail"
-    outcome: str  # "finite", "ExposureError: ...", "skipped: ..."
+    status: str  # "ok", "FAIL", "xfail"
+    outcome: str  # "finite", "ExposureError: ..."
     error: Optional[float] = None
     dtype_diff: Optional[float] = None
     seconds: float = 0.0
@@ -1290,9 +1202,6 @@ def _call(run, dtype):
 
 def execute(c: Case) -> Outcome:
     """Run a case (float32, and float64 where ``dtype_bound`` is set) and judge it."""
-    reason = c.requires() if c.requires else None
-    if reason:
-        return Outcome(c, "skip", f"skipped: {reason}")
     start = time.perf_counter()
     problems = []
     with warnings.catch_warnings(record=True) as caught:
@@ -1379,7 +1288,7 @@ def table(outcomes: List[Outcome]) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default=str(ROOT / "results" / "stability.md"), help="markdown file to write")
+    parser.add_argument("--out", default=str(RESULTS / "stability_report.md"), help="markdown file to write")
     parser.add_argument("-k", default="", help="only cases whose name contains this")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (default 1: on a shared 2-core machine two threads make small FFTs "
@@ -1389,7 +1298,7 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     outcomes = [execute(c) for c in CASES if args.k in c.name]
     total = time.perf_counter() - start
-    counts = {s: sum(o.status == s for o in outcomes) for s in ("ok", "FAIL", "xfail", "skip")}
+    counts = {s: sum(o.status == s for o in outcomes) for s in ("ok", "FAIL", "xfail")}
     head = (f"# Stability report (DESIGN section 9)\n\n{len(outcomes)} cases in {total:.1f} s on "
             f"{torch.get_num_threads()} threads, torch {torch.__version__}: " + ", ".join(f"{v} {k}" for k, v in counts.items())
             + ".\nError columns: the case's error against its reference (float32 run); f32 vs f64: max |float32 - "

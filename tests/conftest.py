@@ -1,8 +1,9 @@
-"""Shared fixtures: the real inputs under ../shared/data (skipped where a clone has none)."""
+"""Shared fixtures: the real inputs under ../shared/data (skipped where a clone has none), one torch thread."""
 
 from pathlib import Path
 
 import pytest
+import torch
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
@@ -13,3 +14,15 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"real IMU logs not available: {SHARED_DATA} is absent (a user's clone has no ../shared)")
     return SHARED_DATA
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """One intra-op torch thread for a module of tiny tensors: ``pytestmark =
+    pytest.mark.usefixtures("one_thread")``. On a shared 2-core machine two threads make small
+    FFTs hundreds of times slower whenever the other core is busy (measured: 15 ms instead of
+    0.05 ms for a 30 x 32 ``rfft2``)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

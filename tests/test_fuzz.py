@@ -26,7 +26,6 @@ property test in the same pytest session.
 
 from __future__ import annotations
 
-import importlib
 import math
 import os
 import warnings
@@ -38,11 +37,17 @@ import torch
 from hypothesis import HealthCheck, event, given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
+from torchdeblur import projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from torchdeblur.camera import Camera
+from torchdeblur.deconv import METHODS, richardson_lucy, unsupervised_wiener, wiener
+from torchdeblur.deconv.hyper_laplacian import hyper_laplacian
 from torchdeblur.errors import TorchDeblurError, TorchDeblurWarning
 from torchdeblur.field import PSFField
 from torchdeblur.imu import ImuLog, read_imu
+from torchdeblur.pipeline import deblur
 from torchdeblur.psf import psf_field, rasterize
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 # ----------------------------------------------------------------------------------------------
 # profiles
@@ -101,17 +106,6 @@ def small_kernel_limit():
     psf.MAX_KERNEL_ELEMENTS = 2**22
     yield
     psf.MAX_KERNEL_ELEMENTS = before
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny tensors: one intra-op thread. On a shared 2-core machine two threads make small FFTs
-    hundreds of times slower whenever the other core is busy (measured: 15 ms instead of 0.05 ms
-    for a 30 x 32 ``rfft2``)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -650,10 +644,6 @@ def blur_cases(draw):
     return image, kern, size, normalise, options
 
 
-def _blur_module():
-    return importlib.import_module("torchdeblur.blur")
-
-
 def check_image_out(y, x) -> None:
     assert isinstance(y, torch.Tensor)
     assert y.shape == x.shape, f"output shape {tuple(y.shape)} != input shape {tuple(x.shape)}"
@@ -675,7 +665,6 @@ def test_from_kernels_on_random_kernels(case):
 @fuzz("blur")
 @given(case=blur_cases())
 def test_spatially_variant_blur_on_random_images_and_psfs(case):
-    blur = _blur_module()
     image, kern, size, normalise, options = case
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TorchDeblurWarning)
@@ -683,7 +672,7 @@ def test_spatially_variant_blur_on_random_images_and_psfs(case):
     if field is None:
         event("input refused by PSFField.from_kernels")
         return
-    y = outcome(lambda: blur.spatially_variant_blur(image, field, **options))
+    y = outcome(lambda: spatially_variant_blur(image, field, **options))
     if y is None:
         return
     check_image_out(y, image)
@@ -691,8 +680,8 @@ def test_spatially_variant_blur_on_random_images_and_psfs(case):
     # image (the windows weight the input, so c is 1 only where neighbouring PSFs share their
     # centroid): min(x) c <= b <= max(x) c pointwise; a zero border joins 0 to the range
     x = image.double()
-    ones = blur.spatially_variant_blur(torch.ones_like(x), field.to(torch.float64),
-                                       **{**options, "border_type": "replicate"})
+    ones = spatially_variant_blur(torch.ones_like(x), field.to(torch.float64),
+                                  **{**options, "border_type": "replicate"})
     lo, hi = float(x.min()), float(x.max())
     if options["border_type"] == "constant":
         lo, hi = min(lo, 0.0), max(hi, 0.0)
@@ -705,7 +694,6 @@ def test_spatially_variant_blur_on_random_images_and_psfs(case):
 @fuzz("blur_adjoint")
 @given(case=blur_cases())
 def test_blur_adjoint_on_random_images_and_psfs(case):
-    blur = _blur_module()
     image, kern, size, normalise, options = case
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TorchDeblurWarning)
@@ -713,7 +701,7 @@ def test_blur_adjoint_on_random_images_and_psfs(case):
     if field is None:
         event("input refused by PSFField.from_kernels")
         return
-    y = outcome(lambda: blur.spatially_variant_blur_adjoint(image, field, **options))
+    y = outcome(lambda: spatially_variant_blur_adjoint(image, field, **options))
     if y is not None:
         check_image_out(y, image)
 
@@ -737,25 +725,15 @@ def projective_cases(draw):
 @fuzz("projective_blur")
 @given(case=projective_cases())
 def test_projective_blur_on_random_homographies(case):
-    blur = _blur_module()
     image, hom, weights, border = case
-    y = outcome(lambda: blur.projective_blur(image, hom, weights, border_type=border))
+    y = outcome(lambda: projective_blur(image, hom, weights, border_type=border))
     if y is not None:
         check_image_out(y, image)
 
 
 # ----------------------------------------------------------------------------------------------
-# deconvolution (enabled once torchdeblur.deconv provides deblur_field)
+# deconvolution
 # ----------------------------------------------------------------------------------------------
-
-def _deconv_methods():
-    try:
-        deconv = importlib.import_module("torchdeblur.deconv")
-    except ImportError:
-        return None
-    if not hasattr(deconv, "deblur_field"):
-        return None
-    return tuple(sorted(getattr(deconv, "METHODS", ("wiener", "richardson_lucy"))))
 
 
 # fast settings: the property is about finiteness, not quality
@@ -763,23 +741,18 @@ FIELD_OPTIONS = {"richardson_lucy": {"num_iter": 3}, "wiener": {}, "hyper_laplac
                  "unsupervised_wiener": {"burnin": 2, "min_num_iter": 2, "max_num_iter": 6, "generator": 0},
                  "unsupervised_wiener_skimage": {"user_params": {"burnin": 2, "min_num_iter": 2, "max_num_iter": 6}},
                  "total_variation": {"num_outer": 2, "num_inner": 3}}
-SINGLE_PSF = {  # name -> (module, function, fast options)
-    "wiener": ("torchdeblur.deconv", "wiener", {"num_iter": 3}),
-    "richardson_lucy": ("torchdeblur.deconv", "richardson_lucy", {"num_iter": 3}),
-    "unsupervised_wiener": ("torchdeblur.deconv", "unsupervised_wiener",
-                            {"burnin": 2, "min_num_iter": 2, "max_num_iter": 6, "generator": 0}),
-    "hyper_laplacian": ("torchdeblur.deconv.hyper_laplacian", "hyper_laplacian", {"beta_max": 8.0}),
+SINGLE_PSF = {  # name -> (function, fast options)
+    "wiener": (wiener, {"num_iter": 3}),
+    "richardson_lucy": (richardson_lucy, {"num_iter": 3}),
+    "unsupervised_wiener": (unsupervised_wiener, {"burnin": 2, "min_num_iter": 2, "max_num_iter": 6, "generator": 0}),
+    "hyper_laplacian": (hyper_laplacian, {"beta_max": 8.0}),
 }
 
 
 @fuzz("deblur")
 @given(case=blur_cases(), which=st.integers(0, 7))
 def test_deblur_on_random_images_and_psfs(case, which):
-    methods = _deconv_methods()
-    if methods is None:
-        pytest.skip("torchdeblur.deconv.deblur_field does not exist yet")
-    from torchdeblur.pipeline import deblur
-
+    methods = sorted(METHODS)
     image, kern, size, normalise, _ = case
     method = methods[which % len(methods)]
     with warnings.catch_warnings():
@@ -826,11 +799,7 @@ def single_psf_cases(draw):
 @given(case=single_psf_cases())
 def test_single_psf_deconvolvers_on_random_images_and_psfs(case):
     image, psf, method = case
-    module, name, options = SINGLE_PSF[method]
-    try:
-        fn = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError):
-        pytest.skip(f"{module}.{name} does not exist yet")
+    fn, options = SINGLE_PSF[method]
     event(f"method {method}")
     y = outcome(lambda: fn(image, psf, **options))
     if y is not None:
@@ -842,22 +811,20 @@ def test_single_psf_deconvolvers_on_random_images_and_psfs(case):
 # ----------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("fn", ["spatially_variant_blur", "spatially_variant_blur_adjoint"])
+@pytest.mark.parametrize("fn", [spatially_variant_blur, spatially_variant_blur_adjoint], ids=lambda f: f.__name__)
 def test_blur_kernels_beyond_float32_range_are_refused(fn):
-    blur = _blur_module()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TorchDeblurWarning)
         field = PSFField.from_kernels(torch.full((5, 5), 1e39, dtype=torch.float64), (9, 11))
     with pytest.raises(TorchDeblurError, match="float32"):
-        getattr(blur, fn)(torch.rand(1, 1, 9, 11), field)
+        fn(torch.rand(1, 1, 9, 11), field)
 
 
 def test_projective_blur_weights_beyond_float32_range_are_refused():
-    blur = _blur_module()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TorchDeblurWarning)
         with pytest.raises(TorchDeblurError, match="`weights`"):
-            blur.projective_blur(torch.rand(1, 1, 9, 11), np.eye(3)[None], np.array([1e300]))
+            projective_blur(torch.rand(1, 1, 9, 11), np.eye(3)[None], np.array([1e300]))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -867,11 +834,6 @@ def test_projective_blur_weights_beyond_float32_range_are_refused():
 
 @pytest.mark.parametrize("method", ["wiener", "richardson_lucy", "total_variation", "unsupervised_wiener", "hyper_laplacian"])
 def test_deblur_kernels_beyond_float32_range(method):
-    methods = _deconv_methods()
-    if methods is None or method not in methods:
-        pytest.skip(f"method {method!r} is not in torchdeblur.deconv.METHODS")
-    from torchdeblur.pipeline import deblur
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TorchDeblurWarning)
         field = PSFField.from_kernels(torch.full((3, 4, 5, 5), 1e39, dtype=torch.float64), (37, 53))

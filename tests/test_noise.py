@@ -23,20 +23,13 @@ from torchdeblur.noise import (
     timing_noise,
 )
 
+pytestmark = pytest.mark.usefixtures("one_thread")
+
 IMAGE_MODELS = [
     ("seed", {}),
     ("gaussian", {"sigma": 0.05}),
     ("poisson_gaussian", {"photons": 200.0, "read_sigma": 0.01}),
 ]
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Small tensors: one thread is faster, and immune to a loaded machine's OpenMP barriers."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def image(shape=(2, 3, 37, 53), seed=0, dtype=torch.float64):

@@ -38,13 +38,9 @@ from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
 from torchdeblur.camera import Camera
+from torchdeblur.imu import ImuLog
 from torchdeblur.motion import Motion
 from torchdeblur.rotation import matrix_to_rotvec, rotation_angle, rotvec_to_matrix
-
-try:
-    from torchdeblur.imu import ImuLog
-except ImportError:  # pragma: no cover - until torchdeblur.imu exists
-    ImuLog = None
 
 IPHONE = Path("iphone_sensorlogger") / "2022-09-12_11-36-02"
 ANDROID = Path("handheld_android") / "D1"
@@ -59,20 +55,9 @@ WINDOW_BOUNDS = {1: (0.17, 0.55), 2: (0.23, 0.7), 4: (0.3, 0.85), 7: (0.4, 1.1),
 # ----- helpers (also used by scripts/orientation_oracles.py) -----
 
 
-class _Log:
-    """Stand-in for :class:`torchdeblur.imu.ImuLog` (time, gyro, require_span) where it is absent."""
-
-    def __init__(self, time: np.ndarray, gyro: np.ndarray):
-        self.time, self.gyro, self.accel, self.gravity = time, gyro, None, None
-
-    def require_span(self, a: float, b: float, name: str = "exposure") -> None:
-        if a < self.time[0] or b > self.time[-1] or b < a:
-            raise ValueError(f"`{name}` [{a}, {b}] outside [{self.time[0]}, {self.time[-1]}]")
-
-
-def make_log(time: np.ndarray, gyro: np.ndarray):
-    """An IMU log of gyro samples: :class:`ImuLog` where the module exists."""
-    return ImuLog(time=time, gyro=gyro) if ImuLog is not None else _Log(time, gyro)
+def make_log(time: np.ndarray, gyro: np.ndarray) -> ImuLog:
+    """An IMU log of gyro samples ``(N,)``, ``(N, 3)``."""
+    return ImuLog(time=time, gyro=gyro)
 
 
 def make_camera(cam_R_imu: Optional[np.ndarray] = None) -> Camera:

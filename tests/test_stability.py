@@ -1,52 +1,26 @@
 """Stiff and extreme cases (DESIGN section 9), each with its expected behaviour.
 
 The cases live in ``scripts/stability_report.py`` (:data:`CASES`), shared with the stability
-report: a case either raises one of the library's errors with a message naming what is wrong
-(``pytest.raises(..., match=...)``) or returns finite output whose error against a stated
-reference stays within its bound, and (where dtype enters) whose float32 and float64 runs agree
-within ``dtype_bound``. Deconvolution cases skip until :mod:`torchdeblur.deconv` provides
-``deblur_field`` (and the method).
+report and imported here as the module ``stability_report`` (``scripts/`` is on the test path,
+``pythonpath`` in ``pyproject.toml``): a case either raises one of the library's errors with a
+message naming what is wrong (``pytest.raises(..., match=...)``) or returns finite output whose
+error against a stated reference stays within its bound, and (where dtype enters) whose float32
+and float64 runs agree within ``dtype_bound``.
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
-import sys
-from pathlib import Path
 
 import pytest
 import torch
 
+import stability_report as report
 from torchdeblur.errors import TorchDeblurError, TorchDeblurWarning
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "stability_report.py"
-
-
-def _load_report():
-    name = "torchdeblur_stability_report"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-report = _load_report()
 CASES = report.CASES
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny tensors: one intra-op thread. On a shared 2-core machine two threads make small FFTs
-    hundreds of times slower whenever the other core is busy (measured: 15 ms instead of 0.05 ms
-    for a 30 x 32 ``rfft2``)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _params():
@@ -56,19 +30,12 @@ def _params():
     ]
 
 
-def _skip_if_missing(case) -> None:
-    reason = case.requires() if case.requires else None
-    if reason:
-        pytest.skip(reason)
-
-
 def _expect_warning(case):
     return pytest.warns(case.warns, match=case.warn_match) if case.warns else contextlib.nullcontext()
 
 
 @pytest.mark.parametrize("case", _params())
 def test_case(case):
-    _skip_if_missing(case)
     if case.raises is not None:
         # unexpected library warnings are errors here (pyproject's filterwarnings), so a
         # warning before the error fails the test too

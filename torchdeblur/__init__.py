@@ -9,7 +9,7 @@ The public API (DESIGN section 5)::
     restored = td.deblur(blurred, field, method="wiener")
 """
 
-from . import errors
+from . import data, deconv, errors
 from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .camera import Camera
 from .field import PSFField
@@ -21,6 +21,8 @@ from .plan import Plan, make_plan
 from .psf import homographies, psf_field, rasterize
 
 __all__ = [
+    "data",
+    "deconv",
     "errors",
     "Camera",
     "Deblur",
