@@ -111,36 +111,15 @@ def cmd_psf(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .blur import spatially_variant_blur
-    from .camera import Camera
-    from .data import hand_shake
-    from .pipeline import deblur
-    from .psf import psf_field
+    from .bench import bench, format_table
 
-    h, w = args.size
-    cam = Camera.from_profile("iphone13-wide", image_size=(h, w))
-    log = hand_shake(duration=1.0, seed=0)
-    field = psf_field(log, cam, (0.4, 0.5), grid=(3, 4))
-    image = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
+    def progress(name: str) -> None:
+        if not args.json:
+            print(f"  ... {name}", file=sys.stderr, flush=True)
 
-    def median(fn, n=args.repeats):
-        fn()
-        times = []
-        for _ in range(n):
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-        return sorted(times)[len(times) // 2]
-
-    floor = median(lambda: torch.fft.irfft2(torch.fft.rfft2(image), s=(h, w)))
-    rows = [("FFT floor (rfft2 + irfft2)", floor)]
-    rows.append(("psf_field 3x4", median(lambda: psf_field(log, cam, (0.4, 0.5), grid=(3, 4)))))
-    rows.append(("spatially_variant_blur", median(lambda: spatially_variant_blur(image, field))))
-    for method in args.methods:
-        rows.append((f"deblur {method}", median(lambda: deblur(image, field, method), n=1)))
-    print(f"bench at {h}x{w} RGB, 3x4 grid, k = {field.kernel_size}, {torch.get_num_threads()} threads")
-    for name, seconds in rows:
-        print(f"  {name:<32} {seconds * 1e3:9.1f} ms  ({seconds / floor:5.1f} x floor)")
+    report = bench(tuple(args.size), scene=args.scene, methods=args.methods, restore=not args.no_restore,
+                   repeats=args.repeats, device=args.device, progress=progress)
+    print(json.dumps(report, indent=2) if args.json else format_table(report))
     return 0
 
 
@@ -245,10 +224,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="psf_field.png")
     p.set_defaults(run=cmd_psf)
 
-    p = sub.add_parser("bench", help="time the stages against the FFT floor")
+    p = sub.add_parser("bench", help="time the stages against the FFT floor, with peak memory")
     p.add_argument("--size", nargs=2, type=int, default=(768, 1024), metavar=("H", "W"))
+    p.add_argument("--scene", default="global", choices=("global", "rolling"),
+                   help="global: 0.1 s hand shake, 3x4 field; rolling: 25 ms readout, 0.02 s fast shake, 24x32 field")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--methods", nargs="*", default=["wiener", "richardson_lucy"])
+    p.add_argument("--no-restore", action="store_true", help="skip the main job (td.restore, default pipeline)")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(run=cmd_bench)
 
     p = sub.add_parser("demo", help="the whole pipeline on bundled data, no arguments needed")

@@ -1,0 +1,185 @@
+"""Timing of the main stages against the FFT floor, with peak memory: what ``torchdeblur bench`` prints.
+
+Every time is the median of ``repeats`` runs after one warm-up, beside the *floor* measured in
+the same run: one ``torch.fft.rfft2`` + ``irfft2`` of the whole image, what a single spatially
+invariant FFT blur costs at least. Peak memory is the largest resident set (CPU; sampled every
+2 ms) or allocated device memory (CUDA) above what the process held before the stage.
+
+Scenes (:data:`SCENES`):
+
+- ``"global"``: the iPhone 13 wide camera at ``size``, 0.1 s of the synthetic hand shake
+  (``hand_shake(seed=0)``, 0.4-0.5 s), global shutter, a 3 x 4 field (k = 65 at 12 MP).
+- ``"rolling"``: the same camera with a 25 ms rolling-shutter readout and 0.02 s of fast shake
+  (RMS 3 rad/s about x and y, 1 about z), a 24 x 32 field (k = 279 at 1200 x 1600).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import torch
+
+__all__ = ["SCENES", "Stage", "bench", "format_table", "peak_memory"]
+
+SCENES: Dict[str, dict] = {
+    "global": dict(rms=(0.08, 0.08, 0.03), exposure=(0.4, 0.5), readout_time=0.0, grid=(3, 4)),
+    "rolling": dict(rms=(3.0, 3.0, 1.0), exposure=(0.4, 0.42), readout_time=0.025, grid=(24, 32)),
+}
+"""Bench scenes: hand-shake RMS rates (rad/s), exposure window (s), readout time (s), field grid."""
+
+
+@dataclass
+class Stage:
+    """One row of the bench: ``seconds`` (median), ``floor_ratio`` (seconds / floor), ``peak_mb``."""
+
+    name: str
+    seconds: float
+    floor_ratio: float
+    peak_mb: float
+    note: str = ""
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def peak_memory(fn: Callable[[], object], device: torch.device) -> Tuple[object, float]:
+    """Run ``fn()`` and return its result and the peak memory it added, MiB.
+
+    CUDA: ``torch.cuda.max_memory_allocated`` above the allocation before. CPU (Linux): the
+    resident set sampled every 2 ms by a thread, above the resident set before; elsewhere 0.
+    """
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+        base = torch.cuda.memory_allocated(device)
+        torch.cuda.reset_peak_memory_stats(device)
+        out = fn()
+        torch.cuda.synchronize(device)
+        return out, (torch.cuda.max_memory_allocated(device) - base) / 2**20
+    if not os.path.exists("/proc/self/statm"):
+        return fn(), 0.0
+    base = _rss_bytes()
+    peak = [base]
+    done = threading.Event()
+
+    def sample():
+        while not done.is_set():
+            peak[0] = max(peak[0], _rss_bytes())
+            done.wait(0.002)
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
+    try:
+        out = fn()
+    finally:
+        done.set()
+        thread.join()
+    peak[0] = max(peak[0], _rss_bytes())
+    return out, (peak[0] - base) / 2**20
+
+
+def _median_time(fn: Callable[[], object], repeats: int, device: torch.device) -> Tuple[float, float]:
+    """``(median seconds, peak MiB)`` of ``fn`` over ``repeats`` runs after a warm-up."""
+    sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
+    _, peak = peak_memory(fn, device)
+    times = []
+    for _ in range(max(1, repeats)):
+        sync()
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - t0)
+    return sorted(times)[len(times) // 2], peak
+
+
+def bench(
+    size: Tuple[int, int] = (768, 1024),
+    *,
+    scene: str = "global",
+    methods: Sequence[str] = ("wiener", "richardson_lucy"),
+    restore: bool = True,
+    repeats: int = 3,
+    device: str = "cpu",
+    progress: Optional[Callable[[str], None]] = None,
+) -> Dict[str, object]:
+    """Time the stages of one scene: floor, PSF field, blur and adjoint, deconvolvers, the main job.
+
+    Args:
+        size: ``(H, W)`` of the RGB image.
+        scene: a name of :data:`SCENES`.
+        methods: deconvolvers of :data:`torchdeblur.deconv.METHODS`, each run on the scene's
+            field with its defaults (one timed run after the warm-up).
+        restore: also time :func:`torchdeblur.restore` with the default pipeline and the
+            plan's own grid (one timed run).
+        repeats: runs of each fast stage (median).
+        device: torch device.
+        progress: called with each stage's name before it runs.
+
+    Returns:
+        ``{"size", "scene", "grid", "kernel_size", "threads", "device", "stages": [Stage as dict]}``.
+    """
+    from .camera import Camera
+    from .data import hand_shake
+    from .blur import spatially_variant_blur, spatially_variant_blur_adjoint
+    from .pipeline import deblur, restore as restore_fn
+    from .psf import psf_field
+
+    spec = SCENES[scene]
+    dev = torch.device(device)
+    h, w = size
+    cam = Camera.from_profile("iphone13-wide", image_size=(h, w), readout_time=spec["readout_time"])
+    log = hand_shake(duration=1.0, seed=0, rms=spec["rms"])
+    field = psf_field(log, cam, spec["exposure"], grid=spec["grid"], device=dev)
+    image = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0)).to(dev)
+    stages: List[Stage] = []
+
+    def run(name: str, fn: Callable[[], object], n: int = repeats, note: str = "") -> None:
+        if progress is not None:
+            progress(name)
+        seconds, peak = _median_time(fn, n, dev)
+        floor = stages[0].seconds if stages else seconds
+        stages.append(Stage(name, seconds, seconds / floor, peak, note))
+
+    run("FFT floor (rfft2 + irfft2)", lambda: torch.fft.irfft2(torch.fft.rfft2(image), s=(h, w)))
+    run(f"psf_field {field.grid[0]}x{field.grid[1]}", lambda: psf_field(log, cam, spec["exposure"], grid=spec["grid"], device=dev))
+    run("spatially_variant_blur", lambda: spatially_variant_blur(image, field))
+    run("spatially_variant_blur_adjoint", lambda: spatially_variant_blur_adjoint(image, field))
+    for method in methods:
+        run(f"deblur {method}", lambda m=method: deblur(image, field, m), n=1)
+    if restore:
+        result = {}
+
+        def main_job():
+            result["r"] = restore_fn(image, log, cam, spec["exposure"])
+
+        run("restore (default pipeline)", main_job, n=1)
+        r = result["r"]
+        grid = "none" if r.field is None else f"{r.field.grid[0]}x{r.field.grid[1]}, k = {r.field.kernel_size}"
+        stages[-1].note = f"plan grid {grid}; " + ", ".join(f"{k} {v:.1f} s" for k, v in r.seconds.items())
+    return {
+        "size": [h, w],
+        "scene": scene,
+        "grid": list(field.grid),
+        "kernel_size": field.kernel_size,
+        "threads": torch.get_num_threads(),
+        "device": str(dev) if dev.type != "cuda" else torch.cuda.get_device_name(dev),
+        "stages": [asdict(s) for s in stages],
+    }
+
+
+def format_table(report: Dict[str, object]) -> str:
+    """The report as the lines ``torchdeblur bench`` prints."""
+    h, w = report["size"]
+    gh, gw = report["grid"]
+    lines = [f"bench at {h}x{w} RGB, scene {report['scene']}, {gh}x{gw} grid, k = {report['kernel_size']}, "
+             f"{report['threads']} threads, {report['device']}"]
+    for s in report["stages"]:
+        note = f"  {s['note']}" if s["note"] else ""
+        lines.append(f"  {s['name']:<32} {s['seconds'] * 1e3:10.1f} ms  ({s['floor_ratio']:6.1f} x floor)  "
+                     f"peak {s['peak_mb']:8.0f} MiB{note}")
+    return "\n".join(lines)
