@@ -1,6 +1,7 @@
 """Print the numbers behind tests/test_oracles.py: gyro integration against real orientation references.
 
-Usage (from the repository root): ``python scripts/orientation_oracles.py [path/to/shared/data]``
+Usage (from the repository root): ``python scripts/orientation_oracles.py [path/to/shared/data] [--out FILE]``;
+writes what it prints to ``scripts/results/orientation_oracles.md`` (``--out``).
 
 iPhone: Motion("so3") vs Core Motion's Orientation.csv (and a raw Euler step, the "seed" integrator,
 left multiplication). Android D1: time shift (speed correlation, then refined), the IMU-to-camera
@@ -11,9 +12,11 @@ module so the script and the asserted numbers cannot drift apart.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
+from typing import List
 
 import numpy as np
 
@@ -25,53 +28,64 @@ from torchdeblur.rotation import matrix_to_rotvec, rotation_angle  # noqa: E402
 from torchdeblur.motion import Motion  # noqa: E402
 
 
+RESULTS = ROOT / "scripts" / "results"
+LINES: List[str] = []
+
+
+def say(*parts: object) -> None:
+    """Print a line and keep it for the results file."""
+    line = " ".join(str(p) for p in parts)
+    print(line)
+    LINES.append(line)
+
+
 def stats(err: np.ndarray) -> str:
     return f"median {np.median(err):6.3f}  p95 {np.percentile(err, 95):6.3f}  max {err.max():6.3f} deg"
 
 
 def iphone(data: Path) -> None:
     t, w, oracle = T.load_iphone(data / T.IPHONE)
-    print(f"== iPhone {T.IPHONE}: {len(t)} samples, {t[-1]:.2f} s, "
+    say(f"== iPhone {T.IPHONE}: {len(t)} samples, {t[-1]:.2f} s, "
           f"total rotation up to {np.degrees(rotation_angle(oracle)).max():.1f} deg, "
           f"|w| up to {np.linalg.norm(w, axis=1).max():.1f} rad/s")
     motion = Motion(T.make_log(t, w), T.make_camera(), (t[0], t[-1]))
     t0 = time.perf_counter()
     so3 = motion.trajectory(t, integrator="so3").rotations
-    print(f"  so3 trajectory: {1e3 * (time.perf_counter() - t0):.1f} ms")
-    print("  Motion so3        :", stats(T.relative_error_deg(oracle, so3)))
-    print("  raw Euler (w_k dt):", stats(T.relative_error_deg(oracle, T.euler_raw(t, w))))
-    print("  Motion seed       :", stats(T.relative_error_deg(oracle, motion.trajectory(t, integrator="seed").rotations)))
+    say(f"  so3 trajectory: {1e3 * (time.perf_counter() - t0):.1f} ms")
+    say("  Motion so3        :", stats(T.relative_error_deg(oracle, so3)))
+    say("  raw Euler (w_k dt):", stats(T.relative_error_deg(oracle, T.euler_raw(t, w))))
+    say("  Motion seed       :", stats(T.relative_error_deg(oracle, motion.trajectory(t, integrator="seed").rotations)))
 
 
 def android(data: Path) -> None:
     d = T.load_android(data / T.ANDROID)
     tg, tp = d["t_gyro"], d["t_pose"]
-    print(f"\n== Android {T.ANDROID}: gyro {len(tg)} samples [{tg[0]:.3f}, {tg[-1]:.3f}] s, "
+    say(f"\n== Android {T.ANDROID}: gyro {len(tg)} samples [{tg[0]:.3f}, {tg[-1]:.3f}] s, "
           f"poses {len(tp)} [{tp[0]:.3f}, {tp[-1]:.3f}] s, pose dt {np.diff(tp).min()*1e3:.1f}-{np.diff(tp).max()*1e3:.1f} ms")
     coarse, corr = T.speed_shift(d, np.arange(-0.3, 0.3, 0.002))
-    print(f"  angular-speed correlation: gyro_time = pose_time + {coarse:.3f} s (r = {corr:.3f})")
-    print("  axis fit at that shift, per reading of the quaternions (rms rotation-vector residual, 0.2-0.5 s windows):")
+    say(f"  angular-speed correlation: gyro_time = pose_time + {coarse:.3f} s (r = {corr:.3f})")
+    say("  axis fit at that shift, per reading of the quaternions (rms rotation-vector residual, 0.2-0.5 s windows):")
     for name in T.POSE_CONVENTIONS:
         x, res = T.fit_axis_rotation(d, coarse, name)
-        print(f"    {name:42s} rms {res:6.3f} deg   X = {np.round(x, 2).tolist()}")
+        say(f"    {name:42s} rms {res:6.3f} deg   X = {np.round(x, 2).tolist()}")
     shift, x = T.refine_shift(d, bounds=(coarse - 0.03, coarse + 0.03))
     perm = np.round(x)
-    print(f"  refined: gyro_time = pose_time + {shift:.4f} s")
-    print(f"  X (cam_R_imu) =\n{np.array2string(np.round(x, 4), prefix='    ')}")
-    print(f"  nearest signed permutation {perm.astype(int).tolist()} (det {np.linalg.det(perm):+.0f}), "
+    say(f"  refined: gyro_time = pose_time + {shift:.4f} s")
+    say(f"  X (cam_R_imu) =\n{np.array2string(np.round(x, 4), prefix='    ')}")
+    say(f"  nearest signed permutation {perm.astype(int).tolist()} (det {np.linalg.det(perm):+.0f}), "
           f"{np.degrees(rotation_angle(perm.T @ x)):.2f} deg from X")
-    print("  gyro vs visual relative rotation, every window start (deg):")
+    say("  gyro vs visual relative rotation, every window start (deg):")
     keep, _ = T.gyro_rotations(d, shift, x)
     r_vis = d["pose_R"][keep]
     for k in T.WINDOW_FRAMES:
         i, j = T.window_pairs(len(r_vis), k)
         size = np.degrees(rotation_angle(T.POSE_CONVENTIONS[T.WORLD_TO_CAMERA](r_vis[i], r_vis[j])))
-        print(f"    {k:2d}/30 s (n={len(i)}, median visual rotation {np.median(size):5.2f} deg)")
-        print("      shift + X      :", stats(T.window_errors(d, shift, x, k)))
-        print("      shift + perm   :", stats(T.window_errors(d, shift, perm, k)))
-        print("      no shift + X   :", stats(T.window_errors(d, 0.0, x, k)))
-        print("      shift, identity:", stats(T.window_errors(d, shift, None, k)))
-    print("    7/30 s, one Motion per window (span = window):", stats(T.short_span_errors(d, shift, x, 7)))
+        say(f"    {k:2d}/30 s (n={len(i)}, median visual rotation {np.median(size):5.2f} deg)")
+        say("      shift + X      :", stats(T.window_errors(d, shift, x, k)))
+        say("      shift + perm   :", stats(T.window_errors(d, shift, perm, k)))
+        say("      no shift + X   :", stats(T.window_errors(d, 0.0, x, k)))
+        say("      shift, identity:", stats(T.window_errors(d, shift, None, k)))
+    say("    7/30 s, one Motion per window (span = window):", stats(T.short_span_errors(d, shift, x, 7)))
     # The slow growth with window length: a constant gyro bias fits most of it.
     keep, r_imu = T.gyro_rotations(d, shift)
     r_vis = d["pose_R"][keep]
@@ -80,20 +94,28 @@ def android(data: Path) -> None:
     b = matrix_to_rotvec(T.POSE_CONVENTIONS[T.WORLD_TO_CAMERA](r_vis[i], r_vis[j])) @ x  # in the IMU frame
     dur = (tp[keep][j] - tp[keep][i])[:, None]
     bias = ((a - b) * dur).sum(0) / (dur * dur).sum()
-    print(f"  least-squares gyro bias from 1 s windows: {np.round(bias, 4).tolist()} rad/s (|b| = {np.linalg.norm(bias):.4f})")
+    say(f"  least-squares gyro bias from 1 s windows: {np.round(bias, 4).tolist()} rad/s (|b| = {np.linalg.norm(bias):.4f})")
     tg0, tg1 = tg[0], tg[-1]
     m = Motion(T.make_log(tg, d["gyro"]), T.make_camera(x), (tg0, tg1), gyro_bias=bias)
     tq = tp[keep] + shift
     rb = m.trajectory(tq).rotations
     vis = T.POSE_CONVENTIONS[T.WORLD_TO_CAMERA](r_vis[i], r_vis[j])
-    print("    1 s windows with that bias removed (fitted on the same data):",
+    say("    1 s windows with that bias removed (fitted on the same data):",
           stats(T.relative_error_deg(vis, np.swapaxes(rb[i], 1, 2) @ rb[j])))
 
 
-def main() -> None:
-    data = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT.parent / "shared" / "data"
-    iphone(data)
-    android(data)
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("data", nargs="?", type=Path, default=ROOT.parent / "shared" / "data",
+                        help="the folder holding iphone_sensorlogger/ and handheld_android/")
+    parser.add_argument("--out", type=Path, default=RESULTS / "orientation_oracles.md", help="markdown file to write")
+    args = parser.parse_args(argv)
+    iphone(args.data)
+    android(args.data)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("# Orientation against independent references (`python scripts/orientation_oracles.py`)\n\n"
+                        "```text\n" + "\n".join(LINES) + "\n```\n")
+    print(f"written to {args.out}")
 
 
 if __name__ == "__main__":

@@ -1299,7 +1299,7 @@ def main(argv=None) -> int:
     outcomes = [execute(c) for c in CASES if args.k in c.name]
     total = time.perf_counter() - start
     counts = {s: sum(o.status == s for o in outcomes) for s in ("ok", "FAIL", "xfail")}
-    head = (f"# Stability report (DESIGN section 9)\n\n{len(outcomes)} cases in {total:.1f} s on "
+    head = (f"# Stability report (DESIGN section 9): `python scripts/stability_report.py`\n\n{len(outcomes)} cases in {total:.1f} s on "
             f"{torch.get_num_threads()} threads, torch {torch.__version__}: " + ", ".join(f"{v} {k}" for k, v in counts.items())
             + ".\nError columns: the case's error against its reference (float32 run); f32 vs f64: max |float32 - "
             "float64| of the main output.\n\n")
