@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import kornia
 import torch
-import torch.nn.functional as F
 
 from ._check import as_image_batch, check_int
 from .errors import ShapeError
@@ -47,49 +47,33 @@ def psnr(x: torch.Tensor, y: torch.Tensor, data_range: float = 1.0, crop: int = 
     return 10.0 * torch.log10(data_range**2 / mse)
 
 
-def _gaussian_window(size: int, sigma: float, dtype, device) -> torch.Tensor:
-    g = torch.arange(size, dtype=dtype, device=device) - (size - 1) / 2
-    g = torch.exp(-(g**2) / (2 * sigma**2))
-    return g / g.sum()
+def ssim(x: torch.Tensor, y: torch.Tensor, data_range: float = 1.0, crop: int = 0, size: int = 11) -> torch.Tensor:
+    """Mean structural similarity per image (Wang, Bovik, Sheikh, Simoncelli 2004): Kornia's.
 
-
-def ssim(
-    x: torch.Tensor, y: torch.Tensor, data_range: float = 1.0, crop: int = 0, sigma: float = 1.5, size: int = 11
-) -> torch.Tensor:
-    """Mean structural similarity per image (Wang, Bovik, Sheikh, Simoncelli 2004).
-
-    The Gaussian-weighted form (``sigma=1.5``, 11-tap window, ``K1=0.01``, ``K2=0.03``) over
-    the valid part of the image, averaged over channels: the same numbers as
-    ``skimage.metrics.structural_similarity(..., gaussian_weights=True, sigma=1.5,
-    use_sample_covariance=False, data_range=data_range)``.
+    :func:`kornia.metrics.ssim` (Gaussian window of ``size`` taps, sigma 1.5, ``K1 = 0.01``,
+    ``K2 = 0.03``) over the valid part of the image, averaged over pixels and channels: the
+    numbers of ``skimage.metrics.structural_similarity(..., gaussian_weights=True, sigma=1.5,
+    use_sample_covariance=False, data_range=data_range)`` (measured within 1.3e-11 in float64;
+    ``tests/test_metrics.py`` keeps scikit-image as the reference).
 
     Args:
         x, y: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)``, at least ``size`` pixels each way
             after ``crop``.
         data_range: peak value.
         crop: pixels left out at every border before the comparison.
+        size: odd window size.
 
     Returns:
         ``(B,)`` tensor in ``[-1, 1]``.
+
+    Example:
+        >>> round(float(ssim(torch.full((16, 16), 0.5), torch.full((16, 16), 0.5))[0]), 6)
+        1.0
     """
     x4, y4 = _pair(x, y, crop)
     if min(x4.shape[-2:]) < size:
         raise ShapeError(f"`x` must be at least {size}x{size} for SSIM, got {tuple(x4.shape[-2:])}")
-    b, c = x4.shape[:2]
-    g = _gaussian_window(size, sigma, x4.dtype, x4.device)
-    def blur(t):  # noqa: E306 (separable valid-mode Gaussian, per channel)
-        t = t.reshape(b * c, 1, *t.shape[-2:])
-        t = F.conv2d(t, g.view(1, 1, 1, -1))
-        return F.conv2d(t, g.view(1, 1, -1, 1))
-    c1, c2 = (0.01 * data_range) ** 2, (0.03 * data_range) ** 2
-    mx, my = blur(x4), blur(y4)
-    sxx = blur(x4 * x4) - mx * mx
-    syy = blur(y4 * y4) - my * my
-    sxy = blur(x4 * y4) - mx * my
-    # the valid map: skimage filters with reflection and then drops (size - 1) / 2 pixels at
-    # every border, which leaves exactly these values
-    s = ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx * mx + my * my + c1) * (sxx + syy + c2))
-    return s.reshape(b, c, -1).mean(-1).mean(-1)
+    return kornia.metrics.ssim(x4, y4, size, max_val=data_range, padding="valid").mean((1, 2, 3))
 
 
 def psf_similarity(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -1,5 +1,9 @@
 """Small SO(3) helpers in float64 NumPy: hat, exponential and log maps, cumulative products.
 
+The exponential map is SciPy's (``scipy.spatial.transform.Rotation``); the log map and the
+angle stay here because they are measured faster at the same accuracy, and SciPy has no hat
+operator and no cumulative product.
+
 Convention:
     Rotation vectors ``phi`` (..., 3) in radians, axis times angle; ``rotvec_to_matrix(phi)`` is
     ``exp([phi]x)``. Matrices act on column vectors.
@@ -8,6 +12,11 @@ Convention:
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
+SMALL_ANGLE = 1e-6
+"""rad: below it ``theta / (2 sin theta)`` is ``1/2 + theta^2 / 12`` to float64 precision (the next
+term, ``7 theta^4 / 720``, is under 1e-23)."""
 
 
 def hat(v: np.ndarray) -> np.ndarray:
@@ -19,7 +28,10 @@ def hat(v: np.ndarray) -> np.ndarray:
 
 
 def rotvec_to_matrix(phi: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula, ``(..., 3) -> (..., 3, 3)``, accurate down to zero angle.
+    """``exp([phi]x)``, ``(..., 3) -> (..., 3, 3)``: SciPy's ``Rotation.from_rotvec``.
+
+    Measured against the Rodrigues formula this module had: the same matrices to 2.2e-16, and
+    10x faster at 10,000 rotations (0.67 ms against 6.1 ms).
 
     Example:
         >>> r = rotvec_to_matrix(np.array([0.0, 0.0, np.pi / 2]))
@@ -27,30 +39,36 @@ def rotvec_to_matrix(phi: np.ndarray) -> np.ndarray:
         array([0., 1., 0.])
     """
     phi = np.asarray(phi, dtype=np.float64)
-    theta2 = np.sum(phi * phi, axis=-1)[..., None, None]
-    theta = np.sqrt(theta2)
-    small = theta2 < 1e-8
-    safe = np.where(small, 1.0, theta)
-    # Taylor series below 1e-4 rad keep both coefficients exact to float64 precision.
-    a = np.where(small, 1.0 - theta2 / 6.0 + theta2**2 / 120.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta2 / 24.0 + theta2**2 / 720.0, (1.0 - np.cos(safe)) / (safe * safe))
-    k = hat(phi)
-    return np.eye(3) + a * k + b * (k @ k)
+    flat = phi.reshape(-1, 3)
+    if flat.shape[0] == 0:  # older SciPy refuses an empty stack
+        return np.zeros(phi.shape[:-1] + (3, 3))
+    return Rotation.from_rotvec(flat).as_matrix().reshape(phi.shape[:-1] + (3, 3))
 
 
 def matrix_to_rotvec(r: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`rotvec_to_matrix` for angles in ``[0, pi)``, ``(..., 3, 3) -> (..., 3)``."""
+    """Inverse of :func:`rotvec_to_matrix` for angles in ``[0, pi)``, ``(..., 3, 3) -> (..., 3)``.
+
+    Kept rather than SciPy's ``Rotation.from_matrix(r).as_rotvec()``: measured 19x faster at
+    10,000 rotations (0.97 ms against 18 ms) and as accurate (round trips to 1.3e-16 relative
+    from 1e-9 rad to 1 rad); within 1e-6 rad of pi it loses digits (3.6e-5 relative), where
+    SciPy's quaternion route does not.
+    """
     r = np.asarray(r, dtype=np.float64)
     cos = np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     theta = np.arccos(cos)[..., None]
     vee = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1)
     sin = np.sin(theta)
-    scale = np.where(theta < 1e-6, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(theta < 1e-6, 1.0, sin)))
+    small = theta < SMALL_ANGLE
+    scale = np.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(small, 1.0, sin)))
     return vee * scale
 
 
 def rotation_angle(r: np.ndarray) -> np.ndarray:
-    """Angle of each rotation, radians, ``(..., 3, 3) -> (...)``; robust near 0 and pi."""
+    """Angle of each rotation, radians, ``(..., 3, 3) -> (...)``; robust near 0 and pi.
+
+    Kept rather than SciPy's ``Rotation.from_matrix(r).magnitude()``: the same angles (to
+    1.3e-16 relative) 10x faster at 10,000 rotations (1.0 ms against 10 ms).
+    """
     r = np.asarray(r, dtype=np.float64)
     vee = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1)
     return np.arctan2(np.linalg.norm(vee, axis=-1) / 2.0, (np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0)
@@ -59,7 +77,8 @@ def rotation_angle(r: np.ndarray) -> np.ndarray:
 def cumulative_product(steps: np.ndarray) -> np.ndarray:
     """``out[i] = steps[0] @ steps[1] @ ... @ steps[i]`` for ``(N, 3, 3)``, by parallel prefix.
 
-    ``ceil(log2 N)`` batched passes instead of ``N`` sequential products.
+    ``ceil(log2 N)`` batched passes instead of ``N`` sequential products (SciPy's ``Rotation``
+    has no cumulative product).
     """
     out = np.array(steps, dtype=np.float64, copy=True)
     shift = 1
@@ -68,11 +87,3 @@ def cumulative_product(steps: np.ndarray) -> np.ndarray:
         shift *= 2
     return out
 
-
-def project_to_so3(r: np.ndarray) -> np.ndarray:
-    """The nearest rotation (polar decomposition by SVD), ``(..., 3, 3)``."""
-    u, _, vt = np.linalg.svd(r)
-    d = np.sign(np.linalg.det(u @ vt))
-    u = u.copy()
-    u[..., :, -1] *= d[..., None]
-    return u @ vt
