@@ -122,7 +122,7 @@ def main(argv=None) -> int:
             ("wiener, liu_jia border", None, lambda a, p: wiener(a, p, 1e-3, border="liu_jia")),
             ("wiener, masked border (default, 30 CG it.)", None, lambda a, p: wiener(a, p, 1e-3)),
             ("richardson_lucy 30 it. (scikit-image: zero border; ours: extended)",
-             lambda: skr.richardson_lucy(yn, pn, num_iter=30, clip=False), lambda a, p: richardson_lucy(a, p, 30)),
+             lambda: skr.richardson_lucy(yn, pn, num_iter=30, clip=False), lambda a, p: richardson_lucy(a, p, num_iter=30)),
             ("unsupervised_wiener (defaults, circular)", lambda: skr.unsupervised_wiener(yn, pn, clip=False, rng=0),
              lambda a, p: unsupervised_wiener(a, p, border="circular", generator=0)),
         ]

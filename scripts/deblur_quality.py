@@ -86,7 +86,7 @@ def true_field(hom: torch.Tensor) -> PSFField:
 def windowed_rl(y, field, num_iter=30):
     """The naive windowed Richardson-Lucy: each region on its own (30 it.), blended with the windows."""
     k = field.kernel_size
-    return deconvolve_regions(y, field, lambda t, p: richardson_lucy(t, p, num_iter), margin=k)
+    return deconvolve_regions(y, field, lambda t, p: richardson_lucy(t, p, num_iter=num_iter), margin=k)
 
 
 METHODS = [  # (label, function of (noisy, field))
@@ -94,10 +94,10 @@ METHODS = [  # (label, function of (noisy, field))
      lambda y, f: deblur_field(y, f, "unsupervised_wiener_skimage", spatial="seed", border="circular")),
     ("windowed Richardson-Lucy (per region, 30 it.)", windowed_rl),
     ("wiener (per region, liu_jia)", lambda y, f: deblur_field(y, f, "wiener")),
-    ("wiener (per region, masked)", lambda y, f: deblur_field(y, f, "wiener", border="masked", balance=3e-3)),
+    ("wiener (per region, masked)", lambda y, f: deblur_field(y, f, "wiener", border="masked", weight=3e-3)),
     ("unsupervised_wiener (torch, per region)", lambda y, f: deblur_field(y, f, "unsupervised_wiener", generator=0)),
     ("richardson_lucy (field operator, 30 it.)", lambda y, f: deblur_field(y, f, "richardson_lucy")),
-    ("richardson_lucy (field operator, 40 it., tv 2e-3)", lambda y, f: deblur_field(y, f, "richardson_lucy", num_iter=40, tv=2e-3)),
+    ("richardson_lucy (field operator, 40 it., tv 2e-3)", lambda y, f: deblur_field(y, f, "richardson_lucy", num_iter=40, weight=2e-3)),
     ("hyper_laplacian (per region)", lambda y, f: deblur_field(y, f, "hyper_laplacian", solver="regions")),
     ("hyper_laplacian (defaults: field operator for k >= 45)", lambda y, f: deblur_field(y, f, "hyper_laplacian")),
     ("total_variation (field operator, defaults)", lambda y, f: deblur_field(y, f, "total_variation")),
@@ -170,13 +170,13 @@ def motion_psf(k: int, seed: int) -> torch.Tensor:
 
 
 def borders(out_path: Path):
-    from torchdeblur.deconv.wiener import DEFAULT_BALANCE
+    from torchdeblur.deconv.wiener import DEFAULT_WEIGHT
 
     margin = 96
     big = sharp_image(512 + 2 * margin, 640 + 2 * margin, grey=True).double()
     sharp = big[..., margin:-margin, margin:-margin]
     names = ["circular", "reflect", "edgetaper", "liu_jia", "masked"]
-    lines = [f"grey astronaut 512 x 640, motion PSFs, balance {DEFAULT_BALANCE}, 8-bit noise; interior PSNR (k px in), dB",
+    lines = [f"grey astronaut 512 x 640, motion PSFs, weight {DEFAULT_WEIGHT}, 8-bit noise; interior PSNR (k px in), dB",
              "", "| k | " + " | ".join(names) + " | circular ideal |", "|---:|" + "---:|" * (len(names) + 1)]
     for k, seed in ((31, 0), (45, 7), (61, 3)):
         psf = motion_psf(k, seed).double()

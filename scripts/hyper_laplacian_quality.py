@@ -15,7 +15,7 @@ Methods (all float32 unless ``--dtype float64``):
   of ``beta`` levels, ``beta_max = 2.83^(L-1)``; the default is 6 levels), and its
   ``solver="operator"`` variant (CG with the spatially-variant operator);
 - :func:`~torchdeblur.deconv.spatial.richardson_lucy_field` (the field operator on an extended
-  domain) over its iteration count, plain and with its total-variation term (``tv=2e-3``);
+  domain) over its iteration count, plain and with its total-variation term (``weight=2e-3``);
 - :func:`~torchdeblur.deconv.spatial.wiener_field` (per region, Laplacian prior, Liu-Jia
   border) over its ``balance``, and the best with the masked border;
 - :func:`~torchdeblur.deconv.spatial.total_variation_field` at its defaults (the default of
@@ -249,7 +249,7 @@ def compare(args) -> int:
     for _ in range(args.repeats):
         x6, sec = timed(lambda: hyper_laplacian_field(noisy, field), 1)
         t_hl.append(sec)
-        x, sec = timed(lambda: richardson_lucy_field(noisy, field, n_best), 1)
+        x, sec = timed(lambda: richardson_lucy_field(noisy, field, num_iter=n_best), 1)
         t_rl.append(sec)
     t6 = statistics.median(t_hl)
     t_rl_best = statistics.median(t_rl)
@@ -261,9 +261,9 @@ def compare(args) -> int:
     row("richardson_lucy_field, equal time", f"{n_eq} iterations", rl[n_eq][0], rl[n_eq][1])
     if not args.quick:  # RL with its total-variation term (Dey et al.), the value its docstring suggests
         rl_tv = {}
-        richardson_lucy_curve(noisy, field, [10, 20, 30, 40, 60], lambda n, x, e: rl_cb(n, x, e, "Richardson-Lucy, tv=2e-3", rl_tv), tv=2e-3)
+        richardson_lucy_curve(noisy, field, [10, 20, 30, 40, 60], lambda n, x, e: rl_cb(n, x, e, "Richardson-Lucy, weight=2e-3", rl_tv), weight=2e-3)
         n_tv = max(rl_tv, key=lambda n: rl_tv[n][2])
-        row("richardson_lucy_field, tv=2e-3, best", f"{n_tv} iterations", rl_tv[n_tv][0], rl_tv[n_tv][1])
+        row("richardson_lucy_field, weight=2e-3, best", f"{n_tv} iterations", rl_tv[n_tv][0], rl_tv[n_tv][1])
 
     # Wiener per region (torchdeblur.deconv.spatial.wiener_field: Laplacian prior, Liu-Jia border)
     balances = [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2] if not args.quick else [1e-4, 1e-3, 1e-2]
@@ -292,7 +292,7 @@ def compare(args) -> int:
         n64, f64 = noisy.double(), field.to(torch.float64)
         x, sec = timed(lambda: hyper_laplacian_field(n64, f64), 1)
         row("hyper_laplacian_field (default), float64", "6 levels", x, sec)
-        x, sec = timed(lambda: richardson_lucy_field(n64, f64, n_best), 1)
+        x, sec = timed(lambda: richardson_lucy_field(n64, f64, num_iter=n_best), 1)
         row("richardson_lucy_field, float64", f"{n_best} iterations", x, sec)
 
     p_hl = psnr(x6, ref, m)
@@ -394,9 +394,9 @@ def tune(args) -> int:
                 for c in scales:
                     lam = c / max(est, 1 / 255) ** 2
                     if uniform:
-                        x = hyper_laplacian(noisy, field.kernels[0, 0], lam=lam)
+                        x = hyper_laplacian(noisy, field.kernels[0, 0], weight=lam)
                     else:
-                        x = hyper_laplacian_field(noisy, field, lam=lam)
+                        x = hyper_laplacian_field(noisy, field, weight=lam)
                     vals.append(psnr(x, sharp, m))
                 best = int(np.argmax(vals))
                 table[(name, seed, uniform, s)] = np.array(vals)

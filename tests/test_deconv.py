@@ -8,8 +8,11 @@ import torch
 from torchdeblur.blur import BORDER_TYPES, spatially_variant_blur, spatially_variant_blur_adjoint
 from torchdeblur.deconv import (
     BORDERS,
+    DEFAULT_METHOD,
     METHODS,
     RL_BORDERS,
+    SINGLE_PSF,
+    WIENER_BORDERS,
     FieldOperator,
     deblur_field,
     liu_jia_extension,
@@ -84,9 +87,9 @@ DETERMINISTIC = ["richardson_lucy", "total_variation", "wiener"]
 
 SINGLE = {
     "wiener": lambda y, p: wiener(y, p),
-    "richardson_lucy": lambda y, p: richardson_lucy(y, p, 10),
-    "total_variation": lambda y, p: total_variation(y, p, num_outer=3),
-    "unsupervised_wiener": lambda y, p: unsupervised_wiener(y, p, generator=0, max_num_iter=40),
+    "richardson_lucy": lambda y, p: richardson_lucy(y, p, num_iter=10),
+    "total_variation": lambda y, p: total_variation(y, p, num_iter=3),
+    "unsupervised_wiener": lambda y, p: unsupervised_wiener(y, p, generator=0, num_iter=40),
 }
 
 
@@ -102,7 +105,7 @@ def test_delta_psf_returns_the_input_single(name):
     torch.testing.assert_close(out, y, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("border", BORDERS)
+@pytest.mark.parametrize("border", WIENER_BORDERS)
 def test_delta_psf_returns_the_input_every_wiener_border(border):
     y = _scene()
     torch.testing.assert_close(wiener(y, _delta(), border=border), y, rtol=0, atol=1e-12)
@@ -111,7 +114,7 @@ def test_delta_psf_returns_the_input_every_wiener_border(border):
 @pytest.mark.parametrize("border", RL_BORDERS)
 def test_delta_psf_returns_the_input_every_rl_border(border):
     y = _scene()
-    torch.testing.assert_close(richardson_lucy(y, _delta(), 5, border=border, tv=1e-3), y, rtol=0, atol=1e-12)
+    torch.testing.assert_close(richardson_lucy(y, _delta(), num_iter=5, border=border, weight=1e-3), y, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("method", OURS + ["unsupervised_wiener_skimage"])
@@ -163,12 +166,12 @@ def test_masked_border_beats_circular_on_a_non_periodic_blur():
     assert err["masked"] < 0.5 * err["circular"]
 
 
-def test_richardson_lucy_extended_border_has_no_dark_frame():
+def test_richardson_lucy_masked_border_has_no_dark_frame():
     """scikit-image issue #3859: zero padding without A^T 1 darkens a PSF-wide frame."""
     psf = torch.ones(9, 9, dtype=torch.float64) / 81
     y = torch.full((1, 1, H, W), 0.6, dtype=torch.float64)
-    ours = richardson_lucy(y, psf, 30)
-    zero = richardson_lucy(y, psf, 30, border="zero", init=0.5)
+    ours = richardson_lucy(y, psf, num_iter=30)
+    zero = richardson_lucy(y, psf, num_iter=30, border="zero", init=0.5)
     torch.testing.assert_close(ours, y, rtol=0, atol=1e-9)
     assert float(zero[..., 0, 0]) < 0.55  # the dark corner of the textbook update
 
@@ -178,8 +181,8 @@ def test_richardson_lucy_restores_and_stays_non_negative():
     big = _scene(h=H + 16, w=W + 16)
     sharp = big[..., 8:-8, 8:-8]
     y = _valid_blur(big, psf, 8)
-    for kwargs in ({}, {"accelerate": True}, {"tv": 2e-3}):
-        out = richardson_lucy(y, psf, 40, **kwargs)
+    for kwargs in ({}, {"accelerate": True}, {"weight": 2e-3}):
+        out = richardson_lucy(y, psf, num_iter=40, **kwargs)
         assert float(out.min()) >= 0
         assert (out - sharp).abs().mean() < 0.5 * (y - sharp).abs().mean(), kwargs
 
@@ -208,7 +211,7 @@ def test_total_variation_field_restores_a_spatially_variant_blur():
 def test_richardson_lucy_tol_stops_early_and_callback_sees_each_iteration():
     seen = []
     y = _scene()
-    richardson_lucy(y, _motion_psf(5), 200, tol=1e-2, callback=lambda i, x: seen.append(i))
+    richardson_lucy(y, _motion_psf(5), num_iter=200, tol=1e-2, callback=lambda i, x: seen.append(i))
     assert 0 < len(seen) < 200
 
 
@@ -253,18 +256,18 @@ def test_noise_free_input_stays_finite_and_close():
     sharp = _scene(c=1)
     psf = _motion_psf(5)
     y = torch.fft.irfft2(psf_to_otf(psf, (H, W)) * torch.fft.rfft2(sharp), s=(H, W))  # circular, no noise
-    out, chains = unsupervised_wiener(y, psf, border="circular", generator=0, max_num_iter=120, min_num_iter=100,
+    out, chains = unsupervised_wiener(y, psf, border="circular", generator=0, num_iter=120, min_num_iter=100,
                                       return_chains=True)
     assert bool(torch.isfinite(out).all()) and bool(torch.isfinite(chains["noise"]).all())
     assert float(chains["noise"].max()) <= 1 / torch.finfo(torch.float64).eps ** 2
     assert float((out - sharp).abs().mean()) < 0.02
-    for fn in (lambda: wiener(y, psf), lambda: richardson_lucy(y, psf, 30)):
+    for fn in (lambda: wiener(y, psf), lambda: richardson_lucy(y, psf, num_iter=30)):
         assert bool(torch.isfinite(fn()).all())
 
 
 def test_noise_precision_is_bounded():
     y = torch.full((1, 1, 24, 30), 0.5, dtype=torch.float32)  # flat and noise-free: both precisions grow
-    out, chains = unsupervised_wiener(y, _motion_psf(5, torch.float32), generator=1, max_num_iter=60,
+    out, chains = unsupervised_wiener(y, _motion_psf(5, torch.float32), generator=1, num_iter=60,
                                       max_precision=1e6, return_chains=True)
     assert float(chains["noise"].max()) <= 1e6 and float(chains["prior"].max()) <= 1e6
     assert bool(torch.isfinite(out).all())
@@ -291,17 +294,17 @@ def test_black_and_white_fields_stay_finite(method):
 def test_tiny_images(shape):
     y = torch.rand(1, 1, *shape, dtype=torch.float64, generator=_gen())
     psf = _motion_psf(5)
-    for border in BORDERS:
+    for border in WIENER_BORDERS:
         assert bool(torch.isfinite(wiener(y, psf, border=border)).all()), border
-    assert bool(torch.isfinite(richardson_lucy(y, psf, 5)).all())
-    assert bool(torch.isfinite(unsupervised_wiener(y, psf, generator=0, max_num_iter=20)).all())
+    assert bool(torch.isfinite(richardson_lucy(y, psf, num_iter=5)).all())
+    assert bool(torch.isfinite(unsupervised_wiener(y, psf, generator=0, num_iter=20)).all())
 
 
 def test_psf_larger_than_the_image():
     y = torch.rand(1, 1, 9, 11, dtype=torch.float64, generator=_gen())
     psf = _motion_psf(15)
     assert bool(torch.isfinite(wiener(y, psf)).all())
-    assert bool(torch.isfinite(richardson_lucy(y, psf, 5)).all())
+    assert bool(torch.isfinite(richardson_lucy(y, psf, num_iter=5)).all())
 
 
 # ----------------------------------------------------------------------------------------------
@@ -332,7 +335,7 @@ def test_bad_arguments_are_refused_with_the_library_errors():
         wiener((y * 255).to(torch.uint8), psf)
     with pytest.raises(InputValueError, match="border"):
         wiener(y, psf, border="mirror")
-    with pytest.raises(InputValueError, match="balance"):
+    with pytest.raises(InputValueError, match="weight"):
         wiener(y, psf, 0.0)
     with pytest.raises(ShapeError, match="psf"):
         wiener(y, psf[None, None])
@@ -340,8 +343,8 @@ def test_bad_arguments_are_refused_with_the_library_errors():
         wiener(y, psf.expand(3, 5, 5))  # batch of 3 PSFs for 1 image
     with pytest.raises(InputValueError, match="psf"):
         richardson_lucy(y, torch.zeros(5, 5, dtype=torch.float64))
-    with pytest.raises(InputValueError, match="tv"):
-        richardson_lucy(y, psf, tv=0.5)
+    with pytest.raises(InputValueError, match="weight"):
+        richardson_lucy(y, psf, weight=0.5)
     with pytest.raises(InputValueError, match="psf"):
         richardson_lucy(y, -psf)
     with pytest.raises(InputTypeError, match="generator"):
@@ -363,7 +366,7 @@ def test_registry_errors_name_the_choices():
 def test_negative_input_to_richardson_lucy_is_warned_about():
     y = _scene() - 0.2
     with pytest.warns(TorchDeblurWarning, match="negative"):
-        out = richardson_lucy(y, _motion_psf(5), 3)
+        out = richardson_lucy(y, _motion_psf(5), num_iter=3)
     assert float(out.min()) >= 0
 
 
@@ -374,9 +377,9 @@ def test_negative_input_to_richardson_lucy_is_warned_about():
 FLOAT_CASES = {
     "wiener masked": lambda y, p: wiener(y, p),
     "wiener liu_jia": lambda y, p: wiener(y, p, border="liu_jia"),
-    "richardson_lucy": lambda y, p: richardson_lucy(y, p, 15, accelerate=True),
-    "total_variation": lambda y, p: total_variation(y, p, num_outer=3),
-    "unsupervised_wiener": lambda y, p: unsupervised_wiener(y, p, generator=0, max_num_iter=40),
+    "richardson_lucy": lambda y, p: richardson_lucy(y, p, num_iter=15, accelerate=True),
+    "total_variation": lambda y, p: total_variation(y, p, num_iter=3),
+    "unsupervised_wiener": lambda y, p: unsupervised_wiener(y, p, generator=0, num_iter=40),
 }
 
 
@@ -418,7 +421,7 @@ def test_layouts(layout):
 def test_batched_psfs_equal_one_call_per_image():
     y = _scene(b=2)
     psf = torch.stack([_motion_psf(7), _motion_psf(7).flip(-1)])
-    for fn in (lambda a, p: wiener(a, p), lambda a, p: richardson_lucy(a, p, 5)):
+    for fn in (lambda a, p: wiener(a, p), lambda a, p: richardson_lucy(a, p, num_iter=5)):
         both = fn(y, psf)
         torch.testing.assert_close(both[0:1], fn(y[0:1], psf[0]))
         torch.testing.assert_close(both[1:2], fn(y[1:2], psf[1]))
@@ -475,14 +478,14 @@ def test_uniform_field_richardson_lucy_equals_single_psf():
     psf = _motion_psf(5)
     y = _scene()
     field = PSFField.from_kernels(psf[None, None].expand(3, 2, 5, 5).clone(), (H, W))
-    torch.testing.assert_close(richardson_lucy_field(y, field, 10), richardson_lucy(y, psf, 10), rtol=1e-8, atol=1e-8)
+    torch.testing.assert_close(richardson_lucy_field(y, field, num_iter=10), richardson_lucy(y, psf, num_iter=10), rtol=1e-8, atol=1e-8)
 
 
 def test_richardson_lucy_field_restores_a_spatially_variant_blur():
     field = _field(grid=(2, 2), k=7)
     sharp = _scene(c=1)
     y = spatially_variant_blur(sharp, field, border_type="reflect")
-    out = richardson_lucy_field(y, field, 30)
+    out = richardson_lucy_field(y, field, num_iter=30)
     inner = (slice(None), slice(None), slice(6, -6), slice(6, -6))
     assert (out - sharp)[inner].abs().mean() < 0.6 * (y - sharp)[inner].abs().mean()
 
@@ -538,3 +541,50 @@ def test_irfft2_matches_torch_and_keeps_gradients():
     leaf = x.clone().requires_grad_(True)
     irfft2(torch.fft.rfft2(leaf) * 2.0, (17, 24)).sum().backward()  # needs a gradient: torch's own transform
     assert torch.allclose(leaf.grad, torch.full_like(x, 2.0))
+
+
+# ----------------------------------------------------------------------------------------------
+# one signature for every deconvolver
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_every_deconvolver_has_the_one_signature(name):
+    import inspect
+
+    for fn in (SINGLE_PSF[name], METHODS[name]):
+        params = inspect.signature(fn).parameters
+        names = list(params)
+        assert names[2] == "weight" and params["weight"].kind is inspect.Parameter.POSITIONAL_OR_KEYWORD, fn.__name__
+        for key in ("num_iter", "border", "callback"):
+            assert params[key].kind is inspect.Parameter.KEYWORD_ONLY, (fn.__name__, key)
+        assert params["callback"].default is None
+        assert params["border"].default in BORDERS
+    single, field = (inspect.signature(f).parameters for f in (SINGLE_PSF[name], METHODS[name]))
+    assert single["weight"].default == field["weight"].default
+    assert single["num_iter"].default == field["num_iter"].default
+    if name != "wiener":  # per region, Wiener's tiles default to liu_jia (one FFT pair, see wiener_field)
+        assert single["border"].default == field["border"].default
+
+
+def test_one_default_method_everywhere():
+    import inspect
+
+    import torchdeblur as td
+    from torchdeblur.pipeline import PipelineConfig
+
+    assert inspect.signature(td.deblur).parameters["method"].default == DEFAULT_METHOD
+    assert inspect.signature(td.Deblur).parameters["method"].default == DEFAULT_METHOD
+    assert inspect.signature(deblur_field).parameters["method"].default == DEFAULT_METHOD
+    assert PipelineConfig.load("default").method == DEFAULT_METHOD == PipelineConfig().method
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_callback_is_called_with_an_image(name):
+    field = _field(grid=(2, 2), k=5)
+    y = _scene()
+    seen = []
+    options = {"num_iter": 2} if name not in ("unsupervised_wiener", "unsupervised_wiener_skimage") else {"num_iter": 20}
+    deblur_field(y, field, name, callback=lambda i, x: seen.append((i, tuple(x.shape))), **options)
+    assert seen and all(shape == tuple(y.shape) for _, shape in seen)
+    assert [i for i, _ in seen] == sorted(i for i, _ in seen)

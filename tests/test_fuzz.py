@@ -738,13 +738,13 @@ def test_projective_blur_on_random_homographies(case):
 
 # fast settings: the property is about finiteness, not quality
 FIELD_OPTIONS = {"richardson_lucy": {"num_iter": 3}, "wiener": {}, "hyper_laplacian": {"beta_max": 8.0},
-                 "unsupervised_wiener": {"burnin": 2, "min_num_iter": 2, "max_num_iter": 6, "generator": 0},
-                 "unsupervised_wiener_skimage": {"user_params": {"burnin": 2, "min_num_iter": 2, "max_num_iter": 6}},
-                 "total_variation": {"num_outer": 2, "num_inner": 3}}
+                 "unsupervised_wiener": {"burnin": 2, "min_num_iter": 2, "num_iter": 6, "generator": 0},
+                 "unsupervised_wiener_skimage": {"num_iter": 6, "user_params": {"burnin": 2, "min_num_iter": 2}},
+                 "total_variation": {"num_iter": 2, "inner_iterations": 3}}
 SINGLE_PSF = {  # name -> (function, fast options)
     "wiener": (wiener, {"num_iter": 3}),
     "richardson_lucy": (richardson_lucy, {"num_iter": 3}),
-    "unsupervised_wiener": (unsupervised_wiener, {"burnin": 2, "min_num_iter": 2, "max_num_iter": 6, "generator": 0}),
+    "unsupervised_wiener": (unsupervised_wiener, {"burnin": 2, "min_num_iter": 2, "num_iter": 6, "generator": 0}),
     "hyper_laplacian": (hyper_laplacian, {"beta_max": 8.0}),
 }
 

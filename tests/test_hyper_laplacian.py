@@ -24,7 +24,6 @@ from torchdeblur.deconv.hyper_laplacian import (
     hyper_laplacian,
     hyper_laplacian_field,
     shrink,
-    smooth_periodic_extension,
     threshold,
 )
 
@@ -137,7 +136,7 @@ def test_alpha_two_is_wiener_with_gradient_prior():
     psf = _asymmetric_psf(7, seed=3)
     y = _circular_blur(_smooth_image(h, w), psf) + 0.01 * torch.randn(1, 1, h, w, generator=_gen(4), dtype=F64)
     lam, beta = 200.0, 1.0
-    x = hyper_laplacian(y, psf, lam=lam, alpha=2.0, boundary="periodic", beta_start=beta, beta_max=beta, inner_iterations=60)
+    x = hyper_laplacian(y, psf, weight=lam, alpha=2.0, border="circular", beta_start=beta, beta_max=beta, inner_iterations=60)
     ops = _Fourier(psf[None, None], (h, w), torch.full((1, 1, 1, 1), lam, dtype=F64))
     weight = 2.0 * beta / (beta + 2.0)
     expected = torch.fft.irfft2(ops.data_term(y) / (ops.lam_k2 + weight * ops.d2), s=(h, w))
@@ -212,7 +211,7 @@ def test_delta_psf_with_weak_prior_returns_input():
     x = _smooth_image(37, 53)
     delta = torch.zeros(5, 5, dtype=F64)
     delta[2, 2] = 1.0
-    out = hyper_laplacian(x, delta, lam=1e7)
+    out = hyper_laplacian(x, delta, weight=1e7)
     assert (out - x).abs().max() < 2e-3
     assert (out - x).abs().mean() < 2e-4
 
@@ -231,20 +230,20 @@ def test_restores_sharper_than_blurred_on_odd_non_square():
     sharp = _smooth_image(h, w)
     psf = _asymmetric_psf(7, seed=6)
     blurred = _circular_blur(sharp, psf)
-    out = hyper_laplacian(blurred, psf, lam=1e4, boundary="periodic")
+    out = hyper_laplacian(blurred, psf, weight=1e4, border="circular")
     err_out = float(((out - sharp) ** 2).mean())
     err_in = float(((blurred - sharp) ** 2).mean())
     assert err_out < 0.2 * err_in
     assert out.shape == (1, 1, h, w)
 
 
-@pytest.mark.parametrize("boundary", ["masked", "smooth", "periodic"])
-def test_transpose_equivariance(boundary):
+@pytest.mark.parametrize("border", ["masked", "liu_jia", "circular"])
+def test_transpose_equivariance(border):
     """Transposing image and PSF transposes the result: H and W are never swapped."""
     x = torch.rand(2, 3, 37, 53, generator=_gen(7), dtype=F64)
     psf = _asymmetric_psf(5, seed=8)
-    a = hyper_laplacian(x, psf, lam=500.0, boundary=boundary)
-    b = hyper_laplacian(x.transpose(-1, -2), psf.T, lam=500.0, boundary=boundary)
+    a = hyper_laplacian(x, psf, weight=500.0, border=border)
+    b = hyper_laplacian(x.transpose(-1, -2), psf.T, weight=500.0, border=border)
     assert torch.allclose(a, b.transpose(-1, -2), atol=1e-10)
 
 
@@ -270,17 +269,17 @@ def test_noisy_black_image_with_negative_values_is_finite():
         assert float(out.abs().mean()) < float(x.abs().mean())
 
 
-@pytest.mark.parametrize("boundary", ["masked", "smooth", "periodic"])
-def test_box_psf_noise_free_input_is_finite_and_bounded(boundary):
+@pytest.mark.parametrize("border", ["masked", "liu_jia", "circular"])
+def test_box_psf_noise_free_input_is_finite_and_bounded(border):
     r = 4
     scene = _smooth_image(37 + 2 * r, 53 + 2 * r)
     box = torch.zeros(9, 9, dtype=F64)
     box[4, :] = 1 / 9  # a 1-D box: exact zeros in its transfer function
     blurred = _circular_blur(scene, box)[..., r:-r, r:-r]  # what lies beyond the border is unknown
     sharp = scene[..., r:-r, r:-r]
-    out = hyper_laplacian(blurred, box, boundary=boundary)  # noise-free: sigma at the floor
+    out = hyper_laplacian(blurred, box, border=border)  # noise-free: sigma at the floor
     assert bool(torch.isfinite(out).all())
-    if boundary != "periodic":
+    if border != "circular":
         assert float(out.min()) > -0.1 and float(out.max()) < 1.1  # the periodic model rings at the (non-periodic) border: finite only
         inner = (..., slice(r, -r), slice(2 * r, -2 * r))
         assert float(((out - sharp)[inner] ** 2).mean()) < 0.5 * float(((blurred - sharp)[inner] ** 2).mean())
@@ -301,30 +300,30 @@ def test_batch_channels_and_per_image_psfs_match_single_calls():
     g = _gen(11)
     x = torch.rand(2, 3, 21, 26, generator=g, dtype=F64)
     psfs = torch.stack([_asymmetric_psf(5, seed=12), _asymmetric_psf(5, seed=13)])
-    both = hyper_laplacian(x, psfs, lam=torch.tensor([300.0, 900.0], dtype=F64))
+    both = hyper_laplacian(x, psfs, weight=torch.tensor([300.0, 900.0], dtype=F64))
     for i, lam in enumerate((300.0, 900.0)):
-        one = hyper_laplacian(x[i], psfs[i], lam=lam)  # (C, H, W) layout
+        one = hyper_laplacian(x[i], psfs[i], weight=lam)  # (C, H, W) layout
         assert torch.allclose(both[i], one, atol=1e-12)
-    chan = hyper_laplacian(x[0, 1], psfs[0], lam=300.0)  # (H, W) layout
+    chan = hyper_laplacian(x[0, 1], psfs[0], weight=300.0)  # (H, W) layout
     assert torch.allclose(both[0, 1], chan, atol=1e-12)
 
 
 def test_layouts_non_contiguous_and_channels_last():
     x = torch.rand(1, 3, 37, 53, generator=_gen(14), dtype=torch.float32)
     psf = _asymmetric_psf(5, dtype=torch.float32)
-    ref = hyper_laplacian(x, psf, lam=400.0)
-    assert torch.allclose(hyper_laplacian(x.contiguous(memory_format=torch.channels_last), psf, lam=400.0), ref, atol=1e-6)
+    ref = hyper_laplacian(x, psf, weight=400.0)
+    assert torch.allclose(hyper_laplacian(x.contiguous(memory_format=torch.channels_last), psf, weight=400.0), ref, atol=1e-6)
     wide = torch.rand(1, 3, 37, 106, dtype=torch.float32)
     wide[..., ::2] = x
-    assert torch.allclose(hyper_laplacian(wide[..., ::2], psf, lam=400.0), ref, atol=1e-6)
-    assert hyper_laplacian(x[0, 0].half(), psf, lam=400.0).dtype == torch.float16
+    assert torch.allclose(hyper_laplacian(wide[..., ::2], psf, weight=400.0), ref, atol=1e-6)
+    assert hyper_laplacian(x[0, 0].half(), psf, weight=400.0).dtype == torch.float16
 
 
 def test_default_lambda_follows_the_noise_estimate():
     x = _smooth_image(40, 60) + 0.02 * torch.randn(1, 1, 40, 60, generator=_gen(15), dtype=F64)
     sigma = float(estimate_noise(x))
     a = hyper_laplacian(x, torch.ones(1, 1, dtype=F64))
-    b = hyper_laplacian(x, torch.ones(1, 1, dtype=F64), lam=LAMBDA_SCALE * sigma**-LAMBDA_POWER)
+    b = hyper_laplacian(x, torch.ones(1, 1, dtype=F64), weight=LAMBDA_SCALE * sigma**-LAMBDA_POWER)
     c = hyper_laplacian(x, torch.ones(1, 1, dtype=F64), noise_sigma=sigma)
     assert torch.allclose(a, b) and torch.allclose(a, c)
     assert default_lambda(0.0) == pytest.approx(LAMBDA_SCALE * NOISE_FLOOR**-LAMBDA_POWER)
@@ -332,21 +331,15 @@ def test_default_lambda_follows_the_noise_estimate():
 
 def test_callback_sees_every_step():
     seen = []
-    hyper_laplacian(torch.rand(9, 11), torch.ones(3, 3) / 9, inner_iterations=2, callback=lambda s, b, x: seen.append((s, b, x.shape)))
-    betas = beta_schedule()
-    assert [s for s, _, _ in seen] == list(range(1, 2 * len(betas) + 1))
-    assert [b for _, b, _ in seen[::2]] == betas
-    assert seen[0][2] == (1, 1, 9, 11)
+    hyper_laplacian(torch.rand(9, 11), torch.ones(3, 3) / 9, inner_iterations=2, callback=lambda s, x: seen.append((s, x.shape)))
+    assert [s for s, _ in seen] == list(range(2 * len(beta_schedule())))
+    assert seen[0][1] == (1, 1, 9, 11)
 
 
-def test_smooth_periodic_extension_is_smooth_across_the_wrap():
-    x = _smooth_image(37, 53)
-    ext = smooth_periodic_extension(x, (48, 64))
-    assert torch.equal(ext[..., :37, :53], x)
-    # the largest jump between neighbours, wrap-around included, is no larger than inside the image
-    jump = lambda t, d: (torch.roll(t, -1, dims=d) - t).abs().max()  # noqa: E731
-    inside = max(float((x[..., 1:, :] - x[..., :-1, :]).abs().max()), float((x[..., :, 1:] - x[..., :, :-1]).abs().max()))
-    assert float(jump(ext, -1)) <= inside + 1e-12 and float(jump(ext, -2)) <= inside + 1e-12
+def test_num_iter_sets_the_number_of_levels():
+    seen = []
+    hyper_laplacian(torch.rand(9, 11), torch.ones(3, 3) / 9, num_iter=3, callback=lambda s, x: seen.append(s))
+    assert seen == [0, 1, 2]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -376,12 +369,12 @@ def test_bad_arguments_refused():
         hyper_laplacian(x, torch.ones(2, 3, 3) / 9)  # two PSFs for one image
     with pytest.raises(InputValueError, match="non-negative"):
         hyper_laplacian(x, -psf)
-    with pytest.raises(InputValueError, match="lam"):
-        hyper_laplacian(x, psf, lam=0.0)
+    with pytest.raises(InputValueError, match="weight"):
+        hyper_laplacian(x, psf, weight=0.0)
     with pytest.raises(InputValueError, match="alpha"):
         hyper_laplacian(x, psf, alpha=3.0)
-    with pytest.raises(InputValueError, match="boundary"):
-        hyper_laplacian(x, psf, boundary="wrap")
+    with pytest.raises(InputValueError, match="border"):
+        hyper_laplacian(x, psf, border="wrap")
     with pytest.raises(InputValueError, match="beta_max"):
         hyper_laplacian(x, psf, beta_start=10.0, beta_max=1.0)
     with pytest.raises(InputTypeError, match="floating-point"):
@@ -452,9 +445,9 @@ def test_field_uniform_matches_single_psf():
     psf = _asymmetric_psf(5, seed=19)
     blurred = _circular_blur(sharp, psf)
     field = PSFField(kernels=psf.expand(2, 2, 5, 5).clone(), image_size=(h, w))
-    single = hyper_laplacian(blurred, psf, lam=2000.0)
-    regions = hyper_laplacian_field(blurred, field, lam=2000.0)
-    operator = hyper_laplacian_field(blurred, field, lam=2000.0, solver="operator", cg_iterations=4)
+    single = hyper_laplacian(blurred, psf, weight=2000.0)
+    regions = hyper_laplacian_field(blurred, field, weight=2000.0)
+    operator = hyper_laplacian_field(blurred, field, weight=2000.0, solver="operator", cg_iterations=4)
     inner = (slice(None), slice(None), slice(8, -8), slice(8, -8))
     assert float((regions - single)[inner].abs().mean()) < 2e-3
     err = lambda z: float(((z - sharp)[inner] ** 2).mean())  # noqa: E731
@@ -486,10 +479,10 @@ def test_field_variant_restores_and_refuses_bad_input():
     blurred = spatially_variant_blur(sharp, field)
     inner = (slice(None), slice(None), slice(6, -6), slice(6, -6))
     err = lambda z: float(((z.double() - sharp)[inner] ** 2).mean())  # noqa: E731
-    regions = hyper_laplacian_field(blurred.float(), field, lam=3000.0)
+    regions = hyper_laplacian_field(blurred.float(), field, weight=3000.0)
     assert regions.dtype == torch.float32 and regions.shape == (1, 3, h, w)
     assert err(regions) < 0.5 * err(blurred)
-    operator = hyper_laplacian_field(blurred, field, lam=3000.0, solver="operator", cg_iterations=3)
+    operator = hyper_laplacian_field(blurred, field, weight=3000.0, solver="operator", cg_iterations=3)
     assert err(operator) < 0.5 * err(blurred)
     with pytest.raises(ShapeError, match="image_size"):
         hyper_laplacian_field(blurred[..., :-1], field)
@@ -515,21 +508,21 @@ def test_field_operator_estimates_the_light_from_outside_the_photo():
     band = torch.ones(h, w, dtype=torch.bool)
     band[8:-8, 8:-8] = False  # the 8 px next to the border
     err = lambda z: float(((z - sharp)[..., band] ** 2).mean())  # noqa: E731
-    regions = hyper_laplacian_field(blurred, small, lam=3000.0, solver="regions")
-    operator = hyper_laplacian_field(blurred, small, lam=3000.0, solver="operator")
+    regions = hyper_laplacian_field(blurred, small, weight=3000.0, solver="regions")
+    operator = hyper_laplacian_field(blurred, small, weight=3000.0, solver="operator")
     assert err(operator) < 0.5 * err(regions)  # measured: 0.26
     assert err(operator) < 0.1 * err(blurred)  # measured: 0.036
     # solver="auto": the operator from LONG_PSF on, the regions below
     long = PSFField(kernels=torch.ones(2, 2, LONG_PSF, LONG_PSF, dtype=F64) / LONG_PSF**2, image_size=(h, w))
-    assert torch.equal(hyper_laplacian_field(blurred, long, lam=3000.0),
-                       hyper_laplacian_field(blurred, long, lam=3000.0, solver="operator"))
+    assert torch.equal(hyper_laplacian_field(blurred, long, weight=3000.0),
+                       hyper_laplacian_field(blurred, long, weight=3000.0, solver="operator"))
     short = PSFField(kernels=torch.ones(2, 2, LONG_PSF - 2, LONG_PSF - 2, dtype=F64) / (LONG_PSF - 2) ** 2, image_size=(h, w))
-    assert torch.equal(hyper_laplacian_field(blurred, short, lam=3000.0),
-                       hyper_laplacian_field(blurred, short, lam=3000.0, solver="regions"))
+    assert torch.equal(hyper_laplacian_field(blurred, short, weight=3000.0),
+                       hyper_laplacian_field(blurred, short, weight=3000.0, solver="regions"))
     # the solver reaches it through deblur_field's options (whose own `method` names the deconvolver)
     from torchdeblur.deconv import deblur_field
 
-    assert torch.equal(deblur_field(blurred, small, "hyper_laplacian", lam=3000.0, solver="regions"), regions)
+    assert torch.equal(deblur_field(blurred, small, "hyper_laplacian", weight=3000.0, solver="regions"), regions)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -540,7 +533,7 @@ def test_field_operator_estimates_the_light_from_outside_the_photo():
 def test_gradcheck_gaussian_prior():
     x = torch.rand(1, 1, 7, 9, generator=_gen(21), dtype=F64, requires_grad=True)
     psf = _asymmetric_psf(3, seed=22).requires_grad_()
-    fn = lambda img, k: hyper_laplacian(img, k, lam=50.0, alpha=2.0, beta_max=8.0)  # noqa: E731
+    fn = lambda img, k: hyper_laplacian(img, k, weight=50.0, alpha=2.0, beta_max=8.0)  # noqa: E731
     assert torch.autograd.gradcheck(fn, (x, psf), eps=1e-6, atol=1e-6)
 
 
@@ -548,7 +541,7 @@ def test_gradcheck_gaussian_prior():
 def test_gradients_flow_and_are_finite(alpha):
     x = torch.rand(1, 2, 17, 23, generator=_gen(23), dtype=F64, requires_grad=True)
     psf = _asymmetric_psf(5, seed=24).requires_grad_()
-    gx, gk = torch.autograd.grad(hyper_laplacian(x, psf, lam=300.0, alpha=alpha).square().sum(), (x, psf))
+    gx, gk = torch.autograd.grad(hyper_laplacian(x, psf, weight=300.0, alpha=alpha).square().sum(), (x, psf))
     assert bool(torch.isfinite(gx).all()) and bool(torch.isfinite(gk).all())
     assert float(gx.abs().sum()) > 0 and float(gk.abs().sum()) > 0
 

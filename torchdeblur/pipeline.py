@@ -16,6 +16,8 @@ import torch
 import yaml
 
 from ._check import as_image_batch, check_type
+from . import deconv
+from .deconv import DEFAULT_METHOD
 from .errors import ConfigError, InputValueError, ShapeError
 from .field import PSFField
 from .plan import Plan, make_plan
@@ -42,7 +44,7 @@ class PipelineConfig:
     """
 
     name: str = "default"
-    method: str = "hyper_laplacian"
+    method: str = DEFAULT_METHOD
     method_options: Dict[str, Any] = dc_field(default_factory=dict)
     spatial: str = "windows"
     grid: Optional[Tuple[int, int]] = None
@@ -93,7 +95,7 @@ class PipelineConfig:
 def deblur(
     blurred: torch.Tensor,
     field: PSFField,
-    method: str = "wiener",
+    method: str = DEFAULT_METHOD,
     *,
     options: Optional[Dict[str, Any]] = None,
     spatial: str = "windows",
@@ -104,11 +106,13 @@ def deblur(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` floating point, values in [0, 1].
         field: :class:`PSFField` with ``image_size == (H, W)``; kernels ``(gh, gw, k, k)`` or
             ``(B, gh, gw, k, k)``.
-        method: a name of :data:`torchdeblur.deconv.METHODS`: ``"wiener"`` (the fastest),
-            ``"richardson_lucy"``, ``"total_variation"``, ``"hyper_laplacian"`` (the
-            pipeline's default), ``"unsupervised_wiener"`` or ``"unsupervised_wiener_skimage"``
+        method: a name of :data:`torchdeblur.deconv.METHODS`: ``"hyper_laplacian"`` (the
+            default, :data:`torchdeblur.deconv.DEFAULT_METHOD`, as in :class:`Deblur` and the
+            default pipeline), ``"wiener"`` (the fastest), ``"richardson_lucy"``,
+            ``"total_variation"``, ``"unsupervised_wiener"`` or ``"unsupervised_wiener_skimage"``
             (the scikit-image reference path).
-        options: keyword arguments of the method (e.g. ``{"num_iter": 30}``).
+        options: keyword arguments of the method, its one signature (``weight``,
+            ``num_iter``, ``border``, ``callback`` and its own; e.g. ``{"num_iter": 30}``).
         spatial: ``"windows"`` (default) or ``"seed"`` (the thesis' hard stitch, for comparison).
 
     Returns:
@@ -117,10 +121,8 @@ def deblur(
     Raises:
         ShapeError, InputValueError, InputTypeError: bad image, field or method.
     """
-    from .deconv import deblur_field
-
     check_type(field, PSFField, "field")
-    return deblur_field(blurred, field, method=method, spatial=spatial, **(options or {}))
+    return deconv.deblur_field(blurred, field, method=method, spatial=spatial, **(options or {}))
 
 
 @dataclass(frozen=True)
@@ -207,7 +209,7 @@ class Deblur(torch.nn.Module):
         torch.Size([1, 1, 16, 16])
     """
 
-    def __init__(self, field: Optional[PSFField] = None, method: str = "wiener", options: Optional[Dict[str, Any]] = None,
+    def __init__(self, field: Optional[PSFField] = None, method: str = DEFAULT_METHOD, options: Optional[Dict[str, Any]] = None,
                  spatial: str = "windows"):
         super().__init__()
         self.method = method

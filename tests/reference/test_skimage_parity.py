@@ -83,7 +83,7 @@ def test_richardson_lucy_matches_skimage_zero_border(shape, psf_shape):
     img = rng.random(shape)
     psf = _asymmetric_psf(rng, psf_shape)
     ref = sk_richardson_lucy(img, psf, num_iter=20, clip=False)
-    out = richardson_lucy(torch.from_numpy(img), torch.from_numpy(psf), 20, border="zero", init=0.5).numpy()
+    out = richardson_lucy(torch.from_numpy(img), torch.from_numpy(psf), num_iter=20, border="zero", init=0.5).numpy()
     assert _rel(out, ref) < 1e-4
 
 

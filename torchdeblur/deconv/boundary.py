@@ -22,10 +22,35 @@ from typing import Callable, Dict, Tuple
 
 import torch
 
-from ..blur import border_index
+from ..errors import InputValueError
+from ..windows import border_index
 from ._fourier import fast_size, irfft2, psf_to_otf
 
 Extension = Callable[[torch.Tensor, Tuple[int, int], torch.Tensor], torch.Tensor]
+
+BORDERS = ("masked", "liu_jia", "reflect", "edgetaper", "circular", "zero")
+"""The one vocabulary of every deconvolver's ``border``: how the photo's edge is modelled.
+
+``masked``: the image is unknown beyond its edge and estimated with it (the blur of a photo
+brings in light from outside the frame; the solver works on a domain larger than the photo and
+fits only the observed pixels). ``liu_jia``: a smooth periodic extension (Liu and Jia 2008)
+held fixed. ``reflect``: mirrored about the edge pixels. ``edgetaper``: MATLAB's taper of the
+image into its own blur. ``circular``: the image is periodic. ``zero``: black outside
+(scikit-image's ``richardson_lucy``). Each deconvolver supports the subset its model allows
+and names it in its error message."""
+
+
+def check_border(border, supported: Tuple[str, ...], method: str) -> str:
+    """``border`` if it is one of ``supported`` (a subset of :data:`BORDERS`), else a clear error.
+
+    Example:
+        >>> check_border("masked", ("masked", "circular"), "richardson_lucy")
+        'masked'
+    """
+    if border not in supported:
+        known = "" if border in BORDERS else f" (the border models are {', '.join(BORDERS)})"
+        raise InputValueError(f"`border` of {method} must be one of {', '.join(supported)}, got {border!r}{known}")
+    return border
 
 
 def extension_shape(size: Tuple[int, int], psf_size: Tuple[int, int]) -> Tuple[int, int]:

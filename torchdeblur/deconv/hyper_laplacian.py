@@ -30,17 +30,15 @@ Convention:
     ``(dx * x)[v, u] = x[v, u + 1] - x[v, u]`` (``dy`` the same along rows), periodic on the
     (extended) FFT domain. Output is not clipped to ``[0, 1]``.
 
-Boundary handling:
-    ``torchdeblur/deconv/wiener.py`` did not exist when this was written, so the module has
-    its own (:func:`smooth_periodic_extension`): the image is extended by at least ``2 r``
-    pixels (``r = k // 2``) per axis, to an FFT-friendly size, with a smooth periodic
-    extension (reflections of both opposite edges blended by a raised-cosine ramp), so the FFT
-    sees no jump at the wrap-around. ``boundary="masked"`` (the default) then treats the
-    extension as unknown: after every x-step the pixels outside the image are replaced by the
-    blur of the current estimate, which majorises (and, at a fixed point, minimises) the data
-    term restricted to the image's own pixels. ``"smooth"`` keeps the extension fixed;
-    ``"periodic"`` assumes the image itself is periodic (no extension; used by the tests for
-    exact comparisons). When the Wiener path gains a shared boundary function, switch to it.
+Border handling (``border``, the vocabulary of :data:`~torchdeblur.deconv.boundary.BORDERS`):
+    the image is extended by at least ``2 r`` pixels (``r = k // 2``) per axis, to a fast FFT
+    size, with the Liu-Jia smooth periodic extension
+    (:func:`~torchdeblur.deconv.boundary.liu_jia_extension`), so the FFT sees no jump at the
+    wrap-around. ``border="masked"`` (the default) then treats the extension as unknown: after
+    every x-step the pixels outside the image are replaced by the blur of the current
+    estimate, which majorises (and, at a fixed point, minimises) the data term restricted to
+    the image's own pixels. ``"liu_jia"`` keeps the extension fixed; ``"circular"`` assumes
+    the image itself is periodic (no extension; used by the tests for exact comparisons).
 
 References:
     D. Krishnan, R. Fergus, "Fast Image Deconvolution using Hyper-Laplacian Priors",
@@ -70,21 +68,21 @@ from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, Torc
 from torchdeblur.engine import FieldOperator
 from torchdeblur.field import PSFField, field_kernels_for
 
-from ._fourier import irfft2
+from ._fourier import fast_size, irfft2
+from .boundary import check_border, liu_jia_extension
 from .richardson_lucy import forward_differences, forward_differences_adjoint
-from .wiener import batched_dot, is_identity_psf
+from .wiener import Callback, batched_dot, is_identity_psf
 
 __all__ = [
     "LAMBDA_SCALE",
     "LAMBDA_POWER",
     "NOISE_FLOOR",
-    "BOUNDARIES",
+    "HL_BORDERS",
     "beta_schedule",
     "default_lambda",
     "estimate_noise",
     "shrink",
     "threshold",
-    "smooth_periodic_extension",
     "hyper_laplacian",
     "hyper_laplacian_field",
     "FIELD_SOLVERS",
@@ -113,8 +111,9 @@ NOISE_FLOOR = 1.0 / 255.0
 quantised and interpolated, and ``sigma^-p`` must stay bounded (an all-black image has
 ``sigma = 0``). One 8-bit step."""
 
-BOUNDARIES = ("masked", "smooth", "periodic")
-"""Boundary models of :func:`hyper_laplacian` (see the module docstring)."""
+HL_BORDERS = ("masked", "liu_jia", "circular")
+"""The borders of :data:`~torchdeblur.deconv.boundary.BORDERS` that :func:`hyper_laplacian`
+supports (see the module docstring)."""
 
 _DEFAULT_RATE = 2.0 * math.sqrt(2.0)
 
@@ -377,75 +376,6 @@ def _shrink(v: torch.Tensor, beta: float, alpha: float, iterations: int = 12) ->
 
 
 # ----------------------------------------------------------------------------------------------
-# boundary: smooth periodic extension
-# ----------------------------------------------------------------------------------------------
-
-
-def _fast_len(n: int) -> int:
-    """Smallest 2*3*5*7-smooth even integer ``>= n`` (fast real FFTs)."""
-    m = max(n + n % 2, 2)
-    while True:
-        r = m
-        for q in (2, 3, 5, 7):
-            while r % q == 0:
-                r //= q
-        if r == 1:
-            return m
-        m += 2
-
-
-def _reflect(positions: torch.Tensor, n: int) -> torch.Tensor:
-    """Indices of positions in an axis of ``n`` pixels mirrored about its edge pixels."""
-    if n == 1:
-        return torch.zeros_like(positions)
-    period = 2 * (n - 1)
-    m = torch.remainder(positions, period)
-    return torch.where(m < n, m, period - m)
-
-
-def _extend_axis(x: torch.Tensor, dim: int, total: int) -> torch.Tensor:
-    n = x.shape[dim]
-    pad = total - n
-    if pad <= 0:
-        return x
-    t = torch.arange(pad, device=x.device)
-    after = x.index_select(dim, _reflect(n + t, n))  # continues the last edge
-    before = x.index_select(dim, _reflect(t - pad, n))  # leads into the first edge (periodic wrap)
-    ramp = 0.5 - 0.5 * torch.cos(math.pi * (t.to(x.dtype) + 1.0) / (pad + 1.0))
-    shape = [1] * x.ndim
-    shape[dim] = pad
-    ramp = ramp.view(shape)
-    return torch.cat([x, (1.0 - ramp) * after + ramp * before], dim=dim)
-
-
-def smooth_periodic_extension(image: torch.Tensor, size: Tuple[int, int]) -> torch.Tensor:
-    """Extend an image to ``size`` so that its periodic continuation is smooth.
-
-    The image keeps the top-left corner; the ``P = size - (H, W)`` pixels after it along each
-    axis (rows first, then columns) blend the mirror image of the last rows (``x[H - 2 - t]``)
-    into the mirror image of the first rows as they are reached again through the wrap-around
-    (``x[P - t]``) with a raised-cosine ramp, so value and slope carry on across both seams.
-
-    Args:
-        image: ``(..., H, W)`` float tensor.
-        size: ``(Hp, Wp)`` with ``Hp >= H`` and ``Wp >= W``.
-
-    Returns:
-        ``(..., Hp, Wp)``; ``[..., :H, :W]`` is ``image``.
-
-    Example:
-        >>> x = torch.arange(4.0).view(1, 4).repeat(3, 1)
-        >>> smooth_periodic_extension(x, (3, 8))[0]
-        tensor([0.0000, 1.0000, 2.0000, 3.0000, 2.0000, 1.6910, 1.3090, 1.0000])
-    """
-    h, w = image.shape[-2:]
-    hp, wp = int(size[0]), int(size[1])
-    if hp < h or wp < w:
-        raise ShapeError(f"`size` must be at least the image's (H, W) = {(h, w)}, got {(hp, wp)}")
-    return _extend_axis(_extend_axis(image, image.ndim - 2, hp), image.ndim - 1, wp)
-
-
-# ----------------------------------------------------------------------------------------------
 # the solver
 # ----------------------------------------------------------------------------------------------
 
@@ -552,17 +482,17 @@ class _Fourier:
 
 
 def _as_lambda(lam, sigma, y: torch.Tensor) -> torch.Tensor:
-    """``(B or 1, 1, 1, 1)`` data weights from ``lam`` / ``noise_sigma`` / the image itself."""
+    """``(B or 1, 1, 1, 1)`` data weights from ``weight`` (``lam``) / ``noise_sigma`` / the image itself."""
     b = y.shape[0]
     if lam is not None:
         if isinstance(lam, torch.Tensor):
-            check_finite(lam, "lam")
+            check_finite(lam, "weight")
             if bool((lam <= 0).any()):
-                raise InputValueError("`lam` must be > 0")
+                raise InputValueError("`weight` (the data weight lam) must be > 0")
             if lam.numel() not in (1, b):
-                raise ShapeError(f"`lam` must be a number or hold 1 or B = {b} values, got shape {tuple(lam.shape)}")
+                raise ShapeError(f"`weight` must be a number or hold 1 or B = {b} values, got shape {tuple(lam.shape)}")
             return lam.to(dtype=y.dtype, device=y.device).reshape(-1, 1, 1, 1)
-        return torch.tensor(check_positive(lam, "lam"), dtype=y.dtype, device=y.device).reshape(1, 1, 1, 1)
+        return torch.tensor(check_positive(lam, "weight"), dtype=y.dtype, device=y.device).reshape(1, 1, 1, 1)
     if sigma is None:
         s = estimate_noise(y)  # (B, C)
         s = (s ** 2).mean(dim=1).sqrt()  # RMS over channels: one lam per image
@@ -583,25 +513,25 @@ def _solve(
     alpha: float,
     betas: Sequence[float],
     inner_iterations: int,
-    boundary: str,
+    border: str,
     pad: Optional[int],
-    callback: Optional[Callable[[int, float, torch.Tensor], None]],
+    callback: Optional[Callback],
 ) -> torch.Tensor:
     """Half-quadratic splitting on ``(N, C, H, W)`` ``y`` (compute dtype) with checked inputs."""
     _, _, h, w = y.shape
     k = psf.shape[-1]
     r = k // 2
-    if boundary == "periodic":
+    if border == "circular":
         size = (h, w)
         ext = y
     else:
         margin = 2 * r if pad is None else pad
-        size = (_fast_len(h + margin), _fast_len(w + margin)) if margin > 0 else (h, w)
-        ext = smooth_periodic_extension(y, size)
+        size = (fast_size(h + margin), fast_size(w + margin)) if margin > 0 else (h, w)
+        ext = liu_jia_extension(y, size)
     ops = _Fourier(psf, size, lam)
     data = ops.data_term(ext)
     x = ext
-    masked = boundary == "masked" and size != (h, w)
+    masked = border == "masked" and size != (h, w)
     step = 0
     for beta in betas:
         for _ in range(inner_iterations):
@@ -615,9 +545,9 @@ def _solve(
                 kx = ops.blur(x_hat)
                 kx[..., :h, :w] = y
                 data = ops.data_term(kx)
-            step += 1
             if callback is not None:
-                callback(step, beta, x[..., :h, :w])
+                callback(step, x[..., :h, :w])
+            step += 1
     return _keep_identity(x[..., :h, :w], y, psf)
 
 
@@ -630,35 +560,40 @@ def _keep_identity(out: torch.Tensor, y: torch.Tensor, kern: torch.Tensor) -> to
     return torch.where(ident[..., None, None], y / kern.sum(dim=(-2, -1), keepdim=True), out)
 
 
-def _check_options(alpha, inner_iterations, boundary, pad, beta_start, beta_max, beta_rate):
+def _check_options(alpha, inner_iterations, border, pad, num_iter, beta_start, beta_max, beta_rate, method):
     alpha = check_positive(alpha, "alpha")
     if alpha > 2.0:
         raise InputValueError(f"`alpha` must be in (0, 2], got {alpha}")
     inner_iterations = check_int(inner_iterations, "inner_iterations", minimum=1)
-    check_choice(boundary, BOUNDARIES, "boundary")
+    check_border(border, HL_BORDERS, method)
     if pad is not None:
         pad = check_int(pad, "pad", minimum=0)
-    return alpha, inner_iterations, pad, beta_schedule(beta_start, beta_max, beta_rate)
+    betas = beta_schedule(beta_start, beta_max, beta_rate)
+    if num_iter is not None:
+        num_iter = check_int(num_iter, "num_iter", minimum=1)
+        betas = [betas[0] * beta_rate**j for j in range(num_iter)]
+    return alpha, inner_iterations, pad, betas
 
 
 def hyper_laplacian(
     image: torch.Tensor,
     psf: torch.Tensor,
-    lam: Optional[Union[float, torch.Tensor]] = None,
-    alpha: float = 2.0 / 3.0,
+    weight: Optional[Union[float, torch.Tensor]] = None,
     *,
+    num_iter: Optional[int] = None,
+    border: str = "masked",
+    callback: Optional[Callback] = None,
+    alpha: float = 2.0 / 3.0,
     noise_sigma: Optional[Union[float, torch.Tensor]] = None,
     beta_start: float = 1.0,
     beta_max: float = 256.0,
     beta_rate: float = _DEFAULT_RATE,
     inner_iterations: int = 1,
-    boundary: str = "masked",
     pad: Optional[int] = None,
-    callback: Optional[Callable[[int, float, torch.Tensor], None]] = None,
 ) -> torch.Tensor:
     """Non-blind deconvolution with a hyper-Laplacian gradient prior (Krishnan and Fergus 2009).
 
-    Minimises ``(lam / 2) ||psf * x - y||^2 + sum |dx * x|^alpha + |dy * x|^alpha`` by
+    Minimises ``(weight / 2) ||psf * x - y||^2 + sum |dx * x|^alpha + |dy * x|^alpha`` by
     half-quadratic splitting: for each ``beta`` of :func:`beta_schedule` (``beta_start`` to
     ``beta_max`` by ``beta_rate``: 6 levels by default), ``inner_iterations`` times a w-step
     (:func:`shrink` of the gradients of ``x``) and an x-step (one FFT solve with the transfer
@@ -671,25 +606,27 @@ def hyper_laplacian(
         psf: true convolution kernel, odd ``k``, centre ``(k // 2, k // 2)``: ``(k, k)`` for
             every image, ``(B, k, k)`` one per image, or ``(B, C, k, k)`` (``B``, ``C`` may be
             1). Cast to the image's dtype and device. Should sum to 1 (warned otherwise).
-        lam: data weight ``> 0``: a number, or a tensor of ``B`` values (one per image).
-            ``None`` (default): ``default_lambda(sigma) = 0.6 max(sigma, 1/255)^-1.6``
+        weight: the data weight ``lam > 0``: a number, or a tensor of ``B`` values (one per
+            image). ``None`` (default): ``default_lambda(sigma) = 0.6 max(sigma, 1/255)^-1.6``
             (:data:`LAMBDA_SCALE`, :data:`LAMBDA_POWER`, :data:`NOISE_FLOOR`) with ``sigma``
             from ``noise_sigma`` or, if that is ``None`` too, from :func:`estimate_noise`
             (RMS over channels, per image).
+        num_iter: ``beta`` levels, ``beta_start * beta_rate ** j``; ``None`` = as many as
+            reach ``beta_max`` (6 by default); a number overrides ``beta_max``.
+        border: ``"masked"`` (default: Liu-Jia extension by ``pad`` pixels, treated as
+            unknown and refreshed with the blur of the estimate), ``"liu_jia"`` (the same
+            extension, fixed) or ``"circular"`` (the image is taken as periodic, no padding).
+        callback: ``callback(step, x)`` after every x-step with the current ``(B, C, H, W)``
+            estimate (for error-against-iteration curves).
         alpha: prior exponent in ``(0, 2]``; ``2/3`` (default) and ``1/2`` have closed-form
             w-steps, ``1`` is total variation (anisotropic), ``2`` a Gaussian (Wiener-like)
             gradient prior.
         noise_sigma: noise standard deviation of ``image`` (a number, or ``B`` values), used
-            for the default ``lam``.
+            for the default ``weight``.
         beta_start, beta_max, beta_rate: the continuation schedule of the penalty weight.
         inner_iterations: w/x-step pairs per ``beta`` level.
-        boundary: ``"masked"`` (default: smooth periodic extension by ``pad`` pixels, treated
-            as unknown and refreshed with the blur of the estimate), ``"smooth"`` (the same
-            extension, fixed) or ``"periodic"`` (the image is taken as periodic, no padding).
         pad: extension in pixels per axis, at least this many (rounded up to a fast FFT size);
             ``None`` = ``2 (k // 2)``.
-        callback: called after every x-step as ``callback(step, beta, x)`` with the current
-            ``(B, C, H, W)`` estimate (for error-against-iteration curves).
 
     Returns:
         The restored image in the layout, dtype and device of ``image`` (not clipped).
@@ -698,11 +635,11 @@ def hyper_laplacian(
         InputTypeError: ``image`` or ``psf`` not a floating-point tensor.
         ShapeError: ``psf`` not odd and square, or not matching the batch.
         InputValueError: NaN/Inf in ``image`` or ``psf``; negative or all-zero ``psf``;
-            ``lam <= 0``; ``alpha`` outside ``(0, 2]``; bad schedule; unknown ``boundary``.
+            ``weight <= 0``; ``alpha`` outside ``(0, 2]``; bad schedule; unknown ``border``.
 
     Convention:
         True convolution (``b(x) = sum_d K[c + d] x(x - d)``); gradients are forward
-        differences; see the module docstring for the boundary models.
+        differences; see the module docstring for the border models.
 
     References:
         D. Krishnan, R. Fergus, "Fast Image Deconvolution using Hyper-Laplacian Priors",
@@ -719,15 +656,15 @@ def hyper_laplacian(
         True
     """
     alpha, inner_iterations, pad, betas = _check_options(
-        alpha, inner_iterations, boundary, pad, beta_start, beta_max, beta_rate
+        alpha, inner_iterations, border, pad, num_iter, beta_start, beta_max, beta_rate, "hyper_laplacian"
     )
     x, restore = as_image_batch(image, "image")
     dtype = _compute_dtype(x.dtype)
     y = x.to(dtype)
     b, c = y.shape[:2]
     kern = _prepare_psf(psf, b, c, dtype, y.device)
-    lam_t = _as_lambda(lam, noise_sigma, y)
-    out = _solve(y, kern, lam_t, alpha, betas, inner_iterations, boundary, pad, callback)
+    lam_t = _as_lambda(weight, noise_sigma, y)
+    out = _solve(y, kern, lam_t, alpha, betas, inner_iterations, border, pad, callback)
     return restore(out.to(image.dtype))
 
 
@@ -846,7 +783,7 @@ def _solve_operator(
     betas: Sequence[float],
     inner_iterations: int,
     cg_iterations: int,
-    callback: Optional[Callable[[int, float, torch.Tensor], None]],
+    callback: Optional[Callback],
 ) -> torch.Tensor:
     """Half-quadratic splitting with a blur operator ``A`` from an extended domain to the photo.
 
@@ -891,31 +828,31 @@ def _solve_operator(
                 rz_new = batched_dot(r, z)
                 p = z + (rz_new / rz.clamp(min=tiny)) * p
                 rz = rz_new
-            step += 1
             if callback is not None:
-                callback(step, beta, op.crop(x))
+                callback(step, op.crop(x))
+            step += 1
     return op.crop(x)
 
 
 def hyper_laplacian_field(
     blurred: torch.Tensor,
     field: PSFField,
-    lam: Optional[Union[float, torch.Tensor]] = None,
-    alpha: float = 2.0 / 3.0,
+    weight: Optional[Union[float, torch.Tensor]] = None,
     *,
+    num_iter: Optional[int] = None,
+    border: str = "masked",
+    callback: Optional[Callback] = None,
+    alpha: float = 2.0 / 3.0,
     solver: str = "auto",
     noise_sigma: Optional[Union[float, torch.Tensor]] = None,
     beta_start: Optional[float] = None,
     beta_max: Optional[float] = None,
     beta_rate: float = _DEFAULT_RATE,
     inner_iterations: int = 1,
-    boundary: str = "masked",
+    cg_iterations: int = 8,
     margin: Optional[int] = None,
     window: str = "hat",
     overlap: float = 1.0,
-    cg_iterations: int = 8,
-    border_type: str = "reflect",
-    callback: Optional[Callable[[int, float, torch.Tensor], None]] = None,
 ) -> torch.Tensor:
     """Hyper-Laplacian deconvolution of a spatially-variant blur.
 
@@ -954,21 +891,22 @@ def hyper_laplacian_field(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor in ``[0, 1]``.
         field: :class:`~torchdeblur.field.PSFField`, kernels ``(gh, gw, k, k)`` or
             ``(B, gh, gw, k, k)``, ``image_size == (H, W)``.
-        lam, alpha, noise_sigma, beta_rate, inner_iterations: as :func:`hyper_laplacian`.
+        weight, num_iter, alpha, noise_sigma, beta_rate, inner_iterations: as
+            :func:`hyper_laplacian`.
+        callback: ``callback(step, x)``: the operator solver after every x-step, the regions
+            (solved each on its own) once, with the blended result.
+        border: ``"masked"`` (default); ``"regions"`` also takes the other borders of
+            :data:`HL_BORDERS` for its tiles. The operator solver always models the photo's
+            border as unknown (its domain reaches ``k // 2`` beyond the photo).
         solver: one of :data:`FIELD_SOLVERS`.
         beta_start, beta_max: the continuation schedule (:func:`beta_schedule`); ``None`` =
             the solver's own, :data:`SCHEDULES` (``"regions"``: 1 to 256, ``"operator"``: 8 to
             2048).
-        boundary: ``"regions"`` only: the boundary model of every tile's edges, as
-            :func:`hyper_laplacian`.
         margin: ``"regions"`` only: context around each window's support, pixels; ``None`` =
             ``2 (k // 2)``.
         window, overlap: the windows, as :func:`~torchdeblur.blur.partition_windows` (the
             defaults are those of :func:`~torchdeblur.blur.spatially_variant_blur`).
         cg_iterations: ``"operator"`` only: CG steps per x-step.
-        border_type: ``"operator"`` only: how the starting guess is extended beyond the photo
-            (:data:`torchdeblur.blur.BORDER_TYPES`).
-        callback: ``"operator"`` only: ``callback(step, beta, x)`` after every x-step.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
@@ -993,21 +931,26 @@ def hyper_laplacian_field(
         solver = "operator" if field.kernel_size >= LONG_PSF else "regions"
     default_start, default_max = SCHEDULES[solver]
     alpha, inner_iterations, _, betas = _check_options(
-        alpha, inner_iterations, boundary, None, default_start if beta_start is None else beta_start,
-        default_max if beta_max is None else beta_max, beta_rate,
+        alpha, inner_iterations, border, None, num_iter, default_start if beta_start is None else beta_start,
+        default_max if beta_max is None else beta_max, beta_rate, "hyper_laplacian_field",
     )
+    if solver == "operator" and border != "masked":
+        raise InputValueError(
+            f"`border` of hyper_laplacian_field's operator solver must be 'masked' (its domain reaches beyond the "
+            f"photo, whose border is estimated), got {border!r}; use solver='regions' for other borders"
+        )
     cg_iterations = check_int(cg_iterations, "cg_iterations", minimum=1)
     dtype = _compute_dtype(x.dtype)
     y = x.to(dtype)
     b, c, h, w = y.shape
-    lam_img = _as_lambda(lam, noise_sigma, y).reshape(-1)  # (1 or B,)
+    lam_img = _as_lambda(weight, noise_sigma, y).reshape(-1)  # (1 or B,)
     # a field of centred deltas is no blur: the regions path returns the input tile by tile
     no_blur = bool(is_identity_psf(field.kernels.reshape(-1, 1, *field.kernels.shape[-2:])).all())
     if solver == "operator" and not no_blur:
         op = FieldOperator(kernels, (h, w), window=window, overlap=overlap, dtype=dtype, device=y.device)
         mean_psf = kernels.to(dtype=dtype, device=y.device).mean(dim=(1, 2))[:, None]  # (B or 1, 1, k, k)
         out = _solve_operator(
-            y, op.as_blur_operator(border_type), mean_psf, lam_img.reshape(-1, 1, 1, 1),
+            y, op.as_blur_operator(), mean_psf, lam_img.reshape(-1, 1, 1, 1),
             alpha, betas, inner_iterations, cg_iterations, callback,
         )
         return restore(out.to(blurred.dtype))
@@ -1016,7 +959,9 @@ def hyper_laplacian_field(
 
     def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
         kern = _prepare_psf(psfs, tiles.shape[0], tiles.shape[1], dtype, tiles.device)
-        return _solve(tiles, kern, lam_tiles, alpha, betas, inner_iterations, boundary, None, None)
+        return _solve(tiles, kern, lam_tiles, alpha, betas, inner_iterations, border, None, None)
 
     out = deconvolve_regions(y, field, solve, margin=margin, window=window, overlap=overlap)
+    if callback is not None:
+        callback(len(betas) * inner_iterations - 1, out)
     return restore(out.to(blurred.dtype))

@@ -16,20 +16,22 @@ image with circular boundaries; the seed used it on the whole image once per PSF
 
 from __future__ import annotations
 
-from typing import Dict, Optional, Tuple, Union
+from typing import Callable, Dict, Optional, Tuple, Union
 
 import numpy as np
 import torch
 
-from .._check import as_image_batch, check_choice, check_int, check_positive
-from ..errors import InputTypeError
+from .._check import as_image_batch, check_int, check_positive
+from ..errors import InputTypeError, InputValueError
 from ._fourier import batch_psf, irfft2, psf_to_otf, regulariser_power
-from .boundary import extension_shape, liu_jia_extension
+from .boundary import check_border, extension_shape, liu_jia_extension
 from .wiener import compute_dtype, keep_identity
 
 __all__ = ["GIBBS_BORDERS", "unsupervised_wiener", "unsupervised_wiener_skimage", "gamma_sample"]
 
 GIBBS_BORDERS = ("liu_jia", "circular")
+"""The borders of :data:`~torchdeblur.deconv.boundary.BORDERS` that the unsupervised
+(Gibbs-sampled) Wiener-Hunt methods support: a periodic model, extended or not."""
 """Borders of the unsupervised Wiener-Hunt paths: the Liu-Jia smooth periodic extension
 (default) or the image taken as periodic (scikit-image's own assumption)."""
 
@@ -42,11 +44,23 @@ def _extend(y: torch.Tensor, psf: torch.Tensor, border: str) -> Tuple[torch.Tens
     return liu_jia_extension(y, shape), shape
 
 
+def estimated_weight(weight, method: str) -> None:
+    """The unsupervised methods estimate their weight: refuse a given one, naming the alternative."""
+    if weight is not None:
+        raise InputValueError(
+            f"`weight` of {method} must be None: the sampler estimates the noise and prior precisions (their ratio is "
+            f"the weight); for a fixed weight use wiener, got {weight!r}"
+        )
+
+
 def unsupervised_wiener_skimage(
     image: torch.Tensor,
     psf: torch.Tensor,
+    weight: None = None,
     *,
+    num_iter: int = 200,
     border: str = "liu_jia",
+    callback: Optional[Callable[[int, torch.Tensor], None]] = None,
     user_params: Optional[dict] = None,
     rng: Union[int, np.random.Generator, None] = 0,
 ) -> torch.Tensor:
@@ -61,9 +75,12 @@ def unsupervised_wiener_skimage(
         image: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
         psf: ``(kh, kw)`` or ``(B, kh, kw)``, zero displacement on ``(kh // 2, kw // 2)``
             (scikit-image's ``uft.ir2tf`` convention). A centred delta returns the image.
+        weight: ``None``: estimated by the sampler (the method's point).
+        num_iter: the sampler's ``max_num_iter`` (scikit-image's default, 200).
         border: one of :data:`GIBBS_BORDERS`.
-        user_params: scikit-image's sampler settings (``threshold``, ``burnin``,
-            ``min_num_iter``, ``max_num_iter``).
+        callback: ``callback(0, x)`` once, with the result.
+        user_params: scikit-image's other sampler settings (``threshold``, ``burnin``,
+            ``min_num_iter``).
         rng: seed or NumPy ``Generator``.
 
     Returns:
@@ -76,7 +93,9 @@ def unsupervised_wiener_skimage(
     """
     from skimage.restoration import unsupervised_wiener as sk_unsupervised_wiener
 
-    check_choice(border, GIBBS_BORDERS, "border")
+    estimated_weight(weight, "unsupervised_wiener_skimage")
+    check_border(border, GIBBS_BORDERS, "unsupervised_wiener_skimage")
+    params = {"max_num_iter": check_int(num_iter, "num_iter", minimum=1), **(user_params or {})}
     x, restore = as_image_batch(image, "image")
     y = x.detach().to(device="cpu", dtype=torch.float64)
     kern = batch_psf(psf, y.shape[0], torch.float64, "cpu")
@@ -87,9 +106,11 @@ def unsupervised_wiener_skimage(
     for i in range(y.shape[0]):
         k = kern[min(i, kern.shape[0] - 1), 0].numpy()
         for c in range(y.shape[1]):
-            est, _ = sk_unsupervised_wiener(ext[i, c].numpy(), k, clip=False, user_params=user_params, rng=generator)
+            est, _ = sk_unsupervised_wiener(ext[i, c].numpy(), k, clip=False, user_params=params, rng=generator)
             out[i, c] = torch.from_numpy(est[:h, :w])
     out = keep_identity(out, y, kern)
+    if callback is not None:
+        callback(0, out)
     return restore(out.to(device=x.device, dtype=x.dtype))
 
 
@@ -152,13 +173,15 @@ def _quad_norm(spec: torch.Tensor, width: int) -> torch.Tensor:
 def unsupervised_wiener(
     image: torch.Tensor,
     psf: torch.Tensor,
+    weight: None = None,
     *,
-    reg: Union[str, torch.Tensor] = "laplacian",
+    num_iter: int = 200,
     border: str = "liu_jia",
+    callback: Optional[Callable[[int, torch.Tensor], None]] = None,
+    reg: Union[str, torch.Tensor] = "laplacian",
     threshold: float = 1e-4,
     burnin: int = 15,
     min_num_iter: int = 30,
-    max_num_iter: int = 200,
     max_precision: Optional[float] = None,
     generator: Optional[Union[torch.Generator, int]] = None,
     return_chains: bool = False,
@@ -171,7 +194,7 @@ def unsupervised_wiener(
     FFT), then ``gn ~ Gamma(N / 2, 2 / ||Y - H x||^2)`` and ``gx ~ Gamma((N - 1) / 2, 2 /
     ||D x||^2)``. The estimate is the mean of the samples after ``burnin``; a chain stops (and
     its mean is frozen) after ``min_num_iter`` once the relative change of its mean falls below
-    ``threshold``, or at ``max_num_iter``.
+    ``threshold``, or at ``num_iter`` (scikit-image's ``max_num_iter``).
 
     Differences from scikit-image, each on purpose: the random numbers come from torch (the
     samples differ; the posterior mean agrees within the Monte-Carlo error, see the parity
@@ -183,10 +206,13 @@ def unsupervised_wiener(
         image: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
         psf: ``(kh, kw)`` or ``(B, kh, kw)``, zero displacement on ``(kh // 2, kw // 2)``.
             A centred delta returns the image.
-        reg: regulariser, as :func:`~torchdeblur.deconv.wiener.wiener` (Laplacian = scikit-image).
+        weight: ``None``: estimated by the sampler (the method's point).
+        num_iter: most sampler iterations (scikit-image's ``max_num_iter``, 200).
         border: one of :data:`GIBBS_BORDERS`.
-        threshold, burnin, min_num_iter, max_num_iter: the sampler's settings (scikit-image's
-            defaults).
+        callback: ``callback(iteration, x)`` after every iteration past the burn-in, with the
+            current posterior mean ``(B, C, H, W)``.
+        reg: regulariser, as :func:`~torchdeblur.deconv.wiener.wiener` (Laplacian = scikit-image).
+        threshold, burnin, min_num_iter: the sampler's settings (scikit-image's defaults).
         max_precision: upper bound of ``gn`` and ``gx``. Without noise ``||Y - H x||^2``
             shrinks with every sample and ``gn`` grows without bound until it overflows
             (likewise ``gx`` on a flat image). ``None`` = ``1 / eps^2`` of the dtype: a noise
@@ -217,11 +243,12 @@ def unsupervised_wiener(
         >>> out.shape, chains["noise"].shape[1:]
         (torch.Size([2, 3, 37, 53]), torch.Size([2, 3]))
     """
-    check_choice(border, GIBBS_BORDERS, "border")
+    estimated_weight(weight, "unsupervised_wiener")
+    check_border(border, GIBBS_BORDERS, "unsupervised_wiener")
     threshold = check_positive(threshold, "threshold")
     burnin = check_int(burnin, "burnin", minimum=0)
     min_num_iter = check_int(min_num_iter, "min_num_iter", minimum=0)
-    max_num_iter = check_int(max_num_iter, "max_num_iter", minimum=burnin + 2)
+    max_num_iter = check_int(num_iter, "num_iter", minimum=burnin + 2)
     x, restore = as_image_batch(image, "image")
     dtype = compute_dtype(x.dtype)
     y = x.to(dtype)
@@ -272,6 +299,8 @@ def unsupervised_wiener(
                     torch.finfo(dtype).tiny) / count
                 if iteration > min_num_iter:
                     active = active & ~(delta < threshold)
+            if callback is not None:
+                callback(iteration, irfft2(total / count.clamp_min(1)[..., None, None], s=shape, norm="ortho")[..., :h, :w])
         if not bool(active.any()):
             break
     mean = total / count.clamp_min(1)[..., None, None]

@@ -22,10 +22,10 @@ from typing import Callable, Optional, Tuple, Union
 
 import torch
 
-from .._check import as_image_batch, check_choice, check_int, check_positive
+from .._check import as_image_batch, check_int, check_positive
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from ._fourier import batch_psf, fast_size, irfft2, psf_to_otf
-from .boundary import reflect_extension
+from .boundary import check_border, reflect_extension
 from .wiener import batched_dot, compute_dtype, keep_identity
 
 __all__ = [
@@ -40,12 +40,17 @@ __all__ = [
     "total_variation_curvature",
 ]
 
-RL_BORDERS = ("extended", "zero", "circular")
-"""Border models of :func:`richardson_lucy`; see its docstring."""
+RL_BORDERS = ("masked", "zero", "circular")
+"""The borders of :data:`~torchdeblur.deconv.boundary.BORDERS` that :func:`richardson_lucy` (and
+:func:`~torchdeblur.deconv.total_variation.total_variation`) support; see its docstring."""
 
 TV_EPSILON = 1e-3
-"""Smoothing of ``|grad x|`` in the total-variation term, in image units (a model parameter,
-like a Huber threshold, not a rounding guard): ``|grad x| = sqrt(dx^2 + dy^2 + TV_EPSILON^2)``."""
+"""Smoothing of ``|grad x|`` in Richardson-Lucy's total-variation term, in image units (a model
+parameter, like a Huber threshold, not a rounding guard): ``|grad x| = sqrt(dx^2 + dy^2 +
+TV_EPSILON^2)``. Not the same model as :data:`~torchdeblur.deconv.total_variation.TV_SMOOTHING`:
+here the curvature enters a multiplicative update's denominator (Dey et al. 2006 use a value
+near zero), there the weights of a quadratic majoriser, which a larger smoothing keeps
+well conditioned."""
 
 
 @dataclass(frozen=True)
@@ -115,14 +120,14 @@ def richardson_lucy_iterations(
     *,
     init: Optional[Union[float, torch.Tensor]] = None,
     normalize: bool = True,
-    tv: float = 0.0,
+    weight: float = 0.0,
     accelerate: bool = False,
     tol: Optional[float] = None,
     callback: Optional[Callable[[int, torch.Tensor], None]] = None,
 ) -> torch.Tensor:
     """The Richardson-Lucy loop over a :class:`BlurOperator` (the engine of every RL here).
 
-    ``x <- x . A^T(y / A x) / (A^T 1 - tv div(grad x / |grad x|))``, optionally extrapolated
+    ``x <- x . A^T(y / A x) / (A^T 1 - weight div(grad x / |grad x|))``, optionally extrapolated
     (Biggs and Andrews 1997). See :func:`richardson_lucy` for the arguments.
 
     Args:
@@ -132,7 +137,7 @@ def richardson_lucy_iterations(
         init: ``None`` (the observed image extended to the domain by mirroring), a constant,
             or a ``(B, C, H, W)`` tensor (extended the same way).
         normalize: divide by ``A^T 1`` (``False`` is the textbook update of scikit-image).
-        tv, accelerate, tol, callback: as :func:`richardson_lucy`.
+        weight, accelerate, tol, callback: as :func:`richardson_lucy`.
 
     Returns:
         ``(B, C, H, W)`` restored image (the domain cropped to the photo).
@@ -169,8 +174,8 @@ def richardson_lucy_iterations(
         step = op.adjoint(ratio).clamp_min_(0.0)  # FFT rounding can dip below zero where the ratio is 0
         if norm is None:
             new = point * step
-        elif tv > 0:
-            denom = norm - tv * total_variation_curvature(point)
+        elif weight > 0:
+            denom = norm - weight * total_variation_curvature(point)
             new = point * step / torch.maximum(denom, 0.5 * norm)
         else:
             new = (point * inv_norm).mul_(step)
@@ -192,7 +197,7 @@ def convolution_operator(shape_hw, psf: torch.Tensor, border: str) -> BlurOperat
     Args:
         shape_hw: ``(H, W)`` of the photo.
         psf: ``(B or 1, 1, kh, kw)``.
-        border: ``"extended"`` (unknown on a torus at least ``k - 1`` larger, the photo its
+        border: ``"masked"`` (unknown on a torus at least ``k - 1`` larger, the photo its
             ``[0, H) x [0, W)`` corner), ``"zero"`` or ``"circular"``.
 
     Returns:
@@ -219,7 +224,7 @@ def convolution_operator(shape_hw, psf: torch.Tensor, border: str) -> BlurOperat
             lambda y: y,
             lambda x: x,
         )
-    # extended: x on the torus, the photo its [0, H) x [0, W) corner; blur then keep the photo
+    # masked: x on the torus, the photo its [0, H) x [0, W) corner; blur then keep the photo
     return BlurOperator(
         lambda x: conv(x, otf)[..., :h, :w],
         lambda r: conv(r, otf_adjoint),
@@ -228,17 +233,18 @@ def convolution_operator(shape_hw, psf: torch.Tensor, border: str) -> BlurOperat
     )
 
 
-def check_rl_options(num_iter, tv, tol) -> tuple:
+def check_rl_options(num_iter, weight, tol) -> tuple:
     """Validate the options shared by every Richardson-Lucy entry point."""
     num_iter = check_int(num_iter, "num_iter", minimum=0)
-    tv = check_positive(tv, "tv", strict=False)
-    if tv >= 0.25:
+    weight = check_positive(weight, "weight", strict=False)
+    if weight >= 0.25:
         raise InputValueError(
-            f"`tv` must be < 0.25 (the curvature term reaches 4 in magnitude and must stay below A^T 1 = 1), got {tv}"
+            f"`weight` (of the total-variation term) must be < 0.25 (the curvature term reaches 4 in magnitude and "
+            f"must stay below A^T 1 = 1), got {weight}"
         )
     if tol is not None:
         tol = check_positive(tol, "tol")
-    return num_iter, tv, tol
+    return num_iter, weight, tol
 
 
 def non_negative(y: torch.Tensor, name: str) -> torch.Tensor:
@@ -258,21 +264,21 @@ def non_negative(y: torch.Tensor, name: str) -> torch.Tensor:
 def richardson_lucy(
     image: torch.Tensor,
     psf: torch.Tensor,
-    num_iter: int = 30,
+    weight: float = 0.0,
     *,
-    border: str = "extended",
-    tv: float = 0.0,
+    num_iter: int = 30,
+    border: str = "masked",
+    callback: Optional[Callable[[int, torch.Tensor], None]] = None,
     accelerate: bool = False,
     tol: Optional[float] = None,
     init: Optional[Union[float, torch.Tensor]] = None,
-    callback: Optional[Callable[[int, torch.Tensor], None]] = None,
 ) -> torch.Tensor:
     """Richardson-Lucy deconvolution of images blurred by one PSF each.
 
     ``x <- x . A^T(y / A x) / A^T 1``: multiplicative, so the estimate stays non-negative; each
     iteration costs two FFT pairs. Border models (``border``):
 
-    - ``"extended"`` (default): ``x`` is unknown on a domain ``k - 1`` pixels larger than the
+    - ``"masked"`` (default): ``x`` is unknown on a domain ``k - 1`` pixels larger than the
       photo, ``A`` blurs it and keeps the photo's pixels; normalised by ``A^T 1``. No dark
       frame and no ringing from a wrong guess of what lies outside the frame.
     - ``"zero"``: the image is zero outside (``scipy.signal.convolve(..., mode="same")``) and the
@@ -291,11 +297,11 @@ def richardson_lucy(
             values are warned about and used as 0).
         psf: ``(kh, kw)`` or ``(B, kh, kw)`` non-negative true convolution kernel, zero
             displacement on ``(kh // 2, kw // 2)``. A centred delta returns the image.
+        weight: of the total-variation regularisation of Dey et al. (2006), ``[0, 0.25)``;
+            ``0`` (default) is plain RL. About ``2e-3`` suits 8-bit noise. The denominator
+            ``A^T 1 - weight div(grad x / |grad x|)`` is kept at least ``A^T 1 / 2``.
         num_iter: iterations, ``>= 0``.
         border: one of :data:`RL_BORDERS`.
-        tv: weight of the total-variation regularisation of Dey et al. (2006), ``[0, 0.25)``;
-            ``0`` is plain RL. About ``2e-3`` suits 8-bit noise. The denominator
-            ``A^T 1 - tv div(grad x / |grad x|)`` is kept at least ``A^T 1 / 2``.
         accelerate: Biggs-Andrews vector extrapolation: each iteration starts from
             ``x_k + a (x_k - x_k-1)``, ``a = <g_k-1, g_k-2> / <g_k-2, g_k-2>`` clipped to
             ``[0, 1]``, ``g`` the previous RL steps; about twice the progress per iteration
@@ -303,8 +309,8 @@ def richardson_lucy(
         tol: optional relative-change threshold (see the stopping rule).
         init: starting estimate: ``None`` (the blurred image), a constant (scikit-image
             uses 0.5) or a ``(B, C, H, W)`` tensor.
-        callback: called as ``callback(iteration, x)`` with the current ``(B, C, H, W)``
-            estimate after every iteration.
+        callback: ``callback(iteration, x)`` with the current ``(B, C, H, W)`` estimate after
+            every iteration.
 
     Returns:
         The restored image in the layout, dtype and device of ``image`` (float16/bfloat16 are
@@ -312,8 +318,8 @@ def richardson_lucy(
 
     Raises:
         InputTypeError, ShapeError: bad ``image``/``psf`` types or shapes.
-        InputValueError: NaN/Inf, negative or all-zero PSF, negative ``num_iter``/``tv``/``tol``,
-            ``tv >= 0.25``, unknown ``border``.
+        InputValueError: NaN/Inf, negative or all-zero PSF, negative ``num_iter``/``weight``/``tol``,
+            ``weight >= 0.25``, unknown ``border``.
 
     Convention:
         True convolution, ``b(x) = sum_d K[c + d] x(x - d)``, ``c = (kh // 2, kw // 2)``.
@@ -331,19 +337,19 @@ def richardson_lucy(
     Example:
         >>> psf = torch.zeros(5, 5, dtype=torch.float64); psf[2, 1:4] = 1 / 3
         >>> flat = torch.full((1, 1, 37, 53), 0.5, dtype=torch.float64)
-        >>> out = richardson_lucy(flat, psf, 10)      # a flat image stays flat, up to its border
+        >>> out = richardson_lucy(flat, psf, num_iter=10)   # a flat image stays flat, up to its border
         >>> bool(torch.allclose(out, flat))
         True
     """
-    check_choice(border, RL_BORDERS, "border")
-    num_iter, tv, tol = check_rl_options(num_iter, tv, tol)
+    check_border(border, RL_BORDERS, "richardson_lucy")
+    num_iter, weight, tol = check_rl_options(num_iter, weight, tol)
     x, restore = as_image_batch(image, "image")
     dtype = compute_dtype(x.dtype)
     y = non_negative(x.to(dtype), "image")
     kern = batch_psf(psf, y.shape[0], dtype, y.device)
     op = convolution_operator(y.shape[-2:], kern, border)
     out = richardson_lucy_iterations(
-        y, op, num_iter, init=init, normalize=border != "zero", tv=tv, accelerate=accelerate, tol=tol, callback=callback
+        y, op, num_iter, init=init, normalize=border != "zero", weight=weight, accelerate=accelerate, tol=tol, callback=callback
     )
     out = keep_identity(out, y, kern)
     return restore(out.to(x.dtype))

@@ -39,13 +39,18 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, choose
 from ..engine import FieldOperator
-from ..errors import InputTypeError, InputValueError
+from ..errors import InputTypeError
 from ..field import PSFField, field_kernels_for
+from .boundary import check_border
 from .hyper_laplacian import deconvolve_regions, hyper_laplacian, hyper_laplacian_field
-from .reference import unsupervised_wiener, unsupervised_wiener_skimage
-from .richardson_lucy import BlurOperator, check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
-from .total_variation import DEFAULT_WEIGHT, check_tv_options, total_variation, total_variation_iterations
-from .wiener import DEFAULT_BALANCE, compute_dtype, is_identity_psf, wiener
+from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, unsupervised_wiener_skimage
+from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
+from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
+from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
+from .wiener import WIENER_BORDERS, Callback, compute_dtype, is_identity_psf, wiener
+
+OPERATOR_BORDERS = ("masked",)
+"""The border of the field-operator solvers: their domain reaches ``k // 2`` beyond the photo."""
 
 __all__ = [
     "FieldOperator",
@@ -64,15 +69,16 @@ __all__ = [
 def richardson_lucy_field(
     blurred: torch.Tensor,
     field: PSFField,
-    num_iter: int = 30,
+    weight: float = 0.0,
     *,
-    tv: float = 0.0,
+    num_iter: int = 30,
+    border: str = "masked",
+    callback: Optional[Callback] = None,
     accelerate: bool = False,
     tol: Optional[float] = None,
     init: Optional[Union[float, torch.Tensor]] = None,
     window: str = "hat",
     overlap: float = 1.0,
-    callback: Optional[Callable[[int, torch.Tensor], None]] = None,
 ) -> torch.Tensor:
     """Richardson-Lucy with the spatially-variant forward operator and its adjoint.
 
@@ -86,8 +92,10 @@ def richardson_lucy_field(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor, non-negative.
         field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``, kernels
             ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
-        num_iter, tv, accelerate, tol, init, callback: as
+        weight, num_iter, callback, accelerate, tol, init: as
             :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy`.
+        border: ``"masked"``, the only model of the field operator (its domain reaches beyond
+            the photo).
         window, overlap: the windows of the forward model (:func:`~torchdeblur.blur.partition_windows`);
             ``overlap`` below 1 is cheaper (tiles ``(1 + overlap)`` cells wide) and less
             faithful to a smoothly varying field.
@@ -105,10 +113,11 @@ def richardson_lucy_field(
 
     Example:
         >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
-        >>> richardson_lucy_field(torch.rand(1, 3, 37, 53), field, 5).shape
+        >>> richardson_lucy_field(torch.rand(1, 3, 37, 53), field, num_iter=5).shape
         torch.Size([1, 3, 37, 53])
     """
-    num_iter, tv, tol = check_rl_options(num_iter, tv, tol)
+    num_iter, weight, tol = check_rl_options(num_iter, weight, tol)
+    check_border(border, OPERATOR_BORDERS, "richardson_lucy_field")
     x, restore = as_image_batch(blurred, "blurred")
     kernels = field_kernels_for(field, x)
     if _identity_field(kernels):
@@ -117,25 +126,29 @@ def richardson_lucy_field(
     y = non_negative(x.to(dtype), "blurred")
     op = FieldOperator(kernels, (y.shape[-2], y.shape[-1]), window=window, overlap=overlap, dtype=dtype, device=y.device)
     out = richardson_lucy_iterations(
-        y, op.as_blur_operator(), num_iter, init=init, tv=tv, accelerate=accelerate, tol=tol, callback=callback
+        y, op.as_blur_operator(), num_iter, init=init, weight=weight, accelerate=accelerate, tol=tol, callback=callback
     )
     return restore(out.to(x.dtype))
 
 
-def _regions(blurred, field, solve, margin, window, overlap):
+def _regions(blurred, field, solve, margin, window, overlap, callback):
     k = field.kernel_size
     margin = 2 * k if margin is None else check_int(margin, "margin", minimum=0)
-    return deconvolve_regions(blurred, field, solve, margin=margin, window=window, overlap=overlap)
+    out = deconvolve_regions(blurred, field, solve, margin=margin, window=window, overlap=overlap)
+    if callback is not None:
+        callback(0, out)
+    return out
 
 
 def wiener_field(
     blurred: torch.Tensor,
     field: PSFField,
-    balance: float = DEFAULT_BALANCE,
+    weight: float = WIENER_WEIGHT,
     *,
-    reg: Union[str, torch.Tensor] = "laplacian",
-    border: str = "liu_jia",
     num_iter: int = 30,
+    border: str = "liu_jia",
+    callback: Optional[Callback] = None,
+    reg: Union[str, torch.Tensor] = "laplacian",
     margin: Optional[int] = None,
     window: str = "hat",
     overlap: float = 1.0,
@@ -151,9 +164,12 @@ def wiener_field(
     Args:
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
         field: :class:`~torchdeblur.field.PSFField`, ``image_size == (H, W)``.
-        balance, reg, border, num_iter: as :func:`~torchdeblur.deconv.wiener.wiener`;
-            ``border="liu_jia"`` (one FFT pair per region) by default, ``"masked"`` for the
-            unknown-boundary model (``2 num_iter`` FFT pairs per region).
+        weight, num_iter, border, reg: as :func:`~torchdeblur.deconv.wiener.wiener`, for every
+            region's edges; ``border="liu_jia"`` (one FFT pair per region) by default, where
+            the single-PSF filter defaults to ``"masked"``: a region's edges inside the photo
+            have real image beyond them and lie ``margin`` pixels from its window, and the
+            unknown-boundary model costs ``2 num_iter`` FFT pairs per region.
+        callback: ``callback(0, x)`` once, with the blended result.
         margin: pixels of context around each window's support; ``None`` = ``2 k``.
         window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
 
@@ -169,10 +185,12 @@ def wiener_field(
         torch.Size([1, 3, 37, 53])
     """
 
-    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
-        return wiener(tiles, psfs, balance, reg=reg, border=border, num_iter=num_iter)
+    check_border(border, WIENER_BORDERS, "wiener_field")
 
-    return _regions(blurred, field, solve, margin, window, overlap)
+    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
+        return wiener(tiles, psfs, weight, reg=reg, border=border, num_iter=num_iter)
+
+    return _regions(blurred, field, solve, margin, window, overlap, callback)
 
 
 def _identity_field(kernels: torch.Tensor) -> bool:
@@ -185,9 +203,11 @@ def total_variation_field(
     field: PSFField,
     weight: float = DEFAULT_WEIGHT,
     *,
-    epsilon: float = 1e-2,
-    num_outer: int = 8,
-    num_inner: int = 10,
+    num_iter: int = 8,
+    border: str = "masked",
+    callback: Optional[Callback] = None,
+    epsilon: float = TV_SMOOTHING,
+    inner_iterations: int = 10,
     init: Optional[torch.Tensor] = None,
     window: str = "hat",
     overlap: float = 1.0,
@@ -196,8 +216,8 @@ def total_variation_field(
 
     :func:`~torchdeblur.deconv.total_variation.total_variation` with ``A`` the efficient-filter-flow
     blur of the field (:class:`FieldOperator`) on a domain ``k // 2`` pixels wider than the photo:
-    ``argmin_x (1/2) ||A x - y||^2 + weight TV_epsilon(x)``, ``num_outer`` re-weightings of
-    ``num_inner`` conjugate-gradient steps (each a forward and an adjoint blur). One image is
+    ``argmin_x (1/2) ||A x - y||^2 + weight TV_epsilon(x)``, ``num_iter`` re-weightings of
+    ``inner_iterations`` conjugate-gradient steps (each a forward and an adjoint blur). One image is
     estimated (no seams) and the border is unknown, not guessed (no ringing). The best method of
     ``scripts/deblur_quality.py`` (see the README table).
 
@@ -205,8 +225,9 @@ def total_variation_field(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
         field: :class:`~torchdeblur.field.PSFField`, ``image_size == (H, W)``, kernels
             ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
-        weight, epsilon, num_outer, num_inner, init: as
+        weight, num_iter, callback, epsilon, inner_iterations, init: as
             :func:`~torchdeblur.deconv.total_variation.total_variation`.
+        border: ``"masked"``, the only model of the field operator.
         window, overlap: the forward model's windows (:func:`~torchdeblur.blur.partition_windows`).
 
     Returns:
@@ -221,10 +242,11 @@ def total_variation_field(
 
     Example:
         >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
-        >>> total_variation_field(torch.rand(1, 3, 37, 53), field, num_outer=2).shape
+        >>> total_variation_field(torch.rand(1, 3, 37, 53), field, num_iter=2).shape
         torch.Size([1, 3, 37, 53])
     """
-    weight, epsilon, num_outer, num_inner = check_tv_options(weight, epsilon, num_outer, num_inner)
+    weight, epsilon, num_iter, inner_iterations = check_tv_options(weight, epsilon, num_iter, inner_iterations)
+    check_border(border, OPERATOR_BORDERS, "total_variation_field")
     x, restore = as_image_batch(blurred, "blurred")
     kernels = field_kernels_for(field, x)
     if _identity_field(kernels):
@@ -232,20 +254,22 @@ def total_variation_field(
     dtype = compute_dtype(x.dtype)
     y = x.to(dtype)
     op = FieldOperator(kernels, (y.shape[-2], y.shape[-1]), window=window, overlap=overlap, dtype=dtype, device=y.device)
-    out = total_variation_iterations(y, op.as_blur_operator(), weight, epsilon, num_outer, num_inner, init)
+    out = total_variation_iterations(y, op.as_blur_operator(), weight, epsilon, num_iter, inner_iterations, init, callback)
     return restore(out.to(x.dtype))
 
 
 def unsupervised_wiener_field(
     blurred: torch.Tensor,
     field: PSFField,
+    weight: None = None,
     *,
-    reg: Union[str, torch.Tensor] = "laplacian",
+    num_iter: int = 200,
     border: str = "liu_jia",
+    callback: Optional[Callback] = None,
+    reg: Union[str, torch.Tensor] = "laplacian",
     threshold: float = 1e-4,
     burnin: int = 15,
     min_num_iter: int = 30,
-    max_num_iter: int = 200,
     max_precision: Optional[float] = None,
     generator: Optional[Union[torch.Generator, int]] = None,
     margin: Optional[int] = None,
@@ -261,8 +285,9 @@ def unsupervised_wiener_field(
     Args:
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
         field: :class:`~torchdeblur.field.PSFField`, ``image_size == (H, W)``.
-        reg, border, threshold, burnin, min_num_iter, max_num_iter, max_precision, generator:
+        weight, num_iter, border, reg, threshold, burnin, min_num_iter, max_precision, generator:
             as :func:`~torchdeblur.deconv.reference.unsupervised_wiener`.
+        callback: ``callback(0, x)`` once, with the blended result.
         margin, window, overlap: as :func:`wiener_field`.
 
     Returns:
@@ -274,19 +299,25 @@ def unsupervised_wiener_field(
         torch.Size([1, 3, 37, 53])
     """
 
+    estimated_weight(weight, "unsupervised_wiener_field")
+    check_border(border, GIBBS_BORDERS, "unsupervised_wiener_field")
+
     def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
-        return unsupervised_wiener(tiles, psfs, reg=reg, border=border, threshold=threshold, burnin=burnin,
-                                   min_num_iter=min_num_iter, max_num_iter=max_num_iter, max_precision=max_precision,
+        return unsupervised_wiener(tiles, psfs, num_iter=num_iter, reg=reg, border=border, threshold=threshold,
+                                   burnin=burnin, min_num_iter=min_num_iter, max_precision=max_precision,
                                    generator=generator)
 
-    return _regions(blurred, field, solve, margin, window, overlap)
+    return _regions(blurred, field, solve, margin, window, overlap, callback)
 
 
 def unsupervised_wiener_skimage_field(
     blurred: torch.Tensor,
     field: PSFField,
+    weight: None = None,
     *,
+    num_iter: int = 200,
     border: str = "liu_jia",
+    callback: Optional[Callback] = None,
     user_params: Optional[dict] = None,
     rng=0,
     margin: Optional[int] = None,
@@ -301,18 +332,23 @@ def unsupervised_wiener_skimage_field(
 
     Args:
         blurred, field: as :func:`wiener_field`.
-        border, user_params, rng: as :func:`~torchdeblur.deconv.reference.unsupervised_wiener_skimage`.
+        weight, num_iter, border, user_params, rng: as
+            :func:`~torchdeblur.deconv.reference.unsupervised_wiener_skimage`.
+        callback: ``callback(0, x)`` once, with the blended result.
         margin, window, overlap: as :func:`wiener_field`.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
     """
+    estimated_weight(weight, "unsupervised_wiener_skimage_field")
+    check_border(border, GIBBS_BORDERS, "unsupervised_wiener_skimage_field")
     generator = np.random.default_rng(rng)
 
     def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
-        return unsupervised_wiener_skimage(tiles, psfs, border=border, user_params=user_params, rng=generator)
+        return unsupervised_wiener_skimage(tiles, psfs, num_iter=num_iter, border=border, user_params=user_params,
+                                           rng=generator)
 
-    return _regions(blurred, field, solve, margin, window, overlap)
+    return _regions(blurred, field, solve, margin, window, overlap, callback)
 
 
 def seed_stitch(blurred: torch.Tensor, field: PSFField, deconvolve: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]) -> torch.Tensor:
@@ -343,6 +379,10 @@ def seed_stitch(blurred: torch.Tensor, field: PSFField, deconvolve: Callable[[to
             out[..., v0:v1, u0:u1] = deconvolve(x, psf)[..., v0:v1, u0:u1].to(x.dtype)
     return restore(out)
 
+
+DEFAULT_METHOD = "hyper_laplacian"
+"""The default method of :func:`deblur_field`, :func:`torchdeblur.deblur`, :class:`torchdeblur.Deblur`
+and the default pipeline: the best measured quality per second (``scripts/results/``)."""
 
 METHODS: Dict[str, Callable[..., torch.Tensor]] = {
     "wiener": wiener_field,
@@ -381,7 +421,7 @@ def _check_options(fn: Callable, options: dict, method: str) -> None:
 def deblur_field(
     blurred: torch.Tensor,
     field: PSFField,
-    method: str = "hyper_laplacian",
+    method: str = DEFAULT_METHOD,
     *,
     spatial: str = "windows",
     **options,
@@ -392,8 +432,8 @@ def deblur_field(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor, values in [0, 1].
         field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``; kernels
             ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
-        method: a name of :data:`METHODS` (default ``"hyper_laplacian"``, the pipeline's
-            default; ``"wiener"`` is the fastest).
+        method: a name of :data:`METHODS` (default :data:`DEFAULT_METHOD`, the pipeline's;
+            ``"wiener"`` is the fastest).
         spatial: ``"windows"`` (default) or ``"seed"`` (:data:`SPATIAL`): with ``"seed"`` the
             method's single-PSF function (:data:`SINGLE_PSF`) runs on the whole image once per
             cell and the regions are stitched (:func:`seed_stitch`).
@@ -409,7 +449,7 @@ def deblur_field(
 
     Example:
         >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
-        >>> deblur_field(torch.rand(3, 37, 53), field, "wiener", balance=1e-2).shape
+        >>> deblur_field(torch.rand(3, 37, 53), field, "wiener", weight=1e-2).shape
         torch.Size([3, 37, 53])
     """
     check_choice(spatial, SPATIAL, "spatial")

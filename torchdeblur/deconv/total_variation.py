@@ -9,11 +9,11 @@ keeps the photo's pixels. Each outer step freezes the diffusivity
 fixed-point ("lagged diffusivity") iteration of Vogel and Oman, which decreases the objective
 at every outer step.
 
-With the spatially-variant operator of a PSF field (:class:`~torchdeblur.deconv.spatial.FieldOperator`)
+With the spatially-variant operator of a PSF field (:class:`~torchdeblur.engine.FieldOperator`)
 this is the best measured method of ``scripts/deblur_quality.py`` (30.6-33.8 dB, SSIM
 0.91-0.92 on three 0.8 MP hand-shake scenes with 16-18 dB input): one image is estimated, so
-there are no seams, and the border is modelled, so it does not ring. Cost: ``num_outer *
-num_inner`` forward and adjoint blurs (80 by default).
+there are no seams, and the border is modelled, so it does not ring. Cost: ``num_iter *
+inner_iterations`` forward and adjoint blurs (80 by default).
 """
 
 from __future__ import annotations
@@ -22,13 +22,14 @@ from typing import Optional
 
 import torch
 
-from .._check import as_image_batch, check_choice, check_int, check_positive
+from .._check import as_image_batch, check_int, check_positive
 from ..errors import ShapeError
 from ._fourier import batch_psf
+from .boundary import check_border
 from .richardson_lucy import RL_BORDERS, BlurOperator, convolution_operator, forward_differences, forward_differences_adjoint
-from .wiener import compute_dtype, conjugate_gradient, keep_identity
+from .wiener import Callback, compute_dtype, conjugate_gradient, keep_identity
 
-__all__ = ["DEFAULT_WEIGHT", "total_variation", "total_variation_iterations"]
+__all__ = ["DEFAULT_WEIGHT", "TV_SMOOTHING", "total_variation", "total_variation_iterations"]
 
 DEFAULT_WEIGHT = 6e-4
 """Default ``weight``: the best of a sweep (3e-5 to 2e-3) on the first hand-shake scene of
@@ -37,13 +38,20 @@ scenes there were not used to choose it. The weight of a MAP estimate scales wit
 variance: for noise of standard deviation ``s`` (image units) take about ``6e-4 (255 s)^2``."""
 
 
-def check_tv_options(weight, epsilon, num_outer, num_inner) -> tuple:
+TV_SMOOTHING = 1e-2
+"""Default ``epsilon``, the smoothing of ``|grad x|`` in image units (below it the penalty is
+quadratic): a few 8-bit steps, so that noise-level gradients are smoothed rather than kept as
+edges, and the lagged-diffusivity weights ``1 / sqrt(|grad x|^2 + epsilon^2)`` stay within
+``1 / epsilon`` (the conditioning of the inner conjugate gradients)."""
+
+
+def check_tv_options(weight, epsilon, num_iter, inner_iterations) -> tuple:
     """Validate the options shared by the total-variation entry points."""
     return (
         check_positive(weight, "weight", strict=False),
         check_positive(epsilon, "epsilon"),
-        check_int(num_outer, "num_outer", minimum=0),
-        check_int(num_inner, "num_inner", minimum=0),
+        check_int(num_iter, "num_iter", minimum=0),
+        check_int(inner_iterations, "inner_iterations", minimum=0),
     )
 
 
@@ -52,16 +60,17 @@ def total_variation_iterations(
     op: BlurOperator,
     weight: float,
     epsilon: float,
-    num_outer: int,
-    num_inner: int,
+    num_iter: int,
+    inner_iterations: int,
     init: Optional[torch.Tensor] = None,
+    callback: Optional[Callback] = None,
 ) -> torch.Tensor:
     """The lagged-diffusivity loop over a :class:`~torchdeblur.deconv.richardson_lucy.BlurOperator`.
 
     Args:
         y: ``(B, C, H, W)`` observed image.
         op: the blur (from the unknown domain to the photo) and its adjoint.
-        weight, epsilon, num_outer, num_inner: as :func:`total_variation`.
+        weight, epsilon, num_iter, inner_iterations, callback: as :func:`total_variation`.
         init: ``(B, C, H, W)`` starting estimate (``None``: the observed image), extended to
             the domain by ``op.extend``.
 
@@ -72,7 +81,7 @@ def total_variation_iterations(
         raise ShapeError(f"`init` must have the shape of the image {tuple(y.shape)}, got {tuple(init.shape)}")
     x = op.extend(y if init is None else init.to(y))
     rhs = op.adjoint(y)
-    for _ in range(num_outer):
+    for it in range(num_iter):
         dx, dy = forward_differences(x)
         diffusivity = torch.rsqrt(dx * dx + dy * dy + epsilon**2)
 
@@ -80,7 +89,9 @@ def total_variation_iterations(
             gx, gy = forward_differences(z)
             return op.adjoint(op.forward(z)) + weight * forward_differences_adjoint(w * gx, w * gy)
 
-        x = conjugate_gradient(normal, rhs, x, num_inner)
+        x = conjugate_gradient(normal, rhs, x, inner_iterations)
+        if callback is not None:
+            callback(it, op.crop(x))
     return op.crop(x)
 
 
@@ -89,16 +100,17 @@ def total_variation(
     psf: torch.Tensor,
     weight: float = DEFAULT_WEIGHT,
     *,
-    epsilon: float = 1e-2,
-    num_outer: int = 8,
-    num_inner: int = 10,
-    border: str = "extended",
+    num_iter: int = 8,
+    border: str = "masked",
+    callback: Optional[Callback] = None,
+    epsilon: float = TV_SMOOTHING,
+    inner_iterations: int = 10,
     init: Optional[torch.Tensor] = None,
 ) -> torch.Tensor:
     """Total-variation deconvolution of images blurred by one PSF each.
 
     ``argmin_x (1/2) ||A x - y||^2 + weight sum sqrt(|grad x|^2 + epsilon^2)`` by lagged
-    diffusivity: ``num_outer`` re-weightings, each followed by ``num_inner`` warm-started
+    diffusivity: ``num_iter`` re-weightings, each followed by ``inner_iterations`` warm-started
     conjugate-gradient steps (two FFT pairs each). Forward differences, mirrored (Neumann) at
     the domain's edge.
 
@@ -108,13 +120,13 @@ def total_variation(
             ``(kh // 2, kw // 2)``. A centred delta returns the image.
         weight: ``>= 0``, the total-variation weight (see :data:`DEFAULT_WEIGHT`; ``0`` is
             least squares stopped early).
-        epsilon: ``> 0``, smoothing of ``|grad x|`` in image units (below it the penalty is
-            quadratic).
-        num_outer, num_inner: re-weightings and conjugate-gradient steps per re-weighting.
+        num_iter: re-weightings of the diffusivity.
         border: the border model, as :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy`
-            (``"extended"``: unknown outside, the default).
+            (``"masked"``: unknown outside, the default).
+        callback: ``callback(iteration, x)`` after every re-weighting.
+        epsilon: ``> 0``, smoothing of ``|grad x|`` in image units (:data:`TV_SMOOTHING`).
+        inner_iterations: conjugate-gradient steps per re-weighting.
         init: optional ``(B, C, H, W)`` starting estimate.
-
     Returns:
         The restored image in the layout, dtype and device of ``image`` (not clipped).
 
@@ -137,13 +149,13 @@ def total_variation(
         >>> bool((out - sharp).abs().mean() < 0.25 * (blurred - sharp).abs().mean())
         True
     """
-    check_choice(border, RL_BORDERS, "border")
-    weight, epsilon, num_outer, num_inner = check_tv_options(weight, epsilon, num_outer, num_inner)
+    check_border(border, RL_BORDERS, "total_variation")
+    weight, epsilon, num_iter, inner_iterations = check_tv_options(weight, epsilon, num_iter, inner_iterations)
     x, restore = as_image_batch(image, "image")
     dtype = compute_dtype(x.dtype)
     y = x.to(dtype)
     kern = batch_psf(psf, y.shape[0], dtype, y.device)
     op = convolution_operator(y.shape[-2:], kern, border)
-    out = total_variation_iterations(y, op, weight, epsilon, num_outer, num_inner, init)
+    out = total_variation_iterations(y, op, weight, epsilon, num_iter, inner_iterations, init, callback)
     out = keep_identity(out, y, kern)
     return restore(out.to(x.dtype))

@@ -1,31 +1,36 @@
 """Wiener-Hunt deconvolution in torch: one PSF per image, batched, with border handling.
 
 The Wiener-Hunt filter restores ``x`` from ``y = k * x + n`` as the minimiser of
-``||k * x - y||^2 + balance ||d * x||^2`` with ``d`` a fixed regulariser (the Laplacian by
-default, as scikit-image): ``x = F^-1[conj(K) Y / (|K|^2 + balance |D|^2)]`` when the blur is
+``||k * x - y||^2 + weight ||d * x||^2`` with ``d`` a fixed regulariser (the Laplacian by
+default, as scikit-image): ``x = F^-1[conj(K) Y / (|K|^2 + weight |D|^2)]`` when the blur is
 circular. A photo's blur is not circular, and the border decides how good the result is; see
 :func:`wiener` for the measured choice.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Union
+from typing import Callable, Optional, Union
 
 import torch
 
-from .._check import as_image_batch, check_choice, check_int, check_positive
+from .._check import as_image_batch, check_int, check_positive
 from ._fourier import batch_psf, fast_size, irfft2, psf_to_otf, regulariser_power
-from .boundary import PERIODIC_EXTENSIONS, UNPADDED, extension_shape, liu_jia_extension
+from .boundary import PERIODIC_EXTENSIONS, UNPADDED, check_border, extension_shape, liu_jia_extension
 
-__all__ = ["BORDERS", "DEFAULT_BALANCE", "wiener", "conjugate_gradient", "compute_dtype", "is_identity_psf"]
+__all__ = ["WIENER_BORDERS", "DEFAULT_WEIGHT", "wiener", "conjugate_gradient", "compute_dtype", "is_identity_psf"]
 
-BORDERS = ("masked",) + tuple(PERIODIC_EXTENSIONS)
-"""Border handling of :func:`wiener`: ``"masked"`` (default) and the periodic extensions of
+WIENER_BORDERS = ("masked",) + tuple(PERIODIC_EXTENSIONS)
+"""The borders of :data:`~torchdeblur.deconv.boundary.BORDERS` that :func:`wiener` supports:
+``"masked"`` (default) and the periodic extensions of
 :data:`torchdeblur.deconv.boundary.PERIODIC_EXTENSIONS`."""
 
-DEFAULT_BALANCE = 1e-3
-"""Default ``balance`` with the Laplacian regulariser: the best of a sweep on 8-bit images
-(noise ``rint(N(0, 1)) / 255``) blurred by motion PSFs of 31 to 61 px."""
+DEFAULT_WEIGHT = 1e-3
+"""Default ``weight`` (the balance of the regulariser) with the Laplacian: the best of a sweep on
+8-bit images (noise ``rint(N(0, 1)) / 255``) blurred by motion PSFs of 31 to 61 px."""
+
+Callback = Callable[[int, torch.Tensor], None]
+"""``callback(iteration, x)``: every deconvolver's progress hook, called after each iteration with
+the current ``(B, C, H, W)`` estimate (once, with iteration 0, by the closed-form ones)."""
 
 
 def compute_dtype(dtype: torch.dtype) -> torch.dtype:
@@ -59,7 +64,12 @@ def batched_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def conjugate_gradient(
-    normal: Callable[[torch.Tensor], torch.Tensor], rhs: torch.Tensor, x: torch.Tensor, num_iter: int
+    normal: Callable[[torch.Tensor], torch.Tensor],
+    rhs: torch.Tensor,
+    x: torch.Tensor,
+    num_iter: int,
+    precondition: Optional[Callable[[torch.Tensor], torch.Tensor]] = None,
+    callback: Optional[Callable[[int, torch.Tensor], None]] = None,
 ) -> torch.Tensor:
     """``num_iter`` conjugate-gradient steps on ``normal(x) = rhs``, every image and channel its own system.
 
@@ -68,6 +78,8 @@ def conjugate_gradient(
         rhs: ``(..., H, W)``.
         x: ``(..., H, W)`` starting point.
         num_iter: steps; a system that is already solved (zero residual) stays put.
+        precondition: optional symmetric positive definite map ``M^-1`` (preconditioned CG).
+        callback: ``callback(step, x)`` after every step.
 
     Returns:
         ``(..., H, W)``.
@@ -80,21 +92,27 @@ def conjugate_gradient(
     """
     tiny = torch.finfo(rhs.dtype).tiny
     r = rhs - normal(x)
-    p = r
-    rr = batched_dot(r, r)
-    for _ in range(num_iter):
+    z = r if precondition is None else precondition(r)
+    p = z
+    rz = batched_dot(r, z)
+    for step in range(num_iter):
         q = normal(p)
         pq = batched_dot(p, q)
-        alpha = torch.where(pq > tiny, rr / pq.clamp_min(tiny), torch.zeros_like(pq))
+        alpha = torch.where(pq > tiny, rz / pq.clamp_min(tiny), torch.zeros_like(pq))
         x = x + alpha * p
+        if callback is not None:
+            callback(step, x)
+        if step + 1 == num_iter:
+            break
         r = r - alpha * q
-        rr_new = batched_dot(r, r)
-        p = r + (rr_new / rr.clamp_min(tiny)) * p
-        rr = rr_new
+        z = r if precondition is None else precondition(r)
+        rz_new = batched_dot(r, z)
+        p = z + (rz_new / rz.clamp_min(tiny)) * p
+        rz = rz_new
     return x
 
 
-def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: int) -> torch.Tensor:
+def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: int, callback) -> torch.Tensor:
     """Conjugate gradients on ``min ||M (k * x) - y||^2 + balance ||d * x||^2`` over an extended ``x``."""
     h, w = y.shape[-2:]
     kh, kw = psf.shape[-2:]
@@ -111,7 +129,8 @@ def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: i
     data = torch.nn.functional.pad(y, (0, shape[1] - w, 0, shape[0] - h))
     rhs = irfft2(otf.conj() * torch.fft.rfft2(data), s=shape)
     x = liu_jia_extension(y, shape)  # start from the blurred image, smoothly extended
-    return conjugate_gradient(normal, rhs, x, num_iter)[..., :h, :w]
+    step = None if callback is None else (lambda i, z: callback(i, z[..., :h, :w]))
+    return conjugate_gradient(normal, rhs, x, num_iter, callback=step)[..., :h, :w]
 
 
 def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str) -> torch.Tensor:
@@ -129,15 +148,16 @@ def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str
 def wiener(
     image: torch.Tensor,
     psf: torch.Tensor,
-    balance: float = DEFAULT_BALANCE,
+    weight: float = DEFAULT_WEIGHT,
     *,
-    reg: Union[str, torch.Tensor] = "laplacian",
-    border: str = "masked",
     num_iter: int = 30,
+    border: str = "masked",
+    callback: Optional[Callback] = None,
+    reg: Union[str, torch.Tensor] = "laplacian",
 ) -> torch.Tensor:
     """Wiener-Hunt deconvolution of images blurred by one PSF each.
 
-    Minimises ``||k * x - y||^2 + balance ||d * x||^2`` (``d`` the regulariser; the Laplacian
+    Minimises ``||k * x - y||^2 + weight ||d * x||^2`` (``d`` the regulariser; the Laplacian
     gives scikit-image's ``wiener``). How the image's border is treated decides the quality on
     real (non-periodic) blur:
 
@@ -153,7 +173,7 @@ def wiener(
 
     Measured (``scripts/deblur_quality.py --borders``): grey astronaut 512 x 640 blurred by full
     convolution of a larger image (then cropped) with asymmetric motion PSFs of size ``k``,
-    8-bit noise, ``balance = 1e-3``; PSNR in dB over the interior (``k`` px from the border);
+    8-bit noise, ``weight = 1e-3``; PSNR in dB over the interior (``k`` px from the border);
     time for one 512 x 640 image on 2 CPU threads:
 
     ====  ========  =======  =========  =======  ======  ==============
@@ -177,11 +197,12 @@ def wiener(
         psf: ``(kh, kw)`` for every image, or ``(B, kh, kw)`` one per image; true convolution
             kernel, zero displacement on ``(kh // 2, kw // 2)``. A PSF with all its mass on the
             centre pixel is no blur and returns its image unchanged.
-        balance: ``> 0``, weight of the regulariser (noise-to-signal ratio).
+        weight: ``> 0``, weight of the regulariser (the balance, a noise-to-signal ratio).
+        num_iter: conjugate-gradient iterations of ``border="masked"`` (ignored otherwise).
+        border: one of :data:`WIENER_BORDERS`.
+        callback: :data:`Callback`, after every conjugate-gradient step (``"masked"``) or once.
         reg: ``"laplacian"``, ``"gradient"``, ``"identity"`` (:data:`~torchdeblur.deconv._fourier.REGULARISERS`)
             or an impulse response tensor ``(rh, rw)``.
-        border: one of :data:`BORDERS`.
-        num_iter: conjugate-gradient iterations of ``border="masked"`` (ignored otherwise).
 
     Returns:
         The restored image in the layout, dtype and device of ``image`` (float16/bfloat16 are
@@ -190,7 +211,7 @@ def wiener(
     Raises:
         InputTypeError: ``image`` or ``psf`` not floating point.
         ShapeError: ``psf`` not ``(kh, kw)`` / ``(B, kh, kw)``.
-        InputValueError: NaN/Inf input, negative or all-zero PSF, ``balance <= 0``, unknown ``border``/``reg``.
+        InputValueError: NaN/Inf input, negative or all-zero PSF, ``weight <= 0``, unknown ``border``/``reg``.
 
     Convention:
         True convolution, ``b(x) = sum_d K[c + d] x(x - d)``, ``c = (kh // 2, kw // 2)``; the
@@ -214,16 +235,18 @@ def wiener(
         >>> bool(torch.allclose(out, x, atol=1e-3))
         True
     """
-    check_choice(border, BORDERS, "border")
-    balance = check_positive(balance, "balance")
+    check_border(border, WIENER_BORDERS, "wiener")
+    weight = check_positive(weight, "weight")
     num_iter = check_int(num_iter, "num_iter", minimum=0)
     x, restore = as_image_batch(image, "image")
     dtype = compute_dtype(x.dtype)
     y = x.to(dtype)
     kern = batch_psf(psf, y.shape[0], dtype, y.device)
     if border == "masked":
-        out = _masked(y, kern, balance, reg, num_iter)
+        out = _masked(y, kern, weight, reg, num_iter, callback)
     else:
-        out = _direct(y, kern, balance, reg, border)
+        out = _direct(y, kern, weight, reg, border)
+        if callback is not None:
+            callback(0, out)
     out = keep_identity(out, y, kern)
     return restore(out.to(x.dtype))
