@@ -32,7 +32,21 @@ INITIAL_VELOCITY = ("zero", "zero-mean")
 MAX_SUBSTEPS = 1_000_000
 """Most integration substeps one :meth:`Motion.trajectory` call takes (about 0.5 GB at the peak):
 30 s at 200 Hz needs 24,000; beyond the limit the exposure is refused instead of exhausting memory."""
+SUBSTEP_INTERVAL_FRACTION = 0.25
+"""Longest integration substep, in IMU sample intervals: the splines vary on the scale of one."""
+SUBSTEP_ANGLE = 0.02
+"""Longest integration substep, radians: the fourth-order Magnus step errs on the order of angle^5 (3e-9)."""
+SPLINE_BREAKDOWN = 1e3
+"""A spline whose B-spline coefficients exceed this many times the largest sample has broken down
+(on real and jittered logs they stay within 25x)."""
+SPLINE_MARGIN = 5
+"""Samples beyond each end of the span that the splines are also fitted to (room for a cubic to settle)."""
+FIT_TOLERANCE = 1e-9
+"""An interpolating spline must reproduce its samples to this: squared residual over ``N + sum(y^2)``."""
+TIME_SLACK = 1e-9
+"""Relative: times this close outside the motion's span are rounding, not a request outside it."""
 _SQRT3 = math.sqrt(3.0)
+_TINY = np.finfo(np.float64).tiny
 
 
 class _Spline3:
@@ -51,7 +65,7 @@ class _Spline3:
         if self._splines is None and s > 0:
             warnings.warn(
                 f"the {name} smoothing spline (s = {s:g}) broke down over [{t[0]:.6g}, {t[-1]:.6g}] s (it overshoots the "
-                "samples 1000-fold); the interpolating spline (s = 0) is used there instead",
+                f"samples {SPLINE_BREAKDOWN:g}-fold); the interpolating spline (s = 0) is used there instead",
                 TorchDeblurWarning,
                 stacklevel=4,
             )
@@ -61,7 +75,7 @@ class _Spline3:
             i = int(np.argmin(dt))
             raise InputValueError(
                 f"the {name} spline could not be fitted through the log's samples (NaN, missing its own samples "
-                f"or overshooting them 1000-fold): samples at {float(t[i])!r} s and "
+                f"or overshooting them {SPLINE_BREAKDOWN:g}-fold): samples at {float(t[i])!r} s and "
                 f"{float(t[i + 1])!r} s are {dt[i]:.3g} s apart against a median interval of {np.median(dt):.3g} s; "
                 "drop or merge near-duplicate timestamps"
             )
@@ -73,10 +87,11 @@ class _Spline3:
         with smoothing (``s > 0``) on real logs: NaN, an "interpolating" (``s = 0``) spline that
         misses its own samples, or one that passes near them and overshoots by orders of
         magnitude in between. A B-spline lies within the range of its coefficients: on real and
-        jittered logs they stay within 25x the largest sample, so 1000x is taken as a breakdown.
+        jittered logs they stay within 25x the largest sample, so :data:`SPLINE_BREAKDOWN` (1000x) is
+        taken as a breakdown.
         (With ``s > 0`` FITPACK may also stop short of the residual ``s``, harmlessly: not checked.)
         """
-        scale = 1e3 * max(float(np.max(np.abs(values))), 1e-6)
+        scale = SPLINE_BREAKDOWN * max(float(np.max(np.abs(values))), 1e-6)  # 1e-6: a still log (rad/s, m/s²)
         with np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # FITPACK's own warnings: judged by the checks below
             splines = [UnivariateSpline(t, values[:, i], k=self.degree, s=s) for i in range(3)]
@@ -85,7 +100,7 @@ class _Spline3:
                 coeffs = sp.get_coeffs()
                 if not (np.isfinite(coeffs).all() and np.isfinite(fitted).all() and float(np.max(np.abs(coeffs))) <= scale):
                     return None
-                if s == 0 and float(np.sum((fitted - y) ** 2)) > 1e-9 * (len(t) + float(np.sum(y * y))):
+                if s == 0 and float(np.sum((fitted - y) ** 2)) > FIT_TOLERANCE * (len(t) + float(np.sum(y * y))):
                     return None
         return splines
 
@@ -172,8 +187,8 @@ class Motion:
         log.require_span(t_a, t_b, name="exposure")
         self.span = (t_a, t_b)
         t = log.time
-        lo = max(int(np.searchsorted(t, t_a, side="right")) - 5, 0)
-        hi = min(int(np.searchsorted(t, t_b, side="left")) + 5, len(t))
+        lo = max(int(np.searchsorted(t, t_a, side="right")) - SPLINE_MARGIN, 0)
+        hi = min(int(np.searchsorted(t, t_b, side="left")) + SPLINE_MARGIN, len(t))
         sl = slice(lo, hi)
         self.sample_dt = float(np.median(np.diff(t))) if len(t) > 1 else math.inf
         rot = camera.cam_R_imu
@@ -208,7 +223,7 @@ class Motion:
         if np.any(np.diff(times) < 0):
             raise InputValueError("`times` must be sorted in increasing order")
         a, b = self.span
-        slack = 1e-9 * max(1.0, abs(a), abs(b))
+        slack = TIME_SLACK * max(1.0, abs(a), abs(b))
         if times[0] < a - slack or times[-1] > b + slack:
             raise ExposureError(
                 f"`times` [{times[0]:.6g}, {times[-1]:.6g}] s must lie inside the motion's span [{a:.6g}, {b:.6g}] s"
@@ -218,15 +233,15 @@ class Motion:
     def _fine_grid(self, times: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Substeps between consecutive ``times``: starts, lengths, and the index of each time."""
         gaps = np.diff(times)
-        # At most a quarter of the IMU interval and 0.02 rad per step (Magnus-4 error ~ angle^5).
-        h_max = min(self.sample_dt / 4.0, 0.02 / max(self.max_rate, 1e-12), max(gaps.max(initial=0.0), 1e-300))
+        h_max = min(self.sample_dt * SUBSTEP_INTERVAL_FRACTION, SUBSTEP_ANGLE / max(self.max_rate, _TINY),
+                    max(gaps.max(initial=0.0), _TINY))
         with np.errstate(over="ignore", invalid="ignore"):
             wanted = np.where(gaps > 0, np.ceil(gaps / h_max), 0.0)
         total = float(wanted.sum())
         if not total <= MAX_SUBSTEPS:
             raise InputValueError(
                 f"integrating the motion over [{times[0]:.6g}, {times[-1]:.6g}] s needs {total:.3g} substeps (limit "
-                f"MAX_SUBSTEPS = {MAX_SUBSTEPS:.3g}; each at most a quarter IMU interval and 0.02 rad): the camera turns "
+                f"MAX_SUBSTEPS = {MAX_SUBSTEPS:.3g}; each at most a quarter IMU interval and {SUBSTEP_ANGLE} rad): the camera turns "
                 f"at up to {self.max_rate:.3g} rad/s over {times[-1] - times[0]:.3g} s; shorten the exposure"
             )
         counts = wanted.astype(np.int64)
@@ -249,8 +264,9 @@ class Motion:
             times: ``(S,)`` increasing, seconds on the log's clock, inside ``span``.
             integrator: ``"so3"`` (default): a fourth-order Magnus step per substep on SO(3)
                 (``R <- R exp([phi]x)`` with ``phi = h/2 (w1 + w2) + sqrt(3)/12 h^2 w1 x w2`` at
-                the two Gauss points), substeps of at most a quarter IMU interval and 0.02 rad,
-                so it stays on SO(3) at any rate. ``"seed"``: the thesis' way, each axis
+                the two Gauss points), substeps of at most a quarter IMU interval and 0.02 rad
+                (:data:`SUBSTEP_INTERVAL_FRACTION`, :data:`SUBSTEP_ANGLE`), so it stays on SO(3) at
+                any rate. ``"seed"``: the thesis' way, each axis
                 integrated alone (``theta_i = integral w_i``) and the three elemental rotations
                 multiplied, ``Rx(theta_x) Ry(theta_y) Rz(theta_z)``; exact only for rotation
                 about one axis. (The thesis' printed code also labels its z-rotation "x"; that

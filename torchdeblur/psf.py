@@ -24,6 +24,14 @@ from .field import PSFField, cell_centres
 from .motion import Motion, homography_matrices
 
 _MAX_SAMPLES = 200_000
+PROBE_CELLS = 5
+"""The sample count is first chosen on at most this many cells each way (the displacement field is smooth)."""
+SAMPLES_PER_IMU_INTERVAL = 4
+"""Path samples per IMU sample interval the adaptive sampling starts from."""
+REFINEMENTS = 3
+"""Most rounds of choosing the path sample count, on the probe and then on every cell."""
+PROBE_ACCEPT = 0.8
+"""On the probe, a count within this fraction of what the paths ask for is kept (fewer rounds)."""
 MAX_KERNEL_ELEMENTS = 2**28
 """Largest ``P * k * k`` :func:`rasterize` builds (1 GiB of float32): beyond it a path reaches
 thousands of pixels, which is refused with a message rather than left to exhaust memory."""
@@ -324,21 +332,24 @@ def psf_field(
             )
         return wanted
 
-    # Choose the sample count on a probe of at most 5 x 5 cells (the homography's displacement
-    # field is smooth), then check it on every cell and refine if a cell moves faster.
-    probe_rows = np.unique(np.linspace(0, gh - 1, min(gh, 5)).round().astype(int))
-    probe_cols = np.unique(np.linspace(0, gw - 1, min(gw, 5)).round().astype(int))
+    # Choose the sample count on a probe of at most PROBE_CELLS x PROBE_CELLS cells (the
+    # homography's displacement field is smooth), then check it on every cell and refine if a
+    # cell moves faster.
+    probe_rows = np.unique(np.linspace(0, gh - 1, min(gh, PROBE_CELLS)).round().astype(int))
+    probe_cols = np.unique(np.linspace(0, gw - 1, min(gw, PROBE_CELLS)).round().astype(int))
     duration = te - ts
-    count = 1 if duration == 0 else max(3, math.ceil(duration / min(motion.sample_dt, duration) * 4) + 1)
+    count = 1
+    if duration > 0:
+        count = max(3, math.ceil(duration / min(motion.sample_dt, duration) * SAMPLES_PER_IMU_INTERVAL) + 1)
     row_index = row_of[probe_rows]
-    for _ in range(3):
+    for _ in range(REFINEMENTS):
         _, probe = paths_for(count, centres[probe_rows][:, probe_cols])
         wanted = samples_for(largest_step(probe), count)
-        if wanted <= count and wanted >= count * 0.8:
+        if wanted <= count and wanted >= count * PROBE_ACCEPT:
             break
         count = wanted
     row_index = row_of
-    for _ in range(3):
+    for _ in range(REFINEMENTS):
         rows, paths = paths_for(count, centres)
         wanted = samples_for(largest_step(paths), count)
         if wanted <= count:

@@ -28,6 +28,10 @@ DEFAULT_GAP_FACTOR = 2.5
 """An interval longer than this many median sample intervals is a gap."""
 
 _GYRO_DEG_S_LIMIT = 35.0  # rad/s; 2000 deg/s, the full range of phone gyroscopes, is 34.9 rad/s
+# median norms that say which unit a channel was logged in (the log's own is warned about otherwise)
+GRAVITY_IN_G = (0.5, 1.5)  # a gravity channel in g: about 1
+GRAVITY_IN_MS2 = (4.0, 20.0)  # a gravity channel in m/s² by mistake: about 9.8
+ACCEL_IN_G = (0.5, 2.0)  # a total acceleration in g by mistake (below it: gravity removed)
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -86,19 +90,19 @@ def _warn_units(gyro: np.ndarray, accel: Optional[np.ndarray], gravity: Optional
                 "gyroscopes): it looks like deg/s; convert with np.deg2rad(gyro)", stacklevel)
         if gravity is not None:
             g = float(np.median(np.linalg.norm(gravity, axis=1)))
-            if 4.0 <= g <= 20.0:
+            if GRAVITY_IN_MS2[0] <= g <= GRAVITY_IN_MS2[1]:
                 warn_input(f"`gravity` has median norm {g:.4g}: it looks like m/s², but gravity is in g; divide by "
-                      f"{STANDARD_GRAVITY}", stacklevel)
-            elif not 0.5 <= g <= 1.5:
+                           f"{STANDARD_GRAVITY}", stacklevel)
+            elif not GRAVITY_IN_G[0] <= g <= GRAVITY_IN_G[1]:
                 warn_input(f"`gravity` has median norm {g:.4g}, expected about 1 (gravity is in g)", stacklevel)
         if accel is not None:
             a = float(np.median(np.linalg.norm(accel, axis=1)))
-            if 0.5 <= a <= 2.0:
+            if ACCEL_IN_G[0] <= a <= ACCEL_IN_G[1]:
                 warn_input(f"`accel` has median norm {a:.4g}: it looks like g, but accel is in m/s²; multiply by "
-                      f"{STANDARD_GRAVITY}", stacklevel)
-            elif a < 0.5:
-                warn_input(f"`accel` has median norm {a:.4g} m/s²: it looks like user acceleration with gravity removed, "
-                      "but accel is the total (gravity included, about 9.8 m/s² at rest)", stacklevel)
+                           f"{STANDARD_GRAVITY}", stacklevel)
+            elif a < ACCEL_IN_G[0]:
+                warn_input(f"`accel` has median norm {a:.4g} m/s²: it looks like user acceleration with gravity "
+                           "removed, but accel is the total (gravity included, about 9.8 m/s² at rest)", stacklevel)
 
 
 def gap_intervals(t: np.ndarray, factor: float) -> np.ndarray:

@@ -91,8 +91,8 @@ def read(path: Path, repair: bool) -> ImuLog:
         streams["accel"] = raw._replace(values=raw.values * STANDARD_GRAVITY)  # g, gravity included
         source_accel = f"AccelerometerUncalibrated.csv (g) * {STANDARD_GRAVITY}"
     elif "accel" not in streams and "accelerometer.csv" in files:
-        warn_input(f"{folder}: Accelerometer.csv holds user acceleration (gravity removed) and Gravity.csv is missing, so "
-              "the total acceleration cannot be formed: accel is left out", stacklevel=3)
+        warn_input(f"{folder}: Accelerometer.csv holds user acceleration (gravity removed) and Gravity.csv is missing, "
+                   "so the total acceleration cannot be formed: accel is left out", stacklevel=3)
     info = _metadata(files)
     platform = info.get("platform", "").lower()
     if platform == "ios":  # iOS reports minus the specific force: flip to the library's sign
