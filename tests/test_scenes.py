@@ -1,0 +1,53 @@
+"""The scripts' shared scene builders (``scripts/_scenes.py``) keep the conventions they promise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import _scenes as S
+import torchdeblur as td
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def test_rotation_homographies_agree_with_the_library():
+    log = S.constant_rate_log([0.1, -0.3, 0.2], duration=0.1, rate_hz=1000.0)
+    cam = S.camera()
+    ours = S.rotation_homographies(log, S.FOCAL_PX, S.SIZE)
+    ref = td.homographies(log, cam, log.time)
+    assert ours.shape == (len(log), 3, 3)
+    torch.testing.assert_close(ours, ref, rtol=0, atol=1e-9)
+
+
+def test_field_from_homographies_is_the_true_field():
+    log = S.constant_rate_log([0.0, 0.5, 0.0], duration=0.01, rate_hz=2000.0)
+    field = S.field_from_homographies(S.rotation_homographies(log, S.FOCAL_PX, S.SIZE), S.SIZE, (2, 3))
+    assert field.grid == (2, 3) and field.image_size == S.SIZE
+    torch.testing.assert_close(field.kernels.sum((-2, -1)), torch.ones(2, 3, dtype=torch.float64))
+    # a pan to +x moves the scene to -u: the mass lies left of the centre (DESIGN section 3)
+    k = field.kernel_size
+    assert float(field.kernels[0, 0, :, : k // 2].sum()) > 0.9
+
+
+def test_kernels_sum_to_one_and_are_asymmetric():
+    for ker in (S.asym_kernel(9), S.random_kernels((2, 3), 7, seed=1), S.motion_psf(15, seed=2)):
+        torch.testing.assert_close(ker.sum((-2, -1)), torch.ones(ker.shape[:-2], dtype=ker.dtype))
+        assert ker.shape[-1] % 2 == 1 and not torch.equal(ker, torch.flip(ker, (-1,)))
+    assert S.delta_kernel(5)[2, 2] == 1 and S.delta_kernel(5).sum() == 1
+
+
+def test_images_have_the_promised_layout():
+    x = S.tiled_photo(41, 100, torch.float32, channels=2, batch=3)
+    assert x.shape == (3, 2, 41, 100) and x.dtype == torch.float32
+    assert not torch.equal(x[0, 0], x[0, 1]) and 0 <= float(x.min()) and float(x.max()) <= 1
+    rgb, grey = S.photo((37, 53)), S.photo((37, 53), grey=True)
+    assert rgb.shape == (1, 3, 37, 53) and grey.shape == (1, 1, 37, 53)
+    assert 0 <= float(rgb.min()) and float(rgb.max()) <= 1 and float(grey.std()) > 0.05
+
+
+def test_median_time_is_a_median():
+    calls = []
+    assert S.median_time(lambda: calls.append(1), 3) >= 0 and len(calls) == 4  # one warm-up
+    assert np.isfinite(S.median_time(lambda: None, 1, warmup=False))
