@@ -798,22 +798,19 @@ def _(dtype):
     blur(x, _field(dtype))
 
 
-@case("image/float16", reference="float64 run (float16 output, float32 compute), max abs", bound=2e-3)
-def _(dtype):
-    x = tiled_photo(dtype=torch.float64)
-    y16 = blur(x.half(), _field(torch.float16))
-    if y16.dtype != torch.float16:
-        raise AssertionError(f"float16 in, {y16.dtype} out")
-    return Result(y16, max_abs(y16, blur(x, _field())))
+# half-precision images: (name, image dtype, kernel dtype, reference, bound)
+for _name, _image, _kernel, _ref, _bound in (
+    ("float16", torch.float16, torch.float16, "float64 run (float16 output, float32 compute), max abs", 2e-3),
+    ("bfloat16", torch.bfloat16, torch.float32, "float64 run, max abs", 1e-2),
+):
 
-
-@case("image/bfloat16", reference="float64 run, max abs", bound=1e-2)
-def _(dtype):
-    x = tiled_photo(dtype=torch.float64)
-    y = blur(x.bfloat16(), _field(torch.float32))
-    if y.dtype != torch.bfloat16:
-        raise AssertionError(f"bfloat16 in, {y.dtype} out")
-    return Result(y, max_abs(y, blur(x, _field())))
+    @case(f"image/{_name}", reference=_ref, bound=_bound)
+    def _(dtype, image_dtype=_image, kernel_dtype=_kernel):
+        x = tiled_photo(dtype=torch.float64)
+        y = blur(x.to(image_dtype), _field(kernel_dtype))
+        if y.dtype != image_dtype:
+            raise AssertionError(f"{image_dtype} in, {y.dtype} out")
+        return Result(y, max_abs(y, blur(x, _field())))
 
 
 @case("image/float64", reference="SciPy EFF reference, max abs", bound=1e-12)
@@ -897,6 +894,18 @@ def _blurred(dtype, k: torch.Tensor, size=(H, W), **kw):
     return x.to(dtype), b.to(dtype), PSFField.from_kernels(k.to(dtype), size)
 
 
+def _restoration(dtype, k: torch.Tensor, m: str, size=(H, W), single: bool = False) -> Result:
+    """Restore (method ``m``) a scene blurred by ``k``: as a field through :func:`deblur`, or with
+    ``single`` by the single-PSF deconvolver itself. Error: RMS vs sharp / RMS(blurred - sharp)."""
+    if single:
+        x, b, psf = _blurred_single(dtype, k, size)
+        y = deconvolve(b, psf, m)
+    else:
+        x, b, fld = _blurred(dtype, k, size)
+        y = deblur(b, fld, m)
+    return Result(y, rms(y, x) / rms(b, x))
+
+
 def _field_case(name: str, m: str, **kwargs):
     """``case`` for the field method ``m`` through :func:`torchdeblur.pipeline.deblur`."""
     return case(f"deconv/{m}/{name}", xfail=XFAIL_FIELD.get((m, name), ""), **kwargs)
@@ -915,28 +924,20 @@ for _m in METHODS:
 
     @_field_case("box-blur", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=2.0 if _mc else 1.2, dtype_bound=_dt)
     def _(dtype, m=_m):
-        x, b, fld = _blurred(dtype, torch.full((7, 7), 1 / 49, dtype=torch.float64))
-        y = deblur(b, fld, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, torch.full((7, 7), 1 / 49, dtype=torch.float64), m)
 
     @_field_case("psf-larger-than-image", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.5, dtype_bound=_dt)
     def _(dtype, m=_m):
-        x, b, fld = _blurred(dtype, asym_kernel(61))
-        y = deblur(b, fld, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, asym_kernel(61), m)
 
     @_field_case("psf-larger-than-its-region", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0,
                  dtype_bound=_dt)
     def _(dtype, m=_m):
-        x, b, fld = _blurred(dtype, asym_kernel(25, lead=(3, 4)))
-        y = deblur(b, fld, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, asym_kernel(25, lead=(3, 4)), m)
 
     @_field_case("noise-free", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0, dtype_bound=_dt)
     def _(dtype, m=_m):
-        x, b, fld = _blurred(dtype, asym_kernel(9))
-        y = deblur(b, fld, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, asym_kernel(9), m)
 
     @_field_case("clipped-highlights", _m, reference="RMS vs sharp (clipped scene) / RMS(blurred - sharp)", bound=1.5,
                  dtype_bound=_dt)
@@ -969,9 +970,7 @@ for _m in METHODS:
 
     @_field_case("1xN", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.5)
     def _(dtype, m=_m):
-        x, b, fld = _blurred(dtype, asym_kernel(5), size=(1, W))
-        y = deblur(b, fld, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, asym_kernel(5), m, size=(1, W))
 
     @_field_case("uint8", _m, raises=InputTypeError, match=r"uint8.*x.float\(\) / 255")
     def _(dtype, m=_m):
@@ -1047,32 +1046,23 @@ for _m in SINGLE_PSF:
 
     @_single("noise-free", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0, dtype_bound=_dt)
     def _(dtype, m=_m):
-        x, b, k = _blurred_single(dtype, asym_kernel(9))
-        y = deconvolve(b, k, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, asym_kernel(9), m, single=True)
 
     @_single("box-blur", _m, reference="RMS vs sharp / RMS(blurred - sharp)" + (
         " (scikit-image's sampler: 1.72, the method's own)" if _mc else ""), bound=2.0 if _mc else 1.2, dtype_bound=_dt)
     def _(dtype, m=_m):
-        x, b, k = _blurred_single(dtype, torch.full((7, 7), 1 / 49, dtype=torch.float64))
-        y = deconvolve(b, k, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, torch.full((7, 7), 1 / 49, dtype=torch.float64), m, single=True)
 
     @_single("psf-larger-than-image", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.5, dtype_bound=_dt)
     def _(dtype, m=_m):
-        x, b, k = _blurred_single(dtype, asym_kernel(61))
-        y = deconvolve(b, k, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, asym_kernel(61), m, single=True)
 
     _even = dict(raises=ShapeError, match="odd size") if _m == "hyper_laplacian" else dict(
         reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0, dtype_bound=_dt)
 
     @_single("even-sized-psf", _m, **_even)
     def _(dtype, m=_m):
-        k = normalised(asym_kernel(8)[:6, :6] + 0.01)
-        x, b, k = _blurred_single(dtype, k)
-        y = deconvolve(b, k, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, normalised(asym_kernel(8)[:6, :6] + 0.01), m, single=True)
 
     @_single("clipped-highlights", _m, reference="RMS vs sharp (clipped scene) / RMS(blurred - sharp)", bound=1.5,
              dtype_bound=_dt)
@@ -1102,9 +1092,7 @@ for _m in SINGLE_PSF:
 
     @_single("1xN", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.5)
     def _(dtype, m=_m):
-        x, b, k = _blurred_single(dtype, asym_kernel(5), size=(1, W))
-        y = deconvolve(b, k, m)
-        return Result(y, rms(y, x) / rms(b, x))
+        return _restoration(dtype, asym_kernel(5), m, size=(1, W), single=True)
 
     @_single("uint8", _m, raises=InputTypeError, match=r"uint8.*x.float\(\) / 255")
     def _(dtype, m=_m):

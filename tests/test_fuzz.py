@@ -457,16 +457,24 @@ def psf_cases(draw):
     return dict(time=t, gyro=gyro, accel=accel, gravity=gravity), cam, (start, start + length), kwargs
 
 
-@fuzz("psf_field")
-@given(case=psf_cases())
-def test_psf_field_on_random_small_logs(case):
-    arrays, cam_kwargs, exposure, kwargs = case
+def log_and_camera(arrays, cam_kwargs):
+    """The case's ImuLog and Camera, or ``(None, None)`` (an event) where either refuses its input."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TorchDeblurWarning)
         log = outcome(lambda: ImuLog(**arrays), record=False)
         cam = outcome(lambda: Camera(**cam_kwargs), record=False)
     if log is None or cam is None:
         event("input refused by ImuLog or Camera")
+        return None, None
+    return log, cam
+
+
+@fuzz("psf_field")
+@given(case=psf_cases())
+def test_psf_field_on_random_small_logs(case):
+    arrays, cam_kwargs, exposure, kwargs = case
+    log, cam = log_and_camera(arrays, cam_kwargs)
+    if log is None:
         return
     field = outcome(lambda: psf_field(log, cam, exposure, **kwargs))
     if field is None:
@@ -488,12 +496,8 @@ def test_make_plan_and_homographies_on_random_small_logs(case):
     from torchdeblur.psf import homographies
 
     arrays, cam_kwargs, exposure, kwargs = case
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TorchDeblurWarning)
-        log = outcome(lambda: ImuLog(**arrays), record=False)
-        cam = outcome(lambda: Camera(**cam_kwargs), record=False)
-    if log is None or cam is None:
-        event("input refused by ImuLog or Camera")
+    log, cam = log_and_camera(arrays, cam_kwargs)
+    if log is None:
         return
     plan = outcome(lambda: make_plan(log, cam, exposure, kwargs["distance"], samples=16))
     if plan is not None:
@@ -644,6 +648,16 @@ def blur_cases(draw):
     return image, kern, size, normalise, options
 
 
+def field_or_none(kern, size, normalise):
+    """The case's PSFField, or ``None`` (an event) where ``PSFField.from_kernels`` refuses it."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TorchDeblurWarning)
+        field = outcome(lambda: make_field(kern, size, normalise), record=False)
+    if field is None:
+        event("input refused by PSFField.from_kernels")
+    return field
+
+
 def check_image_out(y, x) -> None:
     assert isinstance(y, torch.Tensor)
     assert y.shape == x.shape, f"output shape {tuple(y.shape)} != input shape {tuple(x.shape)}"
@@ -666,11 +680,8 @@ def test_from_kernels_on_random_kernels(case):
 @given(case=blur_cases())
 def test_spatially_variant_blur_on_random_images_and_psfs(case):
     image, kern, size, normalise, options = case
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TorchDeblurWarning)
-        field = outcome(lambda: make_field(kern, size, normalise), record=False)
+    field = field_or_none(kern, size, normalise)
     if field is None:
-        event("input refused by PSFField.from_kernels")
         return
     y = outcome(lambda: spatially_variant_blur(image, field, **options))
     if y is None:
@@ -695,11 +706,8 @@ def test_spatially_variant_blur_on_random_images_and_psfs(case):
 @given(case=blur_cases())
 def test_blur_adjoint_on_random_images_and_psfs(case):
     image, kern, size, normalise, options = case
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TorchDeblurWarning)
-        field = outcome(lambda: make_field(kern, size, normalise), record=False)
+    field = field_or_none(kern, size, normalise)
     if field is None:
-        event("input refused by PSFField.from_kernels")
         return
     y = outcome(lambda: spatially_variant_blur_adjoint(image, field, **options))
     if y is not None:
@@ -755,11 +763,8 @@ def test_deblur_on_random_images_and_psfs(case, which):
     methods = sorted(METHODS)
     image, kern, size, normalise, _ = case
     method = methods[which % len(methods)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TorchDeblurWarning)
-        field = outcome(lambda: make_field(kern, size, normalise), record=False)
+    field = field_or_none(kern, size, normalise)
     if field is None:
-        event("input refused by PSFField.from_kernels")
         return
     event(f"method {method}")
     y = outcome(lambda: deblur(image, field, method=method, options=FIELD_OPTIONS.get(method)))

@@ -55,17 +55,25 @@ def _check_output(path: Path, force: bool) -> None:
         raise FileExistsError(f"{path} exists; pass --force to overwrite it")
 
 
-def cmd_deblur(args) -> int:
+def _photo_and_motion(args) -> tuple:
+    """What ``deblur`` and ``degrade`` read: the output path (refused if it exists without
+    ``--force``), the photo ``(C, H, W)``, the IMU log, the camera sized to the photo and the exposure."""
     from .imu import read_imu
-    from .io import read_image, write_image
-    from .pipeline import restore
+    from .io import read_image
 
     out = Path(args.output)
     _check_output(out, args.force)
     image, info = read_image(args.image)
     log = read_imu(args.imu)
     cam = _camera(args, tuple(image.shape[-2:]), info)
-    exposure = _exposure(args, info)
+    return out, image, log, cam, _exposure(args, info)
+
+
+def cmd_deblur(args) -> int:
+    from .io import write_image
+    from .pipeline import restore
+
+    out, image, log, cam, exposure = _photo_and_motion(args)
     result = restore(image.to(args.device), log, cam, exposure, distance=args.distance, config=args.config)
     print(result.plan)
     write_image(out, result.image[0] if result.image.ndim == 4 else result.image, force=args.force)
@@ -75,15 +83,9 @@ def cmd_deblur(args) -> int:
 
 def cmd_degrade(args) -> int:
     from .data import degrade
-    from .imu import read_imu
-    from .io import read_image, write_image
+    from .io import write_image
 
-    out = Path(args.output)
-    _check_output(out, args.force)
-    image, info = read_image(args.image)
-    log = read_imu(args.imu)
-    cam = _camera(args, tuple(image.shape[-2:]), info)
-    exposure = _exposure(args, info)
+    out, image, log, cam, exposure = _photo_and_motion(args)
     noise = None if args.noise == "none" else args.noise
     result = degrade(image, log, cam, exposure, distance=args.distance, noise=noise, generator=args.seed)
     write_image(out, result.blurred, force=args.force)

@@ -11,18 +11,8 @@ import numpy as np
 from ..errors import ImuFormatError
 from .log import ImuLog
 from ._parse import (
-    AXES,
-    build_log,
-    checked,
-    files_by_lower_name,
-    looks_numeric,
-    nanoseconds,
-    ns_streams,
-    numbered_lines,
-    parse_table,
-    read_text,
-    split_fields,
-    vectors,
+    AXES, build_log, checked, files_by_lower_name, looks_numeric, nanoseconds, ns_streams, numbered_lines,
+    parse_table, read_text, split_fields, vectors
 )
 
 def read(path: Path, repair: bool) -> ImuLog:

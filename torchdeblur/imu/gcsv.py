@@ -15,15 +15,7 @@ from .._check import check_type
 from ..errors import ImuFormatError, InputValueError
 from .log import STANDARD_GRAVITY, ImuLog
 from ._parse import (
-    Stream,
-    build_log,
-    checked,
-    columns_by_name,
-    floats,
-    numbered_lines,
-    parse_table,
-    read_text,
-    vectors,
+    Stream, build_log, checked, columns_by_name, floats, numbered_lines, parse_table, read_text, vectors
 )
 
 __all__ = ["gcsv_orientation_matrix"]

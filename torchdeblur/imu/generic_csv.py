@@ -8,16 +8,7 @@ from pathlib import Path
 
 from .log import ImuLog
 from ._parse import (
-    AXES,
-    Stream,
-    build_log,
-    checked,
-    columns_by_name,
-    floats,
-    numbered_lines,
-    parse_table,
-    read_text,
-    vectors,
+    AXES, Stream, build_log, checked, columns_by_name, floats, numbered_lines, parse_table, read_text, vectors
 )
 
 def read(path: Path, repair: bool) -> ImuLog:

@@ -15,18 +15,8 @@ import numpy as np
 from ..errors import ImuFormatError, InputValueError
 from .log import DEFAULT_GAP_FACTOR, STANDARD_GRAVITY, ImuLog, align_streams, warn_input
 from ._parse import (
-    AXES,
-    Stream,
-    build_log,
-    checked,
-    columns_by_name,
-    files_by_lower_name,
-    floats,
-    nanoseconds,
-    numbered_lines,
-    parse_table,
-    read_text,
-    vectors,
+    AXES, Stream, build_log, checked, columns_by_name, files_by_lower_name, floats, nanoseconds,
+    numbered_lines, parse_table, read_text, vectors
 )
 
 def _read_file(path: Path, repair: bool, name: str) -> Tuple[Stream, Optional[float]]:
