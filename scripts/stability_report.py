@@ -43,13 +43,7 @@ from torchdeblur.deconv import METHODS as DECONV_METHODS  # noqa: E402
 from torchdeblur.deconv import richardson_lucy, unsupervised_wiener, unsupervised_wiener_skimage, wiener  # noqa: E402
 from torchdeblur.deconv.hyper_laplacian import hyper_laplacian  # noqa: E402
 from torchdeblur.errors import (  # noqa: E402
-    ExposureError,
-    ImuFormatError,
-    InputTypeError,
-    InputValueError,
-    ProjectionError,
-    ShapeError,
-    TorchDeblurError,
+    ExposureError, ImuFormatError, InputTypeError, InputValueError, ProjectionError, ShapeError, TorchDeblurError,
     TorchDeblurWarning,
 )
 from torchdeblur.field import PSFField  # noqa: E402
