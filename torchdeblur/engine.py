@@ -41,17 +41,20 @@ References:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, Optional, Tuple
+from typing import Callable, Dict, Optional, Tuple
 
 import torch
 import torch.nn.functional as F
 from kornia.filters import filter2d
 
+from ._check import as_image_batch, check_int
 from ._fft import fast_size, irfft2
-from .errors import InputValueError
+from ._image import compute_dtype
+from .errors import InputValueError, ShapeError
+from .field import field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "FieldOperator", "kernel_support"]
+__all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "FieldOperator", "deconvolve_regions", "kernel_support", "support_radius"]
 
 CHUNK_BYTES = 512 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -362,3 +365,118 @@ def _fold(y: torch.Tensor, dim: int, lo: int, hi: int, n: int, border_type: str)
         out.narrow(dim, n - lo, lo).add_(before)
         out.narrow(dim, 0, hi).add_(after)
     return out  # constant: the margins were zeros, nothing flows back
+
+
+# ----------------------------------------------------------------------------------------------
+# per region: each cell's tile solved on its own, blended by the same windows
+# ----------------------------------------------------------------------------------------------
+
+REGION_WORK = 16
+"""Working arrays per tile pixel that a per-region solver holds at once (the hyper-Laplacian's
+extension, spectra, gradients and shrunk gradients), used to size the chunks of
+:func:`deconvolve_regions`."""
+
+
+def support_radius(kernels: torch.Tensor) -> int:
+    """How far from the centre the non-zero entries of the kernels reach, pixels (at most ``k // 2``).
+
+    Example:
+        >>> k = torch.zeros(1, 1, 9, 9); k[0, 0, 4, 4:7] = 1
+        >>> support_radius(k)
+        2
+    """
+    (r0, r1), (c0, c1) = kernel_support(kernels)
+    c = kernels.shape[-1] // 2
+    return max(c - r0, r1 - 1 - c, c - c0, c1 - 1 - c, 0)
+
+
+def _region_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
+    """Tile starts and windows of one axis: equal-length tiles inside the image that hold each
+    window's support plus ``margin`` (shifted inwards at the image's edges)."""
+    win = partition_windows(size, cells, window=window, overlap=overlap, dtype=dtype, device=device)
+    length = min(win.length + 2 * margin, size)
+    starts = [min(max(s - margin, 0), size - length) for s in win.starts.tolist()]
+    idx = torch.tensor(starts, device=device)[:, None] + torch.arange(length, device=device)
+    return starts, length, torch.gather(win.dense(), 1, idx)  # (cells, length): each window on its tile
+
+
+def deconvolve_regions(
+    blurred: torch.Tensor,
+    field,
+    deconvolve: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    *,
+    margin: Optional[int] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+    max_bytes: Optional[int] = None,
+) -> torch.Tensor:
+    """Per-region deconvolution with any single-PSF function, blended by the windows.
+
+    Each cell ``(i, j)`` of the field gets a tile of the blurred image: the support of its
+    window (the partition of unity of :func:`~torchdeblur.windows.partition_windows`, the one
+    :class:`FieldOperator` uses) grown by ``margin`` pixels on each side, shifted inwards where
+    it would leave the image, so all tiles have one size. The tiles are deconvolved a chunk of
+    cells at a time (all images of the batch together), ``deconvolve(tiles, psfs)`` with
+    ``tiles`` ``(B * n, C, Th, Tw)`` and ``psfs`` ``(B * n, k', k')`` image-major (the ``n``
+    cells of image 0 first), each chunk's working memory about ``max_bytes``
+    (:data:`CHUNK_BYTES`); the results are weighted by their windows and added:
+    ``x = sum_ij w_ij . x_ij``. The kernels are cropped to their measured support
+    (``k' = 2 support_radius + 1``, still centred). Since the windows sum to one, a uniform
+    field gives the single-PSF result away from tile edges.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+        field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``, kernels
+            ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
+        deconvolve: ``f(tiles (N, C, Th, Tw), psfs (N, k', k')) -> (N, C, Th, Tw)``; it sees
+            a tile's outer edge as an image boundary (so it should handle boundaries).
+        margin: pixels of context around each window's support, discarded after the solve;
+            ``None`` = ``2 support_radius(kernels)`` (the reach of the PSF's blur and of its
+            inverse's boundary ringing).
+        window, overlap: the windows, as :func:`~torchdeblur.windows.partition_windows`.
+        max_bytes: working memory of one chunk (``REGION_WORK`` arrays per tile pixel).
+
+    Returns:
+        The restored image in the layout, dtype and device of ``blurred``.
+
+    Raises:
+        InputTypeError, ShapeError: as :func:`~torchdeblur.blur.spatially_variant_blur`;
+        ShapeError: ``deconvolve`` returned tiles of another shape.
+
+    Example:
+        >>> from torchdeblur.field import PSFField
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 3, 3) / 9, (37, 53))
+        >>> out = deconvolve_regions(torch.rand(1, 3, 37, 53), field, lambda t, p: t)   # identity "deconvolver"
+        >>> out.shape
+        torch.Size([1, 3, 37, 53])
+    """
+    x, restore = as_image_batch(blurred, "blurred")
+    b, c, h, w = x.shape
+    kernels = field_kernels_for(field, x)
+    dtype = compute_dtype(x.dtype)
+    x = x.to(dtype)
+    r = support_radius(kernels)
+    centre = kernels.shape[-1] // 2
+    kernels = kernels[..., centre - r: centre + r + 1, centre - r: centre + r + 1]
+    kernels = kernels.expand(b, *kernels.shape[1:]).to(dtype=dtype, device=x.device)
+    gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
+    margin = 2 * r if margin is None else check_int(margin, "margin", minimum=0)
+    rows, th, rw = _region_tiles(h, gh, margin, window, overlap, dtype, x.device)
+    cols, tw, cw = _region_tiles(w, gw, margin, window, overlap, dtype, x.device)
+    budget = CHUNK_BYTES if max_bytes is None else int(max_bytes)
+    per_cell = b * c * th * tw * x.element_size() * REGION_WORK
+    step = max(1, budget // per_cell)
+    cells = [(i, j) for i in range(gh) for j in range(gw)]
+    result = torch.zeros(b, c, h, w, dtype=dtype, device=x.device)
+    for first in range(0, len(cells), step):
+        chunk = cells[first: first + step]
+        n = len(chunk)
+        tiles = torch.stack([x[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] for i, j in chunk], dim=1)
+        psfs = torch.stack([kernels[:, i, j] for i, j in chunk], dim=1)  # (B, n, k, k)
+        out = deconvolve(tiles.reshape(b * n, c, th, tw), psfs.reshape(b * n, k, k))
+        if tuple(out.shape) != (b * n, c, th, tw):
+            raise ShapeError(f"`deconvolve` must return tiles of shape {(b * n, c, th, tw)}, got {tuple(out.shape)}")
+        out = out.to(dtype).view(b, n, c, th, tw)
+        for m, (i, j) in enumerate(chunk):
+            result[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] += out[:, m] * (rw[i][:, None] * cw[j][None, :])
+    return restore(result.to(blurred.dtype))

@@ -65,7 +65,7 @@ import torch
 
 from torchdeblur._check import as_image_batch, check_choice, check_finite, check_int, check_positive, check_type
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
-from torchdeblur.engine import FieldOperator
+from torchdeblur.engine import FieldOperator, deconvolve_regions
 from torchdeblur.field import PSFField, field_kernels_for
 
 from ._fourier import fast_size, irfft2
@@ -673,87 +673,6 @@ def hyper_laplacian(
 # ----------------------------------------------------------------------------------------------
 
 
-def _tiles_1d(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
-    """Windows of one axis and equal-length tiles inside the image that hold their supports plus ``margin``."""
-    from torchdeblur.blur import partition_windows
-
-    win = partition_windows(size, cells, window=window, overlap=overlap, dtype=dtype, device=device)
-    length = min(win.length + 2 * margin, size)
-    starts = [min(max(s - margin, 0), size - length) for s in win.starts.tolist()]
-    dense = win.dense()  # (cells, size)
-    idx = torch.tensor(starts, device=device)[:, None] + torch.arange(length, device=device)
-    weights = torch.gather(dense, 1, idx)  # (cells, length): each window on its tile
-    return idx, weights
-
-
-def deconvolve_regions(
-    blurred: torch.Tensor,
-    field: PSFField,
-    deconvolve: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-    *,
-    margin: Optional[int] = None,
-    window: str = "hat",
-    overlap: float = 1.0,
-) -> torch.Tensor:
-    """Per-region deconvolution with any single-PSF function, blended by smooth windows.
-
-    Each cell ``(i, j)`` of the field gets a tile of the blurred image: the support of its
-    window (the partition of unity of :func:`torchdeblur.blur.partition_windows`, the one
-    :func:`~torchdeblur.blur.spatially_variant_blur` uses) grown by ``margin`` pixels on each
-    side, shifted inwards where it would leave the image, so all tiles have one size. All tiles
-    of all images are deconvolved in *one* call ``deconvolve(tiles, psfs)`` with ``tiles``
-    ``(B * gh * gw, C, Th, Tw)`` and ``psfs`` ``(B * gh * gw, k, k)`` (one kernel per tile);
-    the results are weighted by their windows and added: ``x = sum_ij w_ij . x_ij``. Since the
-    windows sum to one, a uniform field gives the single-PSF result away from tile edges.
-
-    Args:
-        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
-        field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``, kernels
-            ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
-        deconvolve: ``f(tiles (N, C, Th, Tw), psfs (N, k, k)) -> (N, C, Th, Tw)``; it sees a
-            tile's outer edge as an image boundary (so it should handle boundaries).
-        margin: pixels of context around each window's support, discarded after the solve;
-            ``None`` = ``2 (k // 2)`` (the reach of the PSF's blur and of its inverse's
-            boundary ringing).
-        window, overlap: the windows, as :func:`~torchdeblur.blur.partition_windows`.
-
-    Returns:
-        The restored image in the layout, dtype and device of ``blurred``.
-
-    Raises:
-        InputTypeError, ShapeError: as :func:`~torchdeblur.blur.spatially_variant_blur`.
-
-    Example:
-        >>> field = PSFField.from_kernels(torch.ones(2, 3, 3, 3) / 9, (37, 53))
-        >>> out = deconvolve_regions(torch.rand(1, 3, 37, 53), field, lambda t, p: t)   # identity "deconvolver"
-        >>> out.shape
-        torch.Size([1, 3, 37, 53])
-    """
-    x, restore = as_image_batch(blurred, "blurred")
-    b, c, h, w = x.shape
-    kernels = field_kernels_for(field, x)
-    kernels = kernels.expand(b, *kernels.shape[1:])
-    dtype = _compute_dtype(x.dtype)
-    x = x.to(dtype)
-    kernels = kernels.to(dtype=dtype, device=x.device)
-    gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
-    margin = 2 * (k // 2) if margin is None else check_int(margin, "margin", minimum=0)
-    ri, rw = _tiles_1d(h, gh, margin, window, overlap, dtype, x.device)  # (gh, Th)
-    ci, cw = _tiles_1d(w, gw, margin, window, overlap, dtype, x.device)  # (gw, Tw)
-    th, tw = ri.shape[1], ci.shape[1]
-    tiles = x[:, :, ri.reshape(-1)][:, :, :, ci.reshape(-1)]  # (B, C, gh * Th, gw * Tw)
-    tiles = tiles.view(b, c, gh, th, gw, tw).permute(0, 2, 4, 1, 3, 5).reshape(b * gh * gw, c, th, tw)
-    out = deconvolve(tiles, kernels.reshape(b * gh * gw, k, k))
-    if tuple(out.shape) != tuple(tiles.shape):
-        raise ShapeError(f"`deconvolve` must return tiles of shape {tuple(tiles.shape)}, got {tuple(out.shape)}")
-    wts = rw[:, None, :, None] * cw[None, :, None, :]  # (gh, gw, Th, Tw)
-    out = out.to(dtype).view(b, gh, gw, c, th, tw) * wts[None, :, :, None]
-    out = out.permute(0, 3, 1, 4, 2, 5).reshape(b, c, gh * th, gw * tw)
-    rows = torch.zeros(b, c, h, gw * tw, dtype=dtype, device=x.device).index_add(2, ri.reshape(-1), out)
-    result = torch.zeros(b, c, h, w, dtype=dtype, device=x.device).index_add(3, ci.reshape(-1), rows)
-    return restore(result.to(blurred.dtype))
-
-
 FIELD_SOLVERS = ("auto", "regions", "operator")
 """Ways :func:`hyper_laplacian_field` handles a spatially-variant blur (its ``solver``; see there).
 Not ``method``: that name is :func:`~torchdeblur.deconv.spatial.deblur_field`'s, which passes
@@ -954,11 +873,10 @@ def hyper_laplacian_field(
             alpha, betas, inner_iterations, cg_iterations, callback,
         )
         return restore(out.to(blurred.dtype))
-    gh, gw = field.grid
-    lam_tiles = lam_img.expand(b).repeat_interleave(gh * gw).reshape(-1, 1, 1, 1)
 
-    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
+    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:  # tiles of a chunk of cells, image-major
         kern = _prepare_psf(psfs, tiles.shape[0], tiles.shape[1], dtype, tiles.device)
+        lam_tiles = lam_img.expand(b).repeat_interleave(tiles.shape[0] // b).reshape(-1, 1, 1, 1)
         return _solve(tiles, kern, lam_tiles, alpha, betas, inner_iterations, border, None, None)
 
     out = deconvolve_regions(y, field, solve, margin=margin, window=window, overlap=overlap)

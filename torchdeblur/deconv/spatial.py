@@ -38,11 +38,11 @@ import numpy as np
 import torch
 
 from .._check import as_image_batch, check_choice, check_int, choose
-from ..engine import FieldOperator
+from ..engine import FieldOperator, deconvolve_regions, support_radius
 from ..errors import InputTypeError
 from ..field import PSFField, field_kernels_for
 from .boundary import check_border
-from .hyper_laplacian import deconvolve_regions, hyper_laplacian, hyper_laplacian_field
+from .hyper_laplacian import hyper_laplacian, hyper_laplacian_field
 from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, unsupervised_wiener_skimage
 from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
@@ -132,8 +132,7 @@ def richardson_lucy_field(
 
 
 def _regions(blurred, field, solve, margin, window, overlap, callback):
-    k = field.kernel_size
-    margin = 2 * k if margin is None else check_int(margin, "margin", minimum=0)
+    margin = 4 * support_radius(field.kernels) if margin is None else check_int(margin, "margin", minimum=0)
     out = deconvolve_regions(blurred, field, solve, margin=margin, window=window, overlap=overlap)
     if callback is not None:
         callback(0, out)
@@ -170,7 +169,8 @@ def wiener_field(
             have real image beyond them and lie ``margin`` pixels from its window, and the
             unknown-boundary model costs ``2 num_iter`` FFT pairs per region.
         callback: ``callback(0, x)`` once, with the blended result.
-        margin: pixels of context around each window's support; ``None`` = ``2 k``.
+        margin: pixels of context around each window's support; ``None`` = 4 times the
+            kernels' measured support radius (``2 k`` for kernels that fill their box).
         window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
 
     Returns:
