@@ -71,3 +71,24 @@ def test_plan_refuses_bad_input():
         make_plan(log([0.0, 0.1, 0.0]), camera(), (0.4, 0.3))
     with pytest.raises(InputValueError, match="field_tolerance"):
         make_plan(log([0.0, 0.1, 0.0]), camera(), EXPOSURE, field_tolerance=0.0)
+
+
+def test_budget_keeps_the_most_accurate_grid_that_fits_and_says_what_it_gave_up():
+    roll = log([0.0, 0.0, 0.5])
+    tele = camera(focal_length_mm=30.0)
+    free = make_plan(roll, tele, EXPOSURE)
+    assert free.grid != (1, 1) and free.cost is not None and "estimated" in decision(free, "budget").reason
+    tight = make_plan(roll, tele, EXPOSURE, time_budget=free.cost.seconds * 0.5)
+    assert tight.cost.seconds <= free.cost.seconds * 0.5
+    assert "over the budget" in decision(tight, "grid").reason
+    # the hyper-Laplacian's per-region solver (the cheaper) or a coarser grid was chosen
+    assert tight.method_options.get("solver") == "regions" or tight.grid[0] * tight.grid[1] < free.grid[0] * free.grid[1]
+
+
+def test_a_field_that_fits_no_budget_is_a_clear_error():
+    from torchdeblur.errors import BudgetError
+
+    with pytest.raises(BudgetError, match="budget.*GiB.*raise"):
+        make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, memory_budget=1000)
+    with pytest.raises(BudgetError, match="1e-06 s"):
+        make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, time_budget=1e-6)

@@ -38,5 +38,9 @@ class ConfigError(InputValueError):
     """A camera profile or pipeline config is unknown or malformed."""
 
 
+class BudgetError(InputValueError):
+    """No representation of the work fits the time or memory budget (the message names both)."""
+
+
 class TorchDeblurWarning(UserWarning):
     """Questionable but usable input (e.g. gyro values that look like deg/s)."""

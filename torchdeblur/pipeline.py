@@ -41,6 +41,9 @@ class PipelineConfig:
         integrator: ``"so3"`` or ``"seed"``.
         max_step: pixels between path samples.
         translation_threshold, field_tolerance, blur_threshold: the plan's thresholds, pixels.
+        time_budget: seconds the deconvolution may take by the plan's estimate (``None``: no
+            limit); the plan keeps the most accurate field representation within it.
+        memory_budget: GiB it may hold (``None``: half the memory available when it starts).
     """
 
     name: str = "default"
@@ -53,6 +56,8 @@ class PipelineConfig:
     translation_threshold: float = 0.1
     field_tolerance: float = 0.5
     blur_threshold: float = 0.5
+    time_budget: Optional[float] = None
+    memory_budget: Optional[float] = None
 
     @classmethod
     def load(cls, config: Union[str, Path, "PipelineConfig", None] = None) -> "PipelineConfig":
@@ -177,6 +182,13 @@ def restore(
         translation_threshold=cfg.translation_threshold,
         field_tolerance=cfg.field_tolerance,
         blur_threshold=cfg.blur_threshold,
+        method=cfg.method if cfg.spatial == "windows" else "wiener",
+        method_options=cfg.method_options,
+        images=x4.shape[0],
+        channels=x4.shape[1],
+        time_budget=cfg.time_budget,
+        memory_budget=None if cfg.memory_budget is None else int(cfg.memory_budget * 2**30),
+        device=str(x4.device),
         **({"grids": grids} if grids else {}),
     )
     seconds["plan"] = time.perf_counter() - t0
@@ -189,7 +201,8 @@ def restore(
     )
     seconds["psf"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    image = deblur(blurred, field, cfg.method, options=cfg.method_options, spatial=cfg.spatial)
+    options = plan.method_options if cfg.spatial == "windows" else cfg.method_options
+    image = deblur(blurred, field, cfg.method, options=options, spatial=cfg.spatial)
     seconds["deconvolution"] = time.perf_counter() - t0
     return Restoration(image=image, field=field, plan=plan, seconds=seconds)
 

@@ -1,7 +1,10 @@
 """What a scene needs: decide before any work, and say what was left out and why.
 
 Every decision carries its estimated error (pixels of PSF displacement left unmodelled) and
-the work it saves. DESIGN section 7.
+the work it saves. The field's representation (its grid, and the hyper-Laplacian's solver) is
+also weighed by its estimated cost (:func:`~torchdeblur.cost.deconvolution_cost`): the most
+accurate one within the time and memory budget is kept, and the plan says what it gave up.
+DESIGN section 7.
 """
 
 from __future__ import annotations
@@ -9,13 +12,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
 
 from ._check import as_float64_array, check_positive
-from .errors import InputValueError
+from .cost import Cost, available_memory, deconvolution_cost
+from .deconv import DEFAULT_METHOD
+from .errors import BudgetError, InputValueError
 from .field import cell_centres
 from .motion import Motion, homography_matrices
 from .psf import _sample_times, displacements
@@ -56,6 +61,9 @@ class Plan:
         blur_px: largest displacement of any image point during the exposure, pixels.
         decisions: the list of :class:`Decision` with reasons and error estimates.
         seconds: time spent planning.
+        method_options: the deconvolver's options to run with (the caller's, plus the solver
+            the budget chose).
+        cost: the estimated cost of the chosen deconvolution (``None`` without one).
     """
 
     translation: bool
@@ -67,6 +75,8 @@ class Plan:
     blur_px: float
     decisions: List[Decision] = field(default_factory=list)
     seconds: float = 0.0
+    method_options: Dict[str, object] = field(default_factory=dict)
+    cost: Optional[Cost] = None
 
     def __str__(self) -> str:
         lines = [f"plan ({self.seconds * 1e3:.1f} ms): largest blur {self.blur_px:.2f} px"]
@@ -87,6 +97,9 @@ class Plan:
             "rolling_shutter": self.rolling_shutter,
             "gravity": self.gravity,
             "blur_px": self.blur_px,
+            "method_options": {k: v for k, v in self.method_options.items() if isinstance(v, (bool, int, float, str))},
+            "estimated_seconds": None if self.cost is None else self.cost.seconds,
+            "estimated_bytes": None if self.cost is None else self.cost.bytes,
             "decisions": [
                 {"name": d.name, "choice": d.choice if isinstance(d.choice, (bool, int, float, str)) else str(d.choice),
                  "reason": d.reason, "error_px": d.error_px, "saved": d.saved}
@@ -136,6 +149,13 @@ def make_plan(
     blur_threshold: float = 0.5,
     grids: Sequence[Tuple[int, int]] = DEFAULT_GRIDS,
     samples: int = 64,
+    method: str = DEFAULT_METHOD,
+    method_options: Optional[dict] = None,
+    images: int = 1,
+    channels: int = 3,
+    time_budget: Optional[float] = None,
+    memory_budget: Optional[int] = None,
+    device: str = "cpu",
 ) -> Plan:
     """Decide what a photo needs before any work is done (DESIGN section 7).
 
@@ -151,6 +171,11 @@ def make_plan(
       varies less than that.
     * **deconvolve**: skipped where no image point moves by ``blur_threshold`` pixels or more.
     * **rolling shutter** and **gravity**: used only where the inputs have them.
+    * **budget**: each grid is costed for ``method`` (:func:`~torchdeblur.cost.deconvolution_cost`,
+      with the kernels' support predicted from the paths); the coarsest grid within tolerance
+      is kept if it fits ``time_budget`` and ``memory_budget``, else (for the hyper-Laplacian
+      without a fixed ``solver``) the same with the per-region solver, else the most accurate
+      grid that fits, and the plan says what it gave up.
 
     Args:
         log: :class:`~torchdeblur.imu.ImuLog`.
@@ -160,12 +185,20 @@ def make_plan(
         translation_threshold, field_tolerance, blur_threshold: pixels.
         grids: candidate ``(gh, gw)``, coarsest first.
         samples: path samples per probe point (the plan's estimates, not the PSF's).
+        method, method_options: the deconvolution to cost (its options are passed on in
+            :attr:`Plan.method_options`).
+        images, channels: the batch to cost.
+        time_budget: seconds, or ``None`` for no limit.
+        memory_budget: bytes; ``None`` = half the memory available now.
+        device: where the deconvolution runs (sets the measured speeds).
 
     Returns:
         :class:`Plan`.
 
     Raises:
         ExposureError: the log does not cover the exposure.
+        BudgetError: no candidate grid fits the budget (the message names the budget, the
+            cheapest candidate's estimate and what to change).
     """
     start = time.perf_counter()
     window = as_float64_array(exposure, "exposure", ndim=1)
@@ -228,24 +261,38 @@ def make_plan(
 
     flat_probe = probe.reshape(-1, 2)
     flat_paths = probe_paths.reshape(-1, samples, 2)
-    grid, grid_error = tuple(grids[-1]), math.inf
-    worst = math.inf
+    measured = []  # (grid, RMS, worst), coarsest first
     for candidate in grids:
         cells = paths(cell_centres((h, w), tuple(candidate)), translation=use_translation)
         miss = (_interpolate_cells(cells, flat_probe, (h, w)) - flat_paths).norm(dim=-1)
-        grid, grid_error, worst = tuple(candidate), float(miss.pow(2).mean().sqrt()), float(miss.max())
-        if grid_error <= field_tolerance:
+        measured.append((tuple(candidate), float(miss.pow(2).mean().sqrt()), float(miss.max())))
+        if measured[-1][1] <= field_tolerance:
             break
+    options = dict(method_options or {})
+    cost = None
+    if deconvolve:
+        radius = int(math.floor(float(probe_paths.abs().max()))) + 1  # the bilinear splat's reach
+        grid, grid_error, worst, options, cost, budget_note = _within_budget(
+            measured, field_tolerance, method, options, (h, w), radius, images, channels, time_budget,
+            available_memory() // 2 if memory_budget is None else int(memory_budget), device)
+    else:
+        grid, grid_error, worst = measured[-1]
+        budget_note = ""
     cells = grid[0] * grid[1]
     densest = max(g[0] * g[1] for g in grids)
     if grid == (1, 1) and grid_error <= field_tolerance:
         reason = f"one PSF: the field varies by {grid_error:.3g} px RMS ({worst:.3g} px at worst) across the image"
     elif grid_error <= field_tolerance:
         reason = f"coarsest grid whose paths stay within {field_tolerance:g} px RMS of the exact ones ({worst:.3g} px at worst)"
-    else:
+    elif not budget_note:
         reason = f"no candidate reaches {field_tolerance:g} px RMS; the densest is used ({worst:.3g} px at worst)"
-    decisions.append(Decision("grid", f"{grid[0]}x{grid[1]}", reason, error_px=grid_error,
+    else:
+        reason = f"the most accurate grid within the budget ({worst:.3g} px at worst)"
+    decisions.append(Decision("grid", f"{grid[0]}x{grid[1]}", reason + budget_note, error_px=grid_error,
                               saved=f"{densest // cells}x fewer regions than {densest} cells" if cells < densest else ""))
+    if cost is not None:
+        decisions.append(Decision("budget", f"{cost.seconds:.3g} s", f"estimated {cost.seconds:.3g} s and "
+                                  f"{cost.bytes / 2**30:.2f} GiB ({cost.detail})"))
     decisions.append(
         Decision("rolling shutter", rolling,
                  f"readout {camera.readout_time * 1e3:.3g} ms: each row of cells gets its own window" if rolling else "global shutter (readout_time = 0)",
@@ -270,4 +317,50 @@ def make_plan(
         blur_px=blur,
         decisions=decisions,
         seconds=time.perf_counter() - start,
+        method_options=options,
+        cost=cost,
+    )
+
+
+def _within_budget(measured, tolerance, method, options, image_size, radius, images, channels, time_budget,
+                   memory_budget, device):
+    """Choose ``(grid, RMS, worst, options, cost, note)``: the coarsest grid within ``tolerance``
+    that fits the budget, trying the per-region hyper-Laplacian where the operator does not
+    fit; else the most accurate grid that fits; else :class:`BudgetError`."""
+    variants = [options]
+    if method == "hyper_laplacian" and "solver" not in options:
+        variants.append({**options, "solver": "regions"})
+    k = 2 * radius + 1
+
+    def costed(grid, opts):
+        c = deconvolution_cost(method, opts, image_size, grid, radius, images=images, channels=channels, device=device)
+        kernels = grid[0] * grid[1] * k * k * 4  # the field itself
+        return Cost(c.seconds, c.bytes + kernels, c.detail)
+
+    def fits(c: Cost) -> bool:
+        return c.bytes <= memory_budget and (time_budget is None or c.seconds <= time_budget)
+
+    limits = f"{memory_budget / 2**30:.2f} GiB" + ("" if time_budget is None else f", {time_budget:g} s")
+    fallback, cheapest, given_up = None, None, []
+    for opts in variants:
+        for grid, rms, worst in measured:
+            c = costed(grid, opts)
+            if cheapest is None or c.seconds < cheapest[1].seconds:
+                cheapest = (grid, c)
+            if not fits(c):
+                given_up.append(f"{grid[0]}x{grid[1]}{' per region' if opts.get('solver') == 'regions' else ''} "
+                                f"({rms:.3g} px RMS, est. {c.seconds:.3g} s, {c.bytes / 2**30:.2f} GiB)")
+                continue
+            if rms <= tolerance:
+                note = "" if not given_up else f"; over the budget ({limits}): {', '.join(given_up)}"
+                return grid, rms, worst, opts, c, note
+            if fallback is None or rms < fallback[1]:
+                fallback = (grid, rms, worst, opts, c)
+    if fallback is not None:
+        return (*fallback, f"; over the budget ({limits}): {', '.join(given_up)}")
+    grid, c = cheapest
+    raise BudgetError(
+        f"no PSF field fits the budget ({limits}): the cheapest, {grid[0]}x{grid[1]} with {method}, is estimated at "
+        f"{c.seconds:.3g} s and {c.bytes / 2**30:.2f} GiB ({c.detail}); raise `time_budget` or `memory_budget`, choose "
+        "a faster method (e.g. wiener), or deblur a smaller image"
     )

@@ -8,3 +8,5 @@ max_step: 0.125
 translation_threshold: 0.05
 field_tolerance: 0.25
 blur_threshold: 0.25
+time_budget: null      # no time limit
+memory_budget: null     # GiB; null = half the memory available when it starts

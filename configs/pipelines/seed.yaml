@@ -11,3 +11,5 @@ max_step: 0.25
 translation_threshold: 0.1
 field_tolerance: 0.5
 blur_threshold: 0.0
+time_budget: null      # no time limit
+memory_budget: null     # GiB; null = half the memory available when it starts

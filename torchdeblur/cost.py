@@ -1,0 +1,222 @@
+"""What a deconvolution will cost before it runs: seconds and memory.
+
+The plan (:func:`~torchdeblur.plan.make_plan`) weighs each candidate representation of a field
+(its grid, and for the hyper-Laplacian its solver) by :func:`deconvolution_cost` and keeps the
+most accurate one within a budget. The model counts what a method does, from the exact tile
+geometry of :class:`~torchdeblur.engine.FieldOperator` and
+:func:`~torchdeblur.engine.deconvolve_regions` (the windows and the kernels' predicted
+support): operator applications or per-region FFT pairs, in pixels of tile transform, and
+gradient shrinkages, in elements. It turns both into seconds with this machine's speed for
+each, measured once per process (:func:`speeds`). Memory counts the full-size arrays a solver
+holds, the cached kernel spectra and one chunk of tiles. These are estimates (calibrated by
+:data:`OVERHEAD`, within a factor of about 1.5 where measured); their use is to tell a 5-second choice from
+a 5-minute one before either runs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Dict, Optional, Tuple
+
+import torch
+
+from ._fft import fast_size
+from .engine import CHUNK_BYTES, REGION_WORK, FieldOperator, _axis_tiles
+from .errors import InputValueError
+from .windows import partition_windows
+
+__all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds"]
+
+OVERHEAD = {"operator": 1.5, "regions": 4.5}
+"""Measured time over modelled time of the two solver families (the element-wise work the model
+does not count: forward differences, divisions by transfer functions, the Liu-Jia extension's
+sine transforms and each tile's transfer functions), on 2 CPU threads at 768 x 1024 RGB with a
+3 x 4 field of 63 px kernels: operator solvers 1.16-1.6 (Richardson-Lucy, hyper-Laplacian at 4
+and 8 CG steps), per-region solvers 4.0-5.3 (hyper-Laplacian masked and fixed, Wiener)."""
+
+_SPEEDS: Dict[str, Tuple[float, float]] = {}
+
+
+def speeds(device: str = "cpu") -> Tuple[float, float]:
+    """``(seconds per pixel of tile transform, seconds per shrunk element)`` on this machine.
+
+    Measured once per process and device (about 0.2 s): the median of 3 forward applications
+    of a :class:`~torchdeblur.engine.FieldOperator` (a 2 x 2 field of 31 px kernels on a
+    ``(1, 3, 512, 512)`` image: FFTs, cutting and overlap-adding together) divided by its tiles'
+    transform area, and the hyper-Laplacian's shrinkage of ``2^20`` gradients.
+    """
+    from .deconv.hyper_laplacian import _shrink
+
+    dev = torch.device(device)
+    key = str(dev)
+    if key not in _SPEEDS:
+        g = torch.Generator().manual_seed(0)
+        kern = torch.rand(1, 2, 2, 31, 31, generator=g).to(dev)
+        op = FieldOperator(kern / kern.sum((-2, -1), keepdim=True), (512, 512), device=dev)
+        x = torch.rand(1, 3, *op.domain, generator=g).to(dev)
+        v = torch.randn(2**20, generator=g).to(dev) * 0.05
+
+        def median(fn) -> float:
+            fn()
+            times = []
+            for _ in range(3):
+                if dev.type == "cuda":
+                    torch.cuda.synchronize(dev)
+                t0 = time.perf_counter()
+                fn()
+                if dev.type == "cuda":
+                    torch.cuda.synchronize(dev)
+                times.append(time.perf_counter() - t0)
+            return sorted(times)[1]
+
+        area, _ = operator_area((512, 512), (2, 2), 15)
+        _SPEEDS[key] = (median(lambda: op.forward(x)) / (area * 3 * 512 * 512), median(lambda: _shrink(v, 8.0, 2.0 / 3.0)) / v.numel())
+    return _SPEEDS[key]
+
+
+def available_memory() -> int:
+    """Bytes of memory available to the process now (Linux ``MemAvailable``; 8 GiB where unknown)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 8 * 2**30
+
+
+def operator_area(image_size: Tuple[int, int], grid: Tuple[int, int], radius: int, *, window: str = "hat",
+                  overlap: float = 1.0) -> Tuple[float, int]:
+    """One application of the field operator: its tiles' transform area over ``H W``, and the
+    number of complex values of its cached kernel spectra.
+
+    Args:
+        image_size: ``(H, W)``.
+        grid: ``(gh, gw)``.
+        radius: how far the kernels reach from their centre (their support is taken as the
+            full ``2 radius + 1`` box, an upper bound).
+
+    Example:
+        >>> area, _ = operator_area((768, 1024), (1, 1), 0)
+        >>> round(area, 3)
+        1.0
+    """
+    h, w = image_size
+    extent = 2 * radius + 1
+    rows = _axis_tiles(h, grid[0], radius, radius, extent, window, overlap, torch.float32, None)
+    cols = _axis_tiles(w, grid[1], radius, radius, extent, window, overlap, torch.float32, None)
+    area = sum(r.cells.numel() * r.nfft for r in rows) * sum(c.cells.numel() * c.nfft for c in cols)
+    spectra = sum(r.cells.numel() * r.nfft for r in rows) * sum(c.cells.numel() * (c.nfft // 2 + 1) for c in cols)
+    return area / (h * w), spectra
+
+
+def region_area(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int, pad: int, *, window: str = "hat",
+                overlap: float = 1.0) -> Tuple[float, int]:
+    """The tiles of :func:`~torchdeblur.engine.deconvolve_regions`: their transform area over ``H W``
+    (each tile of its window's support plus ``margin``, extended by ``pad`` for the solver's
+    border), and the pixels of one tile."""
+    h, w = image_size
+    lengths = []
+    for size, cells in ((h, grid[0]), (w, grid[1])):
+        win = partition_windows(size, cells, window=window, overlap=overlap)
+        lengths.append(min(win.length + 2 * margin, size))
+    th, tw = lengths
+    area = grid[0] * grid[1] * fast_size(th + pad) * fast_size(tw + pad)
+    return area / (h * w), th * tw
+
+
+@dataclass(frozen=True)
+class Cost:
+    """Estimated cost of one deconvolution: ``seconds``, peak ``bytes`` and how it was counted."""
+
+    seconds: float
+    bytes: int
+    detail: str
+
+
+def deconvolution_cost(
+    method: str,
+    options: Optional[dict],
+    image_size: Tuple[int, int],
+    grid: Tuple[int, int],
+    radius: int,
+    *,
+    images: int = 1,
+    channels: int = 3,
+    device: str = "cpu",
+) -> Cost:
+    """Estimate the seconds and memory of ``deblur_field(image, field, method, **options)``.
+
+    Args:
+        method: a name of :data:`torchdeblur.deconv.METHODS`.
+        options: the method's options (its defaults where absent).
+        image_size: ``(H, W)``.
+        grid: ``(gh, gw)`` of the field.
+        radius: the kernels' predicted support radius, pixels.
+        images, channels: the batch.
+        device: where it runs (sets the measured FFT speed).
+
+    Returns:
+        :class:`Cost`.
+
+    Raises:
+        InputValueError: unknown ``method``.
+    """
+    from .deconv import METHODS
+    from .deconv.hyper_laplacian import LONG_PSF, SCHEDULES, beta_schedule
+
+    if method not in METHODS:
+        raise InputValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
+    opts = dict(options or {})
+    h, w = image_size
+    pixels = images * channels * h * w
+    per_op, per_shrink = speeds(device)
+    image_bytes = pixels * 4
+    window, overlap = opts.get("window", "hat"), opts.get("overlap", 1.0)
+    domain = (h + 2 * radius) * (w + 2 * radius) / (h * w)
+    op_area, spectra = operator_area(image_size, grid, radius, window=window, overlap=overlap)
+    op_bytes = spectra * 8 + CHUNK_BYTES  # cached complex64 spectra and one chunk in flight
+
+    def regions(margin: int, pad: int, pairs: int, shrinks: int, what: str) -> Cost:
+        area, tile = region_area(image_size, grid, margin, pad, window=window, overlap=overlap)
+        chunk = max(CHUNK_BYTES, images * channels * tile * 4 * REGION_WORK)
+        seconds = OVERHEAD["regions"] * (pairs * per_op + shrinks * per_shrink) * area * pixels
+        return Cost(seconds, 2 * image_bytes + chunk, f"{what}: {pairs} FFT pairs over region tiles of {area:.2f}x the image")
+
+    def operator(applications: int, shrinks: int, arrays: int, what: str) -> Cost:
+        seconds = OVERHEAD["operator"] * (applications * op_area * per_op + shrinks * domain * per_shrink) * pixels
+        return Cost(seconds, arrays * int(image_bytes * domain) + op_bytes,
+                    f"{what}: {applications} operator applications over tiles of {op_area:.2f}x the image")
+
+    if method == "hyper_laplacian":
+        solver = opts.get("solver", "auto")
+        if solver == "auto":
+            solver = "operator" if 2 * radius + 1 >= LONG_PSF else "regions"
+        start, stop = SCHEDULES[solver]
+        levels = opts.get("num_iter") or len(beta_schedule(opts.get("beta_start") or start, opts.get("beta_max") or stop))
+        steps = levels * opts.get("inner_iterations", 1)
+        if solver == "operator":
+            cg = opts.get("cg_iterations", 8)
+            # per x-step: the residual and cg products (2 applications each), cg whole-domain preconditioner solves
+            return operator(steps * (2 + 2 * cg) + steps * cg, 2 * steps, 14,
+                            f"hyper-Laplacian, operator, {levels} levels x {cg} CG")
+        masked = opts.get("border", "masked") == "masked"
+        margin = opts.get("margin") if opts.get("margin") is not None else 2 * radius
+        return regions(margin, 2 * radius, steps * (2 if masked else 1), 2 * steps, f"hyper-Laplacian, regions, {levels} levels")
+    if method == "wiener":
+        border = opts.get("border", "liu_jia")
+        pairs = 2 * opts.get("num_iter", 30) if border == "masked" else 1
+        margin = opts.get("margin") if opts.get("margin") is not None else 4 * radius
+        return regions(margin, 2 * radius + 8, pairs, 0, f"Wiener per region, {border}")
+    if method == "richardson_lucy":
+        n = opts.get("num_iter", 30)
+        return operator(2 * n, 0, 6, f"Richardson-Lucy, {n} iterations")
+    if method == "total_variation":
+        n, inner = opts.get("num_iter", 8), opts.get("inner_iterations", 10)
+        return operator(2 * n * (inner + 1), 0, 8, f"total variation, {n} x {inner} CG")
+    n = opts.get("num_iter", 200)
+    margin = opts.get("margin") if opts.get("margin") is not None else 4 * radius
+    return regions(margin, 2 * radius + 8, 2 * n, 0, f"{method}, at most {n} samples")
