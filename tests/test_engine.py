@@ -1,0 +1,132 @@
+"""Tests of the operator engine: measured kernel support, chunking, cached spectra, the regions driver."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torchdeblur.blur import BORDER_TYPES, spatially_variant_blur, spatially_variant_blur_adjoint
+from torchdeblur.engine import FieldOperator, deconvolve_regions, kernel_support, support_radius
+from torchdeblur.field import PSFField
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def sparse_kernels(b, gh, gw, k, seed=0, dtype=torch.float64):
+    """Thin random paths off the centre: mass only right of and above the centre, in a few rows."""
+    g = torch.Generator().manual_seed(seed)
+    kern = torch.zeros(b, gh, gw, k, k, dtype=dtype)
+    c = k // 2
+    for i in range(gh):
+        for j in range(gw):
+            rows = torch.randint(max(c - 2, 0), c + 1, (4,), generator=g)
+            cols = torch.randint(c, k, (4,), generator=g)
+            kern[:, i, j, rows, cols] = torch.rand(b, 4, generator=g, dtype=dtype)
+    return kern / kern.sum((-2, -1), keepdim=True)
+
+
+def dense_blur(x, kernels, border_type, window="hat", overlap=1.0):
+    """``sum_ij K_ij * (w_ij . P x)`` with full-image convolutions, the uncropped kernels and
+    a full radius of padding: the definition the engine's cropped tiles must reproduce."""
+    from torchdeblur.windows import border_index, gather_padded, partition_windows
+
+    b, c, h, w = x.shape
+    gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
+    r = k // 2
+    ri = border_index(torch.arange(-r, h + r), h, border_type)
+    ci = border_index(torch.arange(-r, w + r), w, border_type)
+    xp = gather_padded(gather_padded(x, -2, ri), -1, ci)
+    wr = partition_windows(h, gh, window=window, overlap=overlap, margin=r).dense()
+    wc = partition_windows(w, gw, window=window, overlap=overlap, margin=r).dense()
+    out = torch.zeros_like(x)
+    for i in range(gh):
+        for j in range(gw):
+            piece = xp * (wr[i][:, None] * wc[j][None, :])
+            kern = kernels[:, i, j].flip(-2, -1)[:, None]  # conv2d correlates: flip for true convolution
+            blurred = torch.cat([torch.nn.functional.conv2d(piece[n:n + 1].transpose(0, 1), kern[min(n, kern.shape[0] - 1):][:1])
+                                 .transpose(0, 1) for n in range(b)])
+            out += blurred
+    return out
+
+
+def test_kernel_support_and_radius_are_measured():
+    kern = torch.zeros(2, 9, 9)
+    kern[0, 4, 4:8] = 1.0
+    kern[1, 2, 4] = 1.0
+    assert kernel_support(kern) == ((2, 5), (4, 8))
+    assert support_radius(kern) == 3
+    op = FieldOperator(kern.reshape(1, 1, 2, 9, 9), (20, 30), dtype=torch.float64)
+    # b(x) = sum_d K[c + d] x(x - d): rows up to 2 above the centre read 0 below, columns right read left
+    assert op.margins == (0, 2, 3, 0)
+    assert op.domain == (22, 33) and op.extent == (3, 4)
+
+
+@pytest.mark.parametrize("border_type", BORDER_TYPES)
+@pytest.mark.parametrize("size,grid,k,batched", [((23, 31), (2, 3), 9, False), ((24, 30), (3, 2), 11, True)])
+def test_cropped_support_matches_the_dense_definition(border_type, size, grid, k, batched):
+    h, w = size
+    kern = sparse_kernels(2 if batched else 1, *grid, k, seed=k)
+    x = torch.rand(2, 3, h, w, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    field = PSFField(kern if batched else kern[0], size)
+    ref = dense_blur(x, kern, border_type)
+    for method in ("fft", "direct"):
+        torch.testing.assert_close(spatially_variant_blur(x, field, border_type=border_type, method=method), ref,
+                                   rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("border_type", BORDER_TYPES)
+def test_adjoint_with_asymmetric_margins(border_type):
+    kern = sparse_kernels(1, 3, 2, 13, seed=2)
+    field = PSFField(kern[0], (29, 22))
+    g = torch.Generator().manual_seed(3)
+    x, y = torch.randn(2, 2, 29, 22, generator=g, dtype=torch.float64).unbind(0)
+    lhs = (spatially_variant_blur(x[None], field, border_type=border_type) * y[None]).sum()
+    rhs = (x[None] * spatially_variant_blur_adjoint(y[None], field, border_type=border_type)).sum()
+    assert abs(float(lhs - rhs)) <= 1e-12 * float(lhs.abs())
+
+
+def test_chunks_and_cache_do_not_change_the_result():
+    kern = sparse_kernels(1, 4, 5, 15, seed=4)
+    g = torch.Generator().manual_seed(5)
+    big = FieldOperator(kern, (40, 50), dtype=torch.float64)
+    small = FieldOperator(kern, (40, 50), dtype=torch.float64, max_bytes=1)  # one tile per chunk, nothing cached
+    assert big._cache and not small._cache
+    x = torch.randn(2, 3, *big.domain, generator=g, dtype=torch.float64)
+    y = torch.randn(2, 3, 40, 50, generator=g, dtype=torch.float64)
+    torch.testing.assert_close(small.forward(x), big.forward(x), rtol=0, atol=1e-13)
+    torch.testing.assert_close(small.adjoint(y), big.adjoint(y), rtol=0, atol=1e-13)
+    assert len(list(small._chunks(small.rows[0], small.cols[0], 6))) == small.rows[0].cells.numel() * small.cols[0].cells.numel()
+
+
+def test_gradcheck_through_cropped_tiles():
+    kern = sparse_kernels(1, 2, 2, 7, seed=6)
+    field = PSFField(kern[0], (11, 13))
+    x = torch.rand(1, 1, 11, 13, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a: spatially_variant_blur(a, field, border_type="reflect", method="fft"), (x,))
+
+
+def test_regions_in_chunks_equal_regions_at_once():
+    kern = sparse_kernels(2, 3, 4, 9, seed=7)
+    field = PSFField(kern, (37, 53))
+    x = torch.rand(2, 3, 37, 53, generator=torch.Generator().manual_seed(8), dtype=torch.float64)
+    seen = []
+
+    def solve(tiles, psfs):
+        seen.append(tiles.shape[0])
+        return tiles * psfs.sum((-2, -1))[:, None, None, None] + psfs[:, None, :1, :1]
+
+    once = deconvolve_regions(x, field, solve)
+    chunked = deconvolve_regions(x, field, solve, max_bytes=1)
+    torch.testing.assert_close(chunked, once, rtol=0, atol=1e-14)
+    assert seen[0] == 2 * 12 and seen[1:] == [2] * 12  # all cells at once, then one cell (both images) a chunk
+    # the identity solver returns the image: the windows sum to one
+    torch.testing.assert_close(deconvolve_regions(x, field, lambda t, p: t, max_bytes=1), x, rtol=0, atol=1e-13)
+
+
+def test_regions_crop_kernels_to_their_support():
+    kern = torch.zeros(1, 1, 31, 31, dtype=torch.float64)
+    kern[0, 0, 15, 15:18] = 1 / 3  # reaches 2 px: k' = 5
+    field = PSFField(kern, (40, 40))
+    sizes = []
+    deconvolve_regions(torch.rand(1, 1, 40, 40, dtype=torch.float64), field, lambda t, p: sizes.append(p.shape) or t)
+    assert sizes == [torch.Size([1, 5, 5])]
