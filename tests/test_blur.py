@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import hypothesis
+import hypothesis.strategies as st
 import numpy as np
 import pytest
 import scipy.ndimage as ndi
@@ -29,19 +31,14 @@ from torchdeblur.errors import (
     TorchDeblurWarning,
 )
 from torchdeblur.field import PSFField, cell_centres
+from torchdeblur.psf import rasterize
 
 SIZES = [(37, 53), (32, 48)]
 SCIPY_MODE = {"reflect": "mirror", "replicate": "nearest", "circular": "wrap", "constant": "constant"}
 NUMPY_MODE = {"reflect": "reflect", "replicate": "edge", "circular": "wrap"}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny tensors: one thread is faster, and immune to a loaded machine's OpenMP barriers."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def rng(seed=0):
@@ -571,12 +568,9 @@ def test_translation_homographies_equal_the_psf_convention(border_type, size):
 
 
 def test_translation_with_rasterize_from_psf_module():
-    psf = pytest.importorskip("torchdeblur.psf")
-    if not hasattr(psf, "rasterize"):
-        pytest.skip("torchdeblur.psf.rasterize not there yet")
     d = torch.tensor([[[0.0, 0.0], [0.6, 0.2], [1.5, -0.7], [2.4, -1.2]]], dtype=torch.float64)
     x = torch.rand(1, 1, 37, 53, generator=rng(34), dtype=torch.float64)
-    kern = psf.rasterize(d, kernel_size=7)
+    kern = rasterize(d, kernel_size=7)
     approx = spatially_variant_blur(x, field_of(kern[None], (37, 53)))
     exact = projective_blur(x, translations(d[0].tolist()))
     torch.testing.assert_close(approx, exact, rtol=0, atol=1e-13)
@@ -682,31 +676,23 @@ def test_field_approximates_projective_blur_better_with_a_finer_grid():
 # properties over random shapes, and CPU vs CUDA
 # ----------------------------------------------------------------------------------------------
 
-try:
-    import hypothesis
-    import hypothesis.strategies as st
-except ImportError:  # the property test needs hypothesis (in the test extras); the rest does not
-    hypothesis = None
-
-if hypothesis is not None:
-
-    @hypothesis.settings(max_examples=40, deadline=None, derandomize=True)
-    @hypothesis.given(
-        h=st.integers(1, 23), w=st.integers(1, 23), gh=st.integers(1, 5), gw=st.integers(1, 5),
-        k=st.sampled_from([1, 3, 5, 9]), border_type=st.sampled_from(BORDER_TYPES),
-        window=st.sampled_from(["hat", "cosine"]), overlap=st.floats(0.0, 1.0), batched=st.booleans(),
-    )
-    def test_property_adjoint_and_methods_agree(h, w, gh, gw, k, border_type, window, overlap, batched):
-        kernels = rand_kernels(*((2,) if batched else ()), gh, gw, k, k, seed=h * 31 + w)
-        field = field_of(kernels, (h, w))
-        x = torch.randn(2, 2, h, w, generator=rng(h), dtype=torch.float64)
-        y = torch.randn(2, 2, h, w, generator=rng(w + 100), dtype=torch.float64)
-        kw = dict(border_type=border_type, window=window, overlap=overlap)
-        ax = spatially_variant_blur(x, field, method="fft", **kw)
-        aty = spatially_variant_blur_adjoint(y, field, method="direct", **kw)
-        scale = float(ax.norm() * y.norm() + x.norm() * aty.norm())
-        assert abs(float((ax * y).sum()) - float((x * aty).sum())) <= 1e-12 * scale
-        torch.testing.assert_close(spatially_variant_blur(x, field, method="direct", **kw), ax, rtol=0, atol=1e-13)
+@hypothesis.settings(max_examples=40, deadline=None, derandomize=True)
+@hypothesis.given(
+    h=st.integers(1, 23), w=st.integers(1, 23), gh=st.integers(1, 5), gw=st.integers(1, 5),
+    k=st.sampled_from([1, 3, 5, 9]), border_type=st.sampled_from(BORDER_TYPES),
+    window=st.sampled_from(["hat", "cosine"]), overlap=st.floats(0.0, 1.0), batched=st.booleans(),
+)
+def test_property_adjoint_and_methods_agree(h, w, gh, gw, k, border_type, window, overlap, batched):
+    kernels = rand_kernels(*((2,) if batched else ()), gh, gw, k, k, seed=h * 31 + w)
+    field = field_of(kernels, (h, w))
+    x = torch.randn(2, 2, h, w, generator=rng(h), dtype=torch.float64)
+    y = torch.randn(2, 2, h, w, generator=rng(w + 100), dtype=torch.float64)
+    kw = dict(border_type=border_type, window=window, overlap=overlap)
+    ax = spatially_variant_blur(x, field, method="fft", **kw)
+    aty = spatially_variant_blur_adjoint(y, field, method="direct", **kw)
+    scale = float(ax.norm() * y.norm() + x.norm() * aty.norm())
+    assert abs(float((ax * y).sum()) - float((x * aty).sum())) <= 1e-12 * scale
+    torch.testing.assert_close(spatially_variant_blur(x, field, method="direct", **kw), ax, rtol=0, atol=1e-13)
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")

@@ -31,14 +31,7 @@ from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, Torc
 from torchdeblur.field import PSFField
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """These images are tiny: one thread is faster, and on a busy machine much faster (threads wait
-    for a core the other processes hold)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 H, W = 37, 53  # odd, non-square: an H/W swap shows
 

@@ -26,14 +26,7 @@ from torchdeblur.deconv import richardson_lucy, unsupervised_wiener, unsupervise
 from torchdeblur.deconv._fourier import psf_to_otf
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """These images are tiny: one thread is faster, and on a busy machine much faster (threads wait
-    for a core the other processes hold)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _asymmetric_psf(rng, shape):
