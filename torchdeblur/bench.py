@@ -23,7 +23,9 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
 
-__all__ = ["SCENES", "Stage", "bench", "format_table", "peak_memory"]
+from .errors import InputValueError
+
+__all__ = ["SCENES", "Stage", "bench", "format_table", "parse_method", "peak_memory"]
 
 SCENES: Dict[str, dict] = {
     "global": dict(rms=(0.08, 0.08, 0.03), exposure=(0.4, 0.5), readout_time=0.0, grid=(3, 4)),
@@ -84,11 +86,15 @@ def peak_memory(fn: Callable[[], object], device: torch.device) -> Tuple[object,
 
 
 def _median_time(fn: Callable[[], object], repeats: int, device: torch.device) -> Tuple[float, float]:
-    """``(median seconds, peak MiB)`` of ``fn`` over ``repeats`` runs after a warm-up."""
+    """``(median seconds, peak MiB)`` of ``fn``: one run for its peak memory (and, for
+    ``repeats=1``, its time), then ``repeats`` timed runs (the median)."""
     sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else (lambda: None)
+    t0 = time.perf_counter()
     _, peak = peak_memory(fn, device)
+    if repeats <= 1:
+        return time.perf_counter() - t0, peak
     times = []
-    for _ in range(max(1, repeats)):
+    for _ in range(repeats):
         sync()
         t0 = time.perf_counter()
         fn()
@@ -112,8 +118,9 @@ def bench(
     Args:
         size: ``(H, W)`` of the RGB image.
         scene: a name of :data:`SCENES`.
-        methods: deconvolvers of :data:`torchdeblur.deconv.METHODS`, each run on the scene's
-            field with its defaults (one timed run after the warm-up).
+        methods: deconvolvers of :data:`torchdeblur.deconv.METHODS`, each run once on the
+            scene's field, as ``name`` (its defaults) or ``name:key=value,...`` (numbers and
+            words, e.g. ``hyper_laplacian:solver=regions,cg_iterations=4``).
         restore: also time :func:`torchdeblur.restore` with the default pipeline and the
             plan's own grid (one timed run).
         repeats: runs of each fast stage (median).
@@ -150,7 +157,8 @@ def bench(
     run("spatially_variant_blur", lambda: spatially_variant_blur(image, field))
     run("spatially_variant_blur_adjoint", lambda: spatially_variant_blur_adjoint(image, field))
     for method in methods:
-        run(f"deblur {method}", lambda m=method: deblur(image, field, m), n=1)
+        name, options = parse_method(method)
+        run(f"deblur {method}", lambda m=name, o=options: deblur(image, field, m, options=o), n=1)
     if restore:
         result = {}
 
@@ -172,6 +180,30 @@ def bench(
     }
 
 
+def parse_method(text: str) -> Tuple[str, Dict[str, object]]:
+    """``"name:key=value,..."`` -> ``(name, options)``; values become int, float, bool or str.
+
+    Example:
+        >>> parse_method("hyper_laplacian:solver=regions,cg_iterations=4")
+        ('hyper_laplacian', {'solver': 'regions', 'cg_iterations': 4})
+    """
+    name, _, rest = text.partition(":")
+    options: Dict[str, object] = {}
+    for item in filter(None, rest.split(",")):
+        key, _, value = item.partition("=")
+        if not _:
+            raise InputValueError(f"method option {item!r} of {text!r} must be key=value")
+        for cast in (int, float):
+            try:
+                options[key] = cast(value)
+                break
+            except ValueError:
+                continue
+        else:
+            options[key] = {"true": True, "false": False}.get(value.lower(), value)
+    return name, options
+
+
 def format_table(report: Dict[str, object]) -> str:
     """The report as the lines ``torchdeblur bench`` prints."""
     h, w = report["size"]
@@ -180,6 +212,6 @@ def format_table(report: Dict[str, object]) -> str:
              f"{report['threads']} threads, {report['device']}"]
     for s in report["stages"]:
         note = f"  {s['note']}" if s["note"] else ""
-        lines.append(f"  {s['name']:<32} {s['seconds'] * 1e3:10.1f} ms  ({s['floor_ratio']:6.1f} x floor)  "
+        lines.append(f"  {s['name']:<40} {s['seconds'] * 1e3:10.1f} ms  ({s['floor_ratio']:6.1f} x floor)  "
                      f"peak {s['peak_mb']:8.0f} MiB{note}")
     return "\n".join(lines)
