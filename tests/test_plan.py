@@ -3,7 +3,7 @@ import pytest
 
 from torchdeblur.camera import Camera
 from torchdeblur.errors import ExposureError, InputValueError
-from torchdeblur.imu import ImuLog
+from torchdeblur.imu import STANDARD_GRAVITY, ImuLog
 from torchdeblur.plan import make_plan
 
 T = np.linspace(0.0, 1.0, 101)
@@ -13,7 +13,7 @@ EXPOSURE = (0.3, 0.4)
 def log(omega, accel=None, gravity=True):
     n = len(T)
     g = np.tile([0.0, 0.0, -1.0], (n, 1)) if accel is not None and gravity else None
-    a = None if accel is None else np.tile(accel, (n, 1)) + 9.80665 * np.tile([0.0, 0.0, -1.0], (n, 1))
+    a = None if accel is None else np.tile(accel, (n, 1)) + STANDARD_GRAVITY * np.tile([0.0, 0.0, -1.0], (n, 1))
     return ImuLog(time=T, gyro=np.tile(np.asarray(omega, float), (n, 1)), accel=a, gravity=g)
 
 
@@ -88,7 +88,11 @@ def test_budget_keeps_the_most_accurate_grid_that_fits_and_says_what_it_gave_up(
 def test_a_field_that_fits_no_budget_is_a_clear_error():
     from torchdeblur.errors import BudgetError
 
-    with pytest.raises(BudgetError, match="budget.*GiB.*raise"):
+    with pytest.raises(BudgetError, match="memory budget.*GiB.*raise `memory_budget`"):
         make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, memory_budget=1000)
-    with pytest.raises(BudgetError, match="1e-06 s"):
-        make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, time_budget=1e-6)
+    # time is an estimate and a soft limit: the fastest candidate, said so
+    hurried = make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, time_budget=1e-6)
+    assert "no candidate fits the time budget" in decision(hurried, "grid").reason
+    assert hurried.cost.seconds == min(
+        make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, grids=[g], time_budget=1e-6).cost.seconds
+        for g in [(1, 1), (2, 2), (3, 4), (6, 8), (12, 16), (24, 32)])

@@ -29,12 +29,13 @@ from .windows import partition_windows
 
 __all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds"]
 
-OVERHEAD = {"operator": 1.5, "regions": 4.5}
+OVERHEAD = {"operator": 1.5, "regions": 3.0}
 """Measured time over modelled time of the two solver families (the element-wise work the model
 does not count: forward differences, divisions by transfer functions, the Liu-Jia extension's
-sine transforms and each tile's transfer functions), on 2 CPU threads at 768 x 1024 RGB with a
-3 x 4 field of 63 px kernels: operator solvers 1.16-1.6 (Richardson-Lucy, hyper-Laplacian at 4
-and 8 CG steps), per-region solvers 4.0-5.3 (hyper-Laplacian masked and fixed, Wiener)."""
+sine transforms and each tile's transfer functions), on 2 CPU threads: operator solvers
+1.16-1.6 (Richardson-Lucy, hyper-Laplacian at 4 and 8 CG steps; 768 x 1024 RGB, 3 x 4 field of
+63 px kernels), per-region solvers 4.0-5.3 there (hyper-Laplacian masked and fixed, Wiener)
+and 2.3 at 12 MP (hyper-Laplacian, one region)."""
 
 _SPEEDS: Dict[str, Tuple[float, float]] = {}
 
@@ -42,10 +43,10 @@ _SPEEDS: Dict[str, Tuple[float, float]] = {}
 def speeds(device: str = "cpu") -> Tuple[float, float]:
     """``(seconds per pixel of tile transform, seconds per shrunk element)`` on this machine.
 
-    Measured once per process and device (about 0.2 s): the median of 3 forward applications
+    Measured once per process and device (about 0.5 s): the median of 3 forward applications
     of a :class:`~torchdeblur.engine.FieldOperator` (a 2 x 2 field of 31 px kernels on a
-    ``(1, 3, 512, 512)`` image: FFTs, cutting and overlap-adding together) divided by its tiles'
-    transform area, and the hyper-Laplacian's shrinkage of ``2^20`` gradients.
+    ``(1, 3, 1024, 1024)`` image: FFTs, cutting and overlap-adding together) divided by its
+    tiles' transform area, and the hyper-Laplacian's shrinkage of ``2^20`` gradients.
     """
     from .deconv.hyper_laplacian import _shrink
 
@@ -54,7 +55,7 @@ def speeds(device: str = "cpu") -> Tuple[float, float]:
     if key not in _SPEEDS:
         g = torch.Generator().manual_seed(0)
         kern = torch.rand(1, 2, 2, 31, 31, generator=g).to(dev)
-        op = FieldOperator(kern / kern.sum((-2, -1), keepdim=True), (512, 512), device=dev)
+        op = FieldOperator(kern / kern.sum((-2, -1), keepdim=True), (1024, 1024), device=dev)
         x = torch.rand(1, 3, *op.domain, generator=g).to(dev)
         v = torch.randn(2**20, generator=g).to(dev) * 0.05
 
@@ -71,8 +72,8 @@ def speeds(device: str = "cpu") -> Tuple[float, float]:
                 times.append(time.perf_counter() - t0)
             return sorted(times)[1]
 
-        area, _ = operator_area((512, 512), (2, 2), 15)
-        _SPEEDS[key] = (median(lambda: op.forward(x)) / (area * 3 * 512 * 512), median(lambda: _shrink(v, 8.0, 2.0 / 3.0)) / v.numel())
+        area, _ = operator_area((1024, 1024), (2, 2), 15)
+        _SPEEDS[key] = (median(lambda: op.forward(x)) / (area * 3 * 1024 * 1024), median(lambda: _shrink(v, 8.0, 2.0 / 3.0)) / v.numel())
     return _SPEEDS[key]
 
 

@@ -22,6 +22,7 @@ from .cost import Cost, available_memory, deconvolution_cost
 from .deconv import DEFAULT_METHOD
 from .errors import BudgetError, InputValueError
 from .field import cell_centres
+from .imu import STANDARD_GRAVITY
 from .motion import Motion, homography_matrices
 from .psf import _sample_times, displacements
 
@@ -303,7 +304,7 @@ def make_plan(
         decisions.append(Decision("gravity", gravity, "no translation: gravity is not needed", saved="gravity removal"))
     elif log.gravity is not None:
         gravity = "channel"
-        decisions.append(Decision("gravity", gravity, "removed with the log's gravity channel (a - 9.80665 g)"))
+        decisions.append(Decision("gravity", gravity, f"removed with the log's gravity channel (a - {STANDARD_GRAVITY} g)"))
     else:
         gravity = "estimated"
         decisions.append(Decision("gravity", gravity, "no gravity channel: taken as the window mean of the rotated acceleration"))
@@ -326,7 +327,9 @@ def _within_budget(measured, tolerance, method, options, image_size, radius, ima
                    memory_budget, device):
     """Choose ``(grid, RMS, worst, options, cost, note)``: the coarsest grid within ``tolerance``
     that fits the budget, trying the per-region hyper-Laplacian where the operator does not
-    fit; else the most accurate grid that fits; else :class:`BudgetError`."""
+    fit; else the most accurate grid that fits; else, where only the time budget is missed
+    (an estimate, and a soft limit), the fastest candidate that fits the memory; else
+    :class:`BudgetError` (memory is a hard limit: never the out-of-memory killer)."""
     variants = [options]
     if method == "hyper_laplacian" and "solver" not in options:
         variants.append({**options, "solver": "regions"})
@@ -341,12 +344,14 @@ def _within_budget(measured, tolerance, method, options, image_size, radius, ima
         return c.bytes <= memory_budget and (time_budget is None or c.seconds <= time_budget)
 
     limits = f"{memory_budget / 2**30:.2f} GiB" + ("" if time_budget is None else f", {time_budget:g} s")
-    fallback, cheapest, given_up = None, None, []
+    fallback, cheapest, fastest, given_up = None, None, None, []
     for opts in variants:
         for grid, rms, worst in measured:
             c = costed(grid, opts)
-            if cheapest is None or c.seconds < cheapest[1].seconds:
+            if cheapest is None or c.bytes < cheapest[1].bytes:
                 cheapest = (grid, c)
+            if c.bytes <= memory_budget and (fastest is None or c.seconds < fastest[4].seconds):
+                fastest = (grid, rms, worst, opts, c)
             if not fits(c):
                 given_up.append(f"{grid[0]}x{grid[1]}{' per region' if opts.get('solver') == 'regions' else ''} "
                                 f"({rms:.3g} px RMS, est. {c.seconds:.3g} s, {c.bytes / 2**30:.2f} GiB)")
@@ -358,9 +363,12 @@ def _within_budget(measured, tolerance, method, options, image_size, radius, ima
                 fallback = (grid, rms, worst, opts, c)
     if fallback is not None:
         return (*fallback, f"; over the budget ({limits}): {', '.join(given_up)}")
+    if fastest is not None:
+        return (*fastest, f"; no candidate fits the time budget of {time_budget:g} s, the fastest is used "
+                          f"(over: {', '.join(given_up)})")
     grid, c = cheapest
     raise BudgetError(
-        f"no PSF field fits the budget ({limits}): the cheapest, {grid[0]}x{grid[1]} with {method}, is estimated at "
-        f"{c.seconds:.3g} s and {c.bytes / 2**30:.2f} GiB ({c.detail}); raise `time_budget` or `memory_budget`, choose "
-        "a faster method (e.g. wiener), or deblur a smaller image"
+        f"no PSF field fits the memory budget ({limits}): the smallest, {grid[0]}x{grid[1]} with {method}, is estimated "
+        f"at {c.bytes / 2**30:.2f} GiB and {c.seconds:.3g} s ({c.detail}); raise `memory_budget`, choose a lighter "
+        "method (e.g. wiener), or deblur a smaller image"
     )
