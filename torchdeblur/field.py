@@ -21,6 +21,11 @@ import torch
 from ._check import check_finite, check_pair, check_type
 from .errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 
+SUM_TOLERANCE = 1e-3
+"""Largest ``|sum - 1|`` of a kernel or of a set of time weights that passes without a warning.
+Kernels and weights are used as given; one whose sum is off by more is warned about, as its
+blur changes the image's brightness (by that fraction)."""
+
 
 def cell_centres(image_size: Tuple[int, int], grid: Tuple[int, int], dtype=torch.float64, device=None) -> torch.Tensor:
     """Centres of the cells of a ``grid`` over an image, in pixels.
@@ -108,7 +113,8 @@ class PSFField:
                 of :func:`scipy.ndimage.convolve` and scikit-image.
             image_size: ``(H, W)``.
             normalize: divide each kernel by its sum. Without it a kernel whose sum is off by
-                more than ``1e-3`` is warned about and kept as it is (its blur changes brightness).
+                more than :data:`SUM_TOLERANCE` (``1e-3``) is warned about and kept as it is (its blur
+                changes brightness).
 
         Returns:
             PSFField.
@@ -148,7 +154,7 @@ class PSFField:
                 raise InputValueError("`kernels` must each have a positive sum, got an all-zero kernel")
             if normalize:
                 kernels = kernels / sums
-            elif bool(((sums - 1).abs() > 1e-3).any()):
+            elif bool(((sums - 1).abs() > SUM_TOLERANCE).any()):
                 worst = float((sums - 1).abs().max())
                 warnings.warn(
                     f"`kernels` do not sum to 1 (largest deviation {worst:.3g}); the blur changes brightness. "

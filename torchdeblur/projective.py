@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from ._check import check_choice, check_finite, check_int, check_type
 from ._image import compute_dtype, finite_or_raise, image_batch
 from .errors import InputTypeError, InputValueError, ProjectionError, ShapeError, TorchDeblurWarning
+from .field import SUM_TOLERANCE
 from .windows import BORDER_TYPES, border_index, gather_padded
 
 __all__ = ["projective_blur"]
@@ -151,7 +152,7 @@ def projective_blur(
             raise InputValueError(f"`weights` must be non-negative, got minimum {float(wts.min()):.3g}")
         if not bool(torch.isfinite(wts.to(cdtype)).all()):
             raise InputValueError(f"`weights` do not fit in {cdtype} (largest {float(wts.max()):.3g}); they normally sum to 1")
-        if bool(((wts.sum(-1) - 1).abs() > 1e-3).any()):
+        if bool(((wts.sum(-1) - 1).abs() > SUM_TOLERANCE).any()):
             warnings.warn(
                 f"`weights` do not sum to 1 (sums {wts.sum(-1).tolist()}); the blur changes brightness",
                 TorchDeblurWarning,

@@ -66,7 +66,7 @@ import torch
 from torchdeblur._check import as_image_batch, check_choice, check_finite, check_int, check_positive, check_type
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.engine import FieldOperator, deconvolve_regions
-from torchdeblur.field import PSFField, field_kernels_for
+from torchdeblur.field import SUM_TOLERANCE, PSFField, field_kernels_for
 
 from ._fourier import fast_size, irfft2
 from .boundary import check_border, liu_jia_extension
@@ -410,7 +410,7 @@ def _prepare_psf(psf: torch.Tensor, b: int, c: int, dtype, device) -> torch.Tens
     sums = p.sum(dim=(-2, -1))
     if bool((sums <= 0).any()):
         raise InputValueError("`psf` must have a positive sum, got an all-zero kernel")
-    if bool(((sums - 1).abs() > 1e-3).any()):
+    if bool(((sums - 1).abs() > SUM_TOLERANCE).any()):
         warnings.warn(
             f"`psf` does not sum to 1 (largest deviation {float((sums - 1).abs().max()):.3g}); it is used as given "
             "and the restored image's brightness is divided by its sum",
