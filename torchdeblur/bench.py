@@ -23,7 +23,12 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
 
+from .blur import spatially_variant_blur, spatially_variant_blur_adjoint
+from .camera import Camera
+from .data import hand_shake
 from .errors import InputValueError
+from .pipeline import deblur, restore as restore_fn
+from .psf import psf_field
 
 __all__ = ["SCENES", "Stage", "bench", "format_table", "parse_method", "peak_memory"]
 
@@ -130,12 +135,6 @@ def bench(
     Returns:
         ``{"size", "scene", "grid", "kernel_size", "threads", "device", "stages": [Stage as dict]}``.
     """
-    from .camera import Camera
-    from .data import hand_shake
-    from .blur import spatially_variant_blur, spatially_variant_blur_adjoint
-    from .pipeline import deblur, restore as restore_fn
-    from .psf import psf_field
-
     spec = SCENES[scene]
     dev = torch.device(device)
     h, w = size

@@ -23,6 +23,8 @@ from typing import Dict, Optional, Tuple
 import torch
 
 from ._fft import fast_size
+from .deconv import METHODS
+from .deconv.hyper_laplacian import LONG_PSF, SCHEDULES, _shrink, beta_schedule
 from .engine import CHUNK_BYTES, REGION_WORK, FieldOperator, _axis_tiles
 from .errors import InputValueError
 from .windows import partition_windows
@@ -48,8 +50,6 @@ def speeds(device: str = "cpu") -> Tuple[float, float]:
     ``(1, 3, 1024, 1024)`` image: FFTs, cutting and overlap-adding together) divided by its
     tiles' transform area, and the hyper-Laplacian's shrinkage of ``2^20`` gradients.
     """
-    from .deconv.hyper_laplacian import _shrink
-
     dev = torch.device(device)
     key = str(dev)
     if key not in _SPEEDS:
@@ -166,9 +166,6 @@ def deconvolution_cost(
     Raises:
         InputValueError: unknown ``method``.
     """
-    from .deconv import METHODS
-    from .deconv.hyper_laplacian import LONG_PSF, SCHEDULES, beta_schedule
-
     if method not in METHODS:
         raise InputValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
     opts = dict(options or {})

@@ -54,7 +54,7 @@ from .errors import InputValueError, ShapeError
 from .field import field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "FieldOperator", "deconvolve_regions", "kernel_support", "support_radius"]
+__all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "BlurOperator", "FieldOperator", "deconvolve_regions", "kernel_support", "support_radius"]
 
 CHUNK_BYTES = 512 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -133,6 +133,24 @@ def _axis_tiles(size: int, cells: int, before: int, after: int, extent: int, win
         out.append(_Axis(torch.tensor(members, device=device), tuple(starts.tolist()),
                          weights.to(dtype=dtype, device=device), fast_size(length + extent - 1)))
     return tuple(out)
+
+
+@dataclass(frozen=True)
+class BlurOperator:
+    """A blur ``A`` from an unknown domain to the observed image, with its adjoint.
+
+    Attributes:
+        forward: ``x (B, C, *domain) -> (B, C, H, W)``.
+        adjoint: ``r (B, C, H, W) -> (B, C, *domain)``, the exact transpose of ``forward``.
+        extend: ``y (B, C, H, W) -> (B, C, *domain)``: a starting guess on the domain from the
+            observed image (the identity when the domain is the image).
+        crop: ``x (B, C, *domain) -> (B, C, H, W)``: the part of the domain that is the photo.
+    """
+
+    forward: Callable[[torch.Tensor], torch.Tensor]
+    adjoint: Callable[[torch.Tensor], torch.Tensor]
+    extend: Callable[[torch.Tensor], torch.Tensor]
+    crop: Callable[[torch.Tensor], torch.Tensor]
 
 
 class FieldOperator:
@@ -236,8 +254,6 @@ class FieldOperator:
 
     def as_blur_operator(self, border_type: str = "reflect"):
         """This operator for the iterative solvers, starting guesses extended by ``border_type``."""
-        from .deconv.richardson_lucy import BlurOperator
-
         return BlurOperator(self.forward, self.adjoint, lambda y: self.pad(y, border_type), self.crop)
 
     # -- the tile loop -------------------------------------------------------------------------

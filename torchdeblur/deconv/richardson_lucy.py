@@ -17,12 +17,12 @@ keeps the observed pixels, and the update is normalised by ``A^T 1`` (Bertero an
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
 from typing import Callable, Optional, Tuple, Union
 
 import torch
 
 from .._check import as_image_batch, check_int, check_positive
+from ..engine import BlurOperator
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from ._fourier import batch_psf, fast_size, irfft2, psf_to_otf
 from .boundary import check_border, reflect_extension
@@ -51,24 +51,6 @@ TV_EPSILON^2)``. Not the same model as :data:`~torchdeblur.deconv.total_variatio
 here the curvature enters a multiplicative update's denominator (Dey et al. 2006 use a value
 near zero), there the weights of a quadratic majoriser, which a larger smoothing keeps
 well conditioned."""
-
-
-@dataclass(frozen=True)
-class BlurOperator:
-    """A blur ``A`` from an unknown domain to the observed image, with its adjoint.
-
-    Attributes:
-        forward: ``x (B, C, *domain) -> (B, C, H, W)``.
-        adjoint: ``r (B, C, H, W) -> (B, C, *domain)``, the exact transpose of ``forward``.
-        extend: ``y (B, C, H, W) -> (B, C, *domain)``: a starting guess on the domain from the
-            observed image (the identity when the domain is the image).
-        crop: ``x (B, C, *domain) -> (B, C, H, W)``: the part of the domain that is the photo.
-    """
-
-    forward: Callable[[torch.Tensor], torch.Tensor]
-    adjoint: Callable[[torch.Tensor], torch.Tensor]
-    extend: Callable[[torch.Tensor], torch.Tensor]
-    crop: Callable[[torch.Tensor], torch.Tensor]
 
 
 def forward_differences(z: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:

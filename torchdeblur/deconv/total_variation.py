@@ -65,7 +65,7 @@ def total_variation_iterations(
     init: Optional[torch.Tensor] = None,
     callback: Optional[Callback] = None,
 ) -> torch.Tensor:
-    """The lagged-diffusivity loop over a :class:`~torchdeblur.deconv.richardson_lucy.BlurOperator`.
+    """The lagged-diffusivity loop over a :class:`~torchdeblur.engine.BlurOperator`.
 
     Args:
         y: ``(B, C, H, W)`` observed image.
