@@ -7,7 +7,7 @@ float32 (and float64 once), 3 x 4 grid, kernels 31 and 61. Also: a stage-by-stag
 the FFT path, the direct-vs-FFT crossover that sets ``method="auto"``, and deepinv's
 ``SpaceVaryingBlur`` when deepinv is importable.
 
-Prints the tables and writes them (markdown) to ``results/bench_blur.md``.
+Prints the tables and writes them (markdown) to ``scripts/results/bench_blur.md`` (``--out``).
 
     flock /tmp/torchdeblur-bench.lock python scripts/bench_blur.py [--runs 3] [--quick]
 """
@@ -28,8 +28,12 @@ sys.path.insert(0, str(ROOT))
 import torchdeblur.blur as B  # noqa: E402
 from torchdeblur.field import PSFField  # noqa: E402
 
+from _scenes import random_kernels  # noqa: E402
+
 
 def median_time(fn, runs: int) -> float:
+    """Upper median (``sorted(times)[runs // 2]``, as :func:`med`) of ``runs`` calls after one
+    warm-up; ``_scenes.median_time`` takes the mean of the two middle ones for an even ``runs``."""
     fn()  # warm-up (allocator, FFT plans)
     times = []
     for _ in range(runs):
@@ -55,12 +59,6 @@ def paired_times(fns, runs: int):
 
 def med(ts):
     return sorted(ts)[len(ts) // 2]
-
-
-def kernels(grid, k, dtype, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    kern = torch.rand(*grid, k, k, generator=g, dtype=dtype) ** 3
-    return kern / kern.sum((-2, -1), keepdim=True)
 
 
 def floor_time(x, k, runs):
@@ -113,7 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="a 3 MP image instead of 12 MP")
     ap.add_argument("--main-only", action="store_true", help="only the main table (no stages, crossover, deepinv)")
-    ap.add_argument("--out", default=str(ROOT / "results" / "bench_blur.md"))
+    ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "bench_blur.md"))
     args = ap.parse_args(argv)
     h, w = (1512, 2016) if args.quick else (3024, 4032)
     grid = (3, 4)
@@ -134,7 +132,7 @@ def main(argv=None) -> int:
                (torch.float32, 61, 0.25), (torch.float64, 61, 1.0)]
     for dtype, k, overlap in configs:
         x = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(1), dtype=dtype)
-        field = PSFField(kernels=kernels(grid, k, dtype), image_size=(h, w))
+        field = PSFField(kernels=random_kernels(grid, k, dtype), image_size=(h, w))
         sz = (B._fast_len(h + k - 1), B._fast_len(w + k - 1))
         fns = [lambda: torch.fft.irfft2(torch.fft.rfft2(x, s=sz), s=sz),
                lambda: B.spatially_variant_blur(x, field, overlap=overlap)]
@@ -163,7 +161,7 @@ def main(argv=None) -> int:
                  + " | ".join(["checks + plan", "pad", "cut + window", "rfft2 tiles", "rfft2 kernels", "multiply",
                                "irfft2 tiles", "overlap-add"]) + " |",
                  "|---|---|---:|" + "---:|" * 8]
-    field = PSFField(kernels=kernels(grid, 61, torch.float32), image_size=(h, w))
+    field = PSFField(kernels=random_kernels(grid, 61, torch.float32), image_size=(h, w))
     for overlap in (1.0, 0.5):
         st, sizes, tile_px = stages(x, field, overlap)
         breakdown.append(f"| {overlap} | {sizes} | {tile_px / (h * w):.2f} | "
@@ -177,7 +175,7 @@ def main(argv=None) -> int:
     for dtype in (torch.float32, torch.float64):
         xs = torch.rand(1, 3, 768, 1024, generator=torch.Generator().manual_seed(2), dtype=dtype)
         for k in ((3, 5, 7, 9, 11, 13, 15, 21) if dtype == torch.float32 else (3, 5, 7, 11)):
-            f = PSFField(kernels=kernels(grid, k, dtype), image_size=(768, 1024))
+            f = PSFField(kernels=random_kernels(grid, k, dtype), image_size=(768, 1024))
             d = median_time(lambda: B.spatially_variant_blur(xs, f, method="direct"), args.runs)
             ff = median_time(lambda: B.spatially_variant_blur(xs, f, method="fft"), args.runs)
             row = f"| {str(dtype).replace('torch.', '')} | {k} | {d:.3f} | {ff:.3f} | {B._auto_method(k, dtype, xs.device)} |"

@@ -11,7 +11,7 @@
   iterations) and ``unsupervised_wiener`` against ours on the same image and PSF.
 
 Medians of ``--repeat`` runs (scikit-image's slow calls run once), float32 and float64, on the
-threads torch is given (``OMP_NUM_THREADS``). Writes ``results/bench_deblur.md``.
+threads torch is given (``OMP_NUM_THREADS``). Writes ``scripts/results/bench_deblur.md`` (``--out``).
 
     flock /tmp/torchdeblur-bench.lock python scripts/bench_deblur.py [--repeat 3] [--skip-skimage]
 """
@@ -19,12 +19,10 @@ threads torch is given (``OMP_NUM_THREADS``). Writes ``results/bench_deblur.md``
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,9 +31,9 @@ sys.path.insert(0, str(ROOT))
 from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.deconv import FieldOperator, deblur_field, richardson_lucy, unsupervised_wiener, wiener  # noqa: E402
 from torchdeblur.deconv._fourier import fast_size, irfft2  # noqa: E402
-from torchdeblur.field import PSFField, cell_centres  # noqa: E402
-from torchdeblur.psf import displacements, rasterize  # noqa: E402
-from torchdeblur.rotation import cumulative_product, rotvec_to_matrix  # noqa: E402
+from torchdeblur.field import PSFField  # noqa: E402
+
+from _scenes import field_from_homographies, median_time, rotation_homographies  # noqa: E402
 
 H, W = 3024, 4032
 GRID = (3, 4)
@@ -43,21 +41,7 @@ GRID = (3, 4)
 
 def field(seed: int = 0) -> PSFField:
     log = hand_shake(duration=0.1, rate=2000.0, seed=seed)
-    w, t = log.gyro, log.time
-    rot = np.concatenate([np.eye(3)[None], cumulative_product(rotvec_to_matrix(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None]))])
-    k = np.array([[3000.0, 0, (W - 1) / 2], [0, 3000.0, (H - 1) / 2], [0, 0, 1]])
-    hom = torch.from_numpy(k @ np.transpose(rot, (0, 2, 1)) @ np.linalg.inv(k))
-    kern = rasterize(displacements(hom, cell_centres((H, W), GRID).reshape(-1, 2)))
-    return PSFField.from_kernels(kern.reshape(*GRID, *kern.shape[-2:]), (H, W))
-
-
-def median_time(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return field_from_homographies(rotation_homographies(log, 3000.0, (H, W)), (H, W), GRID)
 
 
 def main(argv=None) -> int:
@@ -66,7 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-skimage", action="store_true")
     ap.add_argument("--dtypes", default="float32,float64")
     ap.add_argument("--overlaps", default="1.0,0.25")
-    ap.add_argument("--out", default=str(ROOT / "results" / "bench_deblur.md"))
+    ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "bench_deblur.md"))
     args = ap.parse_args(argv)
     f64 = field()
     k = f64.kernel_size
@@ -83,9 +67,9 @@ def main(argv=None) -> int:
         fl = f64.to(dtype)
         size = (fast_size(H), fast_size(W))
         # the floor takes the faster inverse transform the deconvolvers use (irfft2: scipy's on the CPU)
-        floor = median_time(lambda: irfft2(torch.fft.rfft2(x, s=size), size), args.repeat)
-        torch_only = median_time(lambda: torch.fft.irfft2(torch.fft.rfft2(x, s=size), s=size), args.repeat)
-        native = median_time(lambda: irfft2(torch.fft.rfft2(x), (H, W)), args.repeat)
+        floor = median_time(lambda: irfft2(torch.fft.rfft2(x, s=size), size), args.repeat, warmup=False)
+        torch_only = median_time(lambda: torch.fft.irfft2(torch.fft.rfft2(x, s=size), s=size), args.repeat, warmup=False)
+        native = median_time(lambda: irfft2(torch.fft.rfft2(x), (H, W)), args.repeat, warmup=False)
         print(f"{name}: floor {floor:.3f} s at {size} (torch's own inverse: {torch_only:.3f} s; native {H}x{W}: "
               f"{native:.3f} s)", flush=True)
 
@@ -95,13 +79,13 @@ def main(argv=None) -> int:
 
         for overlap in overlaps:
             row("wiener (per region, liu_jia)", overlap,
-                median_time(lambda: deblur_field(x, fl, "wiener", overlap=overlap), args.repeat))
+                median_time(lambda: deblur_field(x, fl, "wiener", overlap=overlap), args.repeat, warmup=False))
             op = FieldOperator(fl.kernels[None], (H, W), overlap=overlap, dtype=dtype)
             xd = op.pad(x)
-            row("field operator forward", overlap, median_time(lambda: op.forward(xd), args.repeat))
-            row("field operator adjoint", overlap, median_time(lambda: op.adjoint(x), args.repeat))
-            t1 = median_time(lambda: deblur_field(x, fl, "richardson_lucy", num_iter=1, overlap=overlap), 1)
-            t4 = median_time(lambda: deblur_field(x, fl, "richardson_lucy", num_iter=4, overlap=overlap), 1)
+            row("field operator forward", overlap, median_time(lambda: op.forward(xd), args.repeat, warmup=False))
+            row("field operator adjoint", overlap, median_time(lambda: op.adjoint(x), args.repeat, warmup=False))
+            t1 = median_time(lambda: deblur_field(x, fl, "richardson_lucy", num_iter=1, overlap=overlap), 1, warmup=False)
+            t4 = median_time(lambda: deblur_field(x, fl, "richardson_lucy", num_iter=4, overlap=overlap), 1, warmup=False)
             row("richardson_lucy, per iteration", overlap, (t4 - t1) / 3)
             del op, xd
 
@@ -132,8 +116,8 @@ def main(argv=None) -> int:
                 t0 = time.perf_counter()
                 sk()
                 t_sk = time.perf_counter() - t0
-            t32 = median_time(lambda: ours(y.float(), psf.float()), 1 if "unsupervised" in label else args.repeat)
-            t64 = median_time(lambda: ours(y, psf), 1 if "unsupervised" in label else args.repeat)
+            t32 = median_time(lambda: ours(y.float(), psf.float()), 1 if "unsupervised" in label else args.repeat, warmup=False)
+            t64 = median_time(lambda: ours(y, psf), 1 if "unsupervised" in label else args.repeat, warmup=False)
             ratio = f"{t_sk / t32:.1f}x" if t_sk else "-"
             lines.append(f"| {label} | {t_sk:.2f} | {t32:.2f} | {t64:.2f} | {ratio} |" if t_sk else
                          f"| {label} | - | {t32:.2f} | {t64:.2f} | - |")

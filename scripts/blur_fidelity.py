@@ -8,7 +8,7 @@ cell (the path of the cell centre through ``H(t)``, rasterised bilinearly, equal
 for grids from 1 x 1 to 12 x 16 and several window shapes, plus the seed's way (hard-edged
 regions, each blurred with its own PSF and stitched).
 
-Prints the tables and writes them (markdown) to ``results/blur_fidelity.md``.
+Prints the tables and writes them (markdown) to ``scripts/results/blur_fidelity.md`` (``--out``).
 
     flock /tmp/torchdeblur-bench.lock python scripts/blur_fidelity.py [--quick]
 """
@@ -30,24 +30,9 @@ sys.path.insert(0, str(ROOT))
 
 from torchdeblur.blur import border_index, projective_blur, spatially_variant_blur  # noqa: E402
 from torchdeblur.field import PSFField, cell_centres  # noqa: E402
+from torchdeblur.psf import displacements, rasterize  # noqa: E402
 
-try:  # the lead's rasterizer (Algorithm 2); a local copy of the same bilinear splat otherwise
-    from torchdeblur.psf import rasterize
-except ImportError:  # pragma: no cover - only before psf.py exists
-    def rasterize(displacements, weights=None, kernel_size=None):
-        d = displacements
-        p, s, _ = d.shape
-        k = kernel_size or 2 * (math.floor(float(d.abs().max())) + 1) + 1
-        c = k // 2
-        x, y = d[..., 0] + c, d[..., 1] + c
-        x0, y0 = x.floor().clamp(0, k - 2), y.floor().clamp(0, k - 2)
-        fx, fy = x - x0, y - y0
-        base = (y0 * k + x0).long()
-        w = torch.full((p, s), 1.0 / s, dtype=d.dtype)
-        canvas = torch.zeros(p, k * k, dtype=d.dtype)
-        for off, wg in ((0, (1 - fx) * (1 - fy)), (1, fx * (1 - fy)), (k, (1 - fx) * fy), (k + 1, fx * fy)):
-            canvas.scatter_add_(1, base + off, w * wg)
-        return canvas.view(p, k, k)
+from _scenes import field_from_homographies, photo  # noqa: E402
 
 
 H_IMG, W_IMG = 768, 1024
@@ -63,18 +48,12 @@ WINDOW_SHAPES = [  # (label, window, overlap)
 ]
 
 
-def scene() -> torch.Tensor:
-    from skimage.data import astronaut
-    from skimage.transform import resize
-
-    img = resize(astronaut(), (H_IMG, W_IMG), order=3, anti_aliasing=True)
-    return torch.from_numpy(np.clip(img, 0, 1)).permute(2, 0, 1)[None].to(torch.float64)
-
-
 def hand_shake(seed: int, peaks, samples: int):
     """Smooth random angular velocity (rad/s) with the given peak |rate| per axis, integrated on SO(3).
 
     Returns times ``(S,)``, rates ``(S, 3)`` and ``R(t)`` ``(S, 3, 3)`` (camera at t in the t0 frame).
+    The product of the steps is taken in time order; ``_scenes.rotation_homographies`` takes it by
+    parallel prefix (the same rotations to round-off, not to the bit), so it is kept here.
     """
     rng = np.random.default_rng(seed)
     t = np.linspace(0.0, EXPOSURE, samples)
@@ -106,13 +85,6 @@ def homographies(rot: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(k @ np.transpose(rot, (0, 2, 1)) @ np.linalg.inv(k))  # t0 pixels -> t pixels
 
 
-def paths(hom: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """``(P, S, 2)``: ``proj(H p) - p``."""
-    ph = torch.cat([points, torch.ones_like(points[:, :1])], -1)
-    q = torch.einsum("sij,pj->psi", hom, ph)
-    return q[..., :2] / q[..., 2:] - points[:, None]
-
-
 def field_for(hom: torch.Tensor, grid, k: int, jacobian: bool = False) -> PSFField:
     """PSF per cell: the cell centre's path, equal time weights (each kernel sums to 1).
 
@@ -121,11 +93,10 @@ def field_for(hom: torch.Tensor, grid, k: int, jacobian: bool = False) -> PSFFie
     form of the blur (``sum_p I(p) K_p(x - p)``) into the exact gather form
     ``mean_s I(H_s^-1 x)``. Those kernels sum to ``mean_s |det|`` (within about 1 % of 1).
     """
-    centres = cell_centres((H_IMG, W_IMG), grid).reshape(-1, 2)
-    d = paths(hom, centres)
     if not jacobian:
-        kernels = rasterize(d, kernel_size=k)
-        return PSFField.from_kernels(kernels.reshape(*grid, k, k), (H_IMG, W_IMG))
+        return field_from_homographies(hom, (H_IMG, W_IMG), grid, kernel_size=k)
+    centres = cell_centres((H_IMG, W_IMG), grid).reshape(-1, 2)
+    d = displacements(hom, centres)
     ph = torch.cat([centres, torch.ones_like(centres[:, :1])], -1)
     w = torch.einsum("sij,pj->psi", hom, ph)[..., 2]
     jac = torch.linalg.det(hom)[None] / w**3  # (P, S)
@@ -181,13 +152,13 @@ def motion(seed: int, peaks):
     while True:
         t, rates, rot = hand_shake(seed, peaks, samples)
         hom = homographies(rot)
-        d = paths(hom, probe)
+        d = displacements(hom, probe)
         step = float((d[:, 1:] - d[:, :-1]).norm(dim=-1).max())
         if step <= 0.25:
             break
         samples = int(math.ceil(samples * step / 0.24))
     centres = cell_centres((H_IMG, W_IMG), (12, 16)).reshape(-1, 2)
-    k = 2 * (math.floor(float(paths(hom, centres).abs().max())) + 1) + 1
+    k = 2 * (math.floor(float(displacements(hom, centres).abs().max())) + 1) + 1
     info = dict(
         samples=samples, step=step, k=k, extent=float(d.abs().max()),
         length=float((d[:, 1:] - d[:, :-1]).norm(dim=-1).sum(1).max()),
@@ -241,10 +212,10 @@ def main(argv=None) -> int:
                     help="also tabulate 3x4 and 6x8 PSNR against the shake strength (peaks x 0.5, 1.5)")
     ap.add_argument("--border", default="reflect")
     ap.add_argument("--quick", action="store_true", help="fewer grids and windows")
-    ap.add_argument("--out", default=str(ROOT / "results" / "blur_fidelity.md"))
+    ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "blur_fidelity.md"))
     args = ap.parse_args(argv)
 
-    x = scene()
+    x = photo((H_IMG, W_IMG))
     hom, info = motion(args.seed, args.peaks)
     k, rates = info["k"], info["rates"]
     head = [

@@ -19,7 +19,8 @@ in :func:`torchdeblur.deconv.wiener`): grey astronaut 512 x 640 blurred by full 
 larger image (then cropped) with asymmetric motion PSFs, 8-bit noise, against the same crop
 blurred circularly (the circular filter's ideal).
 
-Writes ``results/deblur_quality.md`` (or ``results/deblur_borders.md``).
+Writes ``scripts/results/deblur_quality.md`` (or ``scripts/results/deblur_borders.md``; ``--out``).
+The exact blurred images are cached in the git-ignored ``results/cache/`` (not a result).
 
     flock /tmp/torchdeblur-bench.lock python scripts/deblur_quality.py [--scenes 5:0.3,1:0.3] [--quick]
     flock /tmp/torchdeblur-bench.lock python scripts/deblur_quality.py --borders
@@ -44,11 +45,12 @@ from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.deconv import deblur_field, richardson_lucy, wiener  # noqa: E402
 from torchdeblur.deconv._fourier import psf_to_otf  # noqa: E402
 from torchdeblur.deconv.hyper_laplacian import deconvolve_regions  # noqa: E402
-from torchdeblur.field import PSFField, cell_centres  # noqa: E402
+from torchdeblur.field import cell_centres  # noqa: E402
 from torchdeblur.metrics import psnr, ssim  # noqa: E402
 from torchdeblur.noise import seed_noise  # noqa: E402
-from torchdeblur.psf import displacements, rasterize  # noqa: E402
-from torchdeblur.rotation import cumulative_product, rotvec_to_matrix  # noqa: E402
+from torchdeblur.psf import displacements  # noqa: E402
+
+from _scenes import field_from_homographies, motion_psf, photo, rotation_homographies  # noqa: E402
 
 H_IMG, W_IMG = 768, 1024
 FOCAL = 3000.0
@@ -56,31 +58,10 @@ EXPOSURE = 0.1
 GRID = (3, 4)
 
 
-def sharp_image(h: int = H_IMG, w: int = W_IMG, grey: bool = False) -> torch.Tensor:
-    from skimage.color import rgb2gray
-    from skimage.data import astronaut
-    from skimage.transform import resize
-
-    img = astronaut()
-    img = rgb2gray(img)[..., None] if grey else img
-    img = resize(img, (h, w), order=3, anti_aliasing=True)
-    return torch.from_numpy(np.clip(img, 0, 1)).permute(2, 0, 1)[None].to(torch.float32)
-
-
 def homographies(seed: int, rate_xy: float, rate_z: float = 0.3, samples_per_s: float = 4000.0):
     """``(S, 3, 3)`` t0 -> t homographies of the hand shake, and the peak rates (rad/s)."""
     log = hand_shake(duration=EXPOSURE, rate=samples_per_s, rms=(rate_xy, rate_xy, rate_z), band=(4.0, 12.0), seed=seed)
-    w, t = log.gyro, log.time
-    steps = rotvec_to_matrix(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None])  # dR/dt = R [w]x, exp map per step
-    rot = np.concatenate([np.eye(3)[None], cumulative_product(steps)])
-    k = np.array([[FOCAL, 0, (W_IMG - 1) / 2], [0, FOCAL, (H_IMG - 1) / 2], [0, 0, 1.0]])
-    return torch.from_numpy(k @ np.transpose(rot, (0, 2, 1)) @ np.linalg.inv(k)), np.abs(w).max(0)
-
-
-def true_field(hom: torch.Tensor) -> PSFField:
-    centres = cell_centres((H_IMG, W_IMG), GRID).reshape(-1, 2)
-    kernels = rasterize(displacements(hom, centres))
-    return PSFField.from_kernels(kernels.reshape(*GRID, *kernels.shape[-2:]).to(torch.float32), (H_IMG, W_IMG))
+    return rotation_homographies(log, FOCAL, (H_IMG, W_IMG)), np.abs(log.gyro).max(0)
 
 
 def windowed_rl(y, field, num_iter=30):
@@ -108,7 +89,7 @@ QUICK = {"windowed Richardson-Lucy (per region, 30 it.)", "wiener (per region, l
 
 
 def run_scene(seed: int, rate_xy: float, quick: bool, cache: Path):
-    x = sharp_image()
+    x = photo((H_IMG, W_IMG), dtype=torch.float32)
     probe = torch.cat([cell_centres((H_IMG, W_IMG), (12, 16)).reshape(-1, 2),
                        torch.tensor([[0.0, 0.0], [W_IMG - 1.0, 0.0], [0.0, H_IMG - 1.0], [W_IMG - 1.0, H_IMG - 1.0]],
                                     dtype=torch.float64)])
@@ -120,7 +101,7 @@ def run_scene(seed: int, rate_xy: float, quick: bool, cache: Path):
         if step <= 0.25:
             break
         rate = math.ceil(rate * step / 0.24 / 1000) * 1000.0
-    field = true_field(hom)
+    field = field_from_homographies(hom, (H_IMG, W_IMG), GRID, dtype=torch.float32)
     length = float((d[:, 1:] - d[:, :-1]).norm(dim=-1).sum(1).max())
     k = field.kernel_size
     blurred_path = cache / f"deblur_quality_blurred_{seed}_{rate_xy}_{hom.shape[0]}.pt"
@@ -156,24 +137,11 @@ def run_scene(seed: int, rate_xy: float, quick: bool, cache: Path):
     return head, rows
 
 
-def motion_psf(k: int, seed: int) -> torch.Tensor:
-    """An asymmetric smooth motion PSF of odd size ``k``: a random sum of sinusoids, rasterised."""
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0.0, 1.0, 4 * k)
-    a = rng.normal(size=(2, 4))
-    ph = rng.uniform(0, 2 * np.pi, size=(2, 4))
-    f = np.arange(1, 5)
-    path = np.stack([(a[i][:, None] * np.sin(np.pi * f[:, None] * t[None] + ph[i][:, None])).sum(0) for i in range(2)], -1)
-    path -= path[0]
-    path *= (k // 2 - 1) / np.abs(path).max()
-    return rasterize(torch.from_numpy(path)[None], kernel_size=k)[0]
-
-
 def borders(out_path: Path):
     from torchdeblur.deconv.wiener import DEFAULT_WEIGHT
 
     margin = 96
-    big = sharp_image(512 + 2 * margin, 640 + 2 * margin, grey=True).double()
+    big = photo((512 + 2 * margin, 640 + 2 * margin), grey=True, dtype=torch.float32).double()  # rounded to float32 first, as the table was made
     sharp = big[..., margin:-margin, margin:-margin]
     names = ["circular", "reflect", "edgetaper", "liu_jia", "masked"]
     lines = [f"grey astronaut 512 x 640, motion PSFs, weight {DEFAULT_WEIGHT}, 8-bit noise; interior PSNR (k px in), dB",
@@ -207,7 +175,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     if args.borders:
-        borders(Path(args.out or ROOT / "results" / "deblur_borders.md"))
+        borders(Path(args.out or ROOT / "scripts" / "results" / "deblur_borders.md"))
         return 0
     tables = []
     for item in args.scenes.split(","):
@@ -219,7 +187,7 @@ def main(argv=None) -> int:
         lines += [f"| {label} | {p:.2f} | {s:.4f} | {t:.1f} |" for label, p, s, t in rows]
         lines.append("")
     text = "\n".join(lines)
-    out = Path(args.out or ROOT / "results" / "deblur_quality.md")
+    out = Path(args.out or ROOT / "scripts" / "results" / "deblur_quality.md")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(text)

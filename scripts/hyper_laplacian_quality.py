@@ -23,13 +23,13 @@ Methods (all float32 unless ``--dtype float64``):
 
 PSNR and SSIM are computed on the interior (``--margin`` px from each edge, default 32), the
 restored images clipped to [0, 1] for the metrics only. Times are wall-clock medians of
-``--repeats`` runs on this machine (2 shared CPU cores). Writes ``results/hyper_laplacian_quality.md``
-and the plot ``results/hyper_laplacian_quality.png`` (PSNR against run time).
+``--repeats`` runs on this machine (2 shared CPU cores). Writes ``scripts/results/hyper_laplacian_quality.md``
+(``--out``) and beside it the plot ``hyper_laplacian_quality.png`` (PSNR against run time).
 
 ``--tune`` instead measures the best data weight ``lam = c / sigma^2`` (sigma estimated from
 the image, as the default does) for uniform and spatially-variant blurs of three photos at
 four noise levels, fits a power law ``lam = a sigma^-p`` to the best values, says how much
-each rule loses against each case's best, and writes ``results/hyper_laplacian_tune.md``.
+each rule loses against each case's best, and writes ``hyper_laplacian_tune.md`` beside ``--out``.
 
     flock /tmp/torchdeblur-bench.lock python scripts/hyper_laplacian_quality.py [--quick]
     flock /tmp/torchdeblur-bench.lock python scripts/hyper_laplacian_quality.py --tune
@@ -52,7 +52,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from torchdeblur.blur import projective_blur, spatially_variant_blur  # noqa: E402
-from torchdeblur.camera import Camera  # noqa: E402
 from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.deconv.hyper_laplacian import (  # noqa: E402
     LAMBDA_POWER,
@@ -66,6 +65,8 @@ from torchdeblur.deconv.spatial import richardson_lucy_field, total_variation_fi
 from torchdeblur.field import PSFField  # noqa: E402
 from torchdeblur.psf import homographies, psf_field  # noqa: E402
 
+from _scenes import camera, photo  # noqa: E402
+
 RATE = 2.0 * math.sqrt(2.0)
 
 
@@ -74,23 +75,11 @@ RATE = 2.0 * math.sqrt(2.0)
 # ----------------------------------------------------------------------------------------------
 
 
-def photo(name: str, size: Tuple[int, int]) -> torch.Tensor:
-    """A scikit-image photo resized to ``size`` (H, W), ``(1, 3, H, W)`` float64 in [0, 1]."""
-    from skimage import data
-    from skimage.transform import resize
-
-    img = getattr(data, name)()
-    if img.ndim == 2:
-        img = np.repeat(img[..., None], 3, axis=-1)
-    img = np.clip(resize(img, size, order=3, anti_aliasing=True), 0, 1)
-    return torch.from_numpy(img).permute(2, 0, 1)[None].to(torch.float64)
-
-
 def render(sharp: torch.Tensor, seed: int, grid, exposure: float = 0.1, start: float = 0.4, uniform: bool = False):
     """Blur ``sharp`` (1, 3, H, W) float64 by hand shake; returns (blurred float64, field)."""
     h, w = sharp.shape[-2:]
     focal_px = 3000.0 * w / 4032.0
-    cam = Camera(focal_length_mm=focal_px * 0.0017, pixel_size_mm=0.0017, image_size=(h, w))
+    cam = camera((h, w), focal_px)
     log = hand_shake(duration=1.0, rate=200.0, seed=seed)
     field = psf_field(log, cam, exposure=(start, start + exposure), grid=grid, dtype=torch.float64)
     if uniform:
@@ -167,7 +156,7 @@ def richardson_lucy_curve(y: torch.Tensor, field: PSFField, iterations: List[int
 def compare(args) -> int:
     dtype = getattr(torch, args.dtype)
     size = (768, 1024)
-    sharp = photo("astronaut", size)
+    sharp = photo(size, "astronaut")
     if args.crop:
         ch, cw = args.crop
         top, left = (size[0] - ch) // 2, (size[1] - cw) // 2
@@ -369,7 +358,7 @@ def tune(args) -> int:
         from skimage import data
 
         h0, w0 = getattr(data, name)().shape[:2]
-        full = photo(name, (round(1024 * h0 / w0), 1024))  # resized to 1024 px wide, f = 762 px as in the main scene
+        full = photo((round(1024 * h0 / w0), 1024), name)  # resized to 1024 px wide, f = 762 px as in the main scene
         top, left = (full.shape[-2] - crop[0]) // 2, (full.shape[-1] - crop[1]) // 2
         for seed, uniform in cases:
             # blur the whole photo, then crop: the crop's blur is that of a 1024 px wide photo
@@ -382,8 +371,7 @@ def tune(args) -> int:
             else:  # the crop's own field, one cell per 128 px as in the main scene
                 h, w = full.shape[-2:]
                 focal_px = 3000.0 * w / 4032.0
-                cam = Camera(focal_length_mm=focal_px * 0.0017, pixel_size_mm=0.0017, image_size=crop,
-                             principal_point=((w - 1) / 2 - left, (h - 1) / 2 - top))
+                cam = camera(crop, focal_px, principal_point=((w - 1) / 2 - left, (h - 1) / 2 - top))
                 log = hand_shake(duration=1.0, rate=200.0, seed=seed)
                 field = psf_field(log, cam, exposure=(0.4, 0.5), grid=(3, 4))
             for s in sigmas:
@@ -459,7 +447,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     ap.add_argument("--quick", action="store_true", help="fewer settings")
     ap.add_argument("--tune", action="store_true", help="measure the default lam scale instead")
-    ap.add_argument("--out", default=str(ROOT / "results" / "hyper_laplacian_quality.md"))
+    ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "hyper_laplacian_quality.md"))
     args = ap.parse_args(argv)
     return tune(args) if args.tune else compare(args)
 
