@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.deconv import FieldOperator, deblur_field, richardson_lucy, unsupervised_wiener, wiener  # noqa: E402
-from torchdeblur.deconv._fourier import fast_size, irfft2  # noqa: E402
+from torchdeblur._fft import fast_size, irfft2  # noqa: E402
 from torchdeblur.field import PSFField  # noqa: E402
 
 from _scenes import field_from_homographies, median_time, rotation_homographies  # noqa: E402

@@ -522,7 +522,7 @@ def test_cuda_agrees_with_cpu(method):
 
 
 def test_irfft2_matches_torch_and_keeps_gradients():
-    from torchdeblur.deconv._fourier import irfft2
+    from torchdeblur._fft import irfft2
 
     x = torch.rand(2, 3, 17, 24, generator=_gen(40), dtype=torch.float64)
     spec = torch.fft.rfft2(x)

@@ -16,7 +16,6 @@ from typing import Tuple, Union
 import torch
 
 from .._check import check_choice, check_finite, check_float_tensor
-from .._fft import fast_size, irfft2
 from ..errors import InputTypeError, InputValueError, ShapeError
 
 REGULARISERS = ("laplacian", "gradient", "identity")

@@ -24,7 +24,8 @@ import torch
 
 from ..errors import InputValueError
 from ..windows import border_index
-from ._fourier import fast_size, irfft2, psf_to_otf
+from .._fft import fast_size, irfft2
+from ._fourier import psf_to_otf
 
 Extension = Callable[[torch.Tensor, Tuple[int, int], torch.Tensor], torch.Tensor]
 

@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Callable, List, Optional, Sequence, Tuple, Union
+from typing import List, Optional, Sequence, Tuple, Union
 
 import torch
 
@@ -68,10 +68,12 @@ from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, Torc
 from torchdeblur.engine import FieldOperator, deconvolve_regions
 from torchdeblur.field import SUM_TOLERANCE, PSFField, field_kernels_for
 
-from ._fourier import fast_size, irfft2
+from .._fft import fast_size, irfft2
 from .boundary import check_border, liu_jia_extension
 from .richardson_lucy import forward_differences, forward_differences_adjoint
-from .wiener import Callback, batched_dot, is_identity_psf
+from .shrinkage import _shrink, shrink, threshold
+from .weights import LAMBDA_POWER, LAMBDA_SCALE, NOISE_FLOOR, data_weight, default_lambda, estimate_noise
+from .wiener import Callback, conjugate_gradient, is_identity_psf
 
 __all__ = [
     "LAMBDA_SCALE",
@@ -91,108 +93,11 @@ __all__ = [
     "deconvolve_regions",
 ]
 
-LAMBDA_SCALE = 0.6
-"""``a`` of the default data weight ``lam = a sigma^-p`` (``sigma`` in image units, [0, 1]).
-
-In the MAP reading of the objective ``lam / 2 ||k * x - y||^2`` is the Gaussian likelihood
-with variance ``sigma^2`` over the prior's weight, so ``lam`` would scale as ``1 / sigma^2``.
-Measured (``scripts/hyper_laplacian_quality.py --tune``: uniform and spatially-variant
-hand-shake blurs of three scikit-image photos, ``sigma`` = 1, 2, 4, 8 / 255, ``alpha = 2/3``,
-the default schedule, ``sigma`` estimated by :func:`estimate_noise`), the best ``lam`` falls
-more slowly, about as ``sigma^-1.5``: ``1 / sigma^2`` with its best constant loses up to
-0.9 dB against each case's best ``lam``, ``0.6 sigma^-1.6`` at most 0.44 dB (mean 0.16). At one 8-bit
-level (``sigma = 1/255``) it is ``lam = 4.3e3``."""
-
-LAMBDA_POWER = 1.6
-"""``p`` of the default data weight ``lam = LAMBDA_SCALE sigma^-p`` (see :data:`LAMBDA_SCALE`)."""
-
-NOISE_FLOOR = 1.0 / 255.0
-"""Smallest noise level ``sigma`` used for the default ``lam``: even a noise-free image is
-quantised and interpolated, and ``sigma^-p`` must stay bounded (an all-black image has
-``sigma = 0``). One 8-bit step."""
-
 HL_BORDERS = ("masked", "liu_jia", "circular")
 """The borders of :data:`~torchdeblur.deconv.boundary.BORDERS` that :func:`hyper_laplacian`
 supports (see the module docstring)."""
 
 _DEFAULT_RATE = 2.0 * math.sqrt(2.0)
-
-
-# ----------------------------------------------------------------------------------------------
-# noise level and the default data weight
-# ----------------------------------------------------------------------------------------------
-
-
-def estimate_noise(image: torch.Tensor) -> torch.Tensor:
-    """Noise standard deviation per image and channel, by the MAD of the finest Haar band.
-
-    The finest diagonal Haar wavelet coefficients
-    ``d = (x[2i, 2j] - x[2i, 2j+1] - x[2i+1, 2j] + x[2i+1, 2j+1]) / 2`` of white noise with
-    standard deviation ``sigma`` have standard deviation ``sigma`` too, while a (blurred)
-    image contributes little there; the robust estimate is ``median(|d|) / 0.6745`` (Donoho
-    1995), the estimator of :func:`skimage.restoration.estimate_sigma` with the Haar instead of
-    the Daubechies-2 wavelet and without PyWavelets (a test compares the two where PyWavelets
-    is installed). Sharp edges and fine texture add to it; a blurred image has little of
-    either. Images with one row or column use the 1-D band
-    ``(x[2j] - x[2j+1]) / sqrt(2)``; a single pixel gives 0.
-
-    Args:
-        image: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
-
-    Returns:
-        ``(B, C)``, ``(C,)`` or ``()`` tensor (following the layout of ``image``), its dtype and
-        device: the estimated ``sigma`` in the units of ``image``.
-
-    Raises:
-        InputTypeError: not a floating-point tensor.
-        InputValueError: NaN or Inf in ``image``.
-
-    References:
-        D. L. Donoho, "De-noising by soft-thresholding", IEEE Trans. Inf. Theory, 1995.
-
-    Example:
-        >>> g = torch.Generator().manual_seed(0)
-        >>> noisy = 0.5 + 0.02 * torch.randn(1, 1, 128, 160, generator=g, dtype=torch.float64)
-        >>> round(float(estimate_noise(noisy)), 3)
-        0.02
-    """
-    x, _ = as_image_batch(image, "image")
-    b, c, h, w = x.shape
-    if h >= 2 and w >= 2:
-        z = x[..., : h - h % 2, : w - w % 2]
-        d = (z[..., 0::2, 0::2] - z[..., 0::2, 1::2] - z[..., 1::2, 0::2] + z[..., 1::2, 1::2]) / 2
-    elif max(h, w) >= 2:
-        z = x.reshape(b, c, -1)
-        n = z.shape[-1] - z.shape[-1] % 2
-        d = (z[..., 0:n:2] - z[..., 1:n:2]) / math.sqrt(2.0)
-    else:
-        d = torch.zeros_like(x)
-    sigma = d.reshape(b, c, -1).abs().median(dim=-1).values / 0.6745
-    if image.ndim == 4:
-        return sigma
-    return sigma[0] if image.ndim == 3 else sigma[0, 0]
-
-
-def default_lambda(sigma: Union[float, torch.Tensor]) -> Union[float, torch.Tensor]:
-    """The default data weight ``lam = LAMBDA_SCALE * max(sigma, NOISE_FLOOR) ** -LAMBDA_POWER``.
-
-    ``LAMBDA_SCALE = 0.6``, ``LAMBDA_POWER = 1.6``, ``NOISE_FLOOR = 1/255``: measured, see
-    :data:`LAMBDA_SCALE`.
-
-    Args:
-        sigma: noise standard deviation (images in ``[0, 1]``): a number or a tensor.
-
-    Returns:
-        ``lam`` of the same kind (a float, or a tensor shaped like ``sigma``).
-
-    Example:
-        >>> round(default_lambda(1 / 255)), round(default_lambda(4 / 255))
-        (4252, 463)
-    """
-    if isinstance(sigma, torch.Tensor):
-        return LAMBDA_SCALE * sigma.clamp(min=NOISE_FLOOR) ** -LAMBDA_POWER
-    sigma = check_positive(sigma, "sigma", strict=False)
-    return LAMBDA_SCALE * max(sigma, NOISE_FLOOR) ** -LAMBDA_POWER
 
 
 def beta_schedule(beta_start: float = 1.0, beta_max: float = 256.0, beta_rate: float = _DEFAULT_RATE) -> List[float]:
@@ -215,164 +120,6 @@ def beta_schedule(beta_start: float = 1.0, beta_max: float = 256.0, beta_rate: f
     while levels[-1] * beta_rate <= beta_max * (1 + 1e-12):
         levels.append(levels[-1] * beta_rate)
     return levels
-
-
-# ----------------------------------------------------------------------------------------------
-# the w-step: per-pixel shrinkage
-# ----------------------------------------------------------------------------------------------
-
-
-def threshold(beta: float, alpha: float) -> float:
-    """The smallest ``|v|`` that :func:`shrink` does not set to 0.
-
-    For ``alpha < 1`` the minimiser jumps from 0 to ``w* = (2 (1 - alpha) / beta)^(1 / (2 - alpha))``
-    where the non-zero stationary point starts to beat ``w = 0`` (both ``g(w*) = g(0)`` and
-    ``g'(w*) = 0``), at ``|v| = w* + (alpha / beta) w*^(alpha - 1)``: for ``alpha = 2/3`` that is
-    ``(2/3) 24^(1/4) beta^(-3/4)``, for ``alpha = 1/2`` ``(54^(1/3) / 4) (2 / beta)^(2/3)``
-    (the L1/2 and L2/3 thresholds of Xu et al. 2012 and Cao, Sun, Xu 2013, in the
-    ``(beta / 2)`` scaling). ``alpha = 1``: ``1 / beta``; ``alpha > 1``: 0.
-
-    Example:
-        >>> round(threshold(1.0, 2 / 3), 6), round(threshold(1.0, 0.5), 6), threshold(4.0, 1.0)
-        (1.475576, 1.5, 0.25)
-    """
-    beta = check_positive(beta, "beta")
-    alpha = check_positive(alpha, "alpha")
-    if abs(alpha - 1.0) < 1e-12:
-        return 1.0 / beta
-    if alpha > 1.0:
-        return 0.0
-    jump = (2.0 * (1.0 - alpha) / beta) ** (1.0 / (2.0 - alpha))
-    return jump + alpha / beta * jump ** (alpha - 1.0)
-
-
-def _branch_half(a: torch.Tensor, beta: float) -> torch.Tensor:
-    """``alpha = 1/2``, ``a`` above the threshold: with ``w = z^2`` the stationary points solve
-    ``z^3 - a z + 1 / (2 beta) = 0``; its largest root (trigonometric form) is the minimum."""
-    rho = (-3.0 / (4.0 * beta)) * torch.sqrt(3.0 / a) / a
-    z = 2.0 * torch.sqrt(a / 3.0) * torch.cos(torch.acos(rho.clamp(-1.0, 1.0)) / 3.0)
-    return z * z
-
-
-def _branch_two_thirds(a: torch.Tensor, beta: float) -> torch.Tensor:
-    """``alpha = 2/3``, ``a`` above the threshold (Krishnan and Fergus' analytic case): with
-    ``w = z^3`` the stationary points solve the quartic ``z^4 - a z + c = 0``,
-    ``c = 2 / (3 beta)``. Ferrari: ``(z^2 + m)^2 = 2 m (z + a / (4 m))^2`` for the positive
-    root ``m`` of the resolvent cubic ``m^3 - c m - a^2 / 8 = 0``; above the threshold it has
-    one real root, ``m = sqrt(c / 3) (q + 1 / q)`` with ``q = (rho + sqrt(rho^2 - 1))^(1/3)``,
-    ``rho = 3 a^2 / (16 c) sqrt(3 / c) > 1`` (Cardano's cosh form). The minimum is the larger
-    root of ``z^2 - sqrt(2m) z + m - a / (2 sqrt(2m)) = 0``."""
-    c = 2.0 / (3.0 * beta)
-    rho = (3.0 / (16.0 * c) * math.sqrt(3.0 / c)) * a * a
-    q = (rho + torch.sqrt((rho * rho - 1.0).clamp(min=0.0))) ** (1.0 / 3.0)
-    m = math.sqrt(c / 3.0) * (q + 1.0 / q)
-    s = torch.sqrt(2.0 * m)
-    z = 0.5 * (s + torch.sqrt((2.0 * (a / s - m)).clamp(min=0.0)))
-    return z * z * z
-
-
-def _shrink_newton(a: torch.Tensor, beta: torch.Tensor, alpha: float, iterations: int) -> torch.Tensor:
-    """General ``alpha`` in ``(0, 2)``, ``a >= 0``: Newton on ``h(w) = alpha w^(alpha-1) + beta (w - a)``.
-
-    ``alpha < 1``: ``h`` is convex and increasing right of ``w_bar = (alpha (1 - alpha) / beta)
-    ^ (1 / (2 - alpha))``; from ``w = a`` (where ``h > 0``) Newton descends monotonically to the
-    local minimum, which is kept where it exists and beats ``w = 0``. ``1 < alpha < 2``: the
-    problem is convex, ``h`` concave and increasing from ``h(0) = -beta a``; after one step from
-    ``a`` (clamped into ``(0, a]``) the iterates rise monotonically to the root."""
-    tiny = torch.finfo(a.dtype).tiny
-    if alpha < 1.0:
-        w_bar = (alpha * (1.0 - alpha) / beta) ** (1.0 / (2.0 - alpha))
-        w_bar = w_bar * torch.ones_like(a)
-        w = a.clone()
-        for _ in range(iterations):
-            wc = w.clamp(min=tiny ** 0.5)
-            h = alpha * wc ** (alpha - 1.0) + beta * (wc - a)
-            dh = alpha * (alpha - 1.0) * wc ** (alpha - 2.0) + beta
-            w = torch.maximum(w - h / dh.clamp(min=tiny), w_bar)
-        # no root right of w_bar (or a <= w_bar): g increases on (0, inf) and the test fails
-        better = w ** alpha + beta * w * (0.5 * w - a) < 0
-        return torch.where(better, w, torch.zeros_like(a))
-    w = a.clone()
-    for i in range(iterations):
-        wc = w.clamp(min=tiny ** 0.5)
-        h = alpha * wc ** (alpha - 1.0) + beta * (wc - a)
-        dh = alpha * (alpha - 1.0) * wc ** (alpha - 2.0) + beta
-        w = (w - h / dh).clamp(min=0.0)
-        w = torch.minimum(w, a)
-    return torch.where(a > 0, w, torch.zeros_like(a))
-
-
-def shrink(v: torch.Tensor, beta: float, alpha: float = 2.0 / 3.0, *, iterations: int = 12) -> torch.Tensor:
-    """The w-step: ``argmin_w |w|^alpha + (beta / 2) (w - v)^2`` for every element of ``v``.
-
-    Closed forms: ``alpha = 1``: soft threshold ``sign(v) max(|v| - 1 / beta, 0)``;
-    ``alpha = 1/2``: the largest root of a cubic (trigonometric form); ``alpha = 2/3``: the
-    larger positive root of the quartic ``z^4 - |v| z + 2 / (3 beta)`` (``w = z^3``) by
-    Ferrari's resolvent (Krishnan and Fergus' analytic solution); ``alpha = 2``:
-    ``beta v / (beta + 2)``. For ``alpha < 1`` the non-zero stationary point is compared with
-    ``w = 0`` (the problem is not convex; the minimiser jumps from 0 at a threshold). Other
-    ``alpha`` in ``(0, 2]``: ``iterations`` safeguarded Newton steps, then the same choice.
-
-    Args:
-        v: tensor of any shape, float32 or float64 (the gradients ``dx * x``).
-        beta: penalty weight ``> 0`` (a number).
-        alpha: exponent of the prior, ``0 < alpha <= 2``.
-        iterations: Newton steps for ``alpha`` without a closed form.
-
-    Returns:
-        ``w`` like ``v``, with ``sign(w) = sign(v)`` and ``|w| <= |v|``.
-
-    Raises:
-        InputValueError: ``alpha`` outside ``(0, 2]``, ``beta <= 0``, NaN in ``v``.
-
-    References:
-        D. Krishnan, R. Fergus, "Fast Image Deconvolution using Hyper-Laplacian Priors",
-        NIPS 2009, section 3.
-
-    Example:
-        >>> v = torch.tensor([-2.0, -0.1, 0.0, 0.3, 2.0], dtype=torch.float64)
-        >>> shrink(v, 4.0, alpha=1.0).tolist()
-        [-1.75, -0.0, 0.0, 0.04999999999999999, 1.75]
-        >>> shrink(v, 4.0, alpha=2/3)[[1, 4]].tolist()  # small values go to 0, large ones shrink
-        [0.0, 1.8645888620646502]
-    """
-    check_type(v, torch.Tensor, "v")
-    if not v.is_floating_point():
-        raise InputTypeError(f"`v` must be a floating-point tensor, got dtype {v.dtype}")
-    alpha = check_positive(alpha, "alpha")
-    if alpha > 2.0:
-        raise InputValueError(f"`alpha` must be in (0, 2] (a sparse prior has alpha < 1; 2 is Gaussian), got {alpha}")
-    beta = check_positive(beta, "beta")
-    iterations = check_int(iterations, "iterations", minimum=1)
-    if bool(torch.isnan(v).any()):
-        raise InputValueError("`v` must not hold NaN")
-    return _shrink(v, beta, alpha, iterations)
-
-
-def _shrink(v: torch.Tensor, beta: float, alpha: float, iterations: int = 12) -> torch.Tensor:
-    """:func:`shrink` without the checks (the solver's inner loop)."""
-    a = v.abs()
-    if abs(alpha - 1.0) < 1e-12:
-        return torch.sign(v) * (a - 1.0 / beta).clamp(min=0.0)
-    if abs(alpha - 2.0) < 1e-12:
-        return v * (beta / (beta + 2.0))
-    if abs(alpha - 0.5) < 1e-12 or abs(alpha - 2.0 / 3.0) < 1e-12:
-        # closed form on the elements above the threshold only (the rest are 0): most image
-        # gradients are below it, so this is several times faster than evaluating everywhere
-        keep = a > threshold(beta, alpha)
-        sub = v[keep]
-        branch = _branch_half if alpha < 0.6 else _branch_two_thirds
-        out = torch.zeros_like(v)
-        out[keep] = branch(sub.abs(), beta) * torch.sign(sub)
-        return out
-    beta_t = torch.tensor(beta, dtype=v.dtype, device=v.device)
-    if alpha > 1.0:
-        return torch.sign(v) * _shrink_newton(a, beta_t, alpha, iterations)
-    keep = a > threshold(beta, alpha)
-    sub = v[keep]
-    out = torch.zeros_like(v)
-    out[keep] = _shrink_newton(sub.abs(), beta_t, alpha, iterations) * torch.sign(sub)
-    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -479,31 +226,6 @@ class _Fourier:
         """Solve ``(lam K^T K + beta D^T D) x = lam K^T y + beta D^T w``; returns ``X`` (Fourier)."""
         rhs = data + beta * torch.fft.rfft2(_grad_adjoint(wx, wy))
         return rhs / (self.lam_k2 + beta * self.d2)
-
-
-def _as_lambda(lam, sigma, y: torch.Tensor) -> torch.Tensor:
-    """``(B or 1, 1, 1, 1)`` data weights from ``weight`` (``lam``) / ``noise_sigma`` / the image itself."""
-    b = y.shape[0]
-    if lam is not None:
-        if isinstance(lam, torch.Tensor):
-            check_finite(lam, "weight")
-            if bool((lam <= 0).any()):
-                raise InputValueError("`weight` (the data weight lam) must be > 0")
-            if lam.numel() not in (1, b):
-                raise ShapeError(f"`weight` must be a number or hold 1 or B = {b} values, got shape {tuple(lam.shape)}")
-            return lam.to(dtype=y.dtype, device=y.device).reshape(-1, 1, 1, 1)
-        return torch.tensor(check_positive(lam, "weight"), dtype=y.dtype, device=y.device).reshape(1, 1, 1, 1)
-    if sigma is None:
-        s = estimate_noise(y)  # (B, C)
-        s = (s ** 2).mean(dim=1).sqrt()  # RMS over channels: one lam per image
-    elif isinstance(sigma, torch.Tensor):
-        check_finite(sigma, "noise_sigma")
-        if bool((sigma < 0).any()) or sigma.numel() not in (1, b):
-            raise InputValueError(f"`noise_sigma` must be >= 0 with 1 or B = {b} values, got shape {tuple(sigma.shape)}")
-        s = sigma.to(dtype=y.dtype, device=y.device).reshape(-1)
-    else:
-        s = torch.tensor(check_positive(sigma, "noise_sigma", strict=False), dtype=y.dtype, device=y.device).reshape(1)
-    return default_lambda(s).reshape(-1, 1, 1, 1)
 
 
 def _solve(
@@ -663,7 +385,7 @@ def hyper_laplacian(
     y = x.to(dtype)
     b, c = y.shape[:2]
     kern = _prepare_psf(psf, b, c, dtype, y.device)
-    lam_t = _as_lambda(weight, noise_sigma, y)
+    lam_t = data_weight(weight, noise_sigma, y)
     out = _solve(y, kern, lam_t, alpha, betas, inner_iterations, border, pad, callback)
     return restore(out.to(image.dtype))
 
@@ -717,7 +439,6 @@ def _solve_operator(
     domain = tuple(x.shape[-2:])
     pre = _Fourier(mean_psf, domain, lam)
     aty = lam * op.adjoint(y)
-    tiny = torch.finfo(y.dtype).tiny
     step = 0
     for beta in betas:
         denom = pre.lam_k2 + beta * pre.d2
@@ -732,21 +453,7 @@ def _solve_operator(
         for _ in range(inner_iterations):
             gx, gy = forward_differences(x)
             rhs = aty + beta * forward_differences_adjoint(_shrink(gx, beta, alpha), _shrink(gy, beta, alpha))
-            r = rhs - normal(x)
-            z = precondition(r)
-            p = z
-            rz = batched_dot(r, z)
-            for it in range(cg_iterations):
-                q = normal(p)
-                a = rz / batched_dot(p, q).clamp(min=tiny)
-                x = x + a * p
-                if it + 1 == cg_iterations:
-                    break
-                r = r - a * q
-                z = precondition(r)
-                rz_new = batched_dot(r, z)
-                p = z + (rz_new / rz.clamp(min=tiny)) * p
-                rz = rz_new
+            x = conjugate_gradient(normal, rhs, x, cg_iterations, precondition)
             if callback is not None:
                 callback(step, op.crop(x))
             step += 1
@@ -862,7 +569,7 @@ def hyper_laplacian_field(
     dtype = _compute_dtype(x.dtype)
     y = x.to(dtype)
     b, c, h, w = y.shape
-    lam_img = _as_lambda(weight, noise_sigma, y).reshape(-1)  # (1 or B,)
+    lam_img = data_weight(weight, noise_sigma, y).reshape(-1)  # (1 or B,)
     # a field of centred deltas is no blur: the regions path returns the input tile by tile
     no_blur = bool(is_identity_psf(field.kernels.reshape(-1, 1, *field.kernels.shape[-2:])).all())
     if solver == "operator" and not no_blur:

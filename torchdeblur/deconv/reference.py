@@ -23,7 +23,8 @@ import torch
 
 from .._check import as_image_batch, check_int, check_positive
 from ..errors import InputTypeError, InputValueError
-from ._fourier import batch_psf, irfft2, psf_to_otf, regulariser_power
+from .._fft import irfft2
+from ._fourier import batch_psf, psf_to_otf, regulariser_power
 from .boundary import check_border, extension_shape, liu_jia_extension
 from .wiener import compute_dtype, keep_identity
 

@@ -24,7 +24,8 @@ import torch
 from .._check import as_image_batch, check_int, check_positive
 from ..engine import BlurOperator
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
-from ._fourier import batch_psf, fast_size, irfft2, psf_to_otf
+from .._fft import fast_size, irfft2
+from ._fourier import batch_psf, psf_to_otf
 from .boundary import check_border, reflect_extension
 from .wiener import batched_dot, compute_dtype, keep_identity
 

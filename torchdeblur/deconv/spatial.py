@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import inspect
 import math
-from typing import Callable, Dict, Optional, Tuple, Union
+from typing import Callable, Dict, Optional, Union
 
 import numpy as np
 import torch

@@ -14,7 +14,8 @@ from typing import Callable, Optional, Union
 import torch
 
 from .._check import as_image_batch, check_int, check_positive
-from ._fourier import batch_psf, fast_size, irfft2, psf_to_otf, regulariser_power
+from .._fft import fast_size, irfft2
+from ._fourier import batch_psf, psf_to_otf, regulariser_power
 from .boundary import PERIODIC_EXTENSIONS, UNPADDED, check_border, extension_shape, liu_jia_extension
 
 __all__ = ["WIENER_BORDERS", "DEFAULT_WEIGHT", "wiener", "conjugate_gradient", "compute_dtype", "is_identity_psf"]

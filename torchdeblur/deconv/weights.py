@@ -1,0 +1,134 @@
+"""The data weight of the sparse-prior solvers from the image's noise level.
+
+:func:`estimate_noise` measures the noise of a (blurred) image; :func:`default_lambda` turns it
+into the hyper-Laplacian's data weight ``lam`` by the measured rule of :data:`LAMBDA_SCALE`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Union
+
+import torch
+
+from .._check import as_image_batch, check_finite, check_positive
+from ..errors import InputValueError, ShapeError
+
+__all__ = ["LAMBDA_SCALE", "LAMBDA_POWER", "NOISE_FLOOR", "default_lambda", "estimate_noise", "data_weight"]
+
+LAMBDA_SCALE = 0.6
+"""``a`` of the default data weight ``lam = a sigma^-p`` (``sigma`` in image units, [0, 1]).
+
+In the MAP reading of the objective ``lam / 2 ||k * x - y||^2`` is the Gaussian likelihood
+with variance ``sigma^2`` over the prior's weight, so ``lam`` would scale as ``1 / sigma^2``.
+Measured (``scripts/hyper_laplacian_quality.py --tune``: uniform and spatially-variant
+hand-shake blurs of three scikit-image photos, ``sigma`` = 1, 2, 4, 8 / 255, ``alpha = 2/3``,
+the default schedule, ``sigma`` estimated by :func:`estimate_noise`), the best ``lam`` falls
+more slowly, about as ``sigma^-1.5``: ``1 / sigma^2`` with its best constant loses up to
+0.9 dB against each case's best ``lam``, ``0.6 sigma^-1.6`` at most 0.44 dB (mean 0.16). At one 8-bit
+level (``sigma = 1/255``) it is ``lam = 4.3e3``."""
+
+LAMBDA_POWER = 1.6
+"""``p`` of the default data weight ``lam = LAMBDA_SCALE sigma^-p`` (see :data:`LAMBDA_SCALE`)."""
+
+NOISE_FLOOR = 1.0 / 255.0
+"""Smallest noise level ``sigma`` used for the default ``lam``: even a noise-free image is
+quantised and interpolated, and ``sigma^-p`` must stay bounded (an all-black image has
+``sigma = 0``). One 8-bit step."""
+
+
+def estimate_noise(image: torch.Tensor) -> torch.Tensor:
+    """Noise standard deviation per image and channel, by the MAD of the finest Haar band.
+
+    The finest diagonal Haar wavelet coefficients
+    ``d = (x[2i, 2j] - x[2i, 2j+1] - x[2i+1, 2j] + x[2i+1, 2j+1]) / 2`` of white noise with
+    standard deviation ``sigma`` have standard deviation ``sigma`` too, while a (blurred)
+    image contributes little there; the robust estimate is ``median(|d|) / 0.6745`` (Donoho
+    1995), the estimator of :func:`skimage.restoration.estimate_sigma` with the Haar instead of
+    the Daubechies-2 wavelet and without PyWavelets (a test compares the two where PyWavelets
+    is installed). Sharp edges and fine texture add to it; a blurred image has little of
+    either. Images with one row or column use the 1-D band
+    ``(x[2j] - x[2j+1]) / sqrt(2)``; a single pixel gives 0.
+
+    Args:
+        image: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+
+    Returns:
+        ``(B, C)``, ``(C,)`` or ``()`` tensor (following the layout of ``image``), its dtype and
+        device: the estimated ``sigma`` in the units of ``image``.
+
+    Raises:
+        InputTypeError: not a floating-point tensor.
+        InputValueError: NaN or Inf in ``image``.
+
+    References:
+        D. L. Donoho, "De-noising by soft-thresholding", IEEE Trans. Inf. Theory, 1995.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> noisy = 0.5 + 0.02 * torch.randn(1, 1, 128, 160, generator=g, dtype=torch.float64)
+        >>> round(float(estimate_noise(noisy)), 3)
+        0.02
+    """
+    x, _ = as_image_batch(image, "image")
+    b, c, h, w = x.shape
+    if h >= 2 and w >= 2:
+        z = x[..., : h - h % 2, : w - w % 2]
+        d = (z[..., 0::2, 0::2] - z[..., 0::2, 1::2] - z[..., 1::2, 0::2] + z[..., 1::2, 1::2]) / 2
+    elif max(h, w) >= 2:
+        z = x.reshape(b, c, -1)
+        n = z.shape[-1] - z.shape[-1] % 2
+        d = (z[..., 0:n:2] - z[..., 1:n:2]) / math.sqrt(2.0)
+    else:
+        d = torch.zeros_like(x)
+    sigma = d.reshape(b, c, -1).abs().median(dim=-1).values / 0.6745
+    if image.ndim == 4:
+        return sigma
+    return sigma[0] if image.ndim == 3 else sigma[0, 0]
+
+
+def default_lambda(sigma: Union[float, torch.Tensor]) -> Union[float, torch.Tensor]:
+    """The default data weight ``lam = LAMBDA_SCALE * max(sigma, NOISE_FLOOR) ** -LAMBDA_POWER``.
+
+    ``LAMBDA_SCALE = 0.6``, ``LAMBDA_POWER = 1.6``, ``NOISE_FLOOR = 1/255``: measured, see
+    :data:`LAMBDA_SCALE`.
+
+    Args:
+        sigma: noise standard deviation (images in ``[0, 1]``): a number or a tensor.
+
+    Returns:
+        ``lam`` of the same kind (a float, or a tensor shaped like ``sigma``).
+
+    Example:
+        >>> round(default_lambda(1 / 255)), round(default_lambda(4 / 255))
+        (4252, 463)
+    """
+    if isinstance(sigma, torch.Tensor):
+        return LAMBDA_SCALE * sigma.clamp(min=NOISE_FLOOR) ** -LAMBDA_POWER
+    sigma = check_positive(sigma, "sigma", strict=False)
+    return LAMBDA_SCALE * max(sigma, NOISE_FLOOR) ** -LAMBDA_POWER
+
+
+def data_weight(lam, sigma, y: torch.Tensor) -> torch.Tensor:
+    """``(B or 1, 1, 1, 1)`` data weights from ``weight`` (``lam``) / ``noise_sigma`` / the image itself."""
+    b = y.shape[0]
+    if lam is not None:
+        if isinstance(lam, torch.Tensor):
+            check_finite(lam, "weight")
+            if bool((lam <= 0).any()):
+                raise InputValueError("`weight` (the data weight lam) must be > 0")
+            if lam.numel() not in (1, b):
+                raise ShapeError(f"`weight` must be a number or hold 1 or B = {b} values, got shape {tuple(lam.shape)}")
+            return lam.to(dtype=y.dtype, device=y.device).reshape(-1, 1, 1, 1)
+        return torch.tensor(check_positive(lam, "weight"), dtype=y.dtype, device=y.device).reshape(1, 1, 1, 1)
+    if sigma is None:
+        s = estimate_noise(y)  # (B, C)
+        s = (s ** 2).mean(dim=1).sqrt()  # RMS over channels: one lam per image
+    elif isinstance(sigma, torch.Tensor):
+        check_finite(sigma, "noise_sigma")
+        if bool((sigma < 0).any()) or sigma.numel() not in (1, b):
+            raise InputValueError(f"`noise_sigma` must be >= 0 with 1 or B = {b} values, got shape {tuple(sigma.shape)}")
+        s = sigma.to(dtype=y.dtype, device=y.device).reshape(-1)
+    else:
+        s = torch.tensor(check_positive(sigma, "noise_sigma", strict=False), dtype=y.dtype, device=y.device).reshape(1)
+    return default_lambda(s).reshape(-1, 1, 1, 1)
