@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from functools import lru_cache
+from pathlib import Path
 from typing import Callable, Optional, Sequence, Tuple
 
 import numpy as np
@@ -198,3 +199,12 @@ def median_time(fn: Callable[[], object], repeats: int, warmup: bool = True) -> 
         fn()
         times.append(time.perf_counter() - t0)
     return float(np.median(times))
+
+
+def write_results(path, text: str) -> Path:
+    """Write a script's markdown results to ``path`` (folders made as needed), say where, return the path."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"written {out}")
+    return out

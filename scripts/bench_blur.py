@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 import torchdeblur.blur as B  # noqa: E402
 from torchdeblur.field import PSFField  # noqa: E402
 
-from _scenes import random_kernels  # noqa: E402
+from _scenes import random_kernels, write_results  # noqa: E402
 
 
 def median_time(fn, runs: int) -> float:
@@ -196,10 +196,7 @@ def main(argv=None) -> int:
     text = "\n".join(lines)
     print(lines[-3])
     print(lines[-2])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    print(f"written {out}")
+    write_results(args.out, text)
     return 0
 
 

@@ -33,7 +33,7 @@ from torchdeblur.deconv import FieldOperator, deblur_field, richardson_lucy, uns
 from torchdeblur._fft import fast_size, irfft2  # noqa: E402
 from torchdeblur.field import PSFField  # noqa: E402
 
-from _scenes import field_from_homographies, median_time, rotation_homographies  # noqa: E402
+from _scenes import field_from_homographies, median_time, rotation_homographies, write_results  # noqa: E402
 
 H, W = 3024, 4032
 GRID = (3, 4)
@@ -123,11 +123,8 @@ def main(argv=None) -> int:
                          f"| {label} | - | {t32:.2f} | {t64:.2f} | - |")
             print(lines[-1], flush=True)
     text = "\n".join(lines) + "\n"
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
     print(text)
-    print(f"written {out}")
+    write_results(args.out, text)
     return 0
 
 

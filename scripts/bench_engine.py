@@ -29,6 +29,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _scenes import write_results  # noqa: E402
 from torchdeblur.bench import bench, format_table  # noqa: E402
 
 RUNS = [  # (title, size, scene, methods, restore)
@@ -61,9 +62,7 @@ def main(argv=None) -> int:
         print(table, flush=True)
         lines += [f"## {title}", "", "```", table, "```", ""]
     lines.append(f"Whole run: {time.perf_counter() - start:.0f} s.")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text("\n".join(lines) + "\n")
-    print(f"written {args.out}")
+    write_results(args.out, "\n".join(lines) + "\n")
     return 0
 
 

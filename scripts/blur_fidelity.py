@@ -32,7 +32,7 @@ from torchdeblur.blur import border_index, projective_blur, spatially_variant_bl
 from torchdeblur.field import PSFField, cell_centres  # noqa: E402
 from torchdeblur.psf import displacements, rasterize  # noqa: E402
 
-from _scenes import field_from_homographies, photo  # noqa: E402
+from _scenes import field_from_homographies, photo, write_results  # noqa: E402
 
 
 H_IMG, W_IMG = 768, 1024
@@ -275,10 +275,7 @@ def main(argv=None) -> int:
     text = "\n".join(text)
     print()
     print(text)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    print(f"written {out}")
+    write_results(args.out, text)
     return 0
 
 

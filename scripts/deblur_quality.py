@@ -50,7 +50,7 @@ from torchdeblur.metrics import psnr, ssim  # noqa: E402
 from torchdeblur.noise import seed_noise  # noqa: E402
 from torchdeblur.psf import displacements  # noqa: E402
 
-from _scenes import field_from_homographies, motion_psf, photo, rotation_homographies  # noqa: E402
+from _scenes import field_from_homographies, motion_psf, photo, rotation_homographies, write_results  # noqa: E402
 
 H_IMG, W_IMG = 768, 1024
 FOCAL = 3000.0
@@ -187,11 +187,8 @@ def main(argv=None) -> int:
         lines += [f"| {label} | {p:.2f} | {s:.4f} | {t:.1f} |" for label, p, s, t in rows]
         lines.append("")
     text = "\n".join(lines)
-    out = Path(args.out or ROOT / "scripts" / "results" / "deblur_quality.md")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
     print(text)
-    print(f"written {out}")
+    write_results(args.out or ROOT / "scripts" / "results" / "deblur_quality.md", text)
     return 0
 
 
