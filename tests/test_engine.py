@@ -85,10 +85,13 @@ def test_adjoint_with_asymmetric_margins(border_type):
     assert abs(float(lhs - rhs)) <= 1e-12 * float(lhs.abs())
 
 
-def test_chunks_and_cache_do_not_change_the_result():
+def test_chunks_and_cache_do_not_change_the_result(monkeypatch):
+    import torchdeblur.engine as engine
+
     kern = sparse_kernels(1, 4, 5, 15, seed=4)
     g = torch.Generator().manual_seed(5)
     big = FieldOperator(kern, (40, 50), dtype=torch.float64)
+    monkeypatch.setattr(engine, "SPECTRA_BYTES", 0)
     small = FieldOperator(kern, (40, 50), dtype=torch.float64, max_bytes=1)  # one tile per chunk, nothing cached
     assert big._cache and not small._cache
     x = torch.randn(2, 3, *big.domain, generator=g, dtype=torch.float64)

@@ -15,7 +15,6 @@ a 5-minute one before either runs.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
@@ -207,7 +206,7 @@ def deconvolution_cost(
     if method == "wiener":
         border = opts.get("border", "liu_jia")
         pairs = 2 * opts.get("num_iter", 30) if border == "masked" else 1
-        margin = opts.get("margin") if opts.get("margin") is not None else 4 * radius
+        margin = opts.get("margin") if opts.get("margin") is not None else 2 * (2 * radius + 1)
         return regions(margin, 2 * radius + 8, pairs, 0, f"Wiener per region, {border}")
     if method == "richardson_lucy":
         n = opts.get("num_iter", 30)
@@ -216,5 +215,5 @@ def deconvolution_cost(
         n, inner = opts.get("num_iter", 8), opts.get("inner_iterations", 10)
         return operator(2 * n * (inner + 1), 0, 8, f"total variation, {n} x {inner} CG")
     n = opts.get("num_iter", 200)
-    margin = opts.get("margin") if opts.get("margin") is not None else 4 * radius
+    margin = opts.get("margin") if opts.get("margin") is not None else 2 * (2 * radius + 1)
     return regions(margin, 2 * radius + 8, 2 * n, 0, f"{method}, at most {n} samples")

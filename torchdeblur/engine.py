@@ -18,8 +18,8 @@ What the cost depends on, and what it does not:
 - **Memory by chunks.** Tiles are transformed in chunks whose spectra fit ``max_bytes``
   (:data:`CHUNK_BYTES` by default), whatever the grid: a 24 x 32 field of 287 px kernels costs
   a chunk of tiles at a time, not the whole grid.
-- **Kernel transforms cached.** The kernels' spectra are computed once per operator (when they
-  fit in ``max_bytes``; else once per chunk and call), so an iterative solver pays one FFT pair
+- **Kernel transforms cached.** The kernels' spectra are computed once per operator (up to
+  :data:`SPECTRA_BYTES`; else once per chunk and call), so an iterative solver pays one FFT pair
   per tile for :meth:`FieldOperator.forward` and one for :meth:`FieldOperator.adjoint`.
 - **Batched.** Batch, channels and the tiles of a chunk go through one batched transform;
   tiles are cut (window applied in the same pass) and overlap-added as slices, one copy each.
@@ -56,9 +56,15 @@ from .windows import border_index, gather_padded, partition_windows
 
 __all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "BlurOperator", "FieldOperator", "deconvolve_regions", "kernel_support", "support_radius"]
 
-CHUNK_BYTES = 512 * 2**20
+CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
-memory beyond its input, output and cached kernel spectra."""
+memory beyond its input, output and cached kernel spectra. Smaller chunks are also faster, up to
+a point (the per-region hyper-Laplacian at 768 x 1024, 3 x 4 cells, 2 threads: 7.5 s at 512 MiB,
+3.0 s at 128 MiB, 2.9-3.0 s at 64 and 32 MiB)."""
+
+SPECTRA_BYTES = 2**30
+"""Kernel spectra up to this size are cached by :class:`FieldOperator` for every later call
+(a 3 x 4 field at 12 MP holds about 200 MB); larger ones are recomputed per chunk and call."""
 
 FFT_FROM_KERNEL_SIZE = {torch.float32: 15, torch.float64: 5}
 """Kernel extent from which ``method="auto"`` convolves tiles by FFT instead of directly (kornia
@@ -169,7 +175,7 @@ class FieldOperator:
         dtype, device: of the computation (``kernels`` are cast).
         method: one of :data:`METHODS`.
         max_bytes: bound on the transforms of one chunk of tiles (:data:`CHUNK_BYTES` if
-            ``None``); kernel spectra are cached when they fit in it too.
+            ``None``); kernel spectra are cached up to :data:`SPECTRA_BYTES`.
 
     Attributes:
         margins: ``(top, bottom, left, right)``: how far the domain reaches beyond the image,
@@ -223,7 +229,7 @@ class FieldOperator:
         self._spectra: Dict[Tuple[int, int], torch.Tensor] = {}
         cached = sum(self.kernels.shape[0] * rg.cells.numel() * cg.cells.numel() * rg.nfft * (cg.nfft // 2 + 1)
                      for rg in self.rows for cg in self.cols) * 2 * self.kernels.element_size()
-        self._cache = method == "fft" and cached <= self.max_bytes
+        self._cache = method == "fft" and cached <= SPECTRA_BYTES
 
     # -- geometry ------------------------------------------------------------------------------
 

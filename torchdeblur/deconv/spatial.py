@@ -132,7 +132,7 @@ def richardson_lucy_field(
 
 
 def _regions(blurred, field, solve, margin, window, overlap, callback):
-    margin = 4 * support_radius(field.kernels) if margin is None else check_int(margin, "margin", minimum=0)
+    margin = 2 * (2 * support_radius(field.kernels) + 1) if margin is None else check_int(margin, "margin", minimum=0)
     out = deconvolve_regions(blurred, field, solve, margin=margin, window=window, overlap=overlap)
     if callback is not None:
         callback(0, out)
@@ -169,8 +169,9 @@ def wiener_field(
             have real image beyond them and lie ``margin`` pixels from its window, and the
             unknown-boundary model costs ``2 num_iter`` FFT pairs per region.
         callback: ``callback(0, x)`` once, with the blended result.
-        margin: pixels of context around each window's support; ``None`` = 4 times the
-            kernels' measured support radius (``2 k`` for kernels that fill their box).
+        margin: pixels of context around each window's support; ``None`` = twice the
+            kernels' measured support ``2 r + 1`` (``2 k`` for kernels that fill their box; 4 r
+            measured 0.5 dB worse on a k = 71 scene of ``scripts/deblur_quality.py``).
         window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
 
     Returns:
