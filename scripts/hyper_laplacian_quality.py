@@ -139,13 +139,13 @@ def richardson_lucy_curve(y: torch.Tensor, field: PSFField, iterations: List[int
     want = set(iterations)
     clock = {"start": time.perf_counter()}
 
-    def callback(n, x):
-        if n in want:
+    def callback(i, x):  # i counts from 0: after iteration i + 1
+        if i + 1 in want:
             elapsed = time.perf_counter() - clock["start"]
-            cb(n, x, elapsed)
+            cb(i + 1, x, elapsed)
             clock["start"] = time.perf_counter() - elapsed
 
-    richardson_lucy_field(y, field, max(iterations), callback=callback, **options)
+    richardson_lucy_field(y, field, num_iter=max(iterations), callback=callback, **options)
 
 
 # ----------------------------------------------------------------------------------------------
