@@ -137,7 +137,7 @@ def _axis_tiles(size: int, cells: int, before: int, after: int, extent: int, win
         index = starts[:, None] + torch.arange(length)
         weights = torch.gather(dense[members], 1, index)
         out.append(_Axis(torch.tensor(members, device=device), tuple(starts.tolist()),
-                         weights.to(dtype=dtype, device=device), fast_size(length + extent - 1)))
+                         weights.to(dtype=dtype, device=device), nfft))
     return tuple(out)
 
 
@@ -225,7 +225,6 @@ class FieldOperator:
             method = "fft" if max(self.extent) >= FFT_FROM_KERNEL_SIZE.get(rule, 15) else "direct"
         self.method = method
         self.max_bytes = CHUNK_BYTES if max_bytes is None else int(max_bytes)
-        self.dtype = dtype
         self._spectra: Dict[Tuple[int, int], torch.Tensor] = {}
         cached = sum(self.kernels.shape[0] * rg.cells.numel() * cg.cells.numel() * rg.nfft * (cg.nfft // 2 + 1)
                      for rg in self.rows for cg in self.cols) * 2 * self.kernels.element_size()

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from .._check import as_image_batch, check_choice, check_int, choose
+from .._image import finite_or_raise
 from ..engine import FieldOperator, deconvolve_regions, support_radius
 from ..errors import InputTypeError
 from ..field import PSFField, field_kernels_for
@@ -445,8 +446,9 @@ def deblur_field(
         The restored image in the layout, dtype and device of ``blurred``.
 
     Raises:
-        InputValueError: unknown ``method`` or ``spatial``; InputTypeError: unknown option;
-        and whatever the method raises.
+        InputValueError: unknown ``method`` or ``spatial``; a result that overflows the image's
+            dtype (e.g. float16 input far beyond [0, 1]; never Inf/NaN out); InputTypeError:
+            unknown option; and whatever the method raises.
 
     Example:
         >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
@@ -457,7 +459,9 @@ def deblur_field(
     if spatial == "seed":
         single = choose(SINGLE_PSF, method, "method")
         _check_options(single, options, method)
-        return seed_stitch(blurred, field, lambda img, psf: single(img, psf, **options))
-    fn = choose(METHODS, method, "method")
-    _check_options(fn, options, method)
-    return fn(blurred, field, **options)
+        out = seed_stitch(blurred, field, lambda img, psf: single(img, psf, **options))
+    else:
+        fn = choose(METHODS, method, "method")
+        _check_options(fn, options, method)
+        out = fn(blurred, field, **options)
+    return finite_or_raise(out, "the restored values (`blurred` scaled far beyond [0, 1]?)")
