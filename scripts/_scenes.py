@@ -201,8 +201,11 @@ def median_time(fn: Callable[[], object], repeats: int, warmup: bool = True) -> 
     return float(np.median(times))
 
 
-def write_results(path, text: str) -> Path:
-    """Write a script's markdown results to ``path`` (folders made as needed), say where, return the path."""
+def write_results(path, text: str, echo: bool = False) -> Path:
+    """Write a script's markdown results to ``path`` (folders made as needed), print them first
+    with ``echo``, say where, and return the path."""
+    if echo:
+        print(text)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)

@@ -122,9 +122,7 @@ def main(argv=None) -> int:
             lines.append(f"| {label} | {t_sk:.2f} | {t32:.2f} | {t64:.2f} | {ratio} |" if t_sk else
                          f"| {label} | - | {t32:.2f} | {t64:.2f} | - |")
             print(lines[-1], flush=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    write_results(args.out, text)
+    write_results(args.out, "\n".join(lines) + "\n", echo=True)
     return 0
 
 

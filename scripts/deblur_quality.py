@@ -187,8 +187,7 @@ def main(argv=None) -> int:
         lines += [f"| {label} | {p:.2f} | {s:.4f} | {t:.1f} |" for label, p, s, t in rows]
         lines.append("")
     text = "\n".join(lines)
-    print(text)
-    write_results(args.out or ROOT / "scripts" / "results" / "deblur_quality.md", text)
+    write_results(args.out or ROOT / "scripts" / "results" / "deblur_quality.md", text, echo=True)
     return 0
 
 

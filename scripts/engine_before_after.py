@@ -83,9 +83,7 @@ def main(argv=None) -> int:
             lines.append(f"| {call} | {b[call]:.3f} | {a[call]:.3f} | {a[call] / b[call]:.2f} |")
         lines.append("")
     lines.append(f"Whole run: {time.perf_counter() - start:.0f} s.")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    write_results(args.out, text)
+    write_results(args.out, "\n".join(lines) + "\n", echo=True)
     return 0
 
 
