@@ -35,8 +35,10 @@ OVERHEAD = {"operator": 1.5, "regions": 3.0}
 does not count: forward differences, divisions by transfer functions, the Liu-Jia extension's
 sine transforms and each tile's transfer functions), on 2 CPU threads: operator solvers
 1.16-1.6 (Richardson-Lucy, hyper-Laplacian at 4 and 8 CG steps; 768 x 1024 RGB, 3 x 4 field of
-63 px kernels), per-region solvers 4.0-5.3 there (hyper-Laplacian masked and fixed, Wiener)
-and 2.3 at 12 MP (hyper-Laplacian, one region)."""
+63 px kernels), per-region solvers 4.0-5.3 there (hyper-Laplacian masked and fixed, Wiener;
+measured with 512 MiB chunks: the 128 MiB chunks of :data:`~torchdeblur.engine.CHUNK_BYTES`
+made that hyper-Laplacian 2.5x faster, so 3.0 errs high there) and 2.3 at 12 MP
+(hyper-Laplacian, one region a chunk either way)."""
 
 _SPEEDS: Dict[str, Tuple[float, float]] = {}
 
