@@ -64,6 +64,7 @@ from typing import List, Optional, Sequence, Tuple, Union
 import torch
 
 from torchdeblur._check import as_image_batch, check_choice, check_finite, check_int, check_positive, check_type
+from torchdeblur._image import compute_dtype
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.engine import FieldOperator, deconvolve_regions
 from torchdeblur.field import SUM_TOLERANCE, PSFField, field_kernels_for
@@ -125,10 +126,6 @@ def beta_schedule(beta_start: float = 1.0, beta_max: float = 256.0, beta_rate: f
 # ----------------------------------------------------------------------------------------------
 # the solver
 # ----------------------------------------------------------------------------------------------
-
-
-def _compute_dtype(dtype: torch.dtype) -> torch.dtype:
-    return dtype if dtype in (torch.float32, torch.float64) else torch.float32
 
 
 def _prepare_psf(psf: torch.Tensor, b: int, c: int, dtype, device) -> torch.Tensor:
@@ -381,7 +378,7 @@ def hyper_laplacian(
         alpha, inner_iterations, border, pad, num_iter, beta_start, beta_max, beta_rate, "hyper_laplacian"
     )
     x, restore = as_image_batch(image, "image")
-    dtype = _compute_dtype(x.dtype)
+    dtype = compute_dtype(x.dtype)
     y = x.to(dtype)
     b, c = y.shape[:2]
     kern = _prepare_psf(psf, b, c, dtype, y.device)
@@ -566,7 +563,7 @@ def hyper_laplacian_field(
             f"photo, whose border is estimated), got {border!r}; use solver='regions' for other borders"
         )
     cg_iterations = check_int(cg_iterations, "cg_iterations", minimum=1)
-    dtype = _compute_dtype(x.dtype)
+    dtype = compute_dtype(x.dtype)
     y = x.to(dtype)
     b, c, h, w = y.shape
     lam_img = data_weight(weight, noise_sigma, y).reshape(-1)  # (1 or B,)

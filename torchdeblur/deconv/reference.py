@@ -22,11 +22,12 @@ import numpy as np
 import torch
 
 from .._check import as_image_batch, check_int, check_positive
+from .._image import compute_dtype
 from ..errors import InputTypeError, InputValueError
 from .._fft import irfft2
 from ._fourier import batch_psf, psf_to_otf, regulariser_power
 from .boundary import check_border, extension_shape, liu_jia_extension
-from .wiener import compute_dtype, keep_identity
+from .wiener import keep_identity
 
 __all__ = ["GIBBS_BORDERS", "unsupervised_wiener", "unsupervised_wiener_skimage", "gamma_sample"]
 

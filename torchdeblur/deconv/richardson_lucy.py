@@ -23,11 +23,12 @@ import torch
 
 from .._check import as_image_batch, check_int, check_positive
 from ..engine import BlurOperator
+from .._image import compute_dtype
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from .._fft import fast_size, irfft2
 from ._fourier import batch_psf, psf_to_otf
 from .boundary import check_border, reflect_extension
-from .wiener import batched_dot, compute_dtype, keep_identity
+from .wiener import batched_dot, keep_identity
 
 __all__ = [
     "RL_BORDERS",

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from .._check import as_image_batch, check_choice, check_int, choose
-from .._image import finite_or_raise
+from .._image import compute_dtype, finite_or_raise
 from ..engine import FieldOperator, deconvolve_regions, support_radius
 from ..errors import InputTypeError
 from ..field import PSFField, field_kernels_for
@@ -48,7 +48,7 @@ from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, uns
 from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
 from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
-from .wiener import WIENER_BORDERS, Callback, compute_dtype, is_identity_psf, wiener
+from .wiener import WIENER_BORDERS, Callback, is_identity_psf, wiener
 
 OPERATOR_BORDERS = ("masked",)
 """The border of the field-operator solvers: their domain reaches ``k // 2`` beyond the photo."""

@@ -23,11 +23,12 @@ from typing import Optional
 import torch
 
 from .._check import as_image_batch, check_int, check_positive
+from .._image import compute_dtype
 from ..errors import ShapeError
 from ._fourier import batch_psf
 from .boundary import check_border
 from .richardson_lucy import RL_BORDERS, BlurOperator, convolution_operator, forward_differences, forward_differences_adjoint
-from .wiener import Callback, compute_dtype, conjugate_gradient, keep_identity
+from .wiener import Callback, conjugate_gradient, keep_identity
 
 __all__ = ["DEFAULT_WEIGHT", "TV_SMOOTHING", "total_variation", "total_variation_iterations"]
 

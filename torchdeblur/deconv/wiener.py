@@ -14,11 +14,12 @@ from typing import Callable, Optional, Union
 import torch
 
 from .._check import as_image_batch, check_int, check_positive
+from .._image import compute_dtype
 from .._fft import fast_size, irfft2
 from ._fourier import batch_psf, psf_to_otf, regulariser_power
 from .boundary import PERIODIC_EXTENSIONS, UNPADDED, check_border, extension_shape, liu_jia_extension
 
-__all__ = ["WIENER_BORDERS", "DEFAULT_WEIGHT", "wiener", "conjugate_gradient", "compute_dtype", "is_identity_psf"]
+__all__ = ["WIENER_BORDERS", "DEFAULT_WEIGHT", "wiener", "conjugate_gradient", "is_identity_psf"]
 
 WIENER_BORDERS = ("masked",) + tuple(PERIODIC_EXTENSIONS)
 """The borders of :data:`~torchdeblur.deconv.boundary.BORDERS` that :func:`wiener` supports:
@@ -32,11 +33,6 @@ DEFAULT_WEIGHT = 1e-3
 Callback = Callable[[int, torch.Tensor], None]
 """``callback(iteration, x)``: every deconvolver's progress hook, called after each iteration with
 the current ``(B, C, H, W)`` estimate (once, with iteration 0, by the closed-form ones)."""
-
-
-def compute_dtype(dtype: torch.dtype) -> torch.dtype:
-    """float32 and float64 are kept; half precisions are computed in float32."""
-    return dtype if dtype in (torch.float32, torch.float64) else torch.float32
 
 
 def is_identity_psf(psf: torch.Tensor) -> torch.Tensor:
