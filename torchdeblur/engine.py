@@ -263,16 +263,23 @@ class FieldOperator:
 
     # -- the tile loop -------------------------------------------------------------------------
 
+    def _kernels(self, rg: _Axis, cg: _Axis, ri: slice, ci: slice) -> torch.Tensor:
+        """Cropped kernels ``(Bk, nr, nc, er, ec)`` of a chunk of tiles."""
+        return self.kernels.index_select(1, rg.cells[ri]).index_select(2, cg.cells[ci])
+
+    @staticmethod
+    def _windows(rg: _Axis, cg: _Axis, ri: slice, ci: slice) -> torch.Tensor:
+        """Windows ``(nr, nc, Lr, Lc)`` of a chunk of tiles."""
+        return rg.weights[ri, None, :, None] * cg.weights[None, ci, None, :]
+
     def _spectrum(self, rg: _Axis, cg: _Axis, ri: slice, ci: slice) -> torch.Tensor:
         """Kernel spectra ``(Bk, nr, nc, Nr, Nc // 2 + 1)`` of a chunk of tiles (cached per group)."""
+        if not self._cache:
+            return torch.fft.rfft2(self._kernels(rg, cg, ri, ci), s=(rg.nfft, cg.nfft))
         key = (int(rg.cells[0]), int(cg.cells[0]))
-        if self._cache:
-            if key not in self._spectra:
-                kern = self.kernels.index_select(1, rg.cells).index_select(2, cg.cells)
-                self._spectra[key] = torch.fft.rfft2(kern, s=(rg.nfft, cg.nfft))
-            return self._spectra[key][:, ri, ci]
-        kern = self.kernels.index_select(1, rg.cells[ri]).index_select(2, cg.cells[ci])
-        return torch.fft.rfft2(kern, s=(rg.nfft, cg.nfft))
+        if key not in self._spectra:
+            self._spectra[key] = torch.fft.rfft2(self._kernels(rg, cg, slice(None), slice(None)), s=(rg.nfft, cg.nfft))
+        return self._spectra[key][:, ri, ci]
 
     def _chunks(self, rg: _Axis, cg: _Axis, batch: int):
         """Rectangular chunks ``(row slice, col slice)`` of a group's tiles within ``max_bytes``."""
@@ -297,8 +304,7 @@ class FieldOperator:
             lr, lc = tiles.shape[-2:]
             return out[..., : lr - er + 1, : lc - ec + 1] if adjoint else out[..., : lr + er - 1, : lc + ec - 1]
         b, c, nr, nc, lr, lc = tiles.shape
-        kern = self.kernels.index_select(1, rg.cells[ri]).index_select(2, cg.cells[ci])
-        kern = kern[:, None].expand(b, c, nr, nc, er, ec).reshape(-1, er, ec)
+        kern = self._kernels(rg, cg, ri, ci)[:, None].expand(b, c, nr, nc, er, ec).reshape(-1, er, ec)
         flat = tiles.reshape(-1, 1, lr, lc)
         if not adjoint:
             flat = F.pad(flat, (ec - 1, ec - 1, er - 1, er - 1))
@@ -339,8 +345,7 @@ class FieldOperator:
         for rg in self.rows:
             for cg in self.cols:
                 for ri, ci in self._chunks(rg, cg, x.shape[0] * x.shape[1]):
-                    windows = rg.weights[ri, None, :, None] * cg.weights[None, ci, None, :]
-                    tiles = self._cut(x, rg.starts[ri], cg.starts[ci], (rg.length, cg.length), windows)
+                    tiles = self._cut(x, rg.starts[ri], cg.starts[ci], (rg.length, cg.length), self._windows(rg, cg, ri, ci))
                     out = self._convolve(tiles, rg, cg, ri, ci, adjoint=False)
                     del tiles
                     self._paste(canvas, out, rg.starts[ri], cg.starts[ci])
@@ -359,7 +364,7 @@ class FieldOperator:
                     tiles = self._cut(canvas, rg.starts[ri], cg.starts[ci], (rg.length + er - 1, cg.length + ec - 1))
                     corr = self._convolve(tiles, rg, cg, ri, ci, adjoint=True)
                     del tiles
-                    corr = corr * (rg.weights[ri, None, :, None] * cg.weights[None, ci, None, :])
+                    corr = corr * self._windows(rg, cg, ri, ci)
                     self._paste(out, corr, rg.starts[ri], cg.starts[ci])
         return out
 
