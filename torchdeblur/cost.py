@@ -23,8 +23,9 @@ import torch
 
 from ._fft import fast_size
 from .deconv import METHODS
+from .deconv.spatial import context_margin
 from .deconv.hyper_laplacian import LONG_PSF, SCHEDULES, _shrink, beta_schedule
-from .engine import CHUNK_BYTES, REGION_WORK, FieldOperator, _axis_tiles
+from .engine import CHUNK_BYTES, REGION_WORK, FieldOperator, _axis_tiles, region_margin
 from .errors import InputValueError
 from .windows import partition_windows
 
@@ -203,12 +204,12 @@ def deconvolution_cost(
             return operator(steps * (2 + 2 * cg) + steps * cg, 2 * steps, 14,
                             f"hyper-Laplacian, operator, {levels} levels x {cg} CG")
         masked = opts.get("border", "masked") == "masked"
-        margin = opts.get("margin") if opts.get("margin") is not None else 2 * radius
+        margin = opts.get("margin") if opts.get("margin") is not None else region_margin(radius)
         return regions(margin, 2 * radius, steps * (2 if masked else 1), 2 * steps, f"hyper-Laplacian, regions, {levels} levels")
     if method == "wiener":
         border = opts.get("border", "liu_jia")
         pairs = 2 * opts.get("num_iter", 30) if border == "masked" else 1
-        margin = opts.get("margin") if opts.get("margin") is not None else 2 * (2 * radius + 1)
+        margin = opts.get("margin") if opts.get("margin") is not None else context_margin(radius)
         return regions(margin, 2 * radius + 8, pairs, 0, f"Wiener per region, {border}")
     if method == "richardson_lucy":
         n = opts.get("num_iter", 30)
@@ -217,5 +218,5 @@ def deconvolution_cost(
         n, inner = opts.get("num_iter", 8), opts.get("inner_iterations", 10)
         return operator(2 * n * (inner + 1), 0, 8, f"total variation, {n} x {inner} CG")
     n = opts.get("num_iter", 200)
-    margin = opts.get("margin") if opts.get("margin") is not None else 2 * (2 * radius + 1)
+    margin = opts.get("margin") if opts.get("margin") is not None else context_margin(radius)
     return regions(margin, 2 * radius + 8, 2 * n, 0, f"{method}, at most {n} samples")

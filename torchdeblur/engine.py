@@ -54,7 +54,7 @@ from .errors import InputValueError, ShapeError
 from .field import field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "BlurOperator", "FieldOperator", "deconvolve_regions", "kernel_support", "support_radius"]
+__all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "BlurOperator", "FieldOperator", "deconvolve_regions", "kernel_support", "region_margin", "support_radius"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -416,6 +416,12 @@ def support_radius(kernels: torch.Tensor) -> int:
     return max(c - r0, r1 - 1 - c, c - c0, c1 - 1 - c, 0)
 
 
+def region_margin(radius: int) -> int:
+    """The default context of :func:`deconvolve_regions` around each window's support, pixels:
+    ``2 radius``, the reach of the PSF's blur and of its inverse's boundary ringing."""
+    return 2 * radius
+
+
 def _region_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
     """Tile starts and windows of one axis: equal-length tiles inside the image that hold each
     window's support plus ``margin`` (shifted inwards at the image's edges)."""
@@ -486,7 +492,7 @@ def deconvolve_regions(
     kernels = kernels[..., centre - r: centre + r + 1, centre - r: centre + r + 1]
     kernels = kernels.expand(b, *kernels.shape[1:]).to(dtype=dtype, device=x.device)
     gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
-    margin = 2 * r if margin is None else check_int(margin, "margin", minimum=0)
+    margin = region_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
     rows, th, rw = _region_tiles(h, gh, margin, window, overlap, dtype, x.device)
     cols, tw, cw = _region_tiles(w, gw, margin, window, overlap, dtype, x.device)
     budget = CHUNK_BYTES if max_bytes is None else int(max_bytes)

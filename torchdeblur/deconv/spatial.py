@@ -132,8 +132,15 @@ def richardson_lucy_field(
     return restore(out.to(x.dtype))
 
 
+def context_margin(radius: int) -> int:
+    """The default context of the per-region Wiener-Hunt solvers around each window's support:
+    twice the kernels' support ``2 radius + 1`` (``2 k`` for kernels that fill their box; 4
+    radius measured 0.5 dB worse on a k = 71 scene of ``scripts/deblur_quality.py``)."""
+    return 2 * (2 * radius + 1)
+
+
 def _regions(blurred, field, solve, margin, window, overlap, callback):
-    margin = 2 * (2 * support_radius(field.kernels) + 1) if margin is None else check_int(margin, "margin", minimum=0)
+    margin = context_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
     out = deconvolve_regions(blurred, field, solve, margin=margin, window=window, overlap=overlap)
     if callback is not None:
         callback(0, out)
@@ -170,9 +177,8 @@ def wiener_field(
             have real image beyond them and lie ``margin`` pixels from its window, and the
             unknown-boundary model costs ``2 num_iter`` FFT pairs per region.
         callback: ``callback(0, x)`` once, with the blended result.
-        margin: pixels of context around each window's support; ``None`` = twice the
-            kernels' measured support ``2 r + 1`` (``2 k`` for kernels that fill their box; 4 r
-            measured 0.5 dB worse on a k = 71 scene of ``scripts/deblur_quality.py``).
+        margin: pixels of context around each window's support; ``None`` =
+            :func:`context_margin` of the kernels' measured support radius.
         window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
 
     Returns:
