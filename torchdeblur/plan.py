@@ -344,12 +344,12 @@ def _within_budget(measured, tolerance, method, options, image_size, radius, ima
         return c.bytes <= memory_budget and (time_budget is None or c.seconds <= time_budget)
 
     limits = f"{memory_budget / 2**30:.2f} GiB" + ("" if time_budget is None else f", {time_budget:g} s")
-    fallback, cheapest, fastest, given_up = None, None, None, []
+    fallback, smallest, fastest, given_up = None, None, None, []
     for opts in variants:
         for grid, rms, worst in measured:
             c = costed(grid, opts)
-            if cheapest is None or c.bytes < cheapest[1].bytes:
-                cheapest = (grid, c)
+            if smallest is None or c.bytes < smallest[1].bytes:
+                smallest = (grid, c)
             if c.bytes <= memory_budget and (fastest is None or c.seconds < fastest[4].seconds):
                 fastest = (grid, rms, worst, opts, c)
             if not fits(c):
@@ -366,7 +366,7 @@ def _within_budget(measured, tolerance, method, options, image_size, radius, ima
     if fastest is not None:
         return (*fastest, f"; no candidate fits the time budget of {time_budget:g} s, the fastest is used "
                           f"(over: {', '.join(given_up)})")
-    grid, c = cheapest
+    grid, c = smallest
     raise BudgetError(
         f"no PSF field fits the memory budget ({limits}): the smallest, {grid[0]}x{grid[1]} with {method}, is estimated "
         f"at {c.bytes / 2**30:.2f} GiB and {c.seconds:.3g} s ({c.detail}); raise `memory_budget`, choose a lighter "
