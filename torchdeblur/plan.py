@@ -199,7 +199,7 @@ def make_plan(
     Raises:
         ExposureError: the log does not cover the exposure.
         BudgetError: no candidate grid fits the budget (the message names the budget, the
-            cheapest candidate's estimate and what to change).
+            smallest candidate's estimate and what to change).
     """
     start = time.perf_counter()
     window = as_float64_array(exposure, "exposure", ndim=1)
