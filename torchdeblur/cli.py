@@ -1,4 +1,4 @@
-"""The ``torchdeblur`` command: deblur, degrade, psf, bench, demo.
+"""The ``torchdeblur`` command: deblur, degrade, dataset, psf, bench, demo.
 
 Every failure on bad input prints one line, ``torchdeblur: error: ...``, and exits with 2;
 nothing is overwritten without ``--force``.
@@ -91,6 +91,24 @@ def cmd_degrade(args) -> int:
     write_image(out, result.blurred, force=args.force)
     print(f"wrote {out}: exact projective blur over {exposure[1] - exposure[0]:.4g} s, largest path "
           f"{result.field.meta['max_displacement_px']:.1f} px, noise {args.noise!r} (seed {args.seed})")
+    return 0
+
+
+def cmd_dataset(args) -> int:
+    from .dataset import DegradationDataset, NoiseDistribution, generate
+
+    motion = "synthetic" if args.motion == ["synthetic"] else args.motion
+    dataset = DegradationDataset(args.src, per_image=args.per_image, seed=args.seed, motion=motion,
+                                 size=None if args.size is None else tuple(args.size), forward=args.forward,
+                                 grid=tuple(args.grid), noise=NoiseDistribution(model=args.noise.replace("-", "_")),
+                                 camera=args.camera, bits=args.bits)
+    summary = generate(dataset, args.out, engine=args.engine, workers=args.workers, force=args.force,
+                       ray_address=args.ray_address)
+    for item in summary["skipped"]:
+        print(f"skipped {item['source']}: {item['reason']}", file=sys.stderr)
+    print(f"wrote {summary['written']} samples into {args.out} in {summary['seconds']:.1f} s "
+          f"({summary['samples_per_second']:.2f} samples/s); {summary['samples']} of {summary['expected']} complete, "
+          f"{len(summary['skipped'])} source file(s) skipped")
     return 0
 
 
@@ -199,7 +217,7 @@ def _common(p: argparse.ArgumentParser, image: bool = True) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torchdeblur", description="Remove camera-shake blur using the phone's IMU log.")
-    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,psf,bench,demo}")
+    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,dataset,psf,bench,demo}")
     sub.required = True
 
     p = sub.add_parser("deblur", help="deblur a photo with its IMU log")
@@ -218,6 +236,27 @@ def build_parser() -> argparse.ArgumentParser:
                    "(1000 photons, read noise 0.002), quantize (8 bits) or none; clipped to [0, 1]")
     p.add_argument("--seed", type=int, default=0, help="noise seed (reproducible)")
     p.set_defaults(run=cmd_degrade)
+
+    p = sub.add_parser("dataset", help="sharp images -> reproducible blurred/sharp pairs with fields and metadata (resumable)")
+    p.add_argument("src", help="folder of sharp images (searched recursively; other files are reported and skipped)")
+    p.add_argument("out", help="output folder (manifest.jsonl, dataset.json, per-sample PNG/NPZ/JSON)")
+    p.add_argument("--per-image", type=int, default=1, metavar="N", help="blurred samples per sharp image")
+    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (sample i depends on (seed, i) only)")
+    p.add_argument("--engine", default="local", choices=("local", "ray"), help="local processes, or Ray Data map_batches")
+    p.add_argument("--workers", type=int, default=1, metavar="K", help="processes (local) or actors (ray)")
+    p.add_argument("--motion", nargs="+", default=["synthetic"], metavar="synthetic|LOG",
+                   help="synthetic hand shake, or IMU log files/folders to cut windows from (never copied)")
+    p.add_argument("--size", nargs=2, type=int, metavar=("H", "W"), help="centre-crop and resize every image to H x W")
+    p.add_argument("--bits", type=int, default=8, choices=(8, 16), help="PNG bit depth of sharp and blurred images")
+    p.add_argument("--forward", default="projective", choices=("projective", "spatially_variant"),
+                   help="exact projective blur (default) or the spatially-variant field")
+    p.add_argument("--grid", nargs=2, type=int, default=(3, 4), metavar=("ROWS", "COLS"), help="cells of the stored field")
+    p.add_argument("--noise", default="poisson-gaussian", choices=("poisson-gaussian", "gaussian", "seed", "none"),
+                   help="noise model; its parameters are drawn per sample (see torchdeblur.dataset.NoiseDistribution)")
+    p.add_argument("--camera", default="generic", help="camera profile whose field of view the images get (default: generic)")
+    p.add_argument("--ray-address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else a local instance)")
+    p.add_argument("--force", action="store_true", help="delete this tool's files in OUT and start over")
+    p.set_defaults(run=cmd_dataset)
 
     p = sub.add_parser("psf", help="draw the PSF field of an exposure")
     _common(p)
