@@ -9,9 +9,10 @@ The public API (DESIGN section 5)::
     restored = td.deblur(blurred, field, method="wiener")
 """
 
-from . import data, deconv, errors
+from . import data, dataset, deconv, errors
 from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .camera import Camera
+from .dataset import DegradationDataset
 from .field import PSFField
 from .imu import ImuLog, read_imu
 from .metrics import psnr, ssim
@@ -22,10 +23,12 @@ from .psf import homographies, psf_field, rasterize
 
 __all__ = [
     "data",
+    "dataset",
     "deconv",
     "errors",
     "Camera",
     "Deblur",
+    "DegradationDataset",
     "ImuLog",
     "Motion",
     "PSFField",
