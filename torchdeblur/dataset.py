@@ -619,6 +619,7 @@ class DegradationDataset(torch.utils.data.Dataset):
         >>> s = ds[1]
         >>> len(ds), s["id"], s["blurred"].shape, bool(torch.equal(s["blurred"], ds[1]["blurred"]))
         (2, '00000001', torch.Size([3, 24, 32]), True)
+        >>> import shutil; shutil.rmtree(root)
     """
 
     root: PathLike
@@ -900,7 +901,7 @@ def _run_ray(dataset: DegradationDataset, out: Path, pending: List[int], workers
     ctx = ray.data.DataContext.get_current()
     ctx.execution_options.preserve_order = True
     ctx.enable_progress_bars = False
-    items = ray.data.from_items([{"index": i} for i in pending], override_num_blocks=max(1, min(len(pending), 4 * workers)))
+    items = ray.data.from_items([{"index": i} for i in pending])
     results = items.map_batches(_RayWriter, fn_constructor_args=(dataset, str(out)), batch_size=dataset.per_image,
                                 concurrency=workers, num_cpus=1, batch_format="numpy")
     for row in results.iter_rows():
@@ -967,7 +968,9 @@ def generate(
     skipped: Dict[str, str] = {}
     start = time.perf_counter()
     written = 0
-    runs = _run_local(dataset, out, pending, workers) if engine == "local" else _run_ray(dataset, out, pending, workers, ray_address)
+    runs = iter(())  # nothing left to do: no engine is started
+    if pending:
+        runs = _run_local(dataset, out, pending, workers) if engine == "local" else _run_ray(dataset, out, pending, workers, ray_address)
     with open(out / "manifest.jsonl", "a") as manifest, \
             tqdm(total=len(pending), unit="sample", desc="dataset", disable=None if progress is None else not progress) as bar:
         for result in runs:
