@@ -95,6 +95,8 @@ def test_two_runs_with_the_same_seed_and_one_or_two_workers_give_identical_files
     assert {r["source"] for r in lines} == {"a.png", "c.png", "sub/b.png"}
     for r in lines:
         assert {r["sharp"], r["blurred"], r["field"], r["meta"]} <= set(a)
+    again = generate(DegradationDataset(src, per_image=2, seed=3), tmp_path / "two", workers=2, progress=False)
+    assert again["written"] == 0 and tree(tmp_path / "two") == a  # a complete run is not redone
     generate(DegradationDataset(src, per_image=2, seed=4), tmp_path / "other", progress=False)
     assert tree(tmp_path / "other")["00000000_blurred.png"] != a["00000000_blurred.png"]
 
@@ -172,6 +174,11 @@ def test_an_out_holding_another_runs_data_is_refused(src, tmp_path, capsys):
         generate(DegradationDataset(src, per_image=1, seed=0), foreign, progress=False)
     generate(DegradationDataset(src, per_image=1, seed=1), out, force=True, progress=False)
     assert json.loads((out / "dataset.json").read_text())["settings"]["seed"] == 1
+    fcntl = pytest.importorskip("fcntl")
+    with open(out / ".lock") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(DatasetMismatchError, match="another run is writing"):
+            generate(DegradationDataset(src, per_image=1, seed=1), out, progress=False)
 
 
 def test_a_killed_run_resumes_to_the_bytes_of_an_uninterrupted_one(src, tmp_path):

@@ -831,7 +831,7 @@ def _prepare_out(out: Path, settings: dict, force: bool) -> None:
             if p.is_file() and (p.name in ours or p.name.endswith((".tmp", "_sharp.png", "_blurred.png", "_field.npz"))
                                 or (p.suffix == ".json" and p.stem.isdigit())):
                 p.unlink()
-    if out.is_dir() and not info.exists() and any(out.iterdir()):
+    if out.is_dir() and not info.exists() and any(p.name != ".lock" for p in out.iterdir()):
         raise DatasetMismatchError(
             f"output folder {out} is not empty and holds no dataset.json: it is not a dataset of this tool; "
             "choose an empty or new folder, or pass --force (force=True) to write into it")
@@ -850,6 +850,22 @@ def _prepare_out(out: Path, settings: dict, force: bool) -> None:
     for p in out.iterdir():
         if p.name.startswith(".") and p.name.endswith(".tmp"):
             p.unlink()  # left by a killed run
+
+
+@contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold ``out/.lock`` (POSIX ``flock``) for the block: two runs never write one folder at once."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        yield
+        return
+    with open(out / ".lock", "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise DatasetMismatchError(f"another run is writing into {out} (it holds {out / '.lock'})") from None
+        yield
 
 
 _WORKER: dict = {}
@@ -948,17 +964,24 @@ def generate(
 
     Raises:
         DatasetMismatchError: ``out`` holds another run's data (other settings), or is a
-            non-empty folder that is not a dataset, and ``force`` is false.
+            non-empty folder that is not a dataset, and ``force`` is false; another run is
+            writing into ``out`` (it holds ``out/.lock``).
     """
-    import time
-
-    from tqdm.auto import tqdm
-
     check_choice(engine, ENGINES, "engine")
     workers = check_int(workers, "workers", minimum=1)
     out = Path(out)
     settings = dataset.settings()
     _prepare_out(out, settings, force)
+    with _exclusive(out):
+        return _generate(dataset, out, settings, engine, workers, ray_address, progress)
+
+
+def _generate(dataset: DegradationDataset, out: Path, settings: dict, engine: str, workers: int,
+              ray_address: Optional[str], progress: Optional[bool]) -> dict:
+    import time
+
+    from tqdm.auto import tqdm
+
     info = out / "dataset.json"
     if not info.exists():
         _atomic_write(info, _json_bytes({"format": FORMAT_VERSION, "settings": settings, "summary": {"complete": False}}))
