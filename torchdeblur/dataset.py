@@ -41,6 +41,10 @@ settings redoes only the samples without a line, and leaves no half-written file
 whose ``dataset.json`` holds other settings is refused (:class:`DatasetMismatchError`).
 
 16-bit PNGs: Pillow reads 16-bit RGB PNGs as 8-bit; read them with :func:`read_png`.
+
+Byte-exact means: the same torchdeblur, torch and NumPy versions on the same kind of CPU. Ray
+nodes of another CPU family may pick other vectorised kernels (FFT, ``grid_sample``) and differ
+in the last bits of a float32 (which then may move an 8-bit level or not).
 """
 
 from __future__ import annotations
@@ -919,7 +923,7 @@ def _run_ray(dataset: DegradationDataset, out: Path, pending: List[int], workers
     ctx.enable_progress_bars = False
     items = ray.data.from_items([{"index": i} for i in pending])
     results = items.map_batches(_RayWriter, fn_constructor_args=(dataset, str(out)), batch_size=dataset.per_image,
-                                concurrency=workers, num_cpus=1, batch_format="numpy")
+                                compute=ray.data.ActorPoolStrategy(size=workers), num_cpus=1, batch_format="numpy")
     for row in results.iter_rows():
         yield json.loads(row["result"])
 
