@@ -212,7 +212,7 @@ def test_a_killed_run_resumes_to_the_bytes_of_an_uninterrupted_one(src, tmp_path
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
 
 
-def test_real_log_windows_stay_inside_the_log_and_off_its_gap(shared_data):
+def test_real_log_windows_stay_inside_the_log_and_off_its_gap(shared_data, src):
     path = shared_data / "phone_shake_gyro" / "gyro_train.txt"
     source = LogWindows([path])
     log = source.logs[0]
@@ -227,6 +227,8 @@ def test_real_log_windows_stay_inside_the_log_and_off_its_gap(shared_data):
     settings = source.settings()
     assert settings["logs"][0]["name"] == "gyro_train.txt" and len(settings["logs"][0]["sha256"]) == 64
     assert str(shared_data) not in json.dumps(settings)  # the logs are named, never copied or located
+    sample = DegradationDataset(src, per_image=2, seed=0, motion=[path])[1]
+    assert sample["meta"]["motion"]["kind"] == "log" and sample["meta"]["field"]["max_displacement_px"] > 0
 
 
 def test_ray_engine_writes_the_bytes_of_the_local_engine(src, tmp_path):
