@@ -67,6 +67,17 @@ def test_sample_is_a_pure_function_of_seed_and_index(src):
     assert forward[0]["source"] == "a.png" and forward[3]["source"] == "c.png"
 
 
+def test_a_dataloader_with_two_workers_gives_the_samples_of_the_dataset(src):
+    (src / "notes.txt").unlink()  # a DataLoader passes a SourceImageError on; generate() skips the file
+    ds = DegradationDataset(src, per_image=2, seed=5, size=(24, 32))
+    loader = torch.utils.data.DataLoader(ds, batch_size=None, num_workers=2, shuffle=False)
+    for i, sample in enumerate(loader):
+        expected = ds[i]
+        assert sample["id"] == expected["id"] and torch.equal(sample["blurred"], expected["blurred"])
+        assert torch.equal(sample["field"].kernels, expected["field"].kernels)
+    assert i == len(ds) - 1
+
+
 def test_drawn_parameters_lie_in_their_distributions():
     dist = ShakeDistribution()
     source = SyntheticShake(dist)
