@@ -57,7 +57,8 @@ def _check_output(path: Path, force: bool) -> None:
 
 def _photo_and_motion(args) -> tuple:
     """What ``deblur`` and ``degrade`` read: the output path (refused if it exists without
-    ``--force``), the photo ``(C, H, W)``, the IMU log, the camera sized to the photo and the exposure."""
+    ``--force``), the photo ``(C, H, W)``, the IMU log, the camera sized to the photo, the exposure
+    and the photo's :class:`~torchdeblur.io.PhotoInfo`."""
     from .imu import read_imu
     from .io import read_image
 
@@ -66,15 +67,17 @@ def _photo_and_motion(args) -> tuple:
     image, info = read_image(args.image)
     log = read_imu(args.imu)
     cam = _camera(args, tuple(image.shape[-2:]), info)
-    return out, image, log, cam, _exposure(args, info)
+    return out, image, log, cam, _exposure(args, info), info
 
 
 def cmd_deblur(args) -> int:
     from .io import write_image
     from .pipeline import restore
 
-    out, image, log, cam, exposure = _photo_and_motion(args)
-    result = restore(image.to(args.device), log, cam, exposure, distance=args.distance, config=args.config)
+    out, image, log, cam, exposure, info = _photo_and_motion(args)
+    linear = {"auto": "auto", "on": True, "off": False}[args.linear]
+    result = restore(image.to(args.device), log, cam, exposure, distance=args.distance, config=args.config,
+                     linear=linear, info=info)
     print(result.plan)
     write_image(out, result.image[0] if result.image.ndim == 4 else result.image, force=args.force)
     print(f"wrote {out} (" + ", ".join(f"{k} {v:.2f} s" for k, v in result.seconds.items()) + ")")
@@ -85,7 +88,7 @@ def cmd_degrade(args) -> int:
     from .data import degrade
     from .io import write_image
 
-    out, image, log, cam, exposure = _photo_and_motion(args)
+    out, image, log, cam, exposure, _ = _photo_and_motion(args)
     noise = None if args.noise == "none" else args.noise
     result = degrade(image, log, cam, exposure, distance=args.distance, noise=noise, generator=args.seed)
     write_image(out, result.blurred, force=args.force)
@@ -208,6 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output image path")
     p.add_argument("--config", default="default", help="pipeline: default, fast, quality, seed, or a .yaml path")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    p.add_argument("--linear", default="auto", choices=("auto", "on", "off"),
+                   help="deblur in linear light: auto (default) = linearise sRGB-encoded files (JPEG, PNG, TIFF without "
+                   "a linear tag) and re-encode; on = always; off = deblur the file's values as they are")
     p.set_defaults(run=cmd_deblur)
 
     p = sub.add_parser("degrade", help="blur a sharp image exactly as the logged motion would, and add noise")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -11,7 +12,7 @@ import numpy as np
 import torch
 
 from ._check import check_float_tensor
-from .errors import InputValueError, ShapeError
+from .errors import InputValueError, ShapeError, TorchDeblurWarning
 
 _EXIF_IFD = 0x8769
 _EXPOSURE_TIME = 33434
@@ -28,12 +29,16 @@ class PhotoInfo:
         focal_length_mm: the physical focal length.
         focal_length_35mm: the 35 mm-equivalent one (never used as the physical one).
         bits: bits per sample of the file.
+        linear: the file holds linear light (a PNG with ``gAMA`` 1.0, an ICC profile named
+            linear, a floating-point TIFF); ``False``: sRGB-encoded, what
+            ``linear="auto"`` of :func:`torchdeblur.restore` linearises.
     """
 
     exposure_time: Optional[float] = None
     focal_length_mm: Optional[float] = None
     focal_length_35mm: Optional[float] = None
     bits: int = 8
+    linear: bool = False
 
 
 def _number(value) -> Optional[float]:
@@ -46,15 +51,41 @@ def _number(value) -> Optional[float]:
     return number if np.isfinite(number) and number > 0 else None
 
 
+def _is_linear(img) -> bool:
+    """Whether the file says its values are linear light (see :attr:`PhotoInfo.linear`)."""
+    if img.mode == "F":
+        return True
+    gamma = img.info.get("gamma")
+    if gamma is not None and abs(float(gamma) - 1.0) < 1e-3:
+        return True
+    icc = img.info.get("icc_profile") or b""
+    return b"linear" in icc[:1024].lower()
+
+
+def _alpha_dropped(img, path: Path):
+    """``img`` without its alpha channel; a transparent pixel has no colour to deblur, so
+    anything but a fully opaque alpha is refused."""
+    alpha = np.asarray(img.getchannel("A"))
+    if alpha.min() < alpha.max() or alpha.min() < (65535 if alpha.dtype == np.uint16 else 255):
+        raise InputValueError(
+            f"{path} has an alpha channel with transparent pixels (alpha {int(alpha.min())}..{int(alpha.max())}); "
+            "their colour is undefined: flatten it onto a background first (e.g. PIL Image.alpha_composite)"
+        )
+    return img.convert("L" if img.mode == "LA" else "RGB")
+
+
 def read_image(path: Union[str, Path]) -> tuple:
     """Read a photo as ``(C, H, W)`` float32 in [0, 1] and its :class:`PhotoInfo`.
 
     8-bit files are divided by 255, 16-bit ones by 65535 (the range is said, not guessed);
-    palette and grey+alpha images are converted to RGB or grey, alpha is dropped.
+    palette images are converted to RGB; an opaque alpha channel is dropped, a transparent
+    one refused. Pillow reads 16-bit RGB PNGs at 8 bits per sample: said by a warning.
+    :attr:`PhotoInfo.linear` says whether the file is tagged linear (else it is taken as
+    sRGB-encoded).
 
     Raises:
         FileNotFoundError: no such file.
-        InputValueError: not an image Pillow can read.
+        InputValueError: not an image Pillow can read; transparent pixels.
     """
     from PIL import Image, UnidentifiedImageError
 
@@ -63,6 +94,7 @@ def read_image(path: Union[str, Path]) -> tuple:
         raise FileNotFoundError(f"no such image: {path}")
     try:
         with Image.open(path) as img:
+            wide = img.mode == "RGB" and any(";16" in str(t.args) for t in getattr(img, "tile", ()) or ())
             exif = img.getexif()
             sub = exif.get_ifd(_EXIF_IFD) if exif else {}
             info_fields = {
@@ -70,18 +102,31 @@ def read_image(path: Union[str, Path]) -> tuple:
                 "focal_length_mm": _number(sub.get(_FOCAL_LENGTH)),
                 "focal_length_35mm": _number(sub.get(_FOCAL_35MM)),
             }
+            linear = _is_linear(img)
+            if img.mode in ("RGBA", "LA", "PA") or (img.mode == "P" and "transparency" in img.info):
+                img = _alpha_dropped(img.convert("LA" if img.mode == "LA" else "RGBA"), path)
             if img.mode in ("I;16", "I;16B", "I;16L", "I"):
                 arr = np.asarray(img, dtype=np.float64) / 65535.0
                 bits = 16
+            elif img.mode == "F":
+                arr = np.asarray(img, dtype=np.float64)
+                bits = 32
             else:
-                img = img.convert("L" if img.mode in ("L", "LA", "1") else "RGB")
+                if wide:
+                    warnings.warn(
+                        f"{path} is a 16-bit RGB image; Pillow reads it at 8 bits per sample (save it as 16-bit TIFF "
+                        "to keep the precision)",
+                        TorchDeblurWarning,
+                        stacklevel=2,
+                    )
+                img = img.convert("L" if img.mode in ("L", "1") else "RGB")
                 arr = np.asarray(img, dtype=np.float64) / 255.0
                 bits = 8
     except (UnidentifiedImageError, OSError, ValueError) as exc:
         raise InputValueError(f"cannot read image {path}: {exc}") from None
     tensor = torch.from_numpy(arr.astype(np.float32))
     tensor = tensor[None] if tensor.ndim == 2 else tensor.permute(2, 0, 1).contiguous()
-    return tensor, PhotoInfo(bits=bits, **info_fields)
+    return tensor, PhotoInfo(bits=bits, linear=linear, **info_fields)
 
 
 def write_image(path: Union[str, Path], image: torch.Tensor, *, force: bool = False) -> Path:

@@ -17,10 +17,11 @@ import yaml
 
 from ._check import as_image_batch, check_type
 from . import deconv
+from .color import describe_linear, linear_to_srgb, resolve_linear, srgb_to_linear
 from .deconv import DEFAULT_METHOD
 from .errors import ConfigError, InputValueError, ShapeError
 from .field import PSFField
-from .plan import Plan, make_plan
+from .plan import Decision, Plan, make_plan
 from .psf import psf_field
 
 PIPELINE_DIR = Path(__file__).resolve().parent / "configs" / "pipelines"
@@ -104,6 +105,7 @@ def deblur(
     *,
     options: Optional[Dict[str, Any]] = None,
     spatial: str = "windows",
+    linear: Union[str, bool] = "auto",
 ) -> torch.Tensor:
     """Deconvolve an image blurred by a known spatially-variant PSF.
 
@@ -119,15 +121,30 @@ def deblur(
         options: keyword arguments of the method, its one signature (``weight``,
             ``num_iter``, ``border``, ``callback`` and its own; e.g. ``{"num_iter": 30}``).
         spatial: ``"windows"`` (default) or ``"seed"`` (the thesis' hard stitch, for comparison).
+        linear: ``True``: ``blurred`` is sRGB-encoded; it is linearised
+            (:func:`~torchdeblur.color.srgb_to_linear`), deblurred in linear light, where blur
+            is a sum of light, and re-encoded. ``False`` or ``"auto"`` (default): a tensor is
+            deblurred as given (taken as linear light; see
+            :func:`~torchdeblur.color.resolve_linear`: ``"auto"`` linearises only photos read
+            from files, in :func:`restore`).
 
     Returns:
-        The restored image, the layout of ``blurred``.
+        The restored image, the layout of ``blurred`` (in its encoding).
 
     Raises:
-        ShapeError, InputValueError, InputTypeError: bad image, field or method.
+        ShapeError, InputValueError, InputTypeError: bad image, field, method or ``linear``.
     """
     check_type(field, PSFField, "field")
-    return deconv.deblur_field(blurred, field, method=method, spatial=spatial, **(options or {}))
+    return in_light(blurred, resolve_linear(linear),
+                    lambda x: deconv.deblur_field(x, field, method=method, spatial=spatial, **(options or {})))
+
+
+def in_light(image: torch.Tensor, linearise: bool, fn) -> torch.Tensor:
+    """``fn(image)`` in linear light: ``linear_to_srgb(fn(srgb_to_linear(image)))`` if
+    ``linearise``, else ``fn(image)``."""
+    if not linearise:
+        return fn(image)
+    return linear_to_srgb(fn(srgb_to_linear(image)))
 
 
 @dataclass(frozen=True)
@@ -139,12 +156,15 @@ class Restoration:
         field: the PSF field used (``None`` where deconvolution was skipped).
         plan: the plan, with its decisions.
         seconds: time per stage (``"plan"``, ``"psf"``, ``"deconvolution"``).
+        linearised: whether the image was deblurred in linear light (linearised from sRGB and
+            re-encoded); the plan's ``"colour"`` decision says so too.
     """
 
     image: torch.Tensor
     field: Optional[PSFField]
     plan: Plan
     seconds: Dict[str, float]
+    linearised: bool = False
 
 
 def restore(
@@ -155,6 +175,8 @@ def restore(
     *,
     distance: Optional[float] = None,
     config: Union[str, Path, PipelineConfig, None] = None,
+    linear: Union[str, bool] = "auto",
+    info=None,
 ) -> Restoration:
     """The whole pipeline: plan, PSF field from the IMU log, deconvolution.
 
@@ -166,11 +188,19 @@ def restore(
         exposure: ``(t_start, t_end)`` camera time, seconds.
         distance: scene distance, metres (``None`` = far).
         config: pipeline name, path or :class:`PipelineConfig`.
+        linear: ``"auto"`` (default): linearise where ``info`` says the photo is sRGB-encoded
+            (read by :func:`~torchdeblur.io.read_image` from an 8- or 16-bit JPEG, PNG or TIFF
+            without a linear tag); a tensor without ``info`` is taken as linear light. ``True``:
+            the values are sRGB-encoded, linearise them; ``False``: deblur them as given. A
+            linearised photo is deblurred in linear light and re-encoded; the plan's
+            ``"colour"`` decision says which was done.
+        info: the :class:`~torchdeblur.io.PhotoInfo` of the photo, or ``None``.
 
     Returns:
         :class:`Restoration`.
     """
     cfg = PipelineConfig.load(config)
+    linearise = resolve_linear(linear, info)
     x4, _ = as_image_batch(blurred, "blurred")
     if tuple(x4.shape[-2:]) != tuple(camera.image_size):
         raise ShapeError(f"`blurred` is {tuple(x4.shape[-2:])} but `camera.image_size` is {camera.image_size}")
@@ -192,6 +222,8 @@ def restore(
         **({"grids": grids} if grids else {}),
     )
     seconds["plan"] = time.perf_counter() - t0
+    plan = replace(plan, decisions=plan.decisions + [
+        Decision("colour", "linear" if linearise else "as given", describe_linear(linearise, info).split(": ", 1)[1])])
     if not plan.deconvolve:
         return Restoration(image=blurred, field=None, plan=plan, seconds=seconds)
     t0 = time.perf_counter()
@@ -202,9 +234,9 @@ def restore(
     seconds["psf"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     options = plan.method_options if cfg.spatial == "windows" else cfg.method_options
-    image = deblur(blurred, field, cfg.method, options=options, spatial=cfg.spatial)
+    image = deblur(blurred, field, cfg.method, options=options, spatial=cfg.spatial, linear=linearise)
     seconds["deconvolution"] = time.perf_counter() - t0
-    return Restoration(image=image, field=field, plan=plan, seconds=seconds)
+    return Restoration(image=image, field=field, plan=plan, seconds=seconds, linearised=linearise)
 
 
 class Deblur(torch.nn.Module):
@@ -215,6 +247,8 @@ class Deblur(torch.nn.Module):
         method: as :func:`deblur`.
         options: the method's keyword arguments.
         spatial: as :func:`deblur`.
+        linear: as :func:`deblur` (``True``: the inputs are sRGB-encoded; deblur them in
+            linear light and re-encode).
 
     Example:
         >>> f = PSFField.from_kernels(torch.ones(1, 1, 1, 1), (16, 16))
@@ -223,8 +257,9 @@ class Deblur(torch.nn.Module):
     """
 
     def __init__(self, field: Optional[PSFField] = None, method: str = DEFAULT_METHOD, options: Optional[Dict[str, Any]] = None,
-                 spatial: str = "windows"):
+                 spatial: str = "windows", linear: Union[str, bool] = "auto"):
         super().__init__()
+        self.linear = resolve_linear(linear)
         self.method = method
         self.options = dict(options or {})
         self.spatial = spatial
@@ -239,4 +274,4 @@ class Deblur(torch.nn.Module):
             if self._field is None:
                 raise InputValueError("`field` must be given to forward() when the module was built without one")
             field = replace(self._field, kernels=self.kernels)
-        return deblur(blurred, field, self.method, options=self.options, spatial=self.spatial)
+        return deblur(blurred, field, self.method, options=self.options, spatial=self.spatial, linear=self.linear)
