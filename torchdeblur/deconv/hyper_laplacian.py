@@ -73,6 +73,7 @@ from .._fft import fast_size, irfft2
 from .boundary import check_border, liu_jia_extension
 from .richardson_lucy import forward_differences, forward_differences_adjoint
 from .shrinkage import _shrink, shrink, threshold
+from .saturation import saturation_mask
 from .weights import LAMBDA_POWER, LAMBDA_SCALE, NOISE_FLOOR, data_weight, default_lambda, estimate_noise
 from .wiener import Callback, conjugate_gradient, is_identity_psf
 
@@ -99,6 +100,14 @@ HL_BORDERS = ("masked", "liu_jia", "circular")
 supports (see the module docstring)."""
 
 _DEFAULT_RATE = 2.0 * math.sqrt(2.0)
+
+MASK_REFRESHES = 4
+"""x-steps per w-step of the per-region solver where observations are masked (clipped pixels):
+each refreshes the masked values with the blur of the estimate (the missing-data step), which
+one x-step per level does too slowly for a masked region inside the image. Measured on the lamp
+of ``tests/test_saturation.py`` (RMS error near it; no mask 0.156): 1 refresh 0.143, 4 0.109,
+12 0.080; the operator solver, which weighs ``A^T T A`` exactly, 0.055: ``solver="auto"`` takes
+the operator wherever the image has clipped pixels."""
 
 
 def beta_schedule(beta_start: float = 1.0, beta_max: float = 256.0, beta_rate: float = _DEFAULT_RATE) -> List[float]:
@@ -235,8 +244,11 @@ def _solve(
     border: str,
     pad: Optional[int],
     callback: Optional[Callback],
+    trusted: Optional[torch.Tensor] = None,
 ) -> torch.Tensor:
-    """Half-quadratic splitting on ``(N, C, H, W)`` ``y`` (compute dtype) with checked inputs."""
+    """Half-quadratic splitting on ``(N, C, H, W)`` ``y`` (compute dtype) with checked inputs;
+    ``trusted`` ``(N or 1, 1, H, W)``: observation weights, a discarded pixel's value replaced
+    by the blur of the estimate after every x-step (as the unknown border is)."""
     _, _, h, w = y.shape
     k = psf.shape[-1]
     r = k // 2
@@ -257,13 +269,15 @@ def _solve(
             gx, gy = _grad(x)
             wx = _shrink(gx, beta, alpha)
             wy = _shrink(gy, beta, alpha)
-            x_hat = ops.x_step(data, wx, wy, beta)
+            for _ in range(1 if trusted is None else MASK_REFRESHES):
+                x_hat = ops.x_step(data, wx, wy, beta)
+                if masked or trusted is not None:
+                    # the pixels outside the image (and discarded ones) are unknown: the blur of x there
+                    blur = ops.blur(x_hat)
+                    kx = blur if masked else ext.clone()
+                    kx[..., :h, :w] = y if trusted is None else torch.lerp(blur[..., :h, :w], y, trusted)
+                    data = ops.data_term(kx)
             x = irfft2(x_hat, s=size)
-            if masked:
-                # the pixels outside the image are unknown: re-extend y with the blur of x there
-                kx = ops.blur(x_hat)
-                kx[..., :h, :w] = y
-                data = ops.data_term(kx)
             if callback is not None:
                 callback(step, x[..., :h, :w])
             step += 1
@@ -422,6 +436,7 @@ def _solve_operator(
     inner_iterations: int,
     cg_iterations: int,
     callback: Optional[Callback],
+    trusted: Optional[torch.Tensor] = None,
 ) -> torch.Tensor:
     """Half-quadratic splitting with a blur operator ``A`` from an extended domain to the photo.
 
@@ -431,18 +446,20 @@ def _solve_operator(
     is estimated, not guessed). x-step: ``(lam A^T A + beta D^T D) x = lam A^T y + beta D^T w``
     by ``cg_iterations`` preconditioned conjugate-gradient steps, warm-started from the previous
     ``x``; the preconditioner is the FFT solve with ``mean_psf`` (periodic, on the domain). ``D``
-    are forward differences on the domain (none across its last row/column)."""
+    are forward differences on the domain (none across its last row/column). ``trusted``
+    ``(B or 1, 1, H, W)`` weighs the observations: ``A^T T A`` and ``A^T T y``."""
     x = op.extend(y)
     domain = tuple(x.shape[-2:])
     pre = _Fourier(mean_psf, domain, lam)
-    aty = lam * op.adjoint(y)
+    aty = lam * op.adjoint(y if trusted is None else y * trusted)
     step = 0
     for beta in betas:
         denom = pre.lam_k2 + beta * pre.d2
 
         def normal(v: torch.Tensor) -> torch.Tensor:
             gx, gy = forward_differences(v)
-            return lam * op.adjoint(op.forward(v)) + beta * forward_differences_adjoint(gx, gy)
+            av = op.forward(v)
+            return lam * op.adjoint(av if trusted is None else av * trusted) + beta * forward_differences_adjoint(gx, gy)
 
         def precondition(r: torch.Tensor) -> torch.Tensor:
             return irfft2(torch.fft.rfft2(r) / denom, s=domain)
@@ -476,11 +493,13 @@ def hyper_laplacian_field(
     margin: Optional[int] = None,
     window: str = "hat",
     overlap: float = 1.0,
+    saturation: Union[str, float, None] = "auto",
 ) -> torch.Tensor:
     """Hyper-Laplacian deconvolution of a spatially-variant blur.
 
-    ``solver="auto"`` (default): ``"operator"`` for kernels of :data:`LONG_PSF` pixels or more,
-    ``"regions"`` below.
+    ``solver="auto"`` (default): ``"operator"`` for kernels of :data:`LONG_PSF` pixels or more
+    and for images with clipped pixels (``saturation``; see :data:`MASK_REFRESHES`),
+    ``"regions"`` otherwise.
 
     ``solver="regions"``: :func:`deconvolve_regions` with the solver of
     :func:`hyper_laplacian`: each cell's tile (its window's support plus ``margin`` pixels) is
@@ -530,6 +549,12 @@ def hyper_laplacian_field(
         window, overlap: the windows, as :func:`~torchdeblur.blur.partition_windows` (the
             defaults are those of :func:`~torchdeblur.blur.spatially_variant_blur`).
         cg_iterations: ``"operator"`` only: CG steps per x-step.
+        saturation: clipped highlights: ``"auto"`` (default) masks the pixels at or above
+            :data:`~torchdeblur.deconv.saturation.SATURATION_LEVEL` and a rim around them
+            out of the data term (:func:`~torchdeblur.deconv.saturation.saturation_mask`;
+            Whyte et al. 2014): the operator solver weighs ``A^T T A``, the regions refresh
+            the masked pixels with the blur of the estimate; a level in ``(0, 1]``; ``"off"``
+            or ``None``: every pixel is data.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
@@ -550,8 +575,9 @@ def hyper_laplacian_field(
     check_choice(solver, FIELD_SOLVERS, "solver")
     x, restore = as_image_batch(blurred, "blurred")
     kernels = field_kernels_for(field, x)  # (B or 1, gh, gw, k, k)
+    trusted = saturation_mask(x.to(compute_dtype(x.dtype)), saturation)
     if solver == "auto":
-        solver = "operator" if field.kernel_size >= LONG_PSF else "regions"
+        solver = "operator" if field.kernel_size >= LONG_PSF or trusted is not None else "regions"
     default_start, default_max = SCHEDULES[solver]
     alpha, inner_iterations, _, betas = _check_options(
         alpha, inner_iterations, border, None, num_iter, default_start if beta_start is None else beta_start,
@@ -574,16 +600,21 @@ def hyper_laplacian_field(
         mean_psf = kernels.to(dtype=dtype, device=y.device).mean(dim=(1, 2))[:, None]  # (B or 1, 1, k, k)
         out = _solve_operator(
             y, op.as_blur_operator(), mean_psf, lam_img.reshape(-1, 1, 1, 1),
-            alpha, betas, inner_iterations, cg_iterations, callback,
+            alpha, betas, inner_iterations, cg_iterations, callback, trusted,
         )
         return restore(out.to(blurred.dtype))
 
     def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:  # tiles of a chunk of cells, image-major
-        kern = _prepare_psf(psfs, tiles.shape[0], tiles.shape[1], dtype, tiles.device)
+        kern = _prepare_psf(psfs, tiles.shape[0], c, dtype, tiles.device)
         lam_tiles = lam_img.expand(b).repeat_interleave(tiles.shape[0] // b).reshape(-1, 1, 1, 1)
-        return _solve(tiles, kern, lam_tiles, alpha, betas, inner_iterations, border, None, None)
+        if trusted is None:
+            return _solve(tiles, kern, lam_tiles, alpha, betas, inner_iterations, border, None, None)
+        # the mask travels as one more channel of the tiles, and comes back unchanged
+        out = _solve(tiles[:, :c], kern, lam_tiles, alpha, betas, inner_iterations, border, None, None, tiles[:, c:])
+        return torch.cat([out, tiles[:, c:]], dim=1)
 
-    out = deconvolve_regions(y, field, solve, margin=margin, window=window, overlap=overlap)
+    both = y if trusted is None else torch.cat([y, trusted], dim=1)
+    out = deconvolve_regions(both, field, solve, margin=margin, window=window, overlap=overlap)[:, :c]
     if callback is not None:
         callback(len(betas) * inner_iterations - 1, out)
     return restore(out.to(blurred.dtype))

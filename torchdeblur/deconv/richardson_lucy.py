@@ -108,6 +108,7 @@ def richardson_lucy_iterations(
     accelerate: bool = False,
     tol: Optional[float] = None,
     callback: Optional[Callable[[int, torch.Tensor], None]] = None,
+    trusted: Optional[torch.Tensor] = None,
 ) -> torch.Tensor:
     """The Richardson-Lucy loop over a :class:`BlurOperator` (the engine of every RL here).
 
@@ -122,6 +123,10 @@ def richardson_lucy_iterations(
             or a ``(B, C, H, W)`` tensor (extended the same way).
         normalize: divide by ``A^T 1`` (``False`` is the textbook update of scikit-image).
         weight, accelerate, tol, callback: as :func:`richardson_lucy`.
+        trusted: ``(B or 1, 1, H, W)`` weights of the observations (1 = trusted, 0 =
+            discarded, e.g. :func:`~torchdeblur.deconv.saturation.saturation_mask`): a
+            discarded observation's ratio ``y / A x`` is taken as 1, the EM step for missing
+            data (its value replaced by the blur of the estimate).
 
     Returns:
         ``(B, C, H, W)`` restored image (the domain cropped to the photo).
@@ -155,6 +160,8 @@ def richardson_lucy_iterations(
             point = x
         # (in place only on this iteration's own temporaries)
         ratio = y / op.forward(point).clamp_min_(eps)
+        if trusted is not None:
+            ratio = torch.lerp(torch.ones_like(ratio), ratio, trusted)
         step = op.adjoint(ratio).clamp_min_(0.0)  # FFT rounding can dip below zero where the ratio is 0
         if norm is None:
             new = point * step

@@ -37,7 +37,7 @@ from typing import Callable, Dict, Optional, Union
 import numpy as np
 import torch
 
-from .._check import as_image_batch, check_choice, check_int, choose
+from .._check import as_image_batch, check_choice, check_int, check_positive, choose
 from .._image import compute_dtype, finite_or_raise
 from ..engine import FieldOperator, deconvolve_regions, support_radius
 from ..errors import InputTypeError
@@ -45,10 +45,11 @@ from ..field import PSFField, field_kernels_for
 from .boundary import check_border
 from .hyper_laplacian import hyper_laplacian, hyper_laplacian_field
 from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, unsupervised_wiener_skimage
+from .saturation import saturation_mask
 from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
 from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
-from .wiener import WIENER_BORDERS, Callback, is_identity_psf, wiener
+from .wiener import WIENER_BORDERS, Callback, is_identity_psf, masked_wiener, wiener
 
 OPERATOR_BORDERS = ("masked",)
 """The border of the field-operator solvers: their domain reaches ``k // 2`` beyond the photo."""
@@ -80,6 +81,7 @@ def richardson_lucy_field(
     init: Optional[Union[float, torch.Tensor]] = None,
     window: str = "hat",
     overlap: float = 1.0,
+    saturation: Union[str, float, None] = "auto",
 ) -> torch.Tensor:
     """Richardson-Lucy with the spatially-variant forward operator and its adjoint.
 
@@ -100,6 +102,11 @@ def richardson_lucy_field(
         window, overlap: the windows of the forward model (:func:`~torchdeblur.blur.partition_windows`);
             ``overlap`` below 1 is cheaper (tiles ``(1 + overlap)`` cells wide) and less
             faithful to a smoothly varying field.
+        saturation: clipped highlights: ``"auto"`` (default) discards the pixels at or above
+            :data:`~torchdeblur.deconv.saturation.SATURATION_LEVEL` and a rim of
+            :data:`~torchdeblur.deconv.saturation.SATURATION_DILATION` pixels around them from the data term
+            (:func:`~torchdeblur.deconv.saturation.saturation_mask`; Whyte et al. 2014); a
+            level in ``(0, 1]``; ``"off"`` or ``None``: every pixel is data.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred``; non-negative.
@@ -126,8 +133,10 @@ def richardson_lucy_field(
     dtype = compute_dtype(x.dtype)
     y = non_negative(x.to(dtype), "blurred")
     op = FieldOperator(kernels, (y.shape[-2], y.shape[-1]), window=window, overlap=overlap, dtype=dtype, device=y.device)
+    trusted = saturation_mask(y, saturation)
     out = richardson_lucy_iterations(
-        y, op.as_blur_operator(), num_iter, init=init, weight=weight, accelerate=accelerate, tol=tol, callback=callback
+        y, op.as_blur_operator(), num_iter, init=init, weight=weight, accelerate=accelerate, tol=tol, callback=callback,
+        trusted=trusted,
     )
     return restore(out.to(x.dtype))
 
@@ -159,6 +168,7 @@ def wiener_field(
     margin: Optional[int] = None,
     window: str = "hat",
     overlap: float = 1.0,
+    saturation: Union[str, float, None] = "auto",
 ) -> torch.Tensor:
     """Wiener-Hunt deconvolution per region, blended with the forward model's windows.
 
@@ -180,6 +190,11 @@ def wiener_field(
         margin: pixels of context around each window's support; ``None`` =
             :func:`context_margin` of the kernels' measured support radius.
         window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
+        saturation: clipped highlights, as :func:`richardson_lucy_field`: where the image has
+            clipped pixels, every region is solved with them (and their rim) masked out of the
+            data term, by the unknown-boundary solve
+            (:func:`~torchdeblur.deconv.wiener.masked_wiener`, ``num_iter`` conjugate-gradient
+            steps); an image without clipped pixels keeps the one-FFT filter.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
@@ -194,6 +209,21 @@ def wiener_field(
     """
 
     check_border(border, WIENER_BORDERS, "wiener_field")
+    x, restore = as_image_batch(blurred, "blurred")
+    trusted = saturation_mask(x.to(compute_dtype(x.dtype)), saturation)
+    if trusted is not None:
+        c = x.shape[1]
+        check_positive(weight, "weight")
+
+        def masked(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
+            out = masked_wiener(tiles[:, :c], psfs, weight, tiles[:, c:], reg=reg, num_iter=max(num_iter, 1))
+            return torch.cat([out, tiles[:, c:]], dim=1)
+
+        both = torch.cat([x.to(trusted.dtype), trusted], dim=1)
+        out = _regions(both, field, masked, margin, window, overlap, None)[:, :c]
+        if callback is not None:
+            callback(0, out)
+        return restore(out.to(x.dtype))
 
     def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
         return wiener(tiles, psfs, weight, reg=reg, border=border, num_iter=num_iter)

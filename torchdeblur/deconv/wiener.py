@@ -109,8 +109,10 @@ def conjugate_gradient(
     return x
 
 
-def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: int, callback) -> torch.Tensor:
-    """Conjugate gradients on ``min ||M (k * x) - y||^2 + balance ||d * x||^2`` over an extended ``x``."""
+def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: int, callback,
+            trusted: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """Conjugate gradients on ``min ||M (k * x) - y||^2 + balance ||d * x||^2`` over an extended ``x``
+    (``M`` keeps the photo's pixels, weighted by ``trusted`` ``(N or 1, 1, H, W)`` where given)."""
     h, w = y.shape[-2:]
     kh, kw = psf.shape[-2:]
     shape = (fast_size(h + kh - 1), fast_size(w + kw - 1))
@@ -120,10 +122,11 @@ def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: i
     def normal(z: torch.Tensor) -> torch.Tensor:
         spec = torch.fft.rfft2(z)
         blurred = irfft2(otf * spec, s=shape)
-        blurred = torch.nn.functional.pad(blurred[..., :h, :w], (0, shape[1] - w, 0, shape[0] - h))  # M^T M
+        inside = blurred[..., :h, :w] if trusted is None else blurred[..., :h, :w] * trusted
+        blurred = torch.nn.functional.pad(inside, (0, shape[1] - w, 0, shape[0] - h))  # M^T M
         return irfft2(otf.conj() * torch.fft.rfft2(blurred) + power * spec, s=shape)
 
-    data = torch.nn.functional.pad(y, (0, shape[1] - w, 0, shape[0] - h))
+    data = torch.nn.functional.pad(y if trusted is None else y * trusted, (0, shape[1] - w, 0, shape[0] - h))
     rhs = irfft2(otf.conj() * torch.fft.rfft2(data), s=shape)
     x = liu_jia_extension(y, shape)  # start from the blurred image, smoothly extended
     step = None if callback is None else (lambda i, z: callback(i, z[..., :h, :w]))
@@ -247,3 +250,21 @@ def wiener(
             callback(0, out)
     out = keep_identity(out, y, kern)
     return restore(out.to(x.dtype))
+
+
+def masked_wiener(y: torch.Tensor, psf: torch.Tensor, weight: float, trusted: torch.Tensor, *, reg="laplacian",
+                  num_iter: int = 30) -> torch.Tensor:
+    """The unknown-boundary Wiener-Hunt solve of :func:`wiener` (``border="masked"``) with
+    observation weights: ``min ||T M (k * x) - T y||^2 + weight ||d * x||^2``, ``T`` =
+    ``trusted`` ``(N or 1, 1, H, W)`` (1 = data, 0 = discarded, e.g. clipped pixels of
+    :func:`~torchdeblur.deconv.saturation.saturation_mask`).
+
+    Args:
+        y: ``(N, C, H, W)`` float32/float64; psf: ``(N, k, k)``; weight, reg, num_iter: as
+            :func:`wiener`.
+
+    Returns:
+        ``(N, C, H, W)``, not clipped; a centred-delta PSF returns ``y``.
+    """
+    kern = batch_psf(psf, y.shape[0], y.dtype, y.device)
+    return keep_identity(_masked(y, kern, weight, reg, num_iter, None, trusted=trusted), y, kern)

@@ -1,0 +1,101 @@
+"""Clipped pixels: which observations a deconvolver may trust.
+
+A lamp or a window is brighter than the sensor's white; its blurred streak is clipped at the
+largest value the file holds. A clipped pixel is not the blur of the scene (``k * x`` is larger
+than what was recorded), so a data term that fits it pulls the estimate down around every
+highlight and the error spreads as ringing. Whyte, Sivic and Zisserman (IJCV 2014) show that
+discarding the clipped pixels is not enough: the latent pixels brighter than white are then
+estimated from the few unclipped observations around them, badly, and *their* error rings
+through every observation they reach. The mask here discards the clipped observations and a
+thin rim around them (:data:`SATURATION_DILATION`: JPEG's ringing and the soft shoulder of a
+clipped edge); the remaining data constrain the rest of the image, the prior fills the
+highlights. Dilating by the PSF's whole reach, as their analysis suggests, measured worse on
+the synthetic highlight of ``tests/test_saturation.py`` (a lamp 8x white, Richardson-Lucy, 50
+iterations; RMS error within 30 px of it, blurred input 0.081): k = 15: no mask 0.096, rim 0
+px 0.085, 2 px 0.052, 4 px 0.063, the support radius (7 px) 0.078; k = 41: no mask 0.061,
+2 px 0.063, 8 px 0.163, 20 px 0.213. (Their clipped forward model ``R(A x)``, a smooth
+``min(., 1)``, reached 0.068 at k = 15 alone and 0.052 with the 2 px mask: not kept.)
+
+Each deconvolver uses the mask in its own data term, ``sum_i m_i (k * x - y)_i^2`` (or the
+Poisson likelihood restricted to ``m``), by the missing-data (EM) rule: a discarded observation
+is replaced by the blur of the current estimate, which majorises the masked term, exactly as the
+unknown border beyond the photo is (see :func:`~torchdeblur.deconv.hyper_laplacian.hyper_laplacian`).
+
+References:
+    O. Whyte, J. Sivic, A. Zisserman, "Deblurring shaken and partially saturated images",
+    International Journal of Computer Vision 110(2), 2014.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Union
+
+import torch
+
+from .._check import check_int, check_positive
+from ..errors import InputValueError
+
+__all__ = ["SATURATION_DILATION", "SATURATION_LEVEL", "SATURATION_CHOICES", "saturation_mask"]
+
+SATURATION_DILATION = 2
+"""Pixels around every clipped pixel that are discarded with it (see the module docstring)."""
+
+SATURATION_LEVEL = 0.975
+"""Value from which ``saturation="auto"`` takes a pixel as clipped, in the deconvolver's units
+(``[0, 1]``): sRGB-encoded 0.99 is 0.977 in linear light, so one level serves encoded and
+linearised images (JPEG's ringing near a clipped edge stays within the dilation)."""
+
+SATURATION_CHOICES = ("auto", "off")
+"""Names ``saturation`` takes besides a level in ``(0, 1]``: ``"auto"`` (:data:`SATURATION_LEVEL`)
+or ``"off"`` (every pixel trusted, the plain data term)."""
+
+
+def saturation_mask(
+    y: torch.Tensor,
+    saturation: Union[str, float, None],
+    radius: int = SATURATION_DILATION,
+) -> Optional[torch.Tensor]:
+    """The observations to trust: ``(B, 1, H, W)`` of 1 and 0, or ``None`` where none is clipped.
+
+    A pixel is clipped where any channel reaches the level; the clipped pixels are dilated by
+    ``radius`` (a square of side ``2 radius + 1``) and set to 0.
+
+    Args:
+        y: ``(B, C, H, W)`` observed image.
+        saturation: ``"auto"`` (:data:`SATURATION_LEVEL`), a level in ``(0, 1]``, or ``"off"``
+            / ``None`` (no mask).
+        radius: dilation, pixels, ``>= 0`` (default :data:`SATURATION_DILATION`).
+
+    Returns:
+        ``(B, 1, H, W)`` in the dtype of ``y`` (1 = trusted), or ``None`` when nothing is
+        clipped or ``saturation`` is off.
+
+    Raises:
+        InputValueError: an unknown name or a level outside ``(0, 1]``.
+
+    Example:
+        >>> y = torch.zeros(1, 1, 5, 7); y[..., 2, 3] = 1.0
+        >>> saturation_mask(y, "auto", 1)[0, 0].int()
+        tensor([[1, 1, 1, 1, 1, 1, 1],
+                [1, 1, 0, 0, 0, 1, 1],
+                [1, 1, 0, 0, 0, 1, 1],
+                [1, 1, 0, 0, 0, 1, 1],
+                [1, 1, 1, 1, 1, 1, 1]], dtype=torch.int32)
+    """
+    if saturation is None or saturation == "off":
+        return None
+    if isinstance(saturation, str):
+        if saturation != "auto":
+            raise InputValueError(f"`saturation` must be 'auto', 'off', None or a level in (0, 1], got {saturation!r}")
+        level = SATURATION_LEVEL
+    else:
+        level = check_positive(saturation, "saturation")
+        if level > 1.0:
+            raise InputValueError(f"`saturation` (the clipping level) must be in (0, 1], got {level}")
+    radius = check_int(radius, "radius", minimum=0)
+    clipped = (y >= level).any(dim=1, keepdim=True)
+    if not bool(clipped.any()):
+        return None
+    if radius > 0:
+        clipped = torch.nn.functional.max_pool2d(clipped.to(y.dtype), 2 * radius + 1, stride=1, padding=radius) > 0
+    return (~clipped).to(y.dtype)
