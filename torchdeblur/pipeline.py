@@ -8,6 +8,7 @@ deconvolution, each step timed. :class:`Deblur` is the ``nn.Module`` over the sa
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field as dc_field, fields, replace
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Union
@@ -19,10 +20,11 @@ from ._check import as_image_batch, check_type
 from . import deconv
 from .color import describe_linear, linear_to_srgb, resolve_linear, srgb_to_linear
 from .deconv import DEFAULT_METHOD
-from .errors import ConfigError, InputValueError, ShapeError
+from .errors import ConfigError, InputValueError, ShapeError, TorchDeblurWarning
 from .field import PSFField
 from .plan import Decision, Plan, make_plan
 from .psf import psf_field
+from .regularisation import AMPLIFICATION_LIMIT, PSF_UNCERTAINTY, REGULARISERS, effective_noise, noise_amplification
 
 PIPELINE_DIR = Path(__file__).resolve().parent / "configs" / "pipelines"
 
@@ -45,6 +47,11 @@ class PipelineConfig:
         time_budget: seconds the deconvolution may take by the plan's estimate (``None``: no
             limit); the plan keeps the most accurate field representation within it.
         memory_budget: GiB it may hold (``None``: half the memory available when it starts).
+        psf_uncertainty: fraction by which the PSFs' length may be off; with the noise level it
+            sets the method's weight where the options do not
+            (:func:`~torchdeblur.regularisation.effective_noise`); ``0``: the noise alone.
+        safeguard: check each result (:func:`~torchdeblur.regularisation.noise_amplification`)
+            and strengthen the prior while it fails (see :func:`restore`).
     """
 
     name: str = "default"
@@ -59,6 +66,8 @@ class PipelineConfig:
     blur_threshold: float = 0.5
     time_budget: Optional[float] = None
     memory_budget: Optional[float] = None
+    psf_uncertainty: float = PSF_UNCERTAINTY
+    safeguard: bool = True
 
     @classmethod
     def load(cls, config: Union[str, Path, "PipelineConfig", None] = None) -> "PipelineConfig":
@@ -196,6 +205,16 @@ def restore(
             ``"colour"`` decision says which was done.
         info: the :class:`~torchdeblur.io.PhotoInfo` of the photo, or ``None``.
 
+    Regularisation and safeguard (``spatial="windows"``, methods of
+    :data:`~torchdeblur.regularisation.REGULARISERS` whose weight the options leave unset): the
+    weight comes from :func:`~torchdeblur.regularisation.effective_noise` (the photo's noise,
+    measured after JPEG, and ``psf_uncertainty``); then, while the result's
+    :func:`~torchdeblur.regularisation.noise_amplification` exceeds
+    :data:`~torchdeblur.regularisation.AMPLIFICATION_LIMIT`, the noise level is doubled (the
+    prior strengthened) and the deconvolution run again, at most :data:`SAFEGUARD_STEPS` times;
+    a result still failing is not returned: the input is, with a warning. Each step is a
+    decision of the plan (``"noise"``, ``"safeguard"``).
+
     Returns:
         :class:`Restoration`.
     """
@@ -234,9 +253,50 @@ def restore(
     seconds["psf"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     options = plan.method_options if cfg.spatial == "windows" else cfg.method_options
-    image = deblur(blurred, field, cfg.method, options=options, spatial=cfg.spatial, linear=linearise)
+    rule = REGULARISERS.get(cfg.method) if cfg.spatial == "windows" else None
+    if rule is None or set(rule(1.0)) & set(options):
+        image = deblur(blurred, field, cfg.method, options=options, spatial=cfg.spatial, linear=linearise)
+    else:
+        image, steps = _regularised(blurred, field, cfg, options, linearise, rule)
+        plan = replace(plan, decisions=plan.decisions + steps)
     seconds["deconvolution"] = time.perf_counter() - t0
     return Restoration(image=image, field=field, plan=plan, seconds=seconds, linearised=linearise)
+
+
+SAFEGUARD_STEPS = 2
+"""How many times :func:`restore` doubles the noise level behind the prior's weight before it
+gives up and returns the input."""
+
+
+def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: bool, rule) -> tuple:
+    """Deblur with the weight from the effective noise, strengthened while the safeguard fails.
+
+    Returns the image (the layout and encoding of ``blurred``) and the plan's decisions."""
+    x4, back = as_image_batch(blurred, "blurred")
+    y = srgb_to_linear(x4) if linearise else x4
+    eff, noise, psf = effective_noise(y, field, cfg.psf_uncertainty, options.get("saturation", "auto"))
+    sigma = float(eff.max())
+    steps = [Decision("noise", f"{sigma * 255:.2f}/255", (
+        f"fine-band noise (JPEG-robust) {float(noise.max()) * 255:.2f}/255, PSF uncertainty {cfg.psf_uncertainty:.0%} "
+        f"-> {float(psf.max()) * 255:.2f}/255; {cfg.method} with {rule(sigma)}"))]
+    for attempt in range(SAFEGUARD_STEPS + 1):
+        out = deconv.deblur_field(y, field, method=cfg.method, spatial=cfg.spatial, **{**options, **rule(sigma)})
+        amplification = float(noise_amplification(out, y).max())
+        if not cfg.safeguard or amplification <= AMPLIFICATION_LIMIT:
+            if attempt or cfg.safeguard:
+                steps.append(Decision("safeguard", "passed", (
+                    f"noise amplification {amplification:.2f} <= {AMPLIFICATION_LIMIT:g}"
+                    + (f" after {attempt} strengthening(s)" if attempt else ""))))
+            return back(linear_to_srgb(out) if linearise else out), steps
+        steps.append(Decision("safeguard", "stronger prior", (
+            f"noise amplification {amplification:.2f} > {AMPLIFICATION_LIMIT:g}: noise level doubled to "
+            f"{2 * sigma * 255:.2f}/255")))
+        sigma *= 2
+    warnings.warn(
+        f"every deconvolution amplified the noise more than {AMPLIFICATION_LIMIT:g}x (last {amplification:.2f}x) "
+        "even with a stronger prior; the input is returned unchanged", TorchDeblurWarning, stacklevel=3)
+    steps[-1] = Decision("safeguard", "input returned", steps[-1].reason + "; limit reached, the input is returned")
+    return blurred, steps
 
 
 class Deblur(torch.nn.Module):

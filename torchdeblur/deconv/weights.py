@@ -14,7 +14,7 @@ import torch
 from .._check import as_image_batch, check_finite, check_positive
 from ..errors import InputValueError, ShapeError
 
-__all__ = ["LAMBDA_SCALE", "LAMBDA_POWER", "NOISE_FLOOR", "default_lambda", "estimate_noise", "data_weight"]
+__all__ = ["LAMBDA_SCALE", "LAMBDA_POWER", "NOISE_FLOOR", "default_lambda", "estimate_noise", "data_weight", "noise_level"]
 
 LAMBDA_SCALE = 0.6
 """``a`` of the default data weight ``lam = a sigma^-p`` (``sigma`` in image units, [0, 1]).
@@ -85,6 +85,38 @@ def estimate_noise(image: torch.Tensor) -> torch.Tensor:
     if image.ndim == 4:
         return sigma
     return sigma[0] if image.ndim == 3 else sigma[0, 0]
+
+
+def noise_level(image: torch.Tensor) -> torch.Tensor:
+    """Noise standard deviation per image that survives JPEG: the larger of the finest and the
+    next Haar band's estimates, RMS over channels.
+
+    :func:`estimate_noise` reads the finest diagonal band, which JPEG quantises away: on the
+    phone-noise scenes of ``scripts/realism.py`` (true noise 3.1 and 8.5 / 255, encoded) it
+    reads 0.7 and 3.0 / 255 after quality 85. The next band (the image averaged over 2 x 2
+    blocks, whose white noise has half the standard deviation, so its estimate doubled) keeps
+    more: 2.2 and 5.9 / 255 there. A blurred image contributes little to either band.
+
+    Args:
+        image: ``(B, C, H, W)`` float tensor.
+
+    Returns:
+        ``(B,)`` in the units, dtype and device of ``image``.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> noisy = 0.5 + 0.02 * torch.randn(2, 3, 64, 96, generator=g, dtype=torch.float64)
+        >>> noise_level(noisy).round(decimals=2)
+        tensor([0.0200, 0.0200], dtype=torch.float64)
+    """
+    x, _ = as_image_batch(image, "image")
+    fine = estimate_noise(x)
+    h, w = x.shape[-2:]
+    if h >= 4 and w >= 4:
+        z = x[..., : h - h % 2, : w - w % 2]
+        z = 0.25 * (z[..., 0::2, 0::2] + z[..., 0::2, 1::2] + z[..., 1::2, 0::2] + z[..., 1::2, 1::2])
+        fine = torch.maximum(fine, 2.0 * estimate_noise(z))
+    return (fine**2).mean(dim=1).sqrt()
 
 
 def default_lambda(sigma: Union[float, torch.Tensor]) -> Union[float, torch.Tensor]:

@@ -1,0 +1,88 @@
+"""Regularisation from the noise and PSF uncertainty, and the safeguard of restore (issue 13)."""
+
+import numpy as np
+import pytest
+import torch
+
+import torchdeblur as td
+import torchdeblur.pipeline as pipeline
+from torchdeblur.deconv.weights import noise_level
+from torchdeblur.errors import TorchDeblurWarning
+from torchdeblur.regularisation import REGULARISERS, effective_noise, noise_amplification
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def test_noise_level_survives_the_loss_of_the_finest_band():
+    g = torch.Generator().manual_seed(0)
+    noise = 0.03 * torch.randn(1, 1, 128, 160, generator=g, dtype=torch.float64)
+    assert float(noise_level(0.5 + noise)) == pytest.approx(0.03, rel=0.1)
+    # noise low-passed as JPEG does: the finest band reads far less, the next band keeps it
+    smooth = torch.nn.functional.avg_pool2d(noise, 2, stride=1, padding=1, count_include_pad=False)[..., :128, :160]
+    fine = float(td.deconv.weights.estimate_noise(smooth)[0, 0])
+    assert float(noise_level(smooth)) > 1.5 * fine
+
+
+def test_effective_noise_adds_the_psf_uncertainty():
+    g = torch.Generator().manual_seed(1)
+    y = 0.9 * torch.rand(1, 1, 48, 64, generator=g, dtype=torch.float64)  # nothing clipped
+    delta = torch.zeros(1, 1, 5, 5, dtype=torch.float64)
+    delta[..., 2, 2] = 1.0
+    eff, noise, psf = effective_noise(y, td.PSFField.from_kernels(delta, (48, 64)))
+    torch.testing.assert_close(eff, noise)  # no blur: a wrong length changes nothing
+    assert float(psf) == 0.0
+    line = torch.zeros(1, 1, 9, 9, dtype=torch.float64)
+    line[..., 4, :] = 1 / 9
+    field = td.PSFField.from_kernels(line, (48, 64))
+    eff, noise, psf = effective_noise(y, field, uncertainty=0.2)
+    ay = td.spatially_variant_blur(y, field, border_type="replicate")
+    assert float(psf) == pytest.approx(0.2 * float((ay - y).pow(2).mean().sqrt()))
+    assert float(eff) == pytest.approx(float((noise**2 + psf**2).sqrt()))
+    torch.testing.assert_close(effective_noise(y, field, uncertainty=0.0)[0], noise)
+
+
+def test_noise_amplification():
+    g = torch.Generator().manual_seed(2)
+    y = 0.5 + 0.01 * torch.randn(1, 3, 64, 64, generator=g, dtype=torch.float64)
+    assert float(noise_amplification(y, y)) == pytest.approx(1.0)
+    assert float(noise_amplification(0.5 + 5 * (y - 0.5), y)) == pytest.approx(5.0, rel=1e-6)
+
+
+def test_regularisers_grow_with_the_noise():
+    for method, rule in REGULARISERS.items():
+        low, high = rule(1 / 255), rule(8 / 255)
+        (key,) = low
+        if method == "hyper_laplacian":
+            assert high[key] > low[key]
+        else:
+            assert high[key] > low[key] > 0
+
+
+def _moving_scene():
+    t = np.linspace(0, 1, 101)
+    cam = td.Camera(focal_length_mm=5.1, pixel_size_mm=0.0017 * 40, image_size=(45, 60))
+    log = td.ImuLog(time=t, gyro=np.tile([0.0, 0.3, 0.1], (101, 1)))
+    x = torch.rand(1, 1, 45, 60, generator=torch.Generator().manual_seed(1))
+    return x, log, cam
+
+
+def test_restore_sets_the_weight_from_the_noise_and_says_so():
+    x, log, cam = _moving_scene()
+    result = td.restore(x, log, cam, (0.2, 0.3), config="fast")
+    names = [d.name for d in result.plan.decisions]
+    assert "noise" in names and names[-1] == "safeguard" and result.plan.decisions[-1].choice == "passed"
+    assert "weight" in next(d for d in result.plan.decisions if d.name == "noise").reason
+
+
+def test_safeguard_strengthens_the_prior_then_returns_the_input(monkeypatch):
+    x, log, cam = _moving_scene()
+    monkeypatch.setattr(pipeline, "AMPLIFICATION_LIMIT", 0.0)  # nothing passes
+    with pytest.warns(TorchDeblurWarning, match="input is returned"):
+        result = td.restore(x, log, cam, (0.2, 0.3), config="fast")
+    assert result.image is x
+    choices = [d.choice for d in result.plan.decisions if d.name == "safeguard"]
+    assert choices == ["stronger prior"] * pipeline.SAFEGUARD_STEPS + ["input returned"]
+    # explicit options are the caller's: no rule, no safeguard
+    cfg = pipeline.PipelineConfig(name="explicit", method="wiener", method_options={"weight": 1e-2})
+    result = td.restore(x, log, cam, (0.2, 0.3), config=cfg)
+    assert "safeguard" not in [d.name for d in result.plan.decisions]
