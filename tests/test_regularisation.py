@@ -8,7 +8,7 @@ import torchdeblur as td
 import torchdeblur.pipeline as pipeline
 from torchdeblur.deconv.weights import noise_level
 from torchdeblur.errors import TorchDeblurWarning
-from torchdeblur.regularisation import REGULARISERS, effective_noise, noise_amplification
+from torchdeblur.regularisation import PSF_ERROR_GAIN, REGULARISERS, effective_noise, noise_amplification
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -36,7 +36,7 @@ def test_effective_noise_adds_the_psf_uncertainty():
     field = td.PSFField.from_kernels(line, (48, 64))
     eff, noise, psf = effective_noise(y, field, uncertainty=0.2)
     ay = td.spatially_variant_blur(y, field, border_type="replicate")
-    assert float(psf) == pytest.approx(0.2 * float((ay - y).pow(2).mean().sqrt()))
+    assert float(psf) == pytest.approx(PSF_ERROR_GAIN * 0.2 * float((ay - y).pow(2).mean().sqrt()))
     assert float(eff) == pytest.approx(float((noise**2 + psf**2).sqrt()))
     torch.testing.assert_close(effective_noise(y, field, uncertainty=0.0)[0], noise)
 
