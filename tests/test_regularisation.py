@@ -8,6 +8,7 @@ import torchdeblur as td
 import torchdeblur.pipeline as pipeline
 from torchdeblur.deconv.weights import noise_level
 from torchdeblur.errors import TorchDeblurWarning
+from torchdeblur.io import PhotoInfo
 from torchdeblur.regularisation import PSF_ERROR_GAIN, REGULARISERS, effective_noise, noise_amplification
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -68,10 +69,15 @@ def _moving_scene():
 
 def test_restore_sets_the_weight_from_the_noise_and_says_so():
     x, log, cam = _moving_scene()
-    result = td.restore(x, log, cam, (0.2, 0.3), config="fast")
-    names = [d.name for d in result.plan.decisions]
-    assert "noise" in names and names[-1] == "safeguard" and result.plan.decisions[-1].choice == "passed"
-    assert "weight" in next(d for d in result.plan.decisions if d.name == "noise").reason
+    photo = td.restore(x, log, cam, (0.2, 0.3), config="fast", info=PhotoInfo(), linear=False)
+    names = [d.name for d in photo.plan.decisions]
+    assert "noise" in names and names[-1] == "safeguard" and photo.plan.decisions[-1].choice == "passed"
+    assert "a photo" in next(d for d in photo.plan.decisions if d.name == "noise").reason
+    # a tensor without PhotoInfo keeps the method's default weight: the result of deblur()
+    tensor = td.restore(x, log, cam, (0.2, 0.3), config="fast")
+    assert next(d for d in tensor.plan.decisions if d.name == "noise").choice == "method default"
+    torch.testing.assert_close(tensor.image, td.deblur(x, tensor.field, "wiener", options=tensor.plan.method_options))
+    assert not torch.allclose(photo.image, tensor.image)
 
 
 def test_safeguard_strengthens_the_prior_then_returns_the_input(monkeypatch):

@@ -57,7 +57,7 @@ def test_the_mask_removes_the_ringing_around_a_clipped_highlight(deconvolve):
     without = _ringing(deconvolve(blurred, field, "off"), truth, near)
     print(f"ringing (RMS within 30 px): blurred {_ringing(blurred, truth, near):.4f}, "
           f"without the mask {without:.4f}, with {with_mask:.4f}")
-    assert with_mask < 0.8 * without
+    assert with_mask < 0.85 * without
 
 
 def test_no_clipped_pixel_no_mask_and_the_same_result():

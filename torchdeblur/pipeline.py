@@ -24,6 +24,7 @@ from .errors import ConfigError, InputValueError, ShapeError, TorchDeblurWarning
 from .field import PSFField
 from .plan import Decision, Plan, make_plan
 from .psf import psf_field
+from .deconv.weights import NOISE_FLOOR, estimate_noise
 from .regularisation import AMPLIFICATION_LIMIT, PSF_UNCERTAINTY, REGULARISERS, effective_noise, noise_amplification
 
 PIPELINE_DIR = Path(__file__).resolve().parent / "configs" / "pipelines"
@@ -48,7 +49,7 @@ class PipelineConfig:
             limit); the plan keeps the most accurate field representation within it.
         memory_budget: GiB it may hold (``None``: half the memory available when it starts).
         psf_uncertainty: fraction by which the PSFs' length may be off; with the noise level it
-            sets the method's weight where the options do not
+            sets the method's weight for a photo where the options do not
             (:func:`~torchdeblur.regularisation.effective_noise`); ``0``: the noise alone.
         safeguard: check each result (:func:`~torchdeblur.regularisation.noise_amplification`)
             and strengthen the prior while it fails (see :func:`restore`).
@@ -206,9 +207,12 @@ def restore(
         info: the :class:`~torchdeblur.io.PhotoInfo` of the photo, or ``None``.
 
     Regularisation and safeguard (``spatial="windows"``, methods of
-    :data:`~torchdeblur.regularisation.REGULARISERS` whose weight the options leave unset): the
-    weight comes from :func:`~torchdeblur.regularisation.effective_noise` (the photo's noise,
-    measured after JPEG, and ``psf_uncertainty``); then, while the result's
+    :data:`~torchdeblur.regularisation.REGULARISERS` whose weight the options leave unset): for
+    a photo (``info`` given, or ``linear=True``) the weight comes from
+    :func:`~torchdeblur.regularisation.effective_noise` (its noise, measured after JPEG, and
+    the config's ``psf_uncertainty``: calibrated gyros are commonly 20% off); a tensor without
+    ``info`` (rendered, synthetic: its PSFs are usually the true ones) keeps the method's own
+    default weight (the 8-bit tuned one). Then, while the result's
     :func:`~torchdeblur.regularisation.noise_amplification` exceeds
     :data:`~torchdeblur.regularisation.AMPLIFICATION_LIMIT`, the noise level is doubled (the
     prior strengthened) and the deconvolution run again, at most :data:`SAFEGUARD_STEPS` times;
@@ -257,7 +261,7 @@ def restore(
     if rule is None or set(rule(1.0)) & set(options):
         image = deblur(blurred, field, cfg.method, options=options, spatial=cfg.spatial, linear=linearise)
     else:
-        image, steps = _regularised(blurred, field, cfg, options, linearise, rule)
+        image, steps = _regularised(blurred, field, cfg, options, linearise, rule, info is not None or linearise)
         plan = replace(plan, decisions=plan.decisions + steps)
     seconds["deconvolution"] = time.perf_counter() - t0
     return Restoration(image=image, field=field, plan=plan, seconds=seconds, linearised=linearise)
@@ -268,19 +272,27 @@ SAFEGUARD_STEPS = 2
 gives up and returns the input."""
 
 
-def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: bool, rule) -> tuple:
-    """Deblur with the weight from the effective noise, strengthened while the safeguard fails.
+def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: bool, rule, photo: bool) -> tuple:
+    """Deblur with the weight from the effective noise (a photo) or the method's default (a
+    tensor), strengthened while the safeguard fails.
 
     Returns the image (the layout and encoding of ``blurred``) and the plan's decisions."""
     x4, back = as_image_batch(blurred, "blurred")
     y = srgb_to_linear(x4) if linearise else x4
-    eff, noise, psf = effective_noise(y, field, cfg.psf_uncertainty, options.get("saturation", "auto"))
-    sigma = float(eff.max())
-    steps = [Decision("noise", f"{sigma * 255:.2f}/255", (
-        f"fine-band noise (JPEG-robust) {float(noise.max()) * 255:.2f}/255, PSF uncertainty {cfg.psf_uncertainty:.0%} "
-        f"-> {float(psf.max()) * 255:.2f}/255; {cfg.method} with {rule(sigma)}"))]
+    if photo:
+        eff, noise, psf = effective_noise(y, field, cfg.psf_uncertainty, options.get("saturation", "auto"))
+        sigma = float(eff.max())
+        steps = [Decision("noise", f"{sigma * 255:.2f}/255", (
+            f"a photo: fine-band noise (JPEG-robust) {float(noise.max()) * 255:.2f}/255, PSF uncertainty "
+            f"{cfg.psf_uncertainty:.0%} -> {float(psf.max()) * 255:.2f}/255; {cfg.method} with {rule(sigma)}"))]
+    else:
+        sigma = max(float((estimate_noise(y) ** 2).mean(dim=1).sqrt().max()), NOISE_FLOOR)
+        steps = [Decision("noise", "method default", (
+            f"a tensor without PhotoInfo: {cfg.method}'s own default weight (finest-band noise {sigma * 255:.2f}/255, "
+            "true PSFs assumed)"))]
     for attempt in range(SAFEGUARD_STEPS + 1):
-        out = deconv.deblur_field(y, field, method=cfg.method, spatial=cfg.spatial, **{**options, **rule(sigma)})
+        weight = rule(sigma) if photo or attempt else {}
+        out = deconv.deblur_field(y, field, method=cfg.method, spatial=cfg.spatial, **{**options, **weight})
         amplification = float(noise_amplification(out, y).max())
         if not cfg.safeguard or amplification <= AMPLIFICATION_LIMIT:
             if attempt or cfg.safeguard:

@@ -106,8 +106,7 @@ MASK_REFRESHES = 4
 each refreshes the masked values with the blur of the estimate (the missing-data step), which
 one x-step per level does too slowly for a masked region inside the image. Measured on the lamp
 of ``tests/test_saturation.py`` (RMS error near it; no mask 0.156): 1 refresh 0.143, 4 0.109,
-12 0.080; the operator solver, which weighs ``A^T T A`` exactly, 0.055: ``solver="auto"`` takes
-the operator wherever the image has clipped pixels."""
+12 0.080."""
 
 
 def beta_schedule(beta_start: float = 1.0, beta_max: float = 256.0, beta_rate: float = _DEFAULT_RATE) -> List[float]:
@@ -247,8 +246,8 @@ def _solve(
     trusted: Optional[torch.Tensor] = None,
 ) -> torch.Tensor:
     """Half-quadratic splitting on ``(N, C, H, W)`` ``y`` (compute dtype) with checked inputs;
-    ``trusted`` ``(N or 1, 1, H, W)``: observation weights, a discarded pixel's value replaced
-    by the blur of the estimate after every x-step (as the unknown border is)."""
+    ``trusted`` ``(N or 1, 1, H, W)``: 0 where an observation is clipped (discarded): its
+    value is replaced by the blur of the estimate after every x-step (as the unknown border's)."""
     _, _, h, w = y.shape
     k = psf.shape[-1]
     r = k // 2
@@ -447,24 +446,29 @@ def _solve_operator(
     by ``cg_iterations`` preconditioned conjugate-gradient steps, warm-started from the previous
     ``x``; the preconditioner is the FFT solve with ``mean_psf`` (periodic, on the domain). ``D``
     are forward differences on the domain (none across its last row/column). ``trusted``
-    ``(B or 1, 1, H, W)`` weighs the observations: ``A^T T A`` and ``A^T T y``."""
+    ``(B or 1, 1, H, W)``, 0 at clipped observations: those are lower bounds, in the data term
+    (``A^T T A``, ``A^T T y``) only where the current ``A x`` falls below them (the active set,
+    renewed before every x-step)."""
     x = op.extend(y)
     domain = tuple(x.shape[-2:])
     pre = _Fourier(mean_psf, domain, lam)
-    aty = lam * op.adjoint(y if trusted is None else y * trusted)
     step = 0
     for beta in betas:
         denom = pre.lam_k2 + beta * pre.d2
-
-        def normal(v: torch.Tensor) -> torch.Tensor:
-            gx, gy = forward_differences(v)
-            av = op.forward(v)
-            return lam * op.adjoint(av if trusted is None else av * trusted) + beta * forward_differences_adjoint(gx, gy)
 
         def precondition(r: torch.Tensor) -> torch.Tensor:
             return irfft2(torch.fft.rfft2(r) / denom, s=domain)
 
         for _ in range(inner_iterations):
+            # clipped observations are lower bounds: in the data term only where A x falls below them
+            t = None if trusted is None else torch.lerp((op.forward(x) < y).to(y.dtype), torch.ones_like(y), trusted)
+            aty = lam * op.adjoint(y if t is None else y * t)
+
+            def normal(v: torch.Tensor, t=t, beta=beta) -> torch.Tensor:
+                gx, gy = forward_differences(v)
+                av = op.forward(v)
+                return lam * op.adjoint(av if t is None else av * t) + beta * forward_differences_adjoint(gx, gy)
+
             gx, gy = forward_differences(x)
             rhs = aty + beta * forward_differences_adjoint(_shrink(gx, beta, alpha), _shrink(gy, beta, alpha))
             x = conjugate_gradient(normal, rhs, x, cg_iterations, precondition)
@@ -497,9 +501,8 @@ def hyper_laplacian_field(
 ) -> torch.Tensor:
     """Hyper-Laplacian deconvolution of a spatially-variant blur.
 
-    ``solver="auto"`` (default): ``"operator"`` for kernels of :data:`LONG_PSF` pixels or more
-    and for images with clipped pixels (``saturation``; see :data:`MASK_REFRESHES`),
-    ``"regions"`` otherwise.
+    ``solver="auto"`` (default): ``"operator"`` for kernels of :data:`LONG_PSF` pixels or more,
+    ``"regions"`` below.
 
     ``solver="regions"``: :func:`deconvolve_regions` with the solver of
     :func:`hyper_laplacian`: each cell's tile (its window's support plus ``margin`` pixels) is
@@ -549,12 +552,15 @@ def hyper_laplacian_field(
         window, overlap: the windows, as :func:`~torchdeblur.blur.partition_windows` (the
             defaults are those of :func:`~torchdeblur.blur.spatially_variant_blur`).
         cg_iterations: ``"operator"`` only: CG steps per x-step.
-        saturation: clipped highlights: ``"auto"`` (default) masks the pixels at or above
+        saturation: clipped highlights: ``"auto"`` (default) finds the pixels at or above
             :data:`~torchdeblur.deconv.saturation.SATURATION_LEVEL` and a rim around them
-            out of the data term (:func:`~torchdeblur.deconv.saturation.saturation_mask`;
-            Whyte et al. 2014): the operator solver weighs ``A^T T A``, the regions refresh
-            the masked pixels with the blur of the estimate; a level in ``(0, 1]``; ``"off"``
-            or ``None``: every pixel is data.
+            (:func:`~torchdeblur.deconv.saturation.saturation_mask`; Whyte et al. 2014): the
+            regions drop them from the data term (refreshed with the blur of the estimate,
+            :data:`MASK_REFRESHES`); the operator keeps them as lower bounds (in ``A^T T A``
+            only where ``A x`` falls below them: dropped outright, the conjugate gradients
+            left the unconstrained bright areas wrong, 24.6 against 31.0 dB on the demo scene
+            of ``torchdeblur demo``, 30.9 this way); a level in ``(0, 1]``; ``"off"`` or
+            ``None``: every pixel is data.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
@@ -577,7 +583,7 @@ def hyper_laplacian_field(
     kernels = field_kernels_for(field, x)  # (B or 1, gh, gw, k, k)
     trusted = saturation_mask(x.to(compute_dtype(x.dtype)), saturation)
     if solver == "auto":
-        solver = "operator" if field.kernel_size >= LONG_PSF or trusted is not None else "regions"
+        solver = "operator" if field.kernel_size >= LONG_PSF else "regions"
     default_start, default_max = SCHEDULES[solver]
     alpha, inner_iterations, _, betas = _check_options(
         alpha, inner_iterations, border, None, num_iter, default_start if beta_start is None else beta_start,

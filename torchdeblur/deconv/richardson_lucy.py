@@ -124,9 +124,9 @@ def richardson_lucy_iterations(
         normalize: divide by ``A^T 1`` (``False`` is the textbook update of scikit-image).
         weight, accelerate, tol, callback: as :func:`richardson_lucy`.
         trusted: ``(B or 1, 1, H, W)`` weights of the observations (1 = trusted, 0 =
-            discarded, e.g. :func:`~torchdeblur.deconv.saturation.saturation_mask`): a
-            discarded observation's ratio ``y / A x`` is taken as 1, the EM step for missing
-            data (its value replaced by the blur of the estimate).
+            clipped, e.g. :func:`~torchdeblur.deconv.saturation.saturation_mask`): a clipped
+            observation is a lower bound, its ratio ``y / A x`` taken as ``max(y / A x, 1)``
+            (the EM step for data known only to be at least ``y``).
 
     Returns:
         ``(B, C, H, W)`` restored image (the domain cropped to the photo).
@@ -161,7 +161,8 @@ def richardson_lucy_iterations(
         # (in place only on this iteration's own temporaries)
         ratio = y / op.forward(point).clamp_min_(eps)
         if trusted is not None:
-            ratio = torch.lerp(torch.ones_like(ratio), ratio, trusted)
+            # a clipped observation says only "at least y": it pulls up where A x falls below it
+            ratio = torch.lerp(ratio.clamp_min(1.0), ratio, trusted)
         step = op.adjoint(ratio).clamp_min_(0.0)  # FFT rounding can dip below zero where the ratio is 0
         if norm is None:
             new = point * step

@@ -13,13 +13,19 @@ highlights. Dilating by the PSF's whole reach, as their analysis suggests, measu
 the synthetic highlight of ``tests/test_saturation.py`` (a lamp 8x white, Richardson-Lucy, 50
 iterations; RMS error within 30 px of it, blurred input 0.081): k = 15: no mask 0.096, rim 0
 px 0.085, 2 px 0.052, 4 px 0.063, the support radius (7 px) 0.078; k = 41: no mask 0.061,
-2 px 0.063, 8 px 0.163, 20 px 0.213. (Their clipped forward model ``R(A x)``, a smooth
-``min(., 1)``, reached 0.068 at k = 15 alone and 0.052 with the 2 px mask: not kept.)
+2 px 0.063, 8 px 0.163, 20 px 0.213 (those with the mask dropping the observations; the lower
+bounds, now used, give 0.069 at k = 15, 2 px). Their smooth clipped model ``R(A x)`` alone
+reached 0.068 at k = 15.
 
-Each deconvolver uses the mask in its own data term, ``sum_i m_i (k * x - y)_i^2`` (or the
-Poisson likelihood restricted to ``m``), by the missing-data (EM) rule: a discarded observation
-is replaced by the blur of the current estimate, which majorises the masked term, exactly as the
-unknown border beyond the photo is (see :func:`~torchdeblur.deconv.hyper_laplacian.hyper_laplacian`).
+Each deconvolver uses the mask in its own data term. The per-region hyper-Laplacian and
+Wiener drop the masked observations (``sum_i m_i (k * x - y)_i^2``; the hyper-Laplacian by the
+missing-data rule: a dropped observation is replaced by the blur of the current estimate, as
+the unknown border beyond the photo is). Richardson-Lucy and the hyper-Laplacian's operator
+solver keep them as what they are, lower bounds (Whyte et al.'s clipped forward model with a
+hard clip): in the data term only where the estimate's blur falls below the clipped value
+(Richardson-Lucy's ratio ``max(y / A x, 1)`` there). Dropped outright, they left the operator
+solver's bright areas unconstrained and wrong on a scene whose pixels at 0.975 were white, not
+clipped (``torchdeblur demo``: 24.6 against 31.0 dB without the mask, 30.9 with the bounds).
 
 References:
     O. Whyte, J. Sivic, A. Zisserman, "Deblurring shaken and partially saturated images",
