@@ -9,11 +9,13 @@ The public API (DESIGN section 5)::
     restored = td.deblur(blurred, field, method="wiener")
 """
 
-from . import data, deconv, errors
+from . import color, data, deconv, errors, io
 from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .camera import Camera
+from .color import linear_to_srgb, srgb_to_linear
 from .field import PSFField
 from .imu import ImuLog, read_imu
+from .io import read_image
 from .metrics import psnr, ssim
 from .motion import Motion, estimate_gyro_bias
 from .pipeline import Deblur, PipelineConfig, Restoration, deblur, restore
@@ -21,9 +23,11 @@ from .plan import Plan, make_plan
 from .psf import homographies, psf_field, rasterize
 
 __all__ = [
+    "color",
     "data",
     "deconv",
     "errors",
+    "io",
     "Camera",
     "Deblur",
     "ImuLog",
@@ -36,15 +40,18 @@ __all__ = [
     "deblur",
     "estimate_gyro_bias",
     "homographies",
+    "linear_to_srgb",
     "make_plan",
     "projective_blur",
     "psf_field",
     "psnr",
     "rasterize",
+    "read_image",
     "read_imu",
     "restore",
     "spatially_variant_blur",
     "spatially_variant_blur_adjoint",
+    "srgb_to_linear",
     "ssim",
 ]
 __version__ = "0.1.0"
