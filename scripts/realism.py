@@ -1,6 +1,6 @@
 """Real photos are not synthetic ones: linear light, clipped highlights, JPEG, phone noise, PSF errors.
 
-Scene: a scikit-image photo (``astronaut``, ``coffee``) resized to 576 x 768 (H x W), taken as
+Scene: scikit-image's ``astronaut`` resized to 576 x 768 (H x W), taken as
 sRGB-encoded and linearised (IEC 61966-2-1); six lamps (discs of radius 3-6 px) at 2, 4, 8,
 12, 16 and 20 times white are painted into the linear scene. 0.1 s of smooth hand shake
 (:func:`torchdeblur.data.hand_shake`, 4-12 Hz, RMS 0.15 / 0.15 / 0.05 rad/s), camera of
