@@ -76,7 +76,11 @@ def test_restore_sets_the_weight_from_the_noise_and_says_so():
     # a tensor without PhotoInfo keeps the method's default weight: the result of deblur()
     tensor = td.restore(x, log, cam, (0.2, 0.3), config="fast")
     assert next(d for d in tensor.plan.decisions if d.name == "noise").choice == "method default"
-    torch.testing.assert_close(tensor.image, td.deblur(x, tensor.field, "wiener", options=tensor.plan.method_options))
+    # ... and its bright pixels are data (x is uniform noise: 2.5% of it at or above the clipping level)
+    assert next(d for d in tensor.plan.decisions if d.name == "saturation").choice == "off"
+    assert next(d for d in photo.plan.decisions if d.name == "saturation").choice == "auto"
+    options = {**tensor.plan.method_options, "saturation": "off"}
+    torch.testing.assert_close(tensor.image, td.deblur(x, tensor.field, "wiener", options=options))
     assert not torch.allclose(photo.image, tensor.image)
 
 
