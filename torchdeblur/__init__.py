@@ -9,12 +9,14 @@ The public API (DESIGN section 5)::
     restored = td.deblur(blurred, field, method="wiener")
 """
 
-from . import data, dataset, deconv, errors
+from . import color, data, dataset, deconv, errors, io
 from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .camera import Camera
+from .color import linear_to_srgb, srgb_to_linear
 from .dataset import DegradationDataset
 from .field import PSFField
 from .imu import ImuLog, read_imu
+from .io import read_image
 from .metrics import psnr, ssim
 from .motion import Motion, estimate_gyro_bias
 from .pipeline import Deblur, PipelineConfig, Restoration, deblur, restore
@@ -22,10 +24,12 @@ from .plan import Plan, make_plan
 from .psf import homographies, psf_field, rasterize
 
 __all__ = [
+    "color",
     "data",
     "dataset",
     "deconv",
     "errors",
+    "io",
     "Camera",
     "Deblur",
     "DegradationDataset",
@@ -39,15 +43,18 @@ __all__ = [
     "deblur",
     "estimate_gyro_bias",
     "homographies",
+    "linear_to_srgb",
     "make_plan",
     "projective_blur",
     "psf_field",
     "psnr",
     "rasterize",
+    "read_image",
     "read_imu",
     "restore",
     "spatially_variant_blur",
     "spatially_variant_blur_adjoint",
+    "srgb_to_linear",
     "ssim",
 ]
 __version__ = "0.1.0"

@@ -7,7 +7,9 @@ deconvolution, each step timed. :class:`Deblur` is the ``nn.Module`` over the sa
 
 from __future__ import annotations
 
+import inspect
 import time
+import warnings
 from dataclasses import dataclass, field as dc_field, fields, replace
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Union
@@ -17,11 +19,15 @@ import yaml
 
 from ._check import as_image_batch, check_type
 from . import deconv
+from .color import describe_linear, linear_to_srgb, resolve_linear, srgb_to_linear
 from .deconv import DEFAULT_METHOD
-from .errors import ConfigError, InputValueError, ShapeError
+from .errors import ConfigError, InputValueError, ShapeError, TorchDeblurWarning
 from .field import PSFField
-from .plan import Plan, make_plan
+from .plan import Decision, Plan, make_plan
 from .psf import psf_field
+from .deconv.saturation import SATURATION_DILATION, SATURATION_LEVEL
+from .deconv.weights import NOISE_FLOOR, estimate_noise
+from .regularisation import AMPLIFICATION_LIMIT, PSF_UNCERTAINTY, REGULARISERS, effective_noise, noise_amplification
 
 PIPELINE_DIR = Path(__file__).resolve().parent / "configs" / "pipelines"
 
@@ -44,6 +50,11 @@ class PipelineConfig:
         time_budget: seconds the deconvolution may take by the plan's estimate (``None``: no
             limit); the plan keeps the most accurate field representation within it.
         memory_budget: GiB it may hold (``None``: half the memory available when it starts).
+        psf_uncertainty: fraction by which the PSFs' length may be off; with the noise level it
+            sets the method's weight for a photo where the options do not
+            (:func:`~torchdeblur.regularisation.effective_noise`); ``0``: the noise alone.
+        safeguard: check each result (:func:`~torchdeblur.regularisation.noise_amplification`)
+            and strengthen the prior while it fails (see :func:`restore`).
     """
 
     name: str = "default"
@@ -58,6 +69,8 @@ class PipelineConfig:
     blur_threshold: float = 0.5
     time_budget: Optional[float] = None
     memory_budget: Optional[float] = None
+    psf_uncertainty: float = PSF_UNCERTAINTY
+    safeguard: bool = True
 
     @classmethod
     def load(cls, config: Union[str, Path, "PipelineConfig", None] = None) -> "PipelineConfig":
@@ -104,6 +117,7 @@ def deblur(
     *,
     options: Optional[Dict[str, Any]] = None,
     spatial: str = "windows",
+    linear: Union[str, bool] = "auto",
 ) -> torch.Tensor:
     """Deconvolve an image blurred by a known spatially-variant PSF.
 
@@ -119,15 +133,30 @@ def deblur(
         options: keyword arguments of the method, its one signature (``weight``,
             ``num_iter``, ``border``, ``callback`` and its own; e.g. ``{"num_iter": 30}``).
         spatial: ``"windows"`` (default) or ``"seed"`` (the thesis' hard stitch, for comparison).
+        linear: ``True``: ``blurred`` is sRGB-encoded; it is linearised
+            (:func:`~torchdeblur.color.srgb_to_linear`), deblurred in linear light, where blur
+            is a sum of light, and re-encoded. ``False`` or ``"auto"`` (default): a tensor is
+            deblurred as given (taken as linear light; see
+            :func:`~torchdeblur.color.resolve_linear`: ``"auto"`` linearises only photos read
+            from files, in :func:`restore`).
 
     Returns:
-        The restored image, the layout of ``blurred``.
+        The restored image, the layout of ``blurred`` (in its encoding).
 
     Raises:
-        ShapeError, InputValueError, InputTypeError: bad image, field or method.
+        ShapeError, InputValueError, InputTypeError: bad image, field, method or ``linear``.
     """
     check_type(field, PSFField, "field")
-    return deconv.deblur_field(blurred, field, method=method, spatial=spatial, **(options or {}))
+    return in_light(blurred, resolve_linear(linear),
+                    lambda x: deconv.deblur_field(x, field, method=method, spatial=spatial, **(options or {})))
+
+
+def in_light(image: torch.Tensor, linearise: bool, fn) -> torch.Tensor:
+    """``fn(image)`` in linear light: ``linear_to_srgb(fn(srgb_to_linear(image)))`` if
+    ``linearise``, else ``fn(image)``."""
+    if not linearise:
+        return fn(image)
+    return linear_to_srgb(fn(srgb_to_linear(image)))
 
 
 @dataclass(frozen=True)
@@ -139,12 +168,15 @@ class Restoration:
         field: the PSF field used (``None`` where deconvolution was skipped).
         plan: the plan, with its decisions.
         seconds: time per stage (``"plan"``, ``"psf"``, ``"deconvolution"``).
+        linearised: whether the image was deblurred in linear light (linearised from sRGB and
+            re-encoded); the plan's ``"colour"`` decision says so too.
     """
 
     image: torch.Tensor
     field: Optional[PSFField]
     plan: Plan
     seconds: Dict[str, float]
+    linearised: bool = False
 
 
 def restore(
@@ -155,6 +187,8 @@ def restore(
     *,
     distance: Optional[float] = None,
     config: Union[str, Path, PipelineConfig, None] = None,
+    linear: Union[str, bool] = "auto",
+    info=None,
 ) -> Restoration:
     """The whole pipeline: plan, PSF field from the IMU log, deconvolution.
 
@@ -166,11 +200,38 @@ def restore(
         exposure: ``(t_start, t_end)`` camera time, seconds.
         distance: scene distance, metres (``None`` = far).
         config: pipeline name, path or :class:`PipelineConfig`.
+        linear: ``"auto"`` (default): linearise where ``info`` says the photo is sRGB-encoded
+            (read by :func:`~torchdeblur.io.read_image` from an 8- or 16-bit JPEG, PNG or TIFF
+            without a linear tag); a tensor without ``info`` is taken as linear light. ``True``:
+            the values are sRGB-encoded, linearise them; ``False``: deblur them as given. A
+            linearised photo is deblurred in linear light and re-encoded; the plan's
+            ``"colour"`` decision says which was done.
+        info: the :class:`~torchdeblur.io.PhotoInfo` of the photo, or ``None``.
+
+    Regularisation and safeguard (``spatial="windows"``, methods of
+    :data:`~torchdeblur.regularisation.REGULARISERS` whose weight the options leave unset): for
+    a photo (``info`` given, or ``linear=True``) the weight comes from
+    :func:`~torchdeblur.regularisation.effective_noise` (its noise, measured after JPEG, and
+    the config's ``psf_uncertainty``: calibrated gyros are commonly 20% off); a tensor without
+    ``info`` (rendered, synthetic: its PSFs are usually the true ones) keeps the method's own
+    default weight (the 8-bit tuned one). Then, while the result's
+    :func:`~torchdeblur.regularisation.noise_amplification` exceeds
+    :data:`~torchdeblur.regularisation.AMPLIFICATION_LIMIT`, the noise level is doubled (the
+    prior strengthened) and the deconvolution run again, at most :data:`SAFEGUARD_STEPS` times;
+    a result still failing is not returned: the input is, with a warning. Each step is a
+    decision of the plan (``"noise"``, ``"safeguard"``).
+
+    Clipped highlights: a photo's deconvolver runs with ``saturation="auto"`` (pixels at or above
+    :data:`~torchdeblur.deconv.saturation.SATURATION_LEVEL` out of the data term); a tensor
+    without ``info`` with ``"off"`` (a rendered scene's white pixels are data: on the ``torchdeblur
+    demo`` scene the mask cost the default 0.08 dB and twice the time, ``fast`` 1.1 dB and six
+    times), unless the options set it (plan decision ``"saturation"``).
 
     Returns:
         :class:`Restoration`.
     """
     cfg = PipelineConfig.load(config)
+    linearise = resolve_linear(linear, info)
     x4, _ = as_image_batch(blurred, "blurred")
     if tuple(x4.shape[-2:]) != tuple(camera.image_size):
         raise ShapeError(f"`blurred` is {tuple(x4.shape[-2:])} but `camera.image_size` is {camera.image_size}")
@@ -192,6 +253,8 @@ def restore(
         **({"grids": grids} if grids else {}),
     )
     seconds["plan"] = time.perf_counter() - t0
+    plan = replace(plan, decisions=plan.decisions + [
+        Decision("colour", "linear" if linearise else "as given", describe_linear(linearise, info).split(": ", 1)[1])])
     if not plan.deconvolve:
         return Restoration(image=blurred, field=None, plan=plan, seconds=seconds)
     t0 = time.perf_counter()
@@ -202,9 +265,66 @@ def restore(
     seconds["psf"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     options = plan.method_options if cfg.spatial == "windows" else cfg.method_options
-    image = deblur(blurred, field, cfg.method, options=options, spatial=cfg.spatial)
+    photo = info is not None or linearise
+    if cfg.spatial == "windows" and "saturation" in inspect.signature(deconv.METHODS[cfg.method]).parameters \
+            and "saturation" not in options:
+        options = {**options, "saturation": "auto" if photo else "off"}
+        plan = replace(plan, decisions=plan.decisions + [Decision("saturation", options["saturation"], (
+            f"a photo: pixels at or above {SATURATION_LEVEL} (and a {SATURATION_DILATION} px rim) are taken as "
+            "clipped" if photo else "a tensor without PhotoInfo: its bright pixels are taken as data (pass "
+            "saturation='auto' in the options, or info, for clipped highlights)"))])
+    rule = REGULARISERS.get(cfg.method) if cfg.spatial == "windows" else None
+    if rule is None or set(rule(1.0)) & set(options):
+        image = deblur(blurred, field, cfg.method, options=options, spatial=cfg.spatial, linear=linearise)
+    else:
+        image, steps = _regularised(blurred, field, cfg, options, linearise, rule, photo)
+        plan = replace(plan, decisions=plan.decisions + steps)
     seconds["deconvolution"] = time.perf_counter() - t0
-    return Restoration(image=image, field=field, plan=plan, seconds=seconds)
+    return Restoration(image=image, field=field, plan=plan, seconds=seconds, linearised=linearise)
+
+
+SAFEGUARD_STEPS = 2
+"""How many times :func:`restore` doubles the noise level behind the prior's weight before it
+gives up and returns the input."""
+
+
+def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: bool, rule, photo: bool) -> tuple:
+    """Deblur with the weight from the effective noise (a photo) or the method's default (a
+    tensor), strengthened while the safeguard fails.
+
+    Returns the image (the layout and encoding of ``blurred``) and the plan's decisions."""
+    x4, back = as_image_batch(blurred, "blurred")
+    y = srgb_to_linear(x4) if linearise else x4
+    if photo:
+        eff, noise, psf = effective_noise(y, field, cfg.psf_uncertainty, options.get("saturation", "auto"))
+        sigma = float(eff.max())
+        steps = [Decision("noise", f"{sigma * 255:.2f}/255", (
+            f"a photo: fine-band noise (JPEG-robust) {float(noise.max()) * 255:.2f}/255, PSF uncertainty "
+            f"{cfg.psf_uncertainty:.0%} -> {float(psf.max()) * 255:.2f}/255; {cfg.method} with {rule(sigma)}"))]
+    else:
+        sigma = max(float((estimate_noise(y) ** 2).mean(dim=1).sqrt().max()), NOISE_FLOOR)
+        steps = [Decision("noise", "method default", (
+            f"a tensor without PhotoInfo: {cfg.method}'s own default weight (finest-band noise {sigma * 255:.2f}/255, "
+            "true PSFs assumed)"))]
+    for attempt in range(SAFEGUARD_STEPS + 1):
+        weight = rule(sigma) if photo or attempt else {}
+        out = deconv.deblur_field(y, field, method=cfg.method, spatial=cfg.spatial, **{**options, **weight})
+        amplification = float(noise_amplification(out, y).max())
+        if not cfg.safeguard or amplification <= AMPLIFICATION_LIMIT:
+            if attempt or cfg.safeguard:
+                steps.append(Decision("safeguard", "passed", (
+                    f"noise amplification {amplification:.2f} <= {AMPLIFICATION_LIMIT:g}"
+                    + (f" after {attempt} strengthening(s)" if attempt else ""))))
+            return back(linear_to_srgb(out) if linearise else out), steps
+        steps.append(Decision("safeguard", "stronger prior", (
+            f"noise amplification {amplification:.2f} > {AMPLIFICATION_LIMIT:g}: noise level doubled to "
+            f"{2 * sigma * 255:.2f}/255")))
+        sigma *= 2
+    warnings.warn(
+        f"every deconvolution amplified the noise more than {AMPLIFICATION_LIMIT:g}x (last {amplification:.2f}x) "
+        "even with a stronger prior; the input is returned unchanged", TorchDeblurWarning, stacklevel=3)
+    steps[-1] = Decision("safeguard", "input returned", steps[-1].reason + "; limit reached, the input is returned")
+    return blurred, steps
 
 
 class Deblur(torch.nn.Module):
@@ -215,6 +335,8 @@ class Deblur(torch.nn.Module):
         method: as :func:`deblur`.
         options: the method's keyword arguments.
         spatial: as :func:`deblur`.
+        linear: as :func:`deblur` (``True``: the inputs are sRGB-encoded; deblur them in
+            linear light and re-encode).
 
     Example:
         >>> f = PSFField.from_kernels(torch.ones(1, 1, 1, 1), (16, 16))
@@ -223,8 +345,9 @@ class Deblur(torch.nn.Module):
     """
 
     def __init__(self, field: Optional[PSFField] = None, method: str = DEFAULT_METHOD, options: Optional[Dict[str, Any]] = None,
-                 spatial: str = "windows"):
+                 spatial: str = "windows", linear: Union[str, bool] = "auto"):
         super().__init__()
+        self.linear = resolve_linear(linear)
         self.method = method
         self.options = dict(options or {})
         self.spatial = spatial
@@ -239,4 +362,4 @@ class Deblur(torch.nn.Module):
             if self._field is None:
                 raise InputValueError("`field` must be given to forward() when the module was built without one")
             field = replace(self._field, kernels=self.kernels)
-        return deblur(blurred, field, self.method, options=self.options, spatial=self.spatial)
+        return deblur(blurred, field, self.method, options=self.options, spatial=self.spatial, linear=self.linear)

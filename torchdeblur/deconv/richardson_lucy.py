@@ -108,6 +108,7 @@ def richardson_lucy_iterations(
     accelerate: bool = False,
     tol: Optional[float] = None,
     callback: Optional[Callable[[int, torch.Tensor], None]] = None,
+    trusted: Optional[torch.Tensor] = None,
 ) -> torch.Tensor:
     """The Richardson-Lucy loop over a :class:`BlurOperator` (the engine of every RL here).
 
@@ -122,6 +123,10 @@ def richardson_lucy_iterations(
             or a ``(B, C, H, W)`` tensor (extended the same way).
         normalize: divide by ``A^T 1`` (``False`` is the textbook update of scikit-image).
         weight, accelerate, tol, callback: as :func:`richardson_lucy`.
+        trusted: ``(B or 1, 1, H, W)`` weights of the observations (1 = trusted, 0 =
+            clipped, e.g. :func:`~torchdeblur.deconv.saturation.saturation_mask`): a clipped
+            observation is a lower bound, its ratio ``y / A x`` taken as ``max(y / A x, 1)``
+            (the EM step for data known only to be at least ``y``).
 
     Returns:
         ``(B, C, H, W)`` restored image (the domain cropped to the photo).
@@ -155,6 +160,9 @@ def richardson_lucy_iterations(
             point = x
         # (in place only on this iteration's own temporaries)
         ratio = y / op.forward(point).clamp_min_(eps)
+        if trusted is not None:
+            # a clipped observation says only "at least y": it pulls up where A x falls below it
+            ratio = torch.lerp(ratio.clamp_min(1.0), ratio, trusted)
         step = op.adjoint(ratio).clamp_min_(0.0)  # FFT rounding can dip below zero where the ratio is 0
         if norm is None:
             new = point * step
