@@ -109,10 +109,24 @@ def test_restore_says_in_which_values_it_deblurred():
     assert not torch.allclose(as_given.image, from_file.image)
 
 
-def _png16(path, a: np.ndarray, gamma: bool = False) -> None:
-    """A 16-bit PNG written by hand (Pillow cannot write 16-bit RGB); ``gamma``: a gAMA chunk of 1.0."""
+def _png16(path, a: np.ndarray, gamma: bool = False, filters=(0,)) -> None:
+    """A 16-bit PNG written by hand (Pillow cannot write 16-bit RGB); ``gamma``: a gAMA chunk of
+    1.0; row ``i`` filtered with PNG filter ``filters[i % len(filters)]`` (0 none, 1 sub, 2 up,
+    4 Paeth)."""
     h, w, c = a.shape
-    raw = b"".join(b"\x00" + a[i].astype(">u2").tobytes() for i in range(h))
+    lines = a.astype(">u2").reshape(h, w * c).view(np.uint8).astype(np.int64)  # (h, 2 w c) bytes
+    bpp = 2 * c
+    left = np.pad(lines, ((0, 0), (bpp, 0)))[:, :-bpp]
+    up = np.pad(lines, ((1, 0), (0, 0)))[:-1]
+    up_left = np.pad(up, ((0, 0), (bpp, 0)))[:, :-bpp]
+    p = left + up - up_left
+    pa, pb, pc = np.abs(p - left), np.abs(p - up), np.abs(p - up_left)
+    paeth = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, up, up_left))
+    predicted = {0: 0 * lines, 1: left, 2: up, 4: paeth}
+    raw = b"".join(
+        bytes([f]) + ((lines[i] - predicted[f][i]) % 256).astype(np.uint8).tobytes()
+        for i, f in ((i, filters[i % len(filters)]) for i in range(h))
+    )
 
     def chunk(kind, data):
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
@@ -129,11 +143,15 @@ def test_16_bit_png(tmp_path):
     image, info = read_image(tmp_path / "grey.png")
     assert info.bits == 16 and not info.linear and resolve_linear("auto", info)
     np.testing.assert_allclose(image[0].numpy(), grey[..., 0] / 65535.0, rtol=0, atol=1e-7)
-    rgb = (np.arange(5 * 7 * 3).reshape(5, 7, 3) * 600).astype(np.uint16)
-    _png16(tmp_path / "rgb.png", rgb)
+    rgb = np.random.default_rng(0).integers(0, 65536, (6, 7, 3)).astype(np.uint16)
+    _png16(tmp_path / "rgb.png", rgb, filters=(0, 1, 2, 2, 1))  # exact at 16 bits
+    image, info = read_image(tmp_path / "rgb.png")
+    assert info.bits == 16 and image.shape == (3, 6, 7)
+    np.testing.assert_allclose(image.permute(1, 2, 0).numpy(), rgb / 65535.0, rtol=0, atol=1e-7)
+    _png16(tmp_path / "paeth.png", rgb, filters=(0, 4))  # Paeth rows: Pillow's 8 bits, said
     with pytest.warns(TorchDeblurWarning, match="16-bit RGB.*8 bits"):
-        image, info = read_image(tmp_path / "rgb.png")
-    assert image.shape == (3, 5, 7)
+        image, info = read_image(tmp_path / "paeth.png")
+    assert info.bits == 8 and image.shape == (3, 6, 7)
     np.testing.assert_allclose(image.permute(1, 2, 0).numpy(), rgb / 65535.0, rtol=0, atol=1 / 255)
 
 

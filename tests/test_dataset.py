@@ -23,12 +23,10 @@ from torchdeblur.dataset import (
     NoiseDistribution,
     ShakeDistribution,
     SyntheticShake,
-    encode_png,
     generate,
-    read_png,
 )
 from torchdeblur.field import PSFField
-from torchdeblur.io import read_image, write_image
+from torchdeblur.io import encode_png, read_image, write_image
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 REPO = Path(__file__).resolve().parents[1]
@@ -125,7 +123,7 @@ def test_the_stored_field_and_sharp_image_reproduce_the_blurred_one(src, tmp_pat
             assert kernels.dtype == np.float32 and kernels.shape[:2] == (3, 4) and size.dtype == np.int64
             assert npz["observed_kernels"].ndim == 4
         field = PSFField.from_kernels(torch.from_numpy(kernels), image_size=tuple(size))
-        sharp, blurred = read_png(tmp_path / "out" / r["sharp"]), read_png(tmp_path / "out" / r["blurred"])
+        sharp, blurred = read_image(tmp_path / "out" / r["sharp"])[0], read_image(tmp_path / "out" / r["blurred"])[0]
         assert tuple(sharp.shape[-2:]) == (37, 53) == tuple(size)
         expected = spatially_variant_blur(sharp, field)
         assert float((expected - blurred).abs().max()) <= 0.5 / 65535 + 1e-6
@@ -146,10 +144,8 @@ def read_png_bytes(data: bytes, tmp=Path(os.environ.get("TMPDIR", "/tmp"))) -> t
     path = tmp / f"td-dataset-{os.getpid()}.png"
     path.write_bytes(data)
     try:
-        eight, _ = read_image(path)  # Pillow agrees on 8-bit files
-        img = read_png(path)
-        if data[24] == 8:
-            assert torch.equal(eight, img)
+        img, info = read_image(path)
+        assert info.bits == data[24]
         return img
     finally:
         path.unlink()

@@ -40,7 +40,8 @@ sample's four files are in place, so a run killed at any point and restarted wit
 settings redoes only the samples without a line, and leaves no half-written file. An ``OUT``
 whose ``dataset.json`` holds other settings is refused (:class:`DatasetMismatchError`).
 
-16-bit PNGs: Pillow reads 16-bit RGB PNGs as 8-bit; read them with :func:`read_png`.
+Read the PNGs back with :func:`torchdeblur.io.read_image` (16-bit RGB included; Pillow alone
+reads those at 8 bits).
 
 Byte-exact means: the same torchdeblur, torch and NumPy versions on the same kind of CPU. Ray
 nodes of another CPU family may pick other vectorised kernels (FFT, ``grid_sample``) and differ
@@ -52,9 +53,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import struct
 import zipfile
-import zlib
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field as dc_field, replace
 from pathlib import Path
@@ -69,6 +68,7 @@ from .data import hand_shake
 from .errors import InputValueError
 from .field import PSFField
 from .imu import STANDARD_GRAVITY, ImuLog, read_imu
+from .io import encode_png
 from .noise import gaussian_noise, per_axis_time_shift, poisson_gaussian_noise, quantize, seed_noise
 
 __all__ = [
@@ -86,7 +86,6 @@ __all__ = [
     "generate",
     "write_sample",
     "write_png",
-    "read_png",
     "list_sources",
 ]
 
@@ -472,60 +471,9 @@ def fit_image(image: torch.Tensor, size: Optional[Tuple[int, int]]) -> torch.Ten
                                            antialias=True)[0].clamp(0.0, 1.0)
 
 
-def _png_chunk(kind: bytes, data: bytes) -> bytes:
-    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-
-def encode_png(image: torch.Tensor, bits: int = 8) -> bytes:
-    """PNG bytes of ``(C, H, W)`` (C = 1 or 3) values in [0, 1], 8 or 16 bits, deterministic.
-
-    Values are clipped and rounded to ``2 ** bits - 1`` levels; no ancillary chunk (no time
-    stamp), filter 0 on every row, zlib level 6, so the same image always gives the same bytes.
-
-    Example:
-        >>> encode_png(torch.zeros(1, 2, 3))[:8]
-        b'\\x89PNG\\r\\n\\x1a\\n'
-    """
-    check_choice(bits, (8, 16), "bits")
-    c, h, w = image.shape
-    check_choice(c, (1, 3), "channels")
-    levels = 2**bits - 1
-    arr = torch.round(image.detach().to(torch.float64).clamp(0.0, 1.0) * levels).to(torch.int64).permute(1, 2, 0).numpy()
-    arr = arr.astype(">u2" if bits == 16 else np.uint8).reshape(h, w * c)
-    raw = np.concatenate([np.zeros((h, 1), np.uint8), arr.view(np.uint8).reshape(h, -1)], axis=1).tobytes()
-    header = struct.pack(">IIBBBBB", w, h, bits, 0 if c == 1 else 2, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", zlib.compress(raw, 6)) + _png_chunk(b"IEND", b"")
-
-
 def write_png(path: PathLike, image: torch.Tensor, bits: int = 8) -> Path:
-    """Write :func:`encode_png` bytes atomically (temporary file, then :func:`os.replace`)."""
+    """Write :func:`~torchdeblur.io.encode_png` bytes atomically (temporary file, then :func:`os.replace`)."""
     return _atomic_write(Path(path), encode_png(image, bits))
-
-
-def read_png(path: PathLike) -> torch.Tensor:
-    """Read a PNG written by :func:`write_png` (8 or 16 bit, grey or RGB) as ``(C, H, W)`` float32 in [0, 1].
-
-    Other PNGs (other filters, palettes, interlacing) go through :func:`~torchdeblur.io.read_image`.
-    """
-    data = Path(path).read_bytes()
-    chunks, pos = {}, 8
-    while pos < len(data):
-        (n,) = struct.unpack(">I", data[pos:pos + 4])
-        kind = data[pos + 4:pos + 8]
-        chunks[kind] = chunks.get(kind, b"") + data[pos + 8:pos + 8 + n]
-        pos += 12 + n
-    w, h, bits, colour, _, _, interlace = struct.unpack(">IIBBBBB", chunks[b"IHDR"])
-    c = {0: 1, 2: 3}.get(colour)
-    raw = np.frombuffer(zlib.decompress(chunks[b"IDAT"]), np.uint8) if c and bits in (8, 16) and not interlace else None
-    row = 1 + w * c * bits // 8 if c else 0
-    if raw is None or raw.size != h * row or raw.reshape(h, row)[:, 0].any():
-        from .io import read_image
-
-        return read_image(path)[0]
-    arr = raw.reshape(h, row)[:, 1:]
-    values = arr.copy().view(">u2") if bits == 16 else arr
-    img = torch.from_numpy(values.astype(np.float64).reshape(h, w, c) / (2**bits - 1)).permute(2, 0, 1)
-    return img.to(torch.float32).contiguous()
 
 
 def encode_npz(arrays: Dict[str, np.ndarray]) -> bytes:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import struct
 import warnings
+import zlib
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -11,7 +13,7 @@ from typing import Optional, Union
 import numpy as np
 import torch
 
-from ._check import check_float_tensor
+from ._check import check_choice, check_float_tensor
 from .errors import InputValueError, ShapeError, TorchDeblurWarning
 
 _EXIF_IFD = 0x8769
@@ -74,12 +76,74 @@ def _alpha_dropped(img, path: Path):
     return img.convert("L" if img.mode == "LA" else "RGB")
 
 
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+
+def encode_png(image: torch.Tensor, bits: int = 8) -> bytes:
+    """PNG bytes of ``(C, H, W)`` (C = 1 or 3) values in [0, 1], 8 or 16 bits, deterministic.
+
+    Values are clipped and rounded to ``2 ** bits - 1`` levels; no ancillary chunk (no time
+    stamp), filter 0 on every row, zlib level 6, so the same image always gives the same bytes
+    (Pillow cannot write 16-bit RGB). :func:`read_image` reads them back exactly.
+
+    Example:
+        >>> encode_png(torch.zeros(1, 2, 3))[:8]
+        b'\\x89PNG\\r\\n\\x1a\\n'
+    """
+    check_choice(bits, (8, 16), "bits")
+    c, h, w = image.shape
+    check_choice(c, (1, 3), "channels")
+    levels = 2**bits - 1
+    arr = torch.round(image.detach().to(torch.float64).clamp(0.0, 1.0) * levels).to(torch.int64).permute(1, 2, 0).numpy()
+    arr = arr.astype(">u2" if bits == 16 else np.uint8).reshape(h, w * c)
+    raw = np.concatenate([np.zeros((h, 1), np.uint8), arr.view(np.uint8).reshape(h, -1)], axis=1).tobytes()
+    header = struct.pack(">IIBBBBB", w, h, bits, 0 if c == 1 else 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", zlib.compress(raw, 6)) + _png_chunk(b"IEND", b"")
+
+
+def _plain_png(data: bytes) -> Optional[np.ndarray]:
+    """``(H, W, 3)`` float64 in [0, 1] of a 16-bit RGB, non-interlaced PNG whose rows use filters
+    0-2 (none, sub, up: undone without a loop over pixels); ``None`` for any other PNG."""
+    chunks, pos = {}, 8
+    while pos + 8 <= len(data):
+        (n,) = struct.unpack(">I", data[pos:pos + 4])
+        kind = data[pos + 4:pos + 8]
+        chunks[kind] = chunks.get(kind, b"") + data[pos + 8:pos + 8 + n]
+        pos += 12 + n
+    if b"IHDR" not in chunks or b"IDAT" not in chunks:
+        return None
+    w, h, bits, colour, _, _, interlace = struct.unpack(">IIBBBBB", chunks[b"IHDR"][:13])
+    if (bits, colour, interlace) != (16, 2, 0):
+        return None
+    try:
+        raw = np.frombuffer(zlib.decompress(chunks[b"IDAT"]), np.uint8)
+    except zlib.error:
+        return None
+    row = 1 + w * 6
+    if raw.size != h * row:
+        return None
+    rows = raw.reshape(h, row)
+    filters = rows[:, 0]
+    if (filters > 2).any():
+        return None
+    lines = rows[:, 1:].astype(np.int64)
+    sub = filters == 1
+    lines[sub] = np.cumsum(lines[sub].reshape(-1, w, 6), axis=1).reshape(-1, w * 6) % 256
+    for i in np.flatnonzero(filters == 2):
+        lines[i] = (lines[i] + (lines[i - 1] if i else 0)) % 256
+    values = lines.astype(np.uint8).view(">u2").reshape(h, w, 3)
+    return values.astype(np.float64) / 65535.0
+
+
 def read_image(path: Union[str, Path]) -> tuple:
     """Read a photo as ``(C, H, W)`` float32 in [0, 1] and its :class:`PhotoInfo`.
 
     8-bit files are divided by 255, 16-bit ones by 65535 (the range is said, not guessed);
     palette images are converted to RGB; an opaque alpha channel is dropped, a transparent
-    one refused. Pillow reads 16-bit RGB PNGs at 8 bits per sample: said by a warning.
+    one refused. Pillow reads 16-bit RGB PNGs at 8 bits per sample: those whose rows use only
+    PNG filters 0-2 (what :func:`encode_png` and the dataset writer produce) are decoded here at 16
+    bits, others are read at 8 bits with a warning.
     :attr:`PhotoInfo.linear` says whether the file is tagged linear (else it is taken as
     sRGB-encoded).
 
@@ -112,16 +176,20 @@ def read_image(path: Union[str, Path]) -> tuple:
                 arr = np.asarray(img, dtype=np.float64)
                 bits = 32
             else:
-                if wide:
+                plain = _plain_png(path.read_bytes()) if wide else None
+                if plain is not None:
+                    arr, bits = plain, 16
+                elif wide:
                     warnings.warn(
                         f"{path} is a 16-bit RGB image; Pillow reads it at 8 bits per sample (save it as 16-bit TIFF "
                         "to keep the precision)",
                         TorchDeblurWarning,
                         stacklevel=2,
                     )
-                img = img.convert("L" if img.mode in ("L", "1") else "RGB")
-                arr = np.asarray(img, dtype=np.float64) / 255.0
-                bits = 8
+                if plain is None:
+                    img = img.convert("L" if img.mode in ("L", "1") else "RGB")
+                    arr = np.asarray(img, dtype=np.float64) / 255.0
+                    bits = 8
     except (UnidentifiedImageError, OSError, ValueError) as exc:
         raise InputValueError(f"cannot read image {path}: {exc}") from None
     tensor = torch.from_numpy(arr.astype(np.float32))
