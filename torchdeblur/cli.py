@@ -1,4 +1,4 @@
-"""The ``torchdeblur`` command: deblur, degrade, psf, bench, demo.
+"""The ``torchdeblur`` command: deblur, degrade, psf, bench, evaluate, demo.
 
 Every failure on bad input prints one line, ``torchdeblur: error: ...``, and exits with 2;
 nothing is overwritten without ``--force``.
@@ -125,6 +125,18 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_evaluate(args) -> int:
+    from .evaluate import evaluate, summary
+
+    out = Path(args.output)
+    for path in (out, out.with_suffix(".md"), out.with_suffix(".png")):
+        _check_output(path, args.force)
+    rows = evaluate(args.dataset, args.methods, output=out, crop=args.crop, device=args.device)
+    print(summary(rows, title=f"Evaluation of {args.dataset}"))
+    print(f"wrote {out}, {out.with_suffix('.md')}, {out.with_suffix('.png')}")
+    return 0
+
+
 def demo_sharp_image() -> torch.Tensor:
     """The demo's sharp photo: scikit-image's astronaut, cropped to 384 x 512 (4:3), RGB."""
     from skimage import data
@@ -199,7 +211,7 @@ def _common(p: argparse.ArgumentParser, image: bool = True) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torchdeblur", description="Remove camera-shake blur using the phone's IMU log.")
-    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,psf,bench,demo}")
+    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,psf,bench,evaluate,demo}")
     sub.required = True
 
     p = sub.add_parser("deblur", help="deblur a photo with its IMU log")
@@ -236,6 +248,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(run=cmd_bench)
+
+    p = sub.add_parser("evaluate", help="run methods over a dataset of sharp/blurred pairs with fields: CSV, summary, plot")
+    p.add_argument("dataset", help="folder with manifest.jsonl (torchdeblur dataset) or <id>_sharp.png, <id>_blurred.png, <id>_field.npz")
+    p.add_argument("--methods", nargs="+", required=True,
+                   help="identity, seed, or a deconvolver as name or name:key=value,... (spatial=seed for the seed's stitch)")
+    p.add_argument("-o", "--output", required=True, help="CSV path; the summary (.md) and plot (.png) go beside it")
+    p.add_argument("--crop", type=int, default=None, help="pixels left out at every border (default: the field's kernel size)")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output")
+    p.set_defaults(run=cmd_evaluate)
 
     p = sub.add_parser("demo", help="the whole pipeline on bundled data, no arguments needed")
     p.add_argument("--out", default="torchdeblur-demo", help="output folder (default: ./torchdeblur-demo)")
