@@ -11,6 +11,16 @@ Scenes (:data:`SCENES`):
   (``hand_shake(seed=0)``, 0.4-0.5 s), global shutter, a 3 x 4 field (k = 65 at 12 MP).
 - ``"rolling"``: the same camera with a 25 ms rolling-shutter readout and 0.02 s of fast shake
   (RMS 3 rad/s about x and y, 1 about z), a 24 x 32 field (k = 279 at 1200 x 1600).
+- ``"quick"``: the CI-sized scene of ``torchdeblur bench --quick`` (:data:`QUICK`): 96 x 128,
+  50 ms of shake at RMS 1 rad/s about x and y, 0.3 about z, a 2 x 2 field (k = 15), Wiener and
+  the main job only; a few seconds (most of it the plan measuring the machine's speeds once).
+
+The image is scikit-image's astronaut resized to ``size`` (RGB); the deconvolvers and the main
+job restore it from its blur by the scene's field (the forward model,
+:func:`~torchdeblur.blur.spatially_variant_blur`, no noise), and each of their stages reports
+the PSNR of its result (clipped to [0, 1]) against the sharp image over the interior (``k`` px
+from every border), beside the blurred input's: the error of ``scripts/error_vs_runtime.py``
+at CI size.
 """
 
 from __future__ import annotations
@@ -30,24 +40,30 @@ from .errors import InputValueError
 from .pipeline import deblur, restore as restore_fn
 from .psf import psf_field
 
-__all__ = ["SCENES", "Stage", "bench", "format_table", "parse_method", "peak_memory"]
+__all__ = ["QUICK", "SCENES", "Stage", "bench", "format_table", "parse_method", "peak_memory"]
 
 SCENES: Dict[str, dict] = {
     "global": dict(rms=(0.08, 0.08, 0.03), exposure=(0.4, 0.5), readout_time=0.0, grid=(3, 4)),
     "rolling": dict(rms=(3.0, 3.0, 1.0), exposure=(0.4, 0.42), readout_time=0.025, grid=(24, 32)),
+    "quick": dict(rms=(1.0, 1.0, 0.3), exposure=(0.4, 0.45), readout_time=0.0, grid=(2, 2)),
 }
 """Bench scenes: hand-shake RMS rates (rad/s), exposure window (s), readout time (s), field grid."""
+
+QUICK: Dict[str, object] = dict(size=(96, 128), scene="quick", repeats=3, methods=("wiener",))
+"""The arguments of :func:`bench` that ``torchdeblur bench --quick`` uses."""
 
 
 @dataclass
 class Stage:
-    """One row of the bench: ``seconds`` (median), ``floor_ratio`` (seconds / floor), ``peak_mb``."""
+    """One row of the bench: ``seconds`` (median), ``floor_ratio`` (seconds / floor), ``peak_mb``,
+    and for a restoring stage the interior ``psnr`` (dB) of its result against the sharp image."""
 
     name: str
     seconds: float
     floor_ratio: float
     peak_mb: float
     note: str = ""
+    psnr: Optional[float] = None
 
 
 def _rss_bytes() -> int:
@@ -133,23 +149,34 @@ def bench(
         progress: called with each stage's name before it runs.
 
     Returns:
-        ``{"size", "scene", "grid", "kernel_size", "threads", "device", "stages": [Stage as dict]}``.
+        ``{"size", "scene", "grid", "kernel_size", "threads", "device", "input_psnr", "stages": [Stage as dict]}``.
     """
+    from .metrics import psnr
+
     spec = SCENES[scene]
     dev = torch.device(device)
     h, w = size
     cam = Camera.from_profile("iphone13-wide", image_size=(h, w), readout_time=spec["readout_time"])
     log = hand_shake(duration=1.0, seed=0, rms=spec["rms"])
     field = psf_field(log, cam, spec["exposure"], grid=spec["grid"], device=dev)
-    image = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0)).to(dev)
+    image = _astronaut(h, w).to(dev)
+    blurred = spatially_variant_blur(image, field)
+    crop = min(field.kernel_size, (min(h, w) - 1) // 2)
+
+    def error(restored: torch.Tensor) -> float:
+        return float(psnr(restored.clamp(0, 1), image, crop=crop)[0])
+
     stages: List[Stage] = []
 
     def run(name: str, fn: Callable[[], object], n: int = repeats, note: str = "") -> None:
         if progress is not None:
             progress(name)
-        seconds, peak = _median_time(fn, n, dev)
+        result = {}
+        seconds, peak = _median_time(lambda: result.setdefault("out", fn()), n, dev)
         floor = stages[0].seconds if stages else seconds
-        stages.append(Stage(name, seconds, seconds / floor, peak, note))
+        out = result["out"]
+        score = error(out) if name.startswith("deblur") else None
+        stages.append(Stage(name, seconds, seconds / floor, peak, note, score))
 
     run("FFT floor (rfft2 + irfft2)", lambda: torch.fft.irfft2(torch.fft.rfft2(image), s=(h, w)))
     run(f"psf_field {field.grid[0]}x{field.grid[1]}", lambda: psf_field(log, cam, spec["exposure"], grid=spec["grid"], device=dev))
@@ -157,17 +184,19 @@ def bench(
     run("spatially_variant_blur_adjoint", lambda: spatially_variant_blur_adjoint(image, field))
     for method in methods:
         name, options = parse_method(method)
-        run(f"deblur {method}", lambda m=name, o=options: deblur(image, field, m, options=o), n=1)
+        run(f"deblur {method}", lambda m=name, o=options: deblur(blurred, field, m, options=o), n=1)
     if restore:
         result = {}
 
         def main_job():
-            result["r"] = restore_fn(image, log, cam, spec["exposure"])
+            result["r"] = restore_fn(blurred, log, cam, spec["exposure"])
+            return result["r"].image
 
         run("restore (default pipeline)", main_job, n=1)
         r = result["r"]
         grid = "none" if r.field is None else f"{r.field.grid[0]}x{r.field.grid[1]}, k = {r.field.kernel_size}"
         stages[-1].note = f"plan grid {grid}; " + ", ".join(f"{k} {v:.1f} s" for k, v in r.seconds.items())
+        stages[-1].psnr = error(r.image)
     return {
         "size": [h, w],
         "scene": scene,
@@ -175,8 +204,17 @@ def bench(
         "kernel_size": field.kernel_size,
         "threads": torch.get_num_threads(),
         "device": str(dev) if dev.type != "cuda" else torch.cuda.get_device_name(dev),
+        "input_psnr": error(blurred),
         "stages": [asdict(s) for s in stages],
     }
+
+
+def _astronaut(h: int, w: int) -> torch.Tensor:
+    """scikit-image's astronaut, ``(1, 3, h, w)`` float32 in [0, 1] (antialiased bilinear resize)."""
+    from skimage import data
+
+    img = torch.from_numpy(data.astronaut()).permute(2, 0, 1)[None].float() / 255.0
+    return torch.nn.functional.interpolate(img, size=(h, w), mode="bilinear", antialias=True, align_corners=False).clamp(0, 1)
 
 
 def parse_method(text: str) -> Tuple[str, Dict[str, object]]:
@@ -208,9 +246,10 @@ def format_table(report: Dict[str, object]) -> str:
     h, w = report["size"]
     gh, gw = report["grid"]
     lines = [f"bench at {h}x{w} RGB, scene {report['scene']}, {gh}x{gw} grid, k = {report['kernel_size']}, "
-             f"{report['threads']} threads, {report['device']}"]
+             f"{report['threads']} threads, {report['device']}; blurred input PSNR {report['input_psnr']:.2f} dB"]
     for s in report["stages"]:
         note = f"  {s['note']}" if s["note"] else ""
+        score = f"  PSNR {s['psnr']:6.2f} dB" if s.get("psnr") is not None else ""
         lines.append(f"  {s['name']:<40} {s['seconds'] * 1e3:10.1f} ms  ({s['floor_ratio']:6.1f} x floor)  "
-                     f"peak {s['peak_mb']:8.0f} MiB{note}")
+                     f"peak {s['peak_mb']:8.0f} MiB{score}{note}")
     return "\n".join(lines)

@@ -113,14 +113,16 @@ def cmd_psf(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench, format_table
+    from .bench import QUICK, bench, format_table
 
     def progress(name: str) -> None:
         if not args.json:
             print(f"  ... {name}", file=sys.stderr, flush=True)
 
-    report = bench(tuple(args.size), scene=args.scene, methods=args.methods, restore=not args.no_restore,
-                   repeats=args.repeats, device=args.device, progress=progress)
+    size, scene, repeats, methods = ((QUICK["size"], QUICK["scene"], QUICK["repeats"], QUICK["methods"]) if args.quick
+                                     else (tuple(args.size), args.scene, args.repeats, ["wiener", "richardson_lucy"]))
+    report = bench(size, scene=scene, methods=methods if args.methods is None else args.methods, restore=not args.no_restore,
+                   repeats=repeats, device=args.device, progress=progress)
     print(json.dumps(report, indent=2) if args.json else format_table(report))
     return 0
 
@@ -240,10 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="time the stages against the FFT floor, with peak memory")
     p.add_argument("--size", nargs=2, type=int, default=(768, 1024), metavar=("H", "W"))
-    p.add_argument("--scene", default="global", choices=("global", "rolling"),
-                   help="global: 0.1 s hand shake, 3x4 field; rolling: 25 ms readout, 0.02 s fast shake, 24x32 field")
+    p.add_argument("--scene", default="global", choices=("global", "rolling", "quick"),
+                   help="global: 0.1 s hand shake, 3x4 field; rolling: 25 ms readout, 0.02 s fast shake, 24x32 field; "
+                        "quick: 50 ms of shake, 2x2 field (CI size)")
+    p.add_argument("--quick", action="store_true", help="the CI-sized run: 96x128, scene quick, 3 repeats (a few seconds)")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--methods", nargs="*", default=["wiener", "richardson_lucy"])
+    p.add_argument("--methods", nargs="*", default=None, help="deconvolvers, name or name:key=value,... "
+                   "(default: wiener richardson_lucy; --quick: wiener)")
     p.add_argument("--no-restore", action="store_true", help="skip the main job (td.restore, default pipeline)")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
