@@ -1,0 +1,460 @@
+"""Error against run time: every stage's settings on the same axes, with the plan's choices and the anchors.
+
+Scenes (``SCENES``): scikit-image's ``camera()`` photo resized to 576 x 768 (0.44 MP, grey), a
+pinhole camera of ``f = 3000 px`` (the iPhone 13 wide camera's 5.1 mm / 1.7 um) with the
+principal point at the centre, and a 200 Hz gyro log of synthetic hand shake
+(:func:`torchdeblur.data.hand_shake`, seed 3): ``short`` (RMS 0.08 / 0.08 / 0.03 rad/s, 50 ms:
+PSFs of about 11 px) and ``long`` (RMS 0.2 / 0.2 / 0.07 rad/s, 100 ms: about 60 px). The
+blurred image is the exact projective blur (:func:`torchdeblur.projective_blur`, the
+time-weighted average of warps by ``H(t)``, sampled so that no cell centre of a 12 x 16 grid
+moves more than 0.2 px per step) plus the thesis' 8-bit noise. Rows:
+
+- (a) IMU -> PSF: :func:`torchdeblur.psf_field` on a 3 x 4 grid with the SO(3) or the seed's
+  integrator, path sampling ``max_step``, float32 or float64 kernels; error = PSF L1
+  (``sum |k - k_ref|`` per kernel, mean over cells; 2 = disjoint) and the largest centroid
+  error (px) against a dense float64 reference (``max_step = 0.02``);
+- (b) forward model: :func:`torchdeblur.spatially_variant_blur` with the fields of (a) at
+  several grids, window shapes, direct or FFT convolution; error = interior PSNR against the
+  noise-free exact blur;
+- (c) deconvolution of the noisy exact blur with the 3 x 4 field of (a): every method at
+  several settings (few where a setting costs minutes at three runs: Richardson-Lucy at 5 / 10
+  iterations on the short scene, 10 / 30 on the long one; total variation at 2 re-weightings;
+  the Gibbs sampler at most 30 iterations), per-region and operator solvers, and the seed's way (scikit-image's
+  unsupervised Wiener-Hunt on the whole image once per PSF, periodic, hard stitch); error =
+  interior PSNR / SSIM against the sharp image;
+- (d) anchors: scikit-image ``wiener``, ``richardson_lucy`` and ``unsupervised_wiener`` on the
+  whole image with the centre cell's PSF, as a user of scikit-image would;
+- (e) the whole pipeline (:func:`torchdeblur.restore` from the IMU log: plan, field,
+  deconvolution) with the shipped configs, and the plan's "leave out" decisions as points:
+  deconvolution skipped (the blurred input, at the plan's cost), a coarser (where there is
+  one) and a denser grid than the plan's, and, for the long scene, two more scenes rendered
+  exactly with what may be left out: translation (a scene plane at 0.3 m and a synthetic
+  accelerometer) and rolling shutter (30 ms readout, 16 row bands in the exact render).
+
+Interior = ``k`` px from every border (``k`` the 3 x 4 field's kernel size); outputs clipped to
+[0, 1]. Every time is the median of ``--repeats`` runs (the first run included; runs under
+0.5 s get one untimed warm-up first), with the FFT floor (one ``rfft2`` + ``irfft2`` of the
+image) measured in the same run; the machine is named in the results. The Pareto fronts and
+whether the default pipeline lies on its front are computed here, not written by hand.
+
+Writes ``scripts/results/error_vs_runtime.md``, ``.csv`` and ``.png`` (``--out`` stem).
+
+    flock /tmp/torchdeblur-bench.lock python scripts/error_vs_runtime.py [--repeats 3] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import torchdeblur as td  # noqa: E402
+from torchdeblur.data import hand_shake  # noqa: E402
+from torchdeblur.deconv.hyper_laplacian import LONG_PSF  # noqa: E402
+from torchdeblur.imu import STANDARD_GRAVITY, ImuLog  # noqa: E402
+from torchdeblur.noise import seed_noise  # noqa: E402
+from torchdeblur.pipeline import PipelineConfig  # noqa: E402
+
+from _scenes import camera, photo, write_results  # noqa: E402
+
+SIZE = (576, 768)
+FOCAL = 3000.0
+GRID = (3, 4)
+SCENES = {
+    "short": dict(rms=(0.08, 0.08, 0.03), exposure=(0.4, 0.45)),
+    "long": dict(rms=(0.2, 0.2, 0.07), exposure=(0.4, 0.5)),
+}
+"""Hand-shake RMS rates (rad/s) and exposure window (s) of each scene."""
+DISTANCE = 0.3
+"""Scene plane distance of the translation scene, metres."""
+READOUT = 0.03
+"""Rolling-shutter readout of the rolling scene, seconds."""
+BANDS = 16
+"""Row bands of the rolling scene's exact render."""
+LEAVE_OUT_SCENE = "long"
+"""The scene whose translation and rolling-shutter variants are rendered (the longer blur shows more)."""
+RL_ITERATIONS = {"short": (5, 10), "long": (10, 30)}
+"""Richardson-Lucy iteration counts per scene (its operator is slow for short kernels: 1 s per iteration here)."""
+COLUMNS = ("scene", "part", "family", "label", "default", "seconds", "floor_ratio", "psnr", "ssim", "psf_l1",
+           "centroid_px", "note")
+
+
+@dataclasses.dataclass
+class Row:
+    scene: str
+    part: str
+    family: str
+    label: str
+    default: bool
+    seconds: float
+    floor_ratio: float = 0.0
+    psnr: Optional[float] = None
+    ssim: Optional[float] = None
+    psf_l1: Optional[float] = None
+    centroid_px: Optional[float] = None
+    note: str = ""
+
+
+def timed(fn: Callable[[], object], repeats: int):
+    """``(first result, median seconds of repeats runs)``; one untimed warm-up where a run is under 0.5 s."""
+    times, out = [], None
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+        if i == 0:
+            out = result
+            if times[0] < 0.5:
+                times = []
+                t0 = time.perf_counter()
+                fn()
+                times.append(time.perf_counter() - t0)
+    return out, float(np.median(times))
+
+
+def machine() -> str:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import os
+
+    return f"{model}, {os.cpu_count()} cores, {torch.get_num_threads()} torch threads, torch {torch.__version__}"
+
+
+def exact_blur(sharp, log, cam, exposure, distance=None, bands=1):
+    """The exact projective blur of ``sharp`` (``bands`` row bands with their own windows for a rolling shutter)."""
+    probe = td.psf_field(log, cam, exposure, grid=(12, 16), distance=distance, max_step=0.2, dtype=torch.float64)
+    times, weights = probe.times[0, 0].numpy() - cam.time_offset, probe.weights[0, 0]
+    if bands == 1:
+        return td.projective_blur(sharp, td.homographies(log, cam, times, distance=distance), weights)
+    centres = (np.arange(bands) + 0.5) * SIZE[0] / bands - 0.5
+    hs = torch.stack([td.homographies(log, cam, times + float(d), distance=distance) for d in cam.row_delay(centres)])
+    return td.projective_blur(sharp, hs, weights.expand(bands, -1).contiguous())
+
+
+def psf_errors(field, ref):
+    """Mean PSF L1 over the cells and the largest centroid error, px, against ``ref`` (kernels padded to one size)."""
+    k = max(field.kernel_size, ref.kernel_size)
+
+    def padded(f):
+        p = (k - f.kernel_size) // 2
+        return torch.nn.functional.pad(f.kernels.double(), (p, p, p, p))
+
+    a, b = padded(field), padded(ref)
+    grid = torch.arange(k, dtype=torch.float64) - k // 2
+
+    def centroid(x):
+        return torch.stack([(x.sum(-2) * grid).sum(-1), (x.sum(-1) * grid).sum(-1)], -1)
+
+    return float((a - b).abs().sum((-2, -1)).mean()), float((centroid(a) - centroid(b)).norm(dim=-1).max())
+
+
+def scored(sharp, crop):
+    def score(out):
+        out = out.clamp(0, 1)
+        return float(td.psnr(out, sharp, crop=crop)[0]), float(td.ssim(out, sharp, crop=crop)[0])
+
+    return score
+
+
+def run_scene(name: str, quick: bool, repeats: int) -> List[Row]:
+    spec = SCENES[name]
+    exposure = spec["exposure"]
+    log = hand_shake(duration=1.0, rate=200.0, rms=spec["rms"], seed=3)
+    cam = camera(SIZE, FOCAL)
+    sharp = photo(SIZE, name="camera", grey=True, dtype=torch.float32)
+    t0 = time.perf_counter()
+    clean = exact_blur(sharp, log, cam, exposure)
+    t_exact = time.perf_counter() - t0
+    noisy = seed_noise(clean, generator=0, round_input=False)
+    rows: List[Row] = []
+    _, floor = timed(lambda: torch.fft.irfft2(torch.fft.rfft2(noisy), s=SIZE), max(repeats, 5))
+
+    def add(part, family, label, fn, default=False, note="", **metrics):
+        out, seconds = timed(fn, repeats)
+        values = metrics.pop("score")(out) if "score" in metrics else {}
+        row = Row(name, part, family, label, default, seconds, seconds / floor, note=note, **values)
+        rows.append(row)
+        shown = ", ".join(f"{k} {v:.4g}" for k, v in dataclasses.asdict(row).items()
+                          if k in ("psnr", "ssim", "psf_l1", "centroid_px") and v is not None)
+        print(f"  {name:5s} ({part}) {label:58s} {seconds:8.3f} s  {shown}", flush=True)
+        return out
+
+    # (a) IMU -> PSF
+    ref = td.psf_field(log, cam, exposure, GRID, max_step=0.02, dtype=torch.float64)
+    k = td.psf_field(log, cam, exposure, GRID).kernel_size
+    print(f"scene {name}: {SIZE[0]}x{SIZE[1]} grey, k = {k}, exact blur {t_exact:.1f} s "
+          f"({ref.meta['samples']} reference path samples), floor {floor * 1e3:.2f} ms", flush=True)
+
+    def psf_score(f):
+        l1, c = psf_errors(f, ref)
+        return {"psf_l1": l1, "centroid_px": c}
+
+    fields: Dict[str, td.PSFField] = {}
+    steps = (0.25, 1.0) if quick else (0.1, 0.25, 0.5, 1.0, 2.0)
+    for step in steps:
+        fields[f"so3 {step}"] = add("a", "PSF: SO(3), max_step", f"psf_field so3, max_step {step} px, float32",
+                                    lambda s=step: td.psf_field(log, cam, exposure, GRID, max_step=s),
+                                    default=step == 0.25, score=psf_score)
+    add("a", "PSF: float64", "psf_field so3, max_step 0.25 px, float64",
+        lambda: td.psf_field(log, cam, exposure, GRID, dtype=torch.float64), score=psf_score)
+    add("a", "PSF: seed integrator", "psf_field seed integrator, max_step 0.25 px, float32",
+        lambda: td.psf_field(log, cam, exposure, GRID, integrator="seed"), score=psf_score)
+    field = fields["so3 0.25"]
+
+    # (b) forward model
+    fwd_score = scored(clean, k)
+    grids = ((1, 1), (3, 4), (12, 16)) if quick else ((1, 1), (2, 2), (3, 4), (6, 8), (12, 16))
+    for g in grids:
+        fg = field if g == GRID else td.psf_field(log, cam, exposure, g)
+        add("b", "forward: grid", f"spatially_variant_blur {g[0]}x{g[1]}, hat, auto", lambda f=fg: td.spatially_variant_blur(sharp, f),
+            default=g == GRID, score=lambda o: dict(zip(("psnr", "ssim"), fwd_score(o))))
+    windows = () if quick else (("cosine", 1.0), ("hat", 0.5), ("hat", 0.0))
+    for window, overlap in windows:
+        add("b", "forward: window", f"spatially_variant_blur 3x4, {window} overlap {overlap}",
+            lambda w=window, o=overlap: td.spatially_variant_blur(sharp, field, window=w, overlap=o),
+            score=lambda o: dict(zip(("psnr", "ssim"), fwd_score(o))))
+    for method in ("fft", "direct"):
+        if method == "direct" and k > 31:
+            continue  # direct convolution of 60 px kernels takes minutes
+        add("b", "forward: convolution", f"spatially_variant_blur 3x4, hat, {method}",
+            lambda m=method: td.spatially_variant_blur(sharp, field, method=m),
+            score=lambda o: dict(zip(("psnr", "ssim"), fwd_score(o))))
+
+    # (c) deconvolution
+    score = scored(sharp, k)
+    dec = lambda o: dict(zip(("psnr", "ssim"), score(o)))  # noqa: E731
+    rows.append(Row(name, "c", "input", "blurred input (no deconvolution)", False, 0.0, 0.0, *score(noisy)))
+    long_psf = k >= LONG_PSF
+    rl = RL_ITERATIONS[name]
+    configs = [  # (family, label, method, options, default)
+        ("wiener (per region)", "wiener weight 1e-3", "wiener", {}, True),
+        ("wiener (per region)", "wiener weight 1e-2", "wiener", {"weight": 1e-2}, False),
+        *[("richardson_lucy (operator)", f"richardson_lucy {n} it.", "richardson_lucy", {"num_iter": n}, n == 30) for n in rl],
+        ("hyper_laplacian", f"hyper_laplacian defaults ({'operator' if long_psf else 'per region'})", "hyper_laplacian", {}, True),
+        ("hyper_laplacian", f"hyper_laplacian {'per region' if long_psf else 'operator'}", "hyper_laplacian",
+         {"solver": "regions" if long_psf else "operator"}, False),
+        ("total_variation (operator)", "total_variation 2 re-weightings", "total_variation", {"num_iter": 2}, False),
+        ("unsupervised_wiener (per region)", "unsupervised_wiener (torch Gibbs, at most 30 it.)", "unsupervised_wiener",
+         {"generator": 0, "num_iter": 30}, False),
+    ]
+    if quick:
+        configs = [c for c in configs if c[1] in ("wiener weight 1e-3", "richardson_lucy 5 it.") or c[1].startswith("hyper_laplacian defaults")]
+    for family, label, method, options, default in configs:
+        add("c", family, label, lambda m=method, o=options: td.deblur(noisy, field, m, options=o), default=default, score=dec)
+    if not quick:
+        add("c", "seed's way", "seed: skimage unsupervised_wiener per PSF, whole image, hard stitch",
+            lambda: td.deblur(noisy, field, "unsupervised_wiener_skimage", options={"border": "circular"}, spatial="seed"),
+            score=dec)
+
+    # (d) anchors: scikit-image, the centre cell's PSF on the whole image
+    from skimage import restoration
+
+    y = noisy[0, 0].double().numpy()
+    psf = field.kernels[GRID[0] // 2, GRID[1] // 2].double().numpy()
+    anchors = [("skimage wiener balance 1e-2", lambda: restoration.wiener(y, psf, 1e-2)),
+               ("skimage richardson_lucy 30 it.", lambda: restoration.richardson_lucy(y, psf, 30, clip=False)),
+               ("skimage unsupervised_wiener", lambda: restoration.unsupervised_wiener(y, psf, rng=0)[0])]
+    for label, fn in anchors[: 1 if quick else 3]:
+        add("d", "scikit-image (one PSF)", label, lambda f=fn: torch.from_numpy(f()).float()[None, None], score=dec)
+
+    # (e) the pipeline from the IMU log, and the plan's choices
+    def restore(cfg, log_=log, cam_=cam, blurred=noisy, distance=None):
+        return lambda: td.restore(blurred, log_, cam_, exposure, distance=distance, config=cfg).image
+
+    default = PipelineConfig.load("default")
+    plan = td.make_plan(log, cam, exposure, method=default.method, time_budget=default.time_budget)
+    grid_note = f"plan grid {plan.grid[0]}x{plan.grid[1]}"
+    add("e", "pipeline", "td.restore default", restore("default"), default=True, note=grid_note, score=dec)
+    for cfg in ("fast",) if quick else ("fast", "quality", "seed"):
+        add("e", "pipeline", f"td.restore {cfg}" + (" (the thesis as printed)" if cfg == "seed" else ""), restore(cfg), score=dec)
+    _, plan_s = timed(lambda: td.make_plan(log, cam, exposure, method=default.method, time_budget=default.time_budget), repeats)
+    rows.append(Row(name, "e", "plan: leave out", "leave out deconvolution (blurred input, plan time)", False, plan_s,
+                    plan_s / floor, *score(noisy), note=f"plan's choice: deconvolve = {plan.deconvolve}"))
+    if not quick:
+        gh, gw = plan.grid
+        for g in ([(1, 1)] if plan.grid != (1, 1) else []) + [(2 * gh, 2 * gw)]:
+            add("e", "plan: grid", f"td.restore default, grid {g[0]}x{g[1]} instead of the plan's {gh}x{gw}",
+                restore(dataclasses.replace(default, grid=g)), score=dec)
+        if name == LEAVE_OUT_SCENE:
+            rows.extend(leave_out_scenes(name, log, cam, sharp, exposure, k, repeats, floor))
+    return rows
+
+
+def with_accelerometer(log: ImuLog) -> ImuLog:
+    """``log`` with a synthetic accelerometer: smooth linear acceleration of about 1 m/s^2 plus gravity along IMU +y."""
+    t = log.time
+    lin = np.stack([0.8 * np.sin(2 * np.pi * 5 * t), 0.5 * np.cos(2 * np.pi * 4 * t), 0.3 * np.sin(2 * np.pi * 3 * t + 1)], -1)
+    grav = np.tile([0.0, 1.0, 0.0], (t.size, 1))
+    return ImuLog(time=t, gyro=log.gyro, accel=lin + STANDARD_GRAVITY * grav, gravity=grav)
+
+
+def leave_out_scenes(name, log, cam, sharp, exposure, k, repeats, floor) -> List[Row]:
+    """The translation and rolling-shutter decisions: each scene rendered exactly with what the pipeline may leave out."""
+    rows = []
+    score = scored(sharp, k)
+    cases = []
+    log_t = with_accelerometer(log)
+    cases.append(("translation", exact_blur(sharp, log_t, cam, exposure, distance=DISTANCE),
+                  [("kept (distance 0.3 m given)", log_t, cam, DISTANCE), ("left out (far scene assumed)", log_t, cam, None)]))
+    cam_rs = dataclasses.replace(cam, readout_time=READOUT)
+    cases.append(("rolling shutter", exact_blur(sharp, log, cam_rs, exposure, bands=BANDS),
+                  [("modelled (30 ms readout)", log, cam_rs, None), ("left out (global shutter assumed)", log, cam, None)]))
+    for what, clean, variants in cases:
+        noisy = seed_noise(clean, generator=0, round_input=False)
+        for label, log_, cam_, distance in variants:
+            fn = lambda l=log_, c=cam_, d=distance: td.restore(noisy, l, c, exposure, distance=d).image  # noqa: E731
+            out, seconds = timed(fn, repeats)
+            p, s = score(out)
+            rows.append(Row(name, "e", f"plan: {what}", f"{what} {label}", False, seconds, seconds / floor, p, s))
+            print(f"  {name:5s} (e) {rows[-1].label:58s} {seconds:8.3f} s  psnr {p:.4g}", flush=True)
+    return rows
+
+
+def pareto(rows: List[Row], key: str, higher_better: bool) -> List[Row]:
+    """The rows no other row beats in both ``key`` and seconds, fastest first."""
+    sign = -1.0 if higher_better else 1.0
+    pts = sorted((r for r in rows if getattr(r, key) is not None and r.seconds > 0), key=lambda r: (r.seconds, sign * getattr(r, key)))
+    front, best = [], float("inf")
+    for r in pts:
+        v = sign * getattr(r, key)
+        if v < best:
+            front.append(r)
+            best = v
+    return front
+
+
+def front_words(rows: List[Row], key: str, higher_better: bool, unit: str) -> List[str]:
+    """The front in words: for each error level, the fastest setting that reaches it."""
+    words = "up to" if higher_better else "down to"
+    name = "PSNR" if key == "psnr" else key.replace("_", " ")
+    return [f"- for {name} {words} {getattr(r, key):.3g} {unit}".rstrip() + f", use {r.label} ({r.seconds:.3g} s)"
+            for r in pareto(rows, key, higher_better)]
+
+
+GROUPS = [  # (parts, error key, higher is better, unit, title)
+    (("a",), "psf_l1", False, "", "IMU -> PSF: PSF L1 against the dense float64 reference"),
+    (("b",), "psnr", True, "dB", "forward model: PSNR against the exact projective blur"),
+    (("c", "d", "e"), "psnr", True, "dB", "restored image: PSNR against the sharp image"),
+]
+
+
+def report(rows: List[Row], args, seconds: float) -> str:
+    lines = ["# Error against run time", "",
+             f"`python scripts/error_vs_runtime.py --repeats {args.repeats}{' --quick' if args.quick else ''}` on "
+             f"{machine()}, {time.strftime('%Y-%m-%d')}; whole run {seconds:.0f} s. Scenes: {SIZE[0]} x {SIZE[1]} grey "
+             f"({SIZE[0] * SIZE[1] / 1e6:.2f} MP), f = {FOCAL:.0f} px, the exact projective blur, 8-bit noise (see the "
+             "script's docstring). Times: medians of the runs, seconds and as a multiple of the FFT floor (one "
+             "rfft2 + irfft2 of the image) measured in the same run. **Bold** = default settings. Plot: "
+             f"[{Path(args.out).name}.png]({Path(args.out).name}.png); every number: [{Path(args.out).name}.csv]({Path(args.out).name}.csv).", ""]
+    for scene in dict.fromkeys(r.scene for r in rows):
+        srows = [r for r in rows if r.scene == scene]
+        lines += [f"## Scene {scene}", ""]
+        for parts, key, higher, unit, title in GROUPS:
+            group = [r for r in srows if r.part in parts]
+            if not group:
+                continue
+            lines += [f"### {title}", "", "| part | family | setting | seconds | x floor | PSNR (dB) | SSIM | PSF L1 | centroid (px) | note |",
+                      "|---|---|---|---:|---:|---:|---:|---:|---:|---|"]
+            for r in group:
+                label = f"**{r.label}**" if r.default else r.label
+                cell = lambda v, f: "" if v is None else format(v, f)  # noqa: E731
+                lines.append(f"| {r.part} | {r.family} | {label} | {r.seconds:.3g} | {r.floor_ratio:.0f} | {cell(r.psnr, '.2f')} | "
+                             f"{cell(r.ssim, '.4f')} | {cell(r.psf_l1, '.4f')} | {cell(r.centroid_px, '.3f')} | {r.note} |")
+            lines += ["", "Pareto front (fastest first; each entry is the fastest setting reaching its error):", ""]
+            lines += front_words(group, key, higher, unit)
+            if parts == ("c", "d", "e"):
+                front = pareto(group, key, higher)
+                (dflt,) = [r for r in group if r.label == "td.restore default"]
+                if dflt in front:
+                    lines.append(f"\nThe default pipeline (td.restore default, {dflt.psnr:.2f} dB in {dflt.seconds:.3g} s) is on the front.")
+                else:
+                    better = [r for r in group if r.seconds <= dflt.seconds and r.psnr >= dflt.psnr and r is not dflt]
+                    lines.append(f"\nThe default pipeline (td.restore default, {dflt.psnr:.2f} dB in {dflt.seconds:.3g} s) is NOT on "
+                                 "the front: " + "; ".join(f"{r.label} reaches {r.psnr:.2f} dB in {r.seconds:.3g} s" for r in better) + ".")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def plot(rows: List[Row], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenes = list(dict.fromkeys(r.scene for r in rows))
+    fig, axes = plt.subplots(len(scenes), 3, figsize=(16, 5 * len(scenes)), squeeze=False)
+    for i, scene in enumerate(scenes):
+        for j, (parts, key, higher, unit, title) in enumerate(GROUPS):
+            ax = axes[i, j]
+            group = [r for r in rows if r.scene == scene and r.part in parts and r.seconds > 0]
+            for family in dict.fromkeys(r.family for r in group):
+                pts = sorted((r for r in group if r.family == family), key=lambda r: r.seconds)
+                line, = ax.plot([r.seconds for r in pts], [getattr(r, key) for r in pts], "o-", ms=5, label=family)
+                for r in pts:
+                    if r.default:
+                        ax.plot(r.seconds, getattr(r, key), "*", ms=16, color=line.get_color(), markeredgecolor="k")
+            front = pareto(group, key, higher)
+            ax.step([r.seconds for r in front], [getattr(r, key) for r in front], "k:", where="post", lw=1, label="Pareto front")
+            base = [r for r in rows if r.scene == scene and r.part == "c" and r.family == "input"]
+            if j == 2 and base:
+                ax.axhline(base[0].psnr, color="grey", ls="--", lw=1, label="blurred input")
+            floor = [r.seconds / r.floor_ratio for r in group if r.floor_ratio > 0]
+            if floor:
+                ax.axvline(floor[0], color="grey", ls="-.", lw=1, label="FFT floor")
+            ax.set_xscale("log")
+            if key == "psf_l1":
+                ax.set_yscale("log")
+            ax.set_xlabel("seconds (median, log)")
+            ax.set_ylabel(f"{key.replace('_', ' ')} {unit}".strip() + (" (lower is better)" if not higher else ""))
+            ax.set_title(f"{scene}: {title}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=6)
+    fig.suptitle("Error against run time (stars: defaults)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    print(f"written {path}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs per setting (median)")
+    ap.add_argument("--quick", action="store_true", help="a smoke test: few settings, the short scene only")
+    ap.add_argument("--scenes", nargs="*", default=None, help=f"of {list(SCENES)} (default: all; --quick: short)")
+    ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "error_vs_runtime"), help="output path stem")
+    args = ap.parse_args(argv)
+    scenes = args.scenes or (["short"] if args.quick else list(SCENES))
+    start = time.perf_counter()
+    rows: List[Row] = []
+    for name in scenes:
+        rows += run_scene(name, args.quick, args.repeats)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.with_suffix(".csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows({k: ("" if v is None else v) for k, v in dataclasses.asdict(r).items()} for r in rows)
+    plot(rows, out.with_suffix(".png"))
+    write_results(out.with_suffix(".md"), report(rows, args, time.perf_counter() - start), echo=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
