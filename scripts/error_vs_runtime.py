@@ -37,7 +37,8 @@ Interior = ``k`` px from every border (``k`` the 3 x 4 field's kernel size); out
 image) measured in the same run; the machine is named in the results. The Pareto fronts and
 whether the default pipeline lies on its front are computed here, not written by hand.
 
-Writes ``scripts/results/error_vs_runtime.md``, ``.csv`` and ``.png`` (``--out`` stem).
+Writes ``scripts/results/error_vs_runtime.md``, ``.csv`` and ``.png`` (``--out`` stem; ``--quick``,
+a smoke test of about a minute, writes under the git-ignored ``results/``).
 
     flock /tmp/torchdeblur-bench.lock python scripts/error_vs_runtime.py [--repeats 3] [--quick]
 """
@@ -282,8 +283,14 @@ def run_scene(name: str, quick: bool, repeats: int) -> List[Row]:
     plan = td.make_plan(log, cam, exposure, method=default.method, time_budget=default.time_budget)
     grid_note = f"plan grid {plan.grid[0]}x{plan.grid[1]}"
     add("e", "pipeline", "td.restore default", restore("default"), default=True, note=grid_note, score=dec)
-    for cfg in ("fast",) if quick else ("fast", "quality", "seed"):
-        add("e", "pipeline", f"td.restore {cfg}" + (" (the thesis as printed)" if cfg == "seed" else ""), restore(cfg), score=dec)
+    for cfg in ("fast",) if quick else ("fast", "quality"):
+        add("e", "pipeline", f"td.restore {cfg}", restore(cfg), score=dec)
+    if not quick:
+        # configs/pipelines/seed.yaml says blur_threshold 0 ("always deconvolve"), which make_plan refuses
+        # (it must be > 0): the smallest positive threshold keeps that meaning
+        seed = dataclasses.replace(PipelineConfig.load("seed"), blur_threshold=np.finfo(float).tiny)
+        add("e", "pipeline", "td.restore seed (the thesis as printed)", restore(seed), score=dec,
+            note="blur_threshold 0 -> tiny: the config's 0 is refused by make_plan")
     _, plan_s = timed(lambda: td.make_plan(log, cam, exposure, method=default.method, time_budget=default.time_budget), repeats)
     rows.append(Row(name, "e", "plan: leave out", "leave out deconvolution (blurred input, plan time)", False, plan_s,
                     plan_s / floor, *score(noisy), note=f"plan's choice: deconvolve = {plan.deconvolve}"))
@@ -322,15 +329,21 @@ def leave_out_scenes(name, log, cam, sharp, exposure, k, repeats, floor) -> List
             fn = lambda l=log_, c=cam_, d=distance: td.restore(noisy, l, c, exposure, distance=d).image  # noqa: E731
             out, seconds = timed(fn, repeats)
             p, s = score(out)
-            rows.append(Row(name, "e", f"plan: {what}", f"{what} {label}", False, seconds, seconds / floor, p, s))
+            plan = td.make_plan(log_, cam_, exposure, distance)
+            note = f"plan: translation {plan.translation}, rolling shutter {plan.rolling_shutter}, grid {plan.grid[0]}x{plan.grid[1]}"
+            rows.append(Row(name, "e", f"plan: {what}", f"{what} {label}", False, seconds, seconds / floor, p, s, note=note))
             print(f"  {name:5s} (e) {rows[-1].label:58s} {seconds:8.3f} s  psnr {p:.4g}", flush=True)
     return rows
 
 
+OWN_SCENES = ("plan: translation", "plan: rolling shutter")
+"""Families measured on their own scenes (another blur of the same sharp image): drawn, not on the front."""
+
+
 def pareto(rows: List[Row], key: str, higher_better: bool) -> List[Row]:
-    """The rows no other row beats in both ``key`` and seconds, fastest first."""
+    """The rows no other row beats in both ``key`` and seconds, fastest first (rows of :data:`OWN_SCENES` left out)."""
     sign = -1.0 if higher_better else 1.0
-    pts = sorted((r for r in rows if getattr(r, key) is not None and r.seconds > 0), key=lambda r: (r.seconds, sign * getattr(r, key)))
+    pts = sorted((r for r in rows if getattr(r, key) is not None and r.seconds > 0 and r.family not in OWN_SCENES), key=lambda r: (r.seconds, sign * getattr(r, key)))
     front, best = [], float("inf")
     for r in pts:
         v = sign * getattr(r, key)
@@ -361,7 +374,9 @@ def report(rows: List[Row], args, seconds: float) -> str:
              f"{machine()}, {time.strftime('%Y-%m-%d')}; whole run {seconds:.0f} s. Scenes: {SIZE[0]} x {SIZE[1]} grey "
              f"({SIZE[0] * SIZE[1] / 1e6:.2f} MP), f = {FOCAL:.0f} px, the exact projective blur, 8-bit noise (see the "
              "script's docstring). Times: medians of the runs, seconds and as a multiple of the FFT floor (one "
-             "rfft2 + irfft2 of the image) measured in the same run. **Bold** = default settings. Plot: "
+             "rfft2 + irfft2 of the image) measured in the same run, on a machine shared with other jobs (times vary "
+             "by up to several times between runs there). Parts (c) and (d) start from the 3 x 4 field of (a) (its "
+             "time not included); (e) runs from the IMU log (plan, field, deconvolution). **Bold** = default settings. Plot: "
              f"[{Path(args.out).name}.png]({Path(args.out).name}.png); every number: [{Path(args.out).name}.csv]({Path(args.out).name}.csv).", ""]
     for scene in dict.fromkeys(r.scene for r in rows):
         srows = [r for r in rows if r.scene == scene]
@@ -377,7 +392,9 @@ def report(rows: List[Row], args, seconds: float) -> str:
                 cell = lambda v, f: "" if v is None else format(v, f)  # noqa: E731
                 lines.append(f"| {r.part} | {r.family} | {label} | {r.seconds:.3g} | {r.floor_ratio:.0f} | {cell(r.psnr, '.2f')} | "
                              f"{cell(r.ssim, '.4f')} | {cell(r.psf_l1, '.4f')} | {cell(r.centroid_px, '.3f')} | {r.note} |")
-            lines += ["", "Pareto front (fastest first; each entry is the fastest setting reaching its error):", ""]
+            lines += ["", "Pareto front (fastest first; each entry is the fastest setting reaching its error"
+                      + ("; the translation and rolling-shutter rows restore other scenes and are left out of it" if "e" in parts else "")
+                      + "):", ""]
             lines += front_words(group, key, higher, unit)
             if parts == ("c", "d", "e"):
                 front = pareto(group, key, higher)
@@ -385,7 +402,7 @@ def report(rows: List[Row], args, seconds: float) -> str:
                 if dflt in front:
                     lines.append(f"\nThe default pipeline (td.restore default, {dflt.psnr:.2f} dB in {dflt.seconds:.3g} s) is on the front.")
                 else:
-                    better = [r for r in group if r.seconds <= dflt.seconds and r.psnr >= dflt.psnr and r is not dflt]
+                    better = [r for r in front if r.seconds <= dflt.seconds and r.psnr >= dflt.psnr]
                     lines.append(f"\nThe default pipeline (td.restore default, {dflt.psnr:.2f} dB in {dflt.seconds:.3g} s) is NOT on "
                                  "the front: " + "; ".join(f"{r.label} reaches {r.psnr:.2f} dB in {r.seconds:.3g} s" for r in better) + ".")
             lines.append("")
@@ -438,8 +455,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per setting (median)")
     ap.add_argument("--quick", action="store_true", help="a smoke test: few settings, the short scene only")
     ap.add_argument("--scenes", nargs="*", default=None, help=f"of {list(SCENES)} (default: all; --quick: short)")
-    ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "error_vs_runtime"), help="output path stem")
+    ap.add_argument("--out", default=None, help="output path stem (default: scripts/results/error_vs_runtime; "
+                    "--quick: the git-ignored results/error_vs_runtime_quick)")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = str(ROOT / "results" / "error_vs_runtime_quick" if args.quick else ROOT / "scripts" / "results" / "error_vs_runtime")
     scenes = args.scenes or (["short"] if args.quick else list(SCENES))
     start = time.perf_counter()
     rows: List[Row] = []

@@ -51,3 +51,22 @@ def test_median_time_is_a_median():
     calls = []
     assert S.median_time(lambda: calls.append(1), 3) >= 0 and len(calls) == 4  # one warm-up
     assert np.isfinite(S.median_time(lambda: None, 1, warmup=False))
+
+
+def test_error_vs_runtime_pareto_and_psf_errors():
+    import torch
+
+    from error_vs_runtime import Row, pareto, psf_errors
+    from torchdeblur.field import PSFField
+
+    rows = [Row("s", "c", "f", name, False, sec, psnr=p) for name, sec, p in
+            (("slow good", 3.0, 30.0), ("fast bad", 0.1, 20.0), ("dominated", 4.0, 25.0), ("mid", 1.0, 28.0), ("free", 0.0, 10.0))]
+    assert [r.label for r in pareto(rows, "psnr", True)] == ["fast bad", "mid", "slow good"]
+    assert [r.label for r in pareto(rows, "psnr", False)] == ["fast bad"]
+    a = torch.zeros(1, 2, 3, 3, dtype=torch.float64)
+    a[..., 1, 1] = 1.0
+    b = torch.zeros(1, 2, 5, 5, dtype=torch.float64)
+    b[0, 0, 2, 2] = 1.0
+    b[0, 1, 2, 4] = 1.0  # two pixels right of the centre
+    l1, centroid = psf_errors(PSFField.from_kernels(a, (9, 9)), PSFField.from_kernels(b, (9, 9)))
+    assert l1 == 1.0 and centroid == 2.0  # (0 + 2) / 2 cells; the shifted cell's centroid is 2 px off
