@@ -409,11 +409,17 @@ def report(rows: List[Row], args, seconds: float) -> str:
     return "\n".join(lines)
 
 
+MARKERS = "os^Dvp"
+POINTS_ONLY = ("pipeline", "scikit-image (one PSF)", "seed's way", "plan: leave out", "plan: grid")
+"""Families of distinct settings rather than a sweep: drawn as points, not joined."""
+
+
 def plot(rows: List[Row], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     scenes = list(dict.fromkeys(r.scene for r in rows))
     fig, axes = plt.subplots(len(scenes), 3, figsize=(16, 5 * len(scenes)), squeeze=False)
@@ -421,9 +427,11 @@ def plot(rows: List[Row], path: Path) -> None:
         for j, (parts, key, higher, unit, title) in enumerate(GROUPS):
             ax = axes[i, j]
             group = [r for r in rows if r.scene == scene and r.part in parts and r.seconds > 0]
-            for family in dict.fromkeys(r.family for r in group):
-                pts = sorted((r for r in group if r.family == family), key=lambda r: r.seconds)
-                line, = ax.plot([r.seconds for r in pts], [getattr(r, key) for r in pts], "o-", ms=5, label=family)
+            for n, family in enumerate(dict.fromkeys(r.family for r in group)):
+                pts = [r for r in group if r.family == family]  # in the order of the setting swept
+                style = MARKERS[n % len(MARKERS)] + ("" if family in POINTS_ONLY else "-")
+                line, = ax.plot([r.seconds for r in pts], [getattr(r, key) for r in pts], style, ms=5, label=family,
+                                color=f"C{n % 10}")
                 for r in pts:
                     if r.default:
                         ax.plot(r.seconds, getattr(r, key), "*", ms=16, color=line.get_color(), markeredgecolor="k")
@@ -436,6 +444,7 @@ def plot(rows: List[Row], path: Path) -> None:
             if floor:
                 ax.axvline(floor[0], color="grey", ls="-.", lw=1, label="FFT floor")
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             if key == "psf_l1":
                 ax.set_yscale("log")
             ax.set_xlabel("seconds (median, log)")
