@@ -37,7 +37,7 @@ def test_help_lists_the_commands(capsys):
         main(["--help"])
     assert info.value.code == 0
     out = capsys.readouterr().out
-    for command in ("deblur", "degrade", "psf", "bench", "demo"):
+    for command in ("deblur", "degrade", "psf", "bench", "evaluate", "demo"):
         assert command in out
 
 
