@@ -1,4 +1,4 @@
-"""The ``torchdeblur`` command: deblur, degrade, dataset, psf, bench, demo.
+"""The ``torchdeblur`` command: deblur, degrade, dataset, psf, bench, evaluate, demo.
 
 Every failure on bad input prints one line, ``torchdeblur: error: ...``, and exits with 2;
 nothing is overwritten without ``--force``.
@@ -134,15 +134,29 @@ def cmd_psf(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench, format_table
+    from .bench import QUICK, bench, format_table
 
     def progress(name: str) -> None:
         if not args.json:
             print(f"  ... {name}", file=sys.stderr, flush=True)
 
-    report = bench(tuple(args.size), scene=args.scene, methods=args.methods, restore=not args.no_restore,
-                   repeats=args.repeats, device=args.device, progress=progress)
+    size, scene, repeats, methods = ((QUICK["size"], QUICK["scene"], QUICK["repeats"], QUICK["methods"]) if args.quick
+                                     else (tuple(args.size), args.scene, args.repeats, ["wiener", "richardson_lucy"]))
+    report = bench(size, scene=scene, methods=methods if args.methods is None else args.methods, restore=not args.no_restore,
+                   repeats=repeats, device=args.device, progress=progress)
     print(json.dumps(report, indent=2) if args.json else format_table(report))
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluate import evaluate, summary
+
+    out = Path(args.output)
+    for path in (out, out.with_suffix(".md"), out.with_suffix(".png")):
+        _check_output(path, args.force)
+    rows = evaluate(args.dataset, args.methods, output=out, crop=args.crop, device=args.device)
+    print(summary(rows, title=f"Evaluation of {args.dataset}"))
+    print(f"wrote {out}, {out.with_suffix('.md')}, {out.with_suffix('.png')}")
     return 0
 
 
@@ -220,7 +234,7 @@ def _common(p: argparse.ArgumentParser, image: bool = True) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torchdeblur", description="Remove camera-shake blur using the phone's IMU log.")
-    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,dataset,psf,bench,demo}")
+    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,dataset,psf,bench,evaluate,demo}")
     sub.required = True
 
     p = sub.add_parser("deblur", help="deblur a photo with its IMU log")
@@ -273,14 +287,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="time the stages against the FFT floor, with peak memory")
     p.add_argument("--size", nargs=2, type=int, default=(768, 1024), metavar=("H", "W"))
-    p.add_argument("--scene", default="global", choices=("global", "rolling"),
-                   help="global: 0.1 s hand shake, 3x4 field; rolling: 25 ms readout, 0.02 s fast shake, 24x32 field")
+    p.add_argument("--scene", default="global", choices=("global", "rolling", "quick"),
+                   help="global: 0.1 s hand shake, 3x4 field; rolling: 25 ms readout, 0.02 s fast shake, 24x32 field; "
+                        "quick: 50 ms of shake, 2x2 field (CI size)")
+    p.add_argument("--quick", action="store_true", help="the CI-sized run: 96x128, scene quick, 3 repeats (a few seconds)")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--methods", nargs="*", default=["wiener", "richardson_lucy"])
+    p.add_argument("--methods", nargs="*", default=None, help="deconvolvers, name or name:key=value,... "
+                   "(default: wiener richardson_lucy; --quick: wiener)")
     p.add_argument("--no-restore", action="store_true", help="skip the main job (td.restore, default pipeline)")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(run=cmd_bench)
+
+    p = sub.add_parser("evaluate", help="run methods over a dataset of sharp/blurred pairs with fields: CSV, summary, plot")
+    p.add_argument("dataset", help="folder with manifest.jsonl (torchdeblur dataset) or <id>_sharp.png, <id>_blurred.png, <id>_field.npz")
+    p.add_argument("--methods", nargs="+", required=True,
+                   help="identity, seed, or a deconvolver as name or name:key=value,... (spatial=seed for the seed's stitch)")
+    p.add_argument("-o", "--output", required=True, help="CSV path; the summary (.md) and plot (.png) go beside it")
+    p.add_argument("--crop", type=int, default=None, help="pixels left out at every border (default: the field's kernel size)")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output")
+    p.set_defaults(run=cmd_evaluate)
 
     p = sub.add_parser("demo", help="the whole pipeline on bundled data, no arguments needed")
     p.add_argument("--out", default="torchdeblur-demo", help="output folder (default: ./torchdeblur-demo)")
