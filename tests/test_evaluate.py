@@ -144,3 +144,26 @@ def test_cli_evaluate(dataset, tmp_path, capsys):
     assert rc == 0 and out.is_file() and "| wiener | 2 / 5 |" in text
     rc = main(["evaluate", str(dataset), "--methods", "identity", "-o", str(out)])
     assert rc == 2 and "exists" in capsys.readouterr().err
+
+
+def test_evaluates_what_the_dataset_command_writes(tmp_path):
+    """``torchdeblur dataset`` then ``torchdeblur evaluate``: every sample found and scored, the
+    16-bit pairs read at 16 bits (identity's PSNR recomputed from the files)."""
+    src = tmp_path / "src"
+    g = torch.Generator().manual_seed(0)
+    write_image(src / "a.png", torch.rand(3, 48, 64, generator=g))
+    write_image(src / "b.png", torch.rand(3, 48, 64, generator=g))
+    out = tmp_path / "out"
+    assert main(["dataset", str(src), str(out), "--per-image", "2", "--seed", "3", "--bits", "16",
+                 "--forward", "spatially_variant"]) == 0
+    assert main(["evaluate", str(out), "--methods", "identity", "wiener", "-o", str(tmp_path / "r.csv")]) == 0
+    with open(tmp_path / "r.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 8 and {r["status"] for r in rows} == {"ok"}
+    first = json.loads((out / "manifest.jsonl").read_text().splitlines()[0])
+    sharp, info = read_image(out / first["sharp"])
+    blurred, _ = read_image(out / first["blurred"])
+    assert info.bits == 16
+    row = next(r for r in rows if r["id"] == first["id"] and r["method"] == "identity")
+    expected = td.psnr(blurred[None], sharp[None], crop=int(row["crop"]))
+    assert float(row["psnr"]) == pytest.approx(float(expected), abs=1e-4)
