@@ -59,6 +59,17 @@ def test_restore_runs_the_plan_and_skips_a_still_camera():
         td.restore(torch.rand(1, 1, 40, 60), moving, cam, (0.2, 0.3))
 
 
+def test_seed_pipeline_runs_and_always_deconvolves():
+    """Its ``blur_threshold: 0`` means: deconvolve whatever the blur (the thesis never skips)."""
+    t = np.linspace(0, 1, 101)
+    cam = td.Camera(focal_length_mm=5.1, pixel_size_mm=0.0017 * 40, image_size=(45, 60))
+    x = torch.rand(1, 1, 45, 60, generator=torch.Generator().manual_seed(1))
+    still = td.ImuLog(time=t, gyro=np.zeros((101, 3)))
+    result = td.restore(x, still, cam, (0.2, 0.3), config="seed")
+    assert result.plan.deconvolve and result.plan.grid == (3, 4)
+    assert result.image.shape == x.shape and bool(torch.isfinite(result.image).all())
+
+
 @pytest.mark.parametrize("name", ["default", "fast", "quality", "seed"])
 def test_pipeline_configs_load(name):
     cfg = PipelineConfig.load(name)

@@ -183,7 +183,8 @@ def make_plan(
         camera: :class:`~torchdeblur.camera.Camera`.
         exposure: ``(t_start, t_end)`` camera time, seconds.
         distance: scene distance, metres; ``None`` = far.
-        translation_threshold, field_tolerance, blur_threshold: pixels.
+        translation_threshold, field_tolerance, blur_threshold: pixels (``blur_threshold`` 0:
+            always deconvolve).
         grids: candidate ``(gh, gw)``, coarsest first.
         samples: path samples per probe point (the plan's estimates, not the PSF's).
         method, method_options: the deconvolution to cost (its options are passed on in
@@ -206,8 +207,9 @@ def make_plan(
     if window.shape != (2,) or window[1] < window[0]:
         raise InputValueError(f"`exposure` must be (t_start, t_end) with t_end >= t_start, got {exposure!r}")
     ts, te = float(window[0]), float(window[1])
-    for name, value in (("translation_threshold", translation_threshold), ("field_tolerance", field_tolerance), ("blur_threshold", blur_threshold)):
+    for name, value in (("translation_threshold", translation_threshold), ("field_tolerance", field_tolerance)):
         check_positive(value, name)
+    check_positive(blur_threshold, "blur_threshold", strict=False)  # 0: always deconvolve (the seed's way)
     if distance is not None:
         distance = check_positive(distance, "distance", finite=False)
         distance = None if math.isinf(distance) else distance
