@@ -286,11 +286,7 @@ def run_scene(name: str, quick: bool, repeats: int) -> List[Row]:
     for cfg in ("fast",) if quick else ("fast", "quality"):
         add("e", "pipeline", f"td.restore {cfg}", restore(cfg), score=dec)
     if not quick:
-        # configs/pipelines/seed.yaml says blur_threshold 0 ("always deconvolve"), which make_plan refuses
-        # (it must be > 0): the smallest positive threshold keeps that meaning
-        seed = dataclasses.replace(PipelineConfig.load("seed"), blur_threshold=np.finfo(float).tiny)
-        add("e", "pipeline", "td.restore seed (the thesis as printed)", restore(seed), score=dec,
-            note="blur_threshold 0 -> tiny: the config's 0 is refused by make_plan")
+        add("e", "pipeline", "td.restore seed (the thesis as printed)", restore("seed"), score=dec)
     _, plan_s = timed(lambda: td.make_plan(log, cam, exposure, method=default.method, time_budget=default.time_budget), repeats)
     rows.append(Row(name, "e", "plan: leave out", "leave out deconvolution (blurred input, plan time)", False, plan_s,
                     plan_s / floor, *score(noisy), note=f"plan's choice: deconvolve = {plan.deconvolve}"))
