@@ -63,8 +63,17 @@ def test_the_mask_removes_the_ringing_around_a_clipped_highlight(deconvolve):
 def test_no_clipped_pixel_no_mask_and_the_same_result():
     _, blurred, field, _ = _lamp_scene(brightness=0.0)
     assert saturation_mask(blurred, "auto") is None
-    torch.testing.assert_close(richardson_lucy_field(blurred, field, num_iter=5),
+    torch.testing.assert_close(richardson_lucy_field(blurred, field, num_iter=5, saturation="auto"),
                                richardson_lucy_field(blurred, field, num_iter=5, saturation="off"))
+
+
+def test_tensor_default_is_off_photos_get_auto():
+    """A tensor's white pixels may be data (a rendered scene): the deconvolvers' default is
+    ``"off"``, as :func:`torchdeblur.restore` uses for tensors; photos from files get ``"auto"``."""
+    _, blurred, field, _ = _lamp_scene(brightness=8.0)
+    assert saturation_mask(blurred, "auto") is not None
+    torch.testing.assert_close(hyper_laplacian_field(blurred, field, solver="regions"),
+                               hyper_laplacian_field(blurred, field, solver="regions", saturation="off"))
 
 
 def test_saturation_values():

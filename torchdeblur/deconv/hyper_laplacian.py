@@ -497,7 +497,7 @@ def hyper_laplacian_field(
     margin: Optional[int] = None,
     window: str = "hat",
     overlap: float = 1.0,
-    saturation: Union[str, float, None] = "auto",
+    saturation: Union[str, float, None] = "off",
 ) -> torch.Tensor:
     """Hyper-Laplacian deconvolution of a spatially-variant blur.
 
@@ -552,15 +552,17 @@ def hyper_laplacian_field(
         window, overlap: the windows, as :func:`~torchdeblur.blur.partition_windows` (the
             defaults are those of :func:`~torchdeblur.blur.spatially_variant_blur`).
         cg_iterations: ``"operator"`` only: CG steps per x-step.
-        saturation: clipped highlights: ``"auto"`` (default) finds the pixels at or above
+        saturation: clipped highlights: ``"auto"`` (what :func:`torchdeblur.restore` passes for
+            photos read from files) finds the pixels at or above
             :data:`~torchdeblur.deconv.saturation.SATURATION_LEVEL` and a rim around them
             (:func:`~torchdeblur.deconv.saturation.saturation_mask`; Whyte et al. 2014): the
             regions drop them from the data term (refreshed with the blur of the estimate,
             :data:`MASK_REFRESHES`); the operator keeps them as lower bounds (in ``A^T T A``
             only where ``A x`` falls below them: dropped outright, the conjugate gradients
             left the unconstrained bright areas wrong, 24.6 against 31.0 dB on the demo scene
-            of ``torchdeblur demo``, 30.9 this way); a level in ``(0, 1]``; ``"off"`` or
-            ``None``: every pixel is data.
+            of ``torchdeblur demo``, 30.9 this way); a level in ``(0, 1]``; ``"off"`` (default:
+            a tensor's white pixels may be data, as in a rendered scene) or ``None``: every pixel
+            is data.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).

@@ -81,7 +81,7 @@ def richardson_lucy_field(
     init: Optional[Union[float, torch.Tensor]] = None,
     window: str = "hat",
     overlap: float = 1.0,
-    saturation: Union[str, float, None] = "auto",
+    saturation: Union[str, float, None] = "off",
 ) -> torch.Tensor:
     """Richardson-Lucy with the spatially-variant forward operator and its adjoint.
 
@@ -102,11 +102,13 @@ def richardson_lucy_field(
         window, overlap: the windows of the forward model (:func:`~torchdeblur.blur.partition_windows`);
             ``overlap`` below 1 is cheaper (tiles ``(1 + overlap)`` cells wide) and less
             faithful to a smoothly varying field.
-        saturation: clipped highlights: ``"auto"`` (default) discards the pixels at or above
+        saturation: clipped highlights: ``"auto"`` (what :func:`torchdeblur.restore` passes for
+            photos read from files) discards the pixels at or above
             :data:`~torchdeblur.deconv.saturation.SATURATION_LEVEL` and a rim of
             :data:`~torchdeblur.deconv.saturation.SATURATION_DILATION` pixels around them from the data term
             (:func:`~torchdeblur.deconv.saturation.saturation_mask`; Whyte et al. 2014); a
-            level in ``(0, 1]``; ``"off"`` or ``None``: every pixel is data.
+            level in ``(0, 1]``; ``"off"`` (default: a tensor's white pixels may be data, as in a
+            rendered scene) or ``None``: every pixel is data.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred``; non-negative.
@@ -168,7 +170,7 @@ def wiener_field(
     margin: Optional[int] = None,
     window: str = "hat",
     overlap: float = 1.0,
-    saturation: Union[str, float, None] = "auto",
+    saturation: Union[str, float, None] = "off",
 ) -> torch.Tensor:
     """Wiener-Hunt deconvolution per region, blended with the forward model's windows.
 
