@@ -82,6 +82,9 @@ def test_profile_overrides_and_paths(tmp_path):
     p.write_text("focal_length_mm: 4.0\npixel_size_mm: 0.002\nsensor_size: [30, 40]\nreadout_time: 0.03\n")
     cam = Camera.from_profile(p, readout_time=0.01)
     assert cam.image_size == (30, 40) and cam.readout_time == 0.01 and cam.name == "cam"
+    assert cam.gyro_scale == 1.0 and Camera.from_profile("iphone13-wide").gyro_scale == 1.0
+    p.write_text("focal_length_mm: 4.0\npixel_size_mm: 0.002\nsensor_size: [30, 40]\ngyro_scale: 1.19\n")
+    assert Camera.from_profile(p).gyro_scale == 1.19
     p.write_text("focal_length_mm: 4.0\nbogus: 1\n")
     with pytest.raises(ConfigError, match="bogus"):
         Camera.from_profile(p, image_size=(30, 40))

@@ -66,6 +66,25 @@ def test_cam_R_imu_rotates_the_body_rate():
     np.testing.assert_allclose(matrix_to_rotvec(r), cam_R_imu @ omega_imu * 0.4, atol=1e-12)
 
 
+def test_gyro_scale_multiplies_the_rotation_angle():
+    t = np.linspace(0, 1, 101)
+    w = np.stack([0.3 * np.sin(4 * t), 0.5 * np.cos(3 * t), 0.2 + 0.0 * t], axis=-1)  # a varying axis
+    log = ImuLog(time=t, gyro=w)
+    times = np.array([0.1, 0.3, 0.6])
+    single = Motion(log, Camera(5.1, 0.0017, (37, 53)), (0.0, 1.0)).trajectory(times).rotations
+    double = Motion(log, Camera(5.1, 0.0017, (37, 53), gyro_scale=2.0), (0.0, 1.0)).trajectory(times).rotations
+    doubled_log = Motion(ImuLog(time=t, gyro=2 * w), Camera(5.1, 0.0017, (37, 53)), (0.0, 1.0)).trajectory(times).rotations
+    np.testing.assert_allclose(double, doubled_log, atol=1e-12)
+    # about a fixed axis the angle is exactly twice (and not so about a turning axis: checked above)
+    fixed = ImuLog(time=t, gyro=np.tile([0.1, -0.4, 0.2], (101, 1)))
+    a1 = rotation_angle(Motion(fixed, CAM, (0.0, 1.0)).trajectory(times).rotations)
+    a2 = rotation_angle(Motion(fixed, Camera(5.1, 0.0017, (37, 53), gyro_scale=2.0), (0.0, 1.0)).trajectory(times).rotations)
+    np.testing.assert_allclose(a2, 2 * a1, rtol=1e-12)
+    assert a1[-1] > 0.2
+    with pytest.raises(InputValueError, match="gyro_scale"):
+        Camera(5.1, 0.0017, (37, 53), gyro_scale=0.0)
+
+
 # Difference between the seed's per-axis integration and SO(3), for a rotation of total angle
 # theta whose axis turns from x to y during the exposure (a pan that becomes a tilt).
 SEED_VS_SO3 = {0.01: (1e-6, 1e-4), 0.1: (1e-4, 1e-2), 1.0: (1e-2, 0.5)}

@@ -6,7 +6,8 @@ Convention:
     ``((W - 1) / 2, (H - 1) / 2)``. ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with
     ``fx = focal_length_mm / pixel_size_mm``: the *physical* focal length (about 5.1 mm on an
     iPhone 13 main camera), never the 35 mm-equivalent one. ``cam_R_imu`` maps IMU vectors into
-    the camera frame (``w_cam = cam_R_imu @ w_imu``) and must be a proper rotation.
+    the camera frame (``w_cam = cam_R_imu @ w_imu``) and must be a proper rotation;
+    ``gyro_scale`` multiplies the rates (``w_cam = gyro_scale * cam_R_imu @ w_imu``).
 """
 
 from __future__ import annotations
@@ -63,6 +64,9 @@ class Camera:
             the last row's; ``0`` = global shutter.
         time_offset: seconds added to camera times (the exposure) to find them on the IMU
             log's clock.
+        gyro_scale: factor on the gyro rates wherever motion is integrated (``w_cam =
+            gyro_scale * cam_R_imu @ w_imu``); ``1`` = the rates as logged. A gyro that
+            reads 20% low needs ``1.25`` (see :func:`torchdeblur.calibrate`).
         skew: ``K[0, 1]``.
         gyro_smoothing: smoothing factor ``s`` of the gyro splines (scipy ``UnivariateSpline``;
             ``0`` interpolates).
@@ -82,6 +86,7 @@ class Camera:
     principal_point: Optional[Tuple[float, float]] = None
     readout_time: float = 0.0
     time_offset: float = 0.0
+    gyro_scale: float = 1.0
     skew: float = 0.0
     gyro_smoothing: float = 0.0
     accel_smoothing: float = 0.0
@@ -102,6 +107,7 @@ class Camera:
             set_("principal_point", (float(pp[0]), float(pp[1])))
         set_("readout_time", check_positive(self.readout_time, "readout_time", strict=False))
         set_("time_offset", float(as_float64_array([self.time_offset], "time_offset", ndim=1)[0]))
+        set_("gyro_scale", check_positive(self.gyro_scale, "gyro_scale"))
         set_("skew", float(as_float64_array([self.skew], "skew", ndim=1)[0]))
         set_("gyro_smoothing", check_positive(self.gyro_smoothing, "gyro_smoothing", strict=False))
         set_("accel_smoothing", check_positive(self.accel_smoothing, "accel_smoothing", strict=False))

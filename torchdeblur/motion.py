@@ -3,7 +3,7 @@
 Convention:
     ``R(t)`` is the orientation of the camera at ``t`` relative to ``t0`` (its columns are the
     camera axes at ``t`` written in the ``t0`` camera frame), solving ``dR/dt = R [w_cam]x`` with
-    ``R(t0) = I``, where ``w_cam = cam_R_imu @ w_imu`` is the body angular velocity. ``c(t)`` is
+    ``R(t0) = I``, where ``w_cam = gyro_scale * cam_R_imu @ w_imu`` is the body angular velocity. ``c(t)`` is
     the camera centre at ``t`` in the ``t0`` frame, metres. A static point with ``t0``-camera
     coordinates ``X0`` is seen at ``X_t = R(t)^T (X0 - c(t))``. Everything here is float64.
 
@@ -157,7 +157,8 @@ class Motion:
 
     Args:
         log: :class:`~torchdeblur.imu.ImuLog`.
-        camera: :class:`~torchdeblur.camera.Camera` (``cam_R_imu`` and the spline smoothing).
+        camera: :class:`~torchdeblur.camera.Camera` (``cam_R_imu``, ``gyro_scale`` and the spline
+            smoothing).
         span: ``(t_a, t_b)`` on the log's clock that later calls stay inside.
         translation: also fit the accelerometer (needs ``log.accel``).
         gyro_bias: ``(3,)`` rad/s in the IMU frame, subtracted from the gyro (see
@@ -196,9 +197,9 @@ class Motion:
         if gyro_bias is not None:
             gyro = gyro - as_float64_array(gyro_bias, "gyro_bias", ndim=1)
         s_gyro = camera.gyro_smoothing if gyro_smoothing is None else gyro_smoothing
-        self._gyro = _Spline3(t[sl], gyro @ rot.T, s_gyro)
+        self._gyro = _Spline3(t[sl], camera.gyro_scale * gyro @ rot.T, s_gyro)
         self._shift = None if gyro_time_shift is None else as_float64_array(gyro_time_shift, "gyro_time_shift", ndim=1)
-        self.max_rate = float(np.linalg.norm(gyro, axis=1).max())
+        self.max_rate = camera.gyro_scale * float(np.linalg.norm(gyro, axis=1).max())
         self._accel = None
         self.gravity_estimated = False
         if translation:

@@ -7,5 +7,6 @@ sensor_size: [3000, 4000]
 cam_R_imu: null
 readout_time: 0.0
 time_offset: 0.0
+gyro_scale: 1.0
 gyro_smoothing: 0.0
 accel_smoothing: 0.0

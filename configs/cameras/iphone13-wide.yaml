@@ -16,5 +16,6 @@ cam_R_imu:
   - [0.0, 0.0, -1.0]
 readout_time: 0.0            # rolling-shutter readout, s (unknown for this sensor: 0 = global)
 time_offset: 0.0             # s added to camera times to find them on the IMU log's clock
+gyro_scale: 1.0              # factor on the gyro rates (w_cam = gyro_scale * cam_R_imu @ w_imu); fitted by `torchdeblur calibrate`
 gyro_smoothing: 0.002307     # scipy UnivariateSpline s, the seed's iPhone 13 values
 accel_smoothing: 0.0782
