@@ -10,6 +10,7 @@ The public API (DESIGN section 5)::
 """
 
 from . import data, deconv, errors
+from .calibrate import Calibration, calibrate
 from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .camera import Camera
 from .field import PSFField
@@ -24,6 +25,7 @@ __all__ = [
     "data",
     "deconv",
     "errors",
+    "Calibration",
     "Camera",
     "Deblur",
     "ImuLog",
@@ -33,6 +35,7 @@ __all__ = [
     "Plan",
     "Restoration",
     "SpatiallyVariantBlur",
+    "calibrate",
     "deblur",
     "estimate_gyro_bias",
     "homographies",

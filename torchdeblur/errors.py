@@ -42,5 +42,10 @@ class BudgetError(InputValueError):
     """No representation of the work fits the time or memory budget (the message names both)."""
 
 
+class CalibrationError(InputValueError):
+    """The observations cannot determine what a calibration was asked to fit (too few frames or
+    matches, no rotation in the burst); the message names the parameter or the frames."""
+
+
 class TorchDeblurWarning(UserWarning):
     """Questionable but usable input (e.g. gyro values that look like deg/s)."""

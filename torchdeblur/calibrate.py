@@ -1,0 +1,785 @@
+"""Camera-IMU calibration from the photos: time offset, rolling-shutter readout, gyro scale.
+
+The gyro predicts how the image moves between two frames; the frames themselves show how it
+moved. :func:`calibrate` fits the camera's ``time_offset``, ``readout_time``, ``gyro_scale``
+(and optionally a small ``cam_R_imu`` correction) so that the two agree: a coarse scan of the
+time offset, then a robust local least-squares fit (``scipy.optimize.least_squares``,
+``loss="soft_l1"``), with a 1-sigma uncertainty per fitted value from its Jacobian.
+
+Observations, either:
+
+* **frames** (a burst or video frames, blurred is the normal case): ORB feature matches between
+  consecutive frames (scikit-image), filtered by a RANSAC homography and refined to sub-pixel
+  accuracy by patch cross-correlation; each match is predicted
+  through ``H_ij = K R_j^T R_i K^-1`` per row (rolling shutter), each frame's orientation averaged
+  over its exposure, so a blurred feature is predicted at the centroid of its blur;
+* **poses** (camera orientations from another source, e.g. structure-from-motion): relative
+  rotations over 0.2-0.5 s windows against the gyro's, after a time shift from the correlation of
+  the angular speeds and the IMU-to-camera rotation from Wahba's problem (Kabsch).
+
+Convention:
+    ``time_offset`` is added to camera times to find them on the log's clock, as in
+    :class:`~torchdeblur.camera.Camera`. Poses are ``world_R_cam`` (columns = the camera's axes in
+    a fixed world frame), so ``poses[i]^T poses[j]`` is the camera's rotation ``R`` from ``i`` to
+    ``j`` in DESIGN section 3's sense.
+
+References:
+    Karpenko, Jacobs, Baek, Levoy, "Digital video stabilization and rolling shutter correction
+    using gyroscopes", Stanford CSTR 2011-03 (time offset and readout from feature tracks).
+    Rublee, Rabaud, Konolige, Bradski, "ORB: an efficient alternative to SIFT or SURF", ICCV 2011.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+from scipy.optimize import least_squares
+
+from ._check import as_float64_array, check_positive
+from .camera import Camera
+from .errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+from .motion import Motion
+from .rotation import matrix_to_rotvec, rotation_angle, rotvec_to_matrix
+
+PARAMETERS = ("time_offset", "readout_time", "gyro_scale", "cam_R_imu")
+"""What :func:`calibrate` can fit."""
+FRAME_FIT = ("time_offset", "readout_time", "gyro_scale")
+POSE_FIT = ("time_offset", "gyro_scale", "cam_R_imu")
+"""The default ``fit`` for frames and for poses (poses hold no row timing: no readout)."""
+UNIT = {"time_offset": 1e-3, "readout_time": 1e-3, "gyro_scale": 1e-2, "cam_R_imu": 1e-3}
+"""The change of each parameter the fit works in and the determinability test probes: 1 ms, 1 ms,
+1 %, 1 mrad."""
+MIN_SENSITIVITY_PX = 0.02
+"""A parameter whose unit change (:data:`UNIT`) moves the predicted matches by less than this
+(rms, pixels) cannot be determined from the observations."""
+MIN_MATCHES = 12
+"""Fewest RANSAC-inlier matches a frame pair must keep."""
+ORB_KEYPOINTS = 800
+PATCH = 24
+"""Side, pixels, of the patches that refine each match to sub-pixel accuracy."""
+RANSAC_THRESHOLD_PX = 3.0
+"""RANSAC inlier distance: loose, since a rolling shutter bends the single homography."""
+ROW_KNOTS = 9
+"""Rows at which each frame's mean orientation is computed (interpolated between them)."""
+EXPOSURE_SAMPLES = 9
+"""Orientations averaged over each exposure."""
+SCAN_STEP = 0.002
+"""Step of the coarse time-offset scan, seconds."""
+READOUT_STARTS = (0.015, 0.035)
+"""Readouts, seconds above the input's, the frame fit is also started from (the best is kept)."""
+SOFT_L1_SCALE_PX = 1.0
+"""Residual, pixels, beyond which the robust loss grows linearly (frames)."""
+POSE_WINDOW = (0.2, 0.5)
+"""Durations, seconds, of the pose windows compared with the gyro (as the oracle script)."""
+SOFT_L1_SCALE_RAD = math.radians(0.5)
+"""The same for pose residuals, radians."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What :func:`calibrate` found.
+
+    Attributes:
+        camera: the fitted :class:`~torchdeblur.camera.Camera` (the input one, unchanged, when the
+            fit did not lower the residual: see ``improved``).
+        initial: the camera the fit started from.
+        fitted: the names of the fitted parameters.
+        values: fitted value per name (``cam_R_imu``: its ``(3, 3)`` matrix).
+        uncertainty: 1-sigma per name, from the Jacobian of the robust least squares at the
+            solution (``cam_R_imu``: ``(3,)`` radians, per axis of the correction).
+        residual_px: ``(before, after)`` rms prediction error, pixels (poses: rotation error
+            times the focal length).
+        pairs: one dict per frame pair (or pose window length): ``i, j, matches, measured_px,
+            predicted_before_px, predicted_after_px, residual_before_px, residual_after_px``.
+        scan: ``(offsets, residual_px)`` of the coarse time-offset scan, seconds and pixels.
+        improved: whether the fit lowered the residual; if not, ``camera`` is ``initial``.
+        source: ``"frames"`` or ``"poses"``.
+    """
+
+    camera: Camera
+    initial: Camera
+    fitted: Tuple[str, ...]
+    values: Dict[str, object]
+    uncertainty: Dict[str, object]
+    residual_px: Tuple[float, float]
+    pairs: List[dict]
+    scan: Tuple[np.ndarray, np.ndarray]
+    improved: bool
+    source: str
+    meta: dict = field(default_factory=dict)
+
+    def summary(self) -> str:
+        """Before/after residual and each fitted value with its uncertainty, one per line."""
+        lines = [f"residual: {self.residual_px[0]:.3f} px -> {self.residual_px[1]:.3f} px"
+                 + ("" if self.improved else " (not lowered: the input values are kept)")]
+        for name in self.fitted:
+            v, s = self.values[name], self.uncertainty[name]
+            if name in ("time_offset", "readout_time"):
+                lines.append(f"{name}: {v * 1e3:.3f} +- {s * 1e3:.3f} ms")
+            elif name == "gyro_scale":
+                lines.append(f"{name}: {v:.4f} +- {s:.4f}")
+            else:
+                angle = math.degrees(float(rotation_angle(np.asarray(v) @ self.initial.cam_R_imu.T)))
+                lines.append(f"{name}: {np.round(np.asarray(v), 4).tolist()} ({angle:.3f} deg from the input; "
+                             f"+- {np.round(np.degrees(np.asarray(s)), 3).tolist()} deg per axis)")
+        return "\n".join(lines)
+
+    def table(self) -> str:
+        """The per-pair table, markdown."""
+        head = "| i | j | matches | measured px | predicted before px | predicted after px | residual before px | residual after px |"
+        rows = [head, "|" + "---|" * 8]
+        for p in self.pairs:
+            rows.append(f"| {p['i']} | {p['j']} | {p['matches']} | {p['measured_px']:.2f} | {p['predicted_before_px']:.2f} | "
+                        f"{p['predicted_after_px']:.2f} | {p['residual_before_px']:.3f} | {p['residual_after_px']:.3f} |")
+        return "\n".join(rows)
+
+    def plot(self, path) -> Path:
+        """Draw the residual against the time offset, and predicted vs measured motion per pair.
+
+        Returns:
+            the written path (format from its suffix).
+        """
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+        offsets, res = self.scan
+        a.plot(offsets * 1e3, res, ".-", ms=3)
+        a.axvline(self.initial.time_offset * 1e3, color="grey", ls="--", label="input")
+        a.axvline(self.camera.time_offset * 1e3, color="k", label="fitted")
+        a.set_xlabel("time offset, ms")
+        a.set_ylabel("rms residual, px (other values at their input)")
+        a.legend()
+        idx = np.arange(len(self.pairs))
+        b.plot(idx, [p["measured_px"] for p in self.pairs], "ko", label="measured")
+        b.plot(idx, [p["predicted_before_px"] for p in self.pairs], "x", label="predicted, input camera")
+        b.plot(idx, [p["predicted_after_px"] for p in self.pairs], "+", ms=10, label="predicted, fitted camera")
+        b.set_xticks(idx, [f"{p['i']}-{p['j']}" for p in self.pairs], rotation=90 if len(idx) > 12 else 0)
+        b.set_xlabel("pair")
+        b.set_ylabel("median motion, px")
+        b.legend()
+        fig.tight_layout()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        return path
+
+
+# ----------------------------------------------------------------------------------------------
+# parameters
+# ----------------------------------------------------------------------------------------------
+
+
+def _check_fit(fit, default: Tuple[str, ...], source: str) -> Tuple[str, ...]:
+    if fit is None:
+        return default
+    if isinstance(fit, str):
+        fit = (fit,)
+    fit = tuple(fit)
+    unknown = [f for f in fit if f not in PARAMETERS]
+    if unknown or not fit or len(set(fit)) != len(fit):
+        raise InputValueError(f"`fit` must name distinct parameters among {PARAMETERS}, got {fit!r}")
+    if source == "poses" and "readout_time" in fit:
+        raise CalibrationError(
+            "`fit` asks for readout_time, which poses cannot determine (one orientation per frame, no row "
+            f"timing): fit it from frames, or pass fit without it (e.g. {POSE_FIT})"
+        )
+    return tuple(p for p in PARAMETERS if p in fit)
+
+
+def _size(name: str) -> int:
+    return 3 if name == "cam_R_imu" else 1
+
+
+class _Params:
+    """The fitted parameters as one vector in :data:`UNIT` units, and back to a camera.
+
+    With both ``time_offset`` and ``readout_time`` fitted, the vector holds the offset of the
+    *middle* row, ``time_offset + readout_time / 2``, instead of the first row's: the two are
+    otherwise strongly correlated (a later start and a shorter readout look alike at mid-frame),
+    and the fit started at readout 0 stalls against that bound.
+    """
+
+    def __init__(self, camera: Camera, fit: Tuple[str, ...], base_R: Optional[np.ndarray] = None):
+        self.camera, self.fit = camera, fit
+        self.base_R = camera.cam_R_imu if base_R is None else base_R
+        self.centred = "time_offset" in fit and "readout_time" in fit
+        # the linear map from the vector to the natural values (time_offset's row mixes in the readout)
+        n = sum(_size(f) for f in fit)
+        self.to_natural = np.eye(n)
+        if self.centred:
+            self.to_natural[0, fit.index("readout_time")] = -0.5
+
+    def x0(self) -> np.ndarray:
+        out = []
+        for name in self.fit:
+            out += [0.0] * 3 if name == "cam_R_imu" else [getattr(self.camera, name) / UNIT[name]]
+        x = np.array(out)
+        return np.linalg.solve(self.to_natural, x)
+
+    def bounds(self) -> Tuple[np.ndarray, np.ndarray]:
+        lo = []
+        for name in self.fit:
+            lo += {"readout_time": [0.0], "gyro_scale": [1e-3 / UNIT["gyro_scale"]]}.get(name, [-np.inf] * _size(name))
+        return np.array(lo), np.full(len(lo), np.inf)
+
+    def split(self, x: np.ndarray) -> Dict[str, np.ndarray]:
+        out, k = {}, 0
+        for name in self.fit:
+            out[name] = x[k:k + _size(name)]
+            k += _size(name)
+        return out
+
+    def camera_at(self, x: np.ndarray) -> Camera:
+        changes = {}
+        for name, v in self.split(self.to_natural @ x).items():
+            if name == "cam_R_imu":
+                changes[name] = rotvec_to_matrix(v * UNIT[name]) @ self.base_R
+            else:
+                changes[name] = float(v[0]) * UNIT[name]
+        return replace(self.camera, **changes)
+
+    def with_first_row_offset(self, x: np.ndarray, offset: float) -> np.ndarray:
+        """``x`` with the camera's first-row ``time_offset`` set to ``offset`` seconds."""
+        nat = self.to_natural @ x
+        nat[0] = offset / UNIT["time_offset"]
+        return np.linalg.solve(self.to_natural, nat)
+
+    def sigmas(self, cov: np.ndarray) -> Dict[str, object]:
+        cov = self.to_natural @ cov @ self.to_natural.T
+        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+        return {name: (v * UNIT[name] if name == "cam_R_imu" else float(v[0]) * UNIT[name]) for name, v in self.split(sd).items()}
+
+
+def _covariance(res, dof: int) -> np.ndarray:
+    """Gauss-Newton covariance ``s^2 (J^T J)^-1`` of a robust fit (``res.jac`` carries the loss)."""
+    j = res.jac
+    s2 = 2.0 * res.cost / max(dof, 1)
+    return s2 * np.linalg.pinv(j.T @ j)
+
+
+# ----------------------------------------------------------------------------------------------
+# frames
+# ----------------------------------------------------------------------------------------------
+
+
+def _grey_frames(frames, camera: Camera) -> np.ndarray:
+    """``(N, H, W)`` float64 luminance in [0, 1] from a tensor/array or a list of image paths."""
+    if isinstance(frames, (list, tuple)) and frames and isinstance(frames[0], (str, Path)):
+        from .io import read_image
+
+        images = [read_image(p)[0] for p in frames]
+        sizes = sorted({tuple(x.shape) for x in images})
+        if len(sizes) > 1:
+            raise ShapeError(f"`frames` must all have one size and channel count, got {sizes}")
+        frames = torch.stack(images)
+    if isinstance(frames, np.ndarray):
+        frames = torch.from_numpy(frames)
+    if not isinstance(frames, torch.Tensor):
+        raise InputTypeError(f"`frames` must be an (N, C, H, W) tensor or a list of image paths, got {type(frames).__name__}")
+    if frames.ndim != 4:
+        raise ShapeError(f"`frames` must have shape (N, C, H, W), got {tuple(frames.shape)}")
+    if frames.shape[0] < 2:
+        raise CalibrationError(f"`frames` must hold at least two frames (motion is measured between frames), got {frames.shape[0]}")
+    if not frames.is_floating_point():
+        raise InputTypeError(f"`frames` must be floating point in [0, 1], got dtype {frames.dtype}")
+    x = frames.detach().cpu().to(torch.float64).numpy()
+    if not np.isfinite(x).all() or x.min() < 0 or x.max() > 1:
+        raise InputValueError(f"`frames` must be finite values in [0, 1], got range [{np.nanmin(x):.3g}, {np.nanmax(x):.3g}]")
+    if tuple(x.shape[-2:]) != camera.image_size:
+        raise ShapeError(
+            f"`frames` are {tuple(x.shape[-2:])} (H, W) but the camera is for {camera.image_size}: build it with "
+            "Camera.from_profile(..., image_size=(H, W))"
+        )
+    if x.shape[1] == 3:
+        return x[:, 0] * 0.2125 + x[:, 1] * 0.7154 + x[:, 2] * 0.0721
+    return x.mean(axis=1)
+
+
+def _features(grey: np.ndarray, feature_scale: float):
+    from skimage.feature import ORB
+    from skimage.transform import rescale
+
+    img = grey if feature_scale == 1.0 else rescale(grey, feature_scale, anti_aliasing=True)
+    orb = ORB(n_keypoints=ORB_KEYPOINTS, fast_threshold=0.05)
+    try:
+        orb.detect_and_extract(img)
+    except RuntimeError:  # no keypoints at all (a flat frame)
+        return np.zeros((0, 2)), np.zeros((0, 256), dtype=bool)
+    return orb.keypoints[:, ::-1] / feature_scale, orb.descriptors  # (u, v) in full-resolution pixels
+
+
+def _match(fa, fb, i: int, j: int) -> Tuple[np.ndarray, np.ndarray]:
+    """RANSAC-inlier matches ``(src (n, 2), dst (n, 2))`` between frames ``i`` and ``j``."""
+    from skimage.feature import match_descriptors
+    from skimage.measure import ransac
+    from skimage.transform import ProjectiveTransform
+
+    (ka, da), (kb, db) = fa, fb
+    m = match_descriptors(da, db, cross_check=True, max_ratio=0.8) if len(ka) and len(kb) else np.zeros((0, 2), int)
+    n = 0
+    if len(m) >= MIN_MATCHES:
+        src, dst = ka[m[:, 0]], kb[m[:, 1]]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # ransac's own warning on degenerate samples: judged by the count
+            _, inliers = ransac((src, dst), ProjectiveTransform, min_samples=4, residual_threshold=RANSAC_THRESHOLD_PX,
+                                max_trials=1000, rng=0)
+        if inliers is not None:
+            n = int(inliers.sum())
+            if n >= MIN_MATCHES:
+                return src[inliers], dst[inliers]
+    raise CalibrationError(
+        f"frames {i} and {j} share too few feature matches: {len(m)} matched, {n} consistent with one homography "
+        f"(need MIN_MATCHES = {MIN_MATCHES}): the frames show too little texture, too much blur, or different scenes"
+    )
+
+
+def _refine(a: np.ndarray, b: np.ndarray, src: np.ndarray, dst: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel matches: ``dst`` moved to where the patch of ``a`` at ``src`` lies in ``b``.
+
+    ORB keypoints sit on whole pixels (of their pyramid level); a windowed cross-correlation
+    (not phase correlation: whitening weights the blur's phase and biased the gyro scale by 3 %)
+    of ``PATCH`` x ``PATCH`` patches, upsampled 20x, measures each match's displacement, the
+    shift that aligns the two blurred patches (rms error at the true camera, 7 frames of 360 x 480
+    blurred over 20 ms: 1.2 px from ORB alone, 0.7 px refined). Matches whose patch leaves either
+    frame, or whose correction exceeds a pixel and a half (another feature), are dropped.
+    """
+    from skimage.registration import phase_cross_correlation
+
+    r = PATCH // 2
+    h, w = a.shape
+    win = np.outer(np.hanning(PATCH), np.hanning(PATCH))
+    s0, d0 = np.round(src).astype(int), np.round(dst).astype(int)
+    ok = ((s0 >= r) & (s0 < [w - r, h - r]) & (d0 >= r) & (d0 < [w - r, h - r])).all(axis=1)
+    out_s, out_d = [], []
+    for (us, vs), (ud, vd) in zip(s0[ok], d0[ok]):
+        pa = a[vs - r:vs + r, us - r:us + r]
+        pb = b[vd - r:vd + r, ud - r:ud + r]
+        if pa.std() < 1e-3 or pb.std() < 1e-3:
+            continue
+        shift, _, _ = phase_cross_correlation((pa - pa.mean()) * win, (pb - pb.mean()) * win, upsample_factor=20, normalization=None)
+        if np.abs(shift).max() > 1.5:
+            continue
+        out_s.append((us, vs))
+        out_d.append((ud - shift[1], vd - shift[0]))
+    return np.array(out_s, dtype=np.float64).reshape(-1, 2), np.array(out_d, dtype=np.float64).reshape(-1, 2)
+
+
+class _FrameModel:
+    """Predicted positions of the matches for a camera: ``H_ij = K R_j^T R_i K^-1`` per row."""
+
+    def __init__(self, log, camera: Camera, frame_times: np.ndarray, exposure_time: float, pairs):
+        self.log, self.frame_times, self.exposure, self.pairs = log, frame_times, exposure_time, pairs
+        h = camera.image_size[0]
+        self.h = h
+        self.knots = np.linspace(0.0, h - 1.0, ROW_KNOTS)
+        self.offsets = np.linspace(0.0, exposure_time, EXPOSURE_SAMPLES)
+        w = np.full(EXPOSURE_SAMPLES, 1.0 / (EXPOSURE_SAMPLES - 1))
+        w[[0, -1]] *= 0.5
+        self.weights = w
+
+    def span(self, camera: Camera) -> Tuple[float, float]:
+        t = self.frame_times + camera.time_offset
+        return float(t.min()), float(t.max() + self.exposure + camera.readout_time)
+
+    def covered(self, camera: Camera) -> bool:
+        a, b = self.span(camera)
+        try:
+            self.log.require_span(a, b, name="frames")
+        except ExposureError:
+            return False
+        return True
+
+    def mean_h(self, camera: Camera) -> np.ndarray:
+        """``(N, ROW_KNOTS, 3, 3)``: ``K mean_s R(t_s)^T K^-1`` for each frame and knot row."""
+        delays = camera.row_delay(self.knots)
+        t = (self.frame_times[:, None, None] + camera.time_offset + delays[None, :, None] + self.offsets[None, None, :])
+        flat = t.ravel()
+        order = np.argsort(flat, kind="stable")
+        a, b = self.span(camera)
+        motion = Motion(self.log, camera, (a, b))
+        rot = np.empty((flat.size, 3, 3))
+        rot[order] = motion.trajectory(np.r_[a, flat[order]]).rotations[1:]
+        mean_rt = np.einsum("nks,nksij->nkji", np.broadcast_to(self.weights, t.shape), rot.reshape(t.shape + (3, 3)))
+        k = camera.K
+        return k @ mean_rt @ np.linalg.inv(k)
+
+    def _at_rows(self, m: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``(n, 3, 3)``: the knots' matrices ``m`` ``(ROW_KNOTS, 3, 3)`` interpolated to rows ``v``."""
+        a = np.clip(v, 0, self.h - 1) / max(self.h - 1, 1) * (ROW_KNOTS - 1)
+        b0 = np.clip(np.floor(a).astype(int), 0, ROW_KNOTS - 2)
+        f = (a - b0)[:, None, None]
+        return (1 - f) * m[b0] + f * m[b0 + 1]
+
+    def predict(self, camera: Camera) -> List[np.ndarray]:
+        """Predicted ``dst`` ``(n, 2)`` of every pair's matches."""
+        m = self.mean_h(camera)
+        out = []
+        for (i, j, src, dst) in self.pairs:
+            hi = self._at_rows(m[i], src[:, 1])
+            hj = self._at_rows(m[j], dst[:, 1])
+            x = np.linalg.solve(hi, np.c_[src, np.ones(len(src))][..., None])
+            q = (hj @ x)[..., 0]
+            out.append(q[:, :2] / q[:, 2:3])
+        return out
+
+    def residuals(self, camera: Camera) -> np.ndarray:
+        return np.concatenate([(p - d).ravel() for p, (_, _, _, d) in zip(self.predict(camera), self.pairs)])
+
+
+def _point_rms(r: np.ndarray) -> float:
+    """Rms length of the ``(du, dv)`` prediction errors in a flat residual vector."""
+    return float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
+
+
+def _soft_l1(r: np.ndarray, scale: float) -> float:
+    z = (r / scale) ** 2
+    return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)) * scale ** 2)
+
+
+def _check_determined(fun, params: _Params, x: np.ndarray, what: str, motion_note: str) -> None:
+    """Raise :class:`CalibrationError` for a parameter whose unit change moves nothing."""
+    r0 = fun(x)
+    k = 0
+    for name in params.fit:
+        for _ in range(_size(name)):
+            dx = np.zeros_like(x)
+            dx[k] = 1.0
+            moved = float(np.sqrt(np.mean((fun(x + dx) - r0) ** 2)))
+            if not moved >= MIN_SENSITIVITY_PX:
+                unit = {"time_offset": "1 ms", "readout_time": "1 ms", "gyro_scale": "1 %", "cam_R_imu": "1 mrad"}[name]
+                raise CalibrationError(
+                    f"`{name}` cannot be determined from these {what}: a change of {unit} moves the prediction by "
+                    f"{moved:.3g} px rms (need MIN_SENSITIVITY_PX = {MIN_SENSITIVITY_PX}); {motion_note}. "
+                    f"Leave {name} out of `fit` or record a burst with camera rotation"
+                )
+            k += 1
+
+
+def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine) -> Calibration:
+    grey = _grey_frames(frames, camera)
+    n = len(grey)
+    if frame_times is None:
+        raise InputValueError("`frame_times` must be given with `frames`: the exposure start of each frame's first row")
+    if exposure_time is None:
+        raise InputValueError("`exposure_time` must be given with `frames`, seconds")
+    t = as_float64_array(frame_times, "frame_times", ndim=1)
+    if t.shape != (n,):
+        raise ShapeError(f"`frame_times` must have shape (N,) = ({n},), one per frame, got {t.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise InputValueError("`frame_times` must be strictly increasing")
+    exposure_time = check_positive(exposure_time, "exposure_time", strict=False)
+    probe = _FrameModel(log, camera, t, exposure_time, [])
+    if not probe.covered(camera):
+        a, b = probe.span(camera)
+        raise ExposureError(
+            f"`frame_times` with time_offset {camera.time_offset:.6g} s put the frames' exposures at [{a:.6g}, {b:.6g}] s on "
+            f"the log's clock, outside the log [{log.time[0]:.6g}, {log.time[-1]:.6g}] s (or across a gap): check both clocks"
+        )
+    feats = [_features(g, feature_scale) for g in grey]
+    pairs = []
+    for i in range(n - 1):
+        src, dst = _match(feats[i], feats[i + 1], i, i + 1)
+        if refine:
+            src, dst = _refine(grey[i], grey[i + 1], src, dst)
+        pairs.append((i, i + 1, src, dst))
+    model = _FrameModel(log, camera, t, exposure_time, pairs)
+    params = _Params(camera, fit)
+    x_init = params.x0()
+    measured = np.concatenate([(d - s).ravel() for (_, _, s, d) in pairs])
+
+    def fun(x):
+        return model.residuals(params.camera_at(x))
+
+    r_init = fun(x_init)
+    # coarse scan of the time offset, other values at their input
+    offsets = camera.time_offset + np.arange(-search, search + SCAN_STEP / 2, SCAN_STEP)
+    scan = np.full(len(offsets), np.nan)
+    for k, off in enumerate(offsets):
+        cam_k = replace(camera, time_offset=float(off))
+        if model.covered(cam_k):
+            scan[k] = _point_rms(model.residuals(cam_k))
+    x_start = x_init.copy()
+    if "time_offset" in fit and np.isfinite(scan).any():
+        costs = [(_soft_l1(model.residuals(replace(camera, time_offset=float(o))), SOFT_L1_SCALE_PX) if np.isfinite(s) else np.inf)
+                 for o, s in zip(offsets, scan)]
+        x_start = params.with_first_row_offset(x_start, float(offsets[int(np.argmin(costs))]))
+    motion_note = (f"the matched features move by {np.median(np.linalg.norm(measured.reshape(-1, 2), axis=1)):.3g} px "
+                   f"(median) between frames")
+    _check_determined(fun, params, x_start, "frames", motion_note)
+    starts = [x_start]
+    if "readout_time" in fit:  # the readout's basin is narrow when started far from it: start at a few
+        k = fit.index("readout_time")
+        for extra in READOUT_STARTS:
+            x = x_start.copy()
+            x[k] += extra / UNIT["readout_time"]
+            starts.append(x)
+    res = min((_solve(fun, params, x, model, SOFT_L1_SCALE_PX) for x in starts), key=lambda r: r.cost)
+    before = _point_rms(r_init)
+    after_r = fun(res.x)
+    improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < _soft_l1(r_init, SOFT_L1_SCALE_PX)
+    fitted_cam = params.camera_at(res.x)
+    cov = _covariance(res, res.fun.size - res.x.size)
+    pred0, pred1 = model.predict(camera), model.predict(fitted_cam)
+    table = []
+    for (i, j, s, d), p0, p1 in zip(pairs, pred0, pred1):
+        table.append({
+            "i": i, "j": j, "matches": len(s),
+            "measured_px": float(np.median(np.linalg.norm(d - s, axis=1))),
+            "predicted_before_px": float(np.median(np.linalg.norm(p0 - s, axis=1))),
+            "predicted_after_px": float(np.median(np.linalg.norm(p1 - s, axis=1))),
+            "residual_before_px": _point_rms(p0 - d),
+            "residual_after_px": _point_rms(p1 - d),
+        })
+    return _result(camera, fitted_cam, params, res, cov, before, _point_rms(after_r), improved, table,
+                   (offsets, scan), "frames", {"matches": int(sum(len(s) for (_, _, s, _) in pairs))})
+
+
+def _solve(fun, params: _Params, x_start: np.ndarray, model, f_scale: float):
+    lo, hi = params.bounds()
+    x_start = np.clip(x_start, lo, hi)
+    try:
+        return least_squares(fun, x_start, loss="soft_l1", f_scale=f_scale, bounds=(lo, hi), x_scale=1.0,
+                             diff_step=1e-4, max_nfev=200)
+    except ExposureError as exc:
+        raise CalibrationError(
+            f"the fit moved the frames outside the log ({exc}); the log must cover the frames plus the time-offset search"
+        ) from None
+
+
+def _result(camera, fitted_cam, params, res, cov, before, after, improved, table, scan, source, meta) -> Calibration:
+    values = {name: (np.asarray(fitted_cam.cam_R_imu) if name == "cam_R_imu" else getattr(fitted_cam, name))
+              for name in params.fit}
+    sigmas = params.sigmas(cov)
+    if not improved:
+        warnings.warn(
+            f"the calibration did not lower the residual ({before:.3f} px -> {after:.3f} px rms, robust cost not lower): "
+            "the input camera's values are kept",
+            TorchDeblurWarning,
+            stacklevel=3,
+        )
+    return Calibration(
+        camera=fitted_cam if improved else camera, initial=camera, fitted=params.fit, values=values, uncertainty=sigmas,
+        residual_px=(before, after if improved else before), pairs=table, scan=scan, improved=improved, source=source,
+        meta=dict(meta, nfev=int(res.nfev), status=int(res.status)),
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# poses
+# ----------------------------------------------------------------------------------------------
+
+
+def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Proper rotation ``X`` minimising ``sum |b_k - X a_k|^2`` (Wahba's problem)."""
+    u, _, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
+class _PoseModel:
+    """Gyro against pose relative rotations over windows of :data:`POSE_WINDOW` seconds."""
+
+    def __init__(self, log, poses: np.ndarray, pose_times: np.ndarray):
+        self.log, self.poses, self.times = log, poses, pose_times
+        dt = float(np.median(np.diff(pose_times)))
+        lo, hi = (max(1, int(round(w / dt))) for w in POSE_WINDOW)
+        self.lengths = range(lo, max(lo, hi) + 1)
+
+    def pairs(self, keep: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        idx = np.flatnonzero(keep)
+        i = np.concatenate([np.arange(len(idx) - k) for k in self.lengths if k < len(idx)] or [np.zeros(0, int)])
+        j = np.concatenate([np.arange(k, len(idx)) for k in self.lengths if k < len(idx)] or [np.zeros(0, int)])
+        return idx[i], idx[j]
+
+    def keep(self, offset: float) -> np.ndarray:
+        tq = self.times + offset
+        return (tq >= self.log.time[0]) & (tq <= self.log.time[-1])
+
+    def gyro_rotations(self, camera: Camera, keep: np.ndarray) -> np.ndarray:
+        tq = self.times[keep] + camera.time_offset
+        motion = Motion(self.log, camera, (float(tq[0]), float(tq[-1])))
+        out = np.full((len(self.times), 3, 3), np.nan)
+        out[keep] = motion.trajectory(tq).rotations
+        return out
+
+    def residuals(self, camera: Camera, keep: np.ndarray) -> np.ndarray:
+        """``(P * 3,)`` rotation vectors, radians, of ``R_pose_ij^T R_gyro_ij`` over the windows."""
+        r = self.gyro_rotations(camera, keep)
+        i, j = self.pairs(keep)
+        vis = np.swapaxes(self.poses[i], 1, 2) @ self.poses[j]
+        gyro = np.swapaxes(r[i], 1, 2) @ r[j]
+        return matrix_to_rotvec(np.swapaxes(vis, 1, 2) @ gyro).ravel()
+
+    def speed_shift(self, offsets: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Correlation of gyro and pose angular speed at each offset (rotation- and scale-invariant)."""
+        tp, r = self.times, self.poses
+        speed_vis = rotation_angle(np.swapaxes(r[:-1], 1, 2) @ r[1:]) / np.diff(tp)
+        mid = 0.5 * (tp[1:] + tp[:-1])
+        speed = np.linalg.norm(self.log.gyro, axis=1)
+        corr = np.full(len(offsets), np.nan)
+        for k, s in enumerate(offsets):
+            inside = (mid + s >= self.log.time[0]) & (mid + s <= self.log.time[-1])
+            if inside.sum() > 3:
+                corr[k] = np.corrcoef(np.interp(mid[inside] + s, self.log.time, speed), speed_vis[inside])[0, 1]
+        return offsets, corr
+
+    def axis_fit(self, camera: Camera, offset: float) -> Tuple[np.ndarray, float]:
+        """``(X, rms rad)``: the IMU-to-camera rotation from Kabsch on the windows' rotation vectors."""
+        keep = self.keep(offset)
+        imu = replace(camera, cam_R_imu=None, time_offset=offset)
+        r = self.gyro_rotations(imu, keep)
+        i, j = self.pairs(keep)
+        a = matrix_to_rotvec(np.swapaxes(r[i], 1, 2) @ r[j])
+        b = matrix_to_rotvec(np.swapaxes(self.poses[i], 1, 2) @ self.poses[j])
+        x = _kabsch(a, b)
+        return x, float(np.sqrt(np.mean(np.sum((b - a @ x.T) ** 2, axis=1))))
+
+
+def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
+    r = as_float64_array(poses, "poses", ndim=3)
+    if r.shape[1:] != (3, 3):
+        raise ShapeError(f"`poses` must have shape (M, 3, 3) (world_R_cam rotations), got {r.shape}")
+    if len(r) < 2:
+        raise CalibrationError(f"`poses` must hold at least two orientations, got {len(r)}")
+    err = np.abs(r @ np.swapaxes(r, 1, 2) - np.eye(3)).max()
+    if err > 1e-5 or (np.linalg.det(r) < 0).any():
+        raise InputValueError(f"`poses` must be proper rotations (orthonormal, determinant +1), got a deviation of {err:.3g}")
+    if pose_times is None:
+        raise InputValueError("`pose_times` must be given with `poses`, seconds on the camera clock")
+    t = as_float64_array(pose_times, "pose_times", ndim=1)
+    if t.shape != (len(r),):
+        raise ShapeError(f"`pose_times` must have shape (M,) = ({len(r)},), got {t.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise InputValueError("`pose_times` must be strictly increasing")
+    model = _PoseModel(log, r, t)
+    if model.keep(camera.time_offset).sum() < max(model.lengths) + 2:
+        raise ExposureError(
+            f"`pose_times` with time_offset {camera.time_offset:.6g} s lie at [{t[0] + camera.time_offset:.6g}, "
+            f"{t[-1] + camera.time_offset:.6g}] s, not enough of them inside the log [{log.time[0]:.6g}, {log.time[-1]:.6g}] s"
+        )
+    f = camera.focal_px
+    offsets, corr = model.speed_shift(camera.time_offset + np.arange(-search, search + SCAN_STEP / 2, SCAN_STEP))
+    if not np.isfinite(corr).any():
+        raise CalibrationError("the pose angular speed does not vary: `time_offset` cannot be determined (no rotation)")
+    coarse = float(offsets[int(np.nanargmax(corr))]) if "time_offset" in fit else camera.time_offset
+    base_R = camera.cam_R_imu
+    if "cam_R_imu" in fit:
+        base_R = model.axis_fit(camera, coarse)[0]
+    start = replace(camera, time_offset=coarse, cam_R_imu=base_R)
+    params = _Params(start, fit, base_R)
+    keep = model.keep(coarse) & model.keep(coarse - 0.05) & model.keep(coarse + 0.05)
+
+    def fun(x):
+        return model.residuals(params.camera_at(x), keep) * f
+
+    r_init = model.residuals(camera, keep) * f
+    x_start = params.x0()
+    motion = np.degrees(np.median(rotation_angle(np.swapaxes(r[:-1], 1, 2) @ r[1:])))
+    _check_determined(fun, params, x_start, "poses", f"the poses turn by {motion:.3g} deg (median) from one to the next")
+    res = _solve(fun, params, x_start, model, SOFT_L1_SCALE_RAD * f)
+    fitted_cam = params.camera_at(res.x)
+    after_r = fun(res.x)
+    cov = _covariance(res, res.fun.size - res.x.size)
+    improved = _soft_l1(after_r, SOFT_L1_SCALE_RAD * f) < _soft_l1(r_init, SOFT_L1_SCALE_RAD * f)
+    i, j = model.pairs(keep)
+    table = []
+    for k in model.lengths:
+        sel = (np.searchsorted(np.flatnonzero(keep), j) - np.searchsorted(np.flatnonzero(keep), i)) == k
+        if not sel.any():
+            continue
+        vis = np.degrees(rotation_angle(np.swapaxes(r[i[sel]], 1, 2) @ r[j[sel]]))
+        e0, e1 = (np.linalg.norm(v.reshape(-1, 3)[sel], axis=1) for v in (r_init, after_r))
+        g0 = model.gyro_rotations(camera, keep)
+        g1 = model.gyro_rotations(fitted_cam, keep)
+        table.append({
+            "i": 0, "j": k, "matches": int(sel.sum()),
+            "measured_px": float(np.median(np.radians(vis)) * f),
+            "predicted_before_px": float(np.median(rotation_angle(np.swapaxes(g0[i[sel]], 1, 2) @ g0[j[sel]])) * f),
+            "predicted_after_px": float(np.median(rotation_angle(np.swapaxes(g1[i[sel]], 1, 2) @ g1[j[sel]])) * f),
+            "residual_before_px": float(np.sqrt(np.mean(e0 ** 2))),
+            "residual_after_px": float(np.sqrt(np.mean(e1 ** 2))),
+        })
+    scan = (offsets, np.array([np.nan if not np.isfinite(c) else 1.0 - c for c in corr]))
+    cal = _result(camera, fitted_cam, params, res, cov, _point_rms3(r_init), _point_rms3(after_r), improved, table,
+                  scan, "poses", {"speed_correlation": float(np.nanmax(corr)), "coarse_offset": coarse,
+                                  "windows": int(len(i))})
+    return cal
+
+
+def _point_rms3(r: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(r.reshape(-1, 3) ** 2, axis=1))))
+
+
+def calibrate(
+    log,
+    camera: Camera,
+    *,
+    frames=None,
+    frame_times=None,
+    exposure_time: Optional[float] = None,
+    poses=None,
+    pose_times=None,
+    fit: Optional[Sequence[str]] = None,
+    search: float = 0.1,
+    feature_scale: float = 1.0,
+    refine: bool = True,
+) -> Calibration:
+    """Fit the camera's time offset, readout and gyro scale to what the photos show.
+
+    Args:
+        log: :class:`~torchdeblur.imu.ImuLog` covering the frames (plus ``search`` either side).
+        camera: the camera to start from (its values are the nominal ones); ``image_size`` = the
+            frames'.
+        frames: ``(N, C, H, W)`` values in [0, 1] (tensor or array), or a list of image paths;
+            ``N >= 2``. Consecutive frames are matched.
+        frame_times: ``(N,)`` exposure start of each frame's first row, camera clock, seconds.
+        exposure_time: seconds, the same for every frame.
+        poses: ``(M, 3, 3)`` camera orientations ``world_R_cam`` from another source (e.g.
+            structure-from-motion), instead of frames.
+        pose_times: ``(M,)`` their times, camera clock, seconds.
+        fit: names among :data:`PARAMETERS`; ``None`` = :data:`FRAME_FIT` for frames,
+            :data:`POSE_FIT` for poses. ``"cam_R_imu"`` is a small rotation correction with
+            frames, and the whole IMU-to-camera rotation (Kabsch, then refined) with poses.
+        search: half-width, seconds, of the coarse time-offset scan around ``camera.time_offset``.
+        feature_scale: frames are resampled by this factor for feature detection (``0.5`` is
+            faster at a similar number of matches on 360 x 480 bursts).
+        refine: refine each match by patch cross-correlation at full resolution.
+
+    Returns:
+        :class:`Calibration`; ``.camera`` is the fitted camera.
+
+    Raises:
+        CalibrationError: fewer than two frames or poses; a frame pair with too few matches; a
+            fitted parameter that the observations cannot determine (no rotation in the burst;
+            the message names it); ``readout_time`` asked of poses.
+        ExposureError: the frames (or poses) lie outside the log on its clock.
+        InputValueError, ShapeError, InputTypeError: malformed arguments (named).
+
+    Warns:
+        TorchDeblurWarning: the fit did not lower the residual; the input values are kept.
+    """
+    if (frames is None) == (poses is None):
+        raise InputValueError("pass either `frames` (with frame_times, exposure_time) or `poses` (with pose_times), not "
+                              + ("both" if frames is not None else "neither"))
+    if not isinstance(camera, Camera):
+        raise InputTypeError(f"`camera` must be a Camera, got {type(camera).__name__}")
+    search = check_positive(search, "search")
+    if frames is not None:
+        fit = _check_fit(fit, FRAME_FIT, "frames")
+        feature_scale = check_positive(feature_scale, "feature_scale")
+        return _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine)
+    fit = _check_fit(fit, POSE_FIT, "poses")
+    return _fit_poses(log, camera, poses, pose_times, fit, search)
+
+
+__all__ = ["Calibration", "calibrate", "PARAMETERS", "FRAME_FIT", "POSE_FIT"]
