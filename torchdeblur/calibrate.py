@@ -55,9 +55,10 @@ POSE_FIT = ("time_offset", "gyro_scale", "cam_R_imu")
 UNIT = {"time_offset": 1e-3, "readout_time": 1e-3, "gyro_scale": 1e-2, "cam_R_imu": 1e-3}
 """The change of each parameter the fit works in and the determinability test probes: 1 ms, 1 ms,
 1 %, 1 mrad."""
-MIN_SENSITIVITY_PX = 0.02
-"""A parameter whose unit change (:data:`UNIT`) moves the predicted matches by less than this
-(rms, pixels) cannot be determined from the observations."""
+MIN_SENSITIVITY_PX = 0.1
+"""A parameter whose unit change (:data:`UNIT`) moves the predictions by less than this (pixels,
+the norm over every residual: a few hundred matches pin down a change each moves by 0.01 px)
+cannot be determined from the observations."""
 MIN_MATCHES = 12
 """Fewest RANSAC-inlier matches a frame pair must keep."""
 ORB_KEYPOINTS = 800
@@ -75,6 +76,9 @@ READOUT_STARTS = (0.015, 0.035)
 """Readouts, seconds above the input's, the frame fit is also started from (the best is kept)."""
 SOFT_L1_SCALE_PX = 1.0
 """Residual, pixels, beyond which the robust loss grows linearly (frames)."""
+IMPROVEMENT = 1e-3
+"""A fit must lower the robust cost by this fraction to replace the input values (a refit of a
+fitted camera moves by round-off and noise only)."""
 POSE_WINDOW = (0.2, 0.5)
 """Durations, seconds, of the pose windows compared with the gyro (as the oracle script)."""
 SOFT_L1_SCALE_RAD = math.radians(0.5)
@@ -454,12 +458,12 @@ def _check_determined(fun, params: _Params, x: np.ndarray, what: str, motion_not
         for _ in range(_size(name)):
             dx = np.zeros_like(x)
             dx[k] = 1.0
-            moved = float(np.sqrt(np.mean((fun(x + dx) - r0) ** 2)))
+            moved = float(np.linalg.norm(fun(x + dx) - r0))
             if not moved >= MIN_SENSITIVITY_PX:
                 unit = {"time_offset": "1 ms", "readout_time": "1 ms", "gyro_scale": "1 %", "cam_R_imu": "1 mrad"}[name]
                 raise CalibrationError(
-                    f"`{name}` cannot be determined from these {what}: a change of {unit} moves the prediction by "
-                    f"{moved:.3g} px rms (need MIN_SENSITIVITY_PX = {MIN_SENSITIVITY_PX}); {motion_note}. "
+                    f"`{name}` cannot be determined from these {what}: a change of {unit} moves the predictions by "
+                    f"{moved:.3g} px in all (norm over {r0.size} residuals; need MIN_SENSITIVITY_PX = {MIN_SENSITIVITY_PX}); {motion_note}. "
                     f"Leave {name} out of `fit` or record a burst with camera rotation"
                 )
             k += 1
@@ -526,7 +530,7 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
     res = min((_solve(fun, params, x, model, SOFT_L1_SCALE_PX) for x in starts), key=lambda r: r.cost)
     before = _point_rms(r_init)
     after_r = fun(res.x)
-    improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < _soft_l1(r_init, SOFT_L1_SCALE_PX)
+    improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_PX)
     fitted_cam = params.camera_at(res.x)
     cov = _covariance(res, res.fun.size - res.x.size)
     pred0, pred1 = model.predict(camera), model.predict(fitted_cam)
@@ -690,7 +694,7 @@ def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
     fitted_cam = params.camera_at(res.x)
     after_r = fun(res.x)
     cov = _covariance(res, res.fun.size - res.x.size)
-    improved = _soft_l1(after_r, SOFT_L1_SCALE_RAD * f) < _soft_l1(r_init, SOFT_L1_SCALE_RAD * f)
+    improved = _soft_l1(after_r, SOFT_L1_SCALE_RAD * f) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_RAD * f)
     i, j = model.pairs(keep)
     table = []
     for k in model.lengths:
