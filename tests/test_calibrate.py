@@ -157,3 +157,98 @@ def test_android_poses_give_the_oracles_time_shift_and_axis_mapping(shared_data)
     assert np.degrees(rotation_angle(perm.T @ cal.camera.cam_R_imu)) < 3.0  # measured 1.2 deg
     assert abs(cal.camera.gyro_scale - 1.0) < 0.03  # measured 1.008 +- 0.0003
     assert cal.residual_px[1] < 0.1 * cal.residual_px[0]
+
+
+# ----- command line -----
+
+
+def test_cli_calibrate_writes_a_profile_that_camera_accepts(burst, tmp_path, capsys):
+    from torchdeblur.cli import main
+
+    log, cam, frames, times = burst
+    paths = [str(write_image(tmp_path / f"f{k}.png", f)) for k, f in enumerate(frames)]
+    csv = log.to_csv(tmp_path / "log.csv")
+    profile = cam.to_profile(tmp_path / "nominal.yaml")
+    (tmp_path / "times.txt").write_text("# exposure starts, s\n" + "\n".join(f"{t:.9f}" for t in times) + "\n")
+    out = tmp_path / "fitted.yaml"
+    rc = main(["calibrate", *paths, "--imu", str(csv), "--camera", str(profile), "--frame-times", str(tmp_path / "times.txt"),
+               "--exposure-time", str(EXPOSURE), "-o", str(out), "--plot", str(tmp_path / "cal.png")])
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    assert "residual:" in printed and "time_offset:" in printed and "+-" in printed and "| 0 | 1 |" in printed
+    fitted = td.Camera.from_profile(out, image_size=SIZE)
+    assert abs(fitted.time_offset - TRUE["time_offset"]) < 1e-3
+    assert abs(fitted.readout_time - TRUE["readout_time"]) < 1.5e-3
+    assert abs(fitted.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01
+    assert fitted.focal_px == pytest.approx(cam.focal_px) and (tmp_path / "cal.png").is_file()
+    assert out.read_text().startswith("# fitted by `torchdeblur calibrate`")
+    rc = main(["calibrate", *paths, "--imu", str(csv), "--camera", str(profile), "--frame-times", str(tmp_path / "times.txt"),
+               "--exposure-time", str(EXPOSURE), "-o", str(out)])
+    assert rc == 2 and "exists" in capsys.readouterr().err
+
+
+def test_cli_calibrate_with_one_frame_is_one_error_line(burst, tmp_path, capsys):
+    from torchdeblur.cli import main
+
+    log, cam, frames, times = burst
+    path = str(write_image(tmp_path / "f.png", frames[0]))
+    (tmp_path / "t.txt").write_text(f"{times[0]}\n")
+    rc = main(["calibrate", path, "--imu", str(log.to_csv(tmp_path / "log.csv")), "--camera", str(cam.to_profile(tmp_path / "c.yaml")),
+               "--frame-times", str(tmp_path / "t.txt"), "--exposure-time", "0.01", "-o", str(tmp_path / "o.yaml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "at least two frames" in err[0]
+
+
+# ----- EXIF capture times -----
+
+
+def _jpeg_with_exif(path, wall: str, subsec: str, offset):
+    from PIL import Image
+
+    exif = Image.Exif()
+    sub = exif.get_ifd(0x8769)
+    sub[36867], sub[37521], sub[33434] = wall, subsec, 0.01
+    if offset is not None:
+        sub[36881] = offset
+    Image.fromarray(np.full((8, 8), 128, np.uint8)).save(path, exif=exif)
+    return path
+
+
+def test_exif_capture_time_on_a_unix_time_log(tmp_path):
+    from datetime import datetime, timezone
+
+    from torchdeblur.calibrate import exif_frame_times
+    from torchdeblur.io import read_image
+
+    origin = datetime(2024, 5, 1, 8, 0, 0, tzinfo=timezone.utc).timestamp()  # t = 0 of the log
+    log = td.ImuLog(time=np.linspace(0, 10, 101), gyro=np.zeros((101, 3)), meta={"clock": "Unix time, seconds",
+                                                                                  "time_origin": origin})
+    p = _jpeg_with_exif(tmp_path / "a.jpg", "2024:05:01 10:00:03", "250", "+02:00")  # 08:00:03.25 UTC
+    info = read_image(p)[1]
+    assert info.utc_offset == 7200 and info.exposure_time == 0.01
+    np.testing.assert_allclose(exif_frame_times([p], log), [3.25], atol=1e-6)
+    np.testing.assert_allclose(exif_frame_times([p], log.shifted(0.5)), [3.75], atol=1e-6)
+    zoneless = _jpeg_with_exif(tmp_path / "b.jpg", "2024:05:01 10:00:03", "25", None)
+    with pytest.raises(td.errors.InputValueError, match="OffsetTimeOriginal"):
+        exif_frame_times([zoneless], log)
+    wall_log = td.ImuLog(time=log.time, gyro=log.gyro, meta={"clock": "MATLAB datetime without time zone, seconds since "
+                                                                      "1970-01-01 (as logged)", "time_origin": origin + 7200})
+    np.testing.assert_allclose(exif_frame_times([zoneless], wall_log), [3.25], atol=1e-6)
+    with pytest.raises(td.errors.InputValueError, match="not absolute"):
+        exif_frame_times([p], td.ImuLog(time=log.time, gyro=log.gyro))
+
+
+def test_deblur_exposure_start_exif_reads_the_window(tmp_path):
+    import argparse
+    from datetime import datetime, timezone
+
+    from torchdeblur.cli import _exposure
+    from torchdeblur.io import read_image
+
+    origin = datetime(2024, 5, 1, 8, 0, 0, tzinfo=timezone.utc).timestamp()
+    log = td.ImuLog(time=np.linspace(0, 10, 101), gyro=np.zeros((101, 3)), meta={"clock": "Unix time, seconds",
+                                                                                  "time_origin": origin})
+    p = _jpeg_with_exif(tmp_path / "a.jpg", "2024:05:01 08:00:04", "5", "+00:00")
+    args = argparse.Namespace(exposure=None, exposure_start="exif", exposure_time=None, image=str(p))
+    start, end = _exposure(args, read_image(p)[1], log)
+    assert start == pytest.approx(4.5) and end == pytest.approx(4.51)

@@ -724,6 +724,44 @@ def _point_rms3(r: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(r.reshape(-1, 3) ** 2, axis=1))))
 
 
+def exif_frame_times(paths: Sequence, log) -> np.ndarray:
+    """Exposure starts ``(N,)`` of photos on the log's clock from their EXIF capture times.
+
+    ``DateTimeOriginal`` + ``SubSecTimeOriginal`` (+ ``OffsetTimeOriginal``), taken as the first
+    row's exposure start, against a log whose clock is absolute: Unix time (Sensor Logger with its
+    start time; needs the EXIF zone offset) or a wall clock without a zone (MATLAB Mobile; compared
+    with the EXIF wall clock). EXIF stamps come to the centisecond or millisecond and phones differ
+    in which instant they stamp, so fit ``time_offset`` (:func:`calibrate`) with a ``search``
+    wide enough for the difference.
+
+    Raises:
+        InputValueError: a photo without ``DateTimeOriginal``; a zone-less photo against a Unix-time
+            log; a log whose clock is not absolute (its ``meta["clock"]`` is named).
+    """
+    from .io import read_image
+
+    clock = str(log.meta.get("clock", ""))
+    origin = log.meta.get("time_origin")
+    unix, wall = clock.startswith("Unix time"), clock.startswith("MATLAB datetime without time zone")
+    if origin is None or not (unix or wall):
+        raise InputValueError(
+            f"the IMU log's clock is not absolute (meta['clock'] = {clock!r}): EXIF capture times cannot be placed on it; "
+            "pass the frame times (--frame-times)"
+        )
+    shift = float(log.meta.get("time_shift", 0.0))
+    out = []
+    for p in paths:
+        info = read_image(p)[1]
+        if info.capture_wall_time is None:
+            raise InputValueError(f"{p} has no EXIF DateTimeOriginal: pass the frame times (--frame-times)")
+        if unix and info.utc_offset is None:
+            raise InputValueError(
+                f"{p} has no EXIF OffsetTimeOriginal (time zone) and the log is on Unix time: pass the frame times")
+        absolute = info.capture_wall_time - (info.utc_offset if unix else 0.0)
+        out.append(absolute - float(origin) + shift)
+    return np.array(out)
+
+
 def calibrate(
     log,
     camera: Camera,
@@ -786,4 +824,4 @@ def calibrate(
     return _fit_poses(log, camera, poses, pose_times, fit, search)
 
 
-__all__ = ["Calibration", "calibrate", "PARAMETERS", "FRAME_FIT", "POSE_FIT"]
+__all__ = ["Calibration", "calibrate", "exif_frame_times", "PARAMETERS", "FRAME_FIT", "POSE_FIT"]

@@ -161,6 +161,44 @@ class Camera:
             pp = ((cx + 0.5) * scale - 0.5, (cy + 0.5) * scale - 0.5)
         return replace(self, image_size=(h, w), pixel_size_mm=self.pixel_size_mm / scale, principal_point=pp)
 
+    def to_profile(self, path: Union[str, Path], comment: Optional[str] = None) -> Path:
+        """Write this camera as a profile YAML that :meth:`from_profile` reads back (every field).
+
+        Args:
+            path: ``.yaml`` file to write (folders made as needed).
+            comment: text written as ``#`` lines at the top (e.g. how the values were fitted).
+
+        Returns:
+            ``path``.
+
+        Example:
+            >>> import tempfile, os
+            >>> cam = Camera(5.1, 0.0017, (37, 53), time_offset=0.012, gyro_scale=1.19)
+            >>> p = cam.to_profile(os.path.join(tempfile.mkdtemp(), "fitted.yaml"))
+            >>> back = Camera.from_profile(p)
+            >>> back.time_offset, back.gyro_scale, back.image_size, bool((back.cam_R_imu == cam.cam_R_imu).all())
+            (0.012, 1.19, (37, 53), True)
+        """
+        path = Path(path)
+        data = {
+            "name": self.name or path.stem,
+            "focal_length_mm": float(self.focal_length_mm),
+            "pixel_size_mm": float(self.pixel_size_mm),
+            "sensor_size": [int(v) for v in self.image_size],
+            "cam_R_imu": [[float(v) for v in row] for row in np.asarray(self.cam_R_imu)],
+            "principal_point": None if self.principal_point is None else [float(v) for v in self.principal_point],
+            "readout_time": float(self.readout_time),
+            "time_offset": float(self.time_offset),
+            "gyro_scale": float(self.gyro_scale),
+            "skew": float(self.skew),
+            "gyro_smoothing": float(self.gyro_smoothing),
+            "accel_smoothing": float(self.accel_smoothing),
+        }
+        head = "".join(f"# {line}\n" for line in (comment or "").splitlines())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(head + yaml.safe_dump(data, sort_keys=False))
+        return path
+
     @classmethod
     def from_profile(cls, profile: Union[str, Path], image_size: Optional[Tuple[int, int]] = None, **overrides) -> "Camera":
         """Load a camera profile (YAML) by name from ``configs/cameras/`` or from a path.

@@ -1,4 +1,4 @@
-"""The ``torchdeblur`` command: deblur, degrade, psf, bench, demo.
+"""The ``torchdeblur`` command: deblur, degrade, psf, bench, demo, calibrate.
 
 Every failure on bad input prints one line, ``torchdeblur: error: ...``, and exits with 2;
 nothing is overwritten without ``--force``.
@@ -28,15 +28,25 @@ def _progress(total: int, desc: str):
     return tqdm(total=total, desc=desc, unit="step", leave=False, disable=not sys.stderr.isatty())
 
 
-def _exposure(args, info) -> tuple:
-    """The exposure window from --exposure S E, or --exposure-start S plus the EXIF time."""
+def _start_or_exif(text: str):
+    """``--exposure-start``: seconds, or ``exif`` (the photo's EXIF capture time on the log's clock)."""
+    return "exif" if text == "exif" else float(text)
+
+
+def _exposure(args, info, log=None) -> tuple:
+    """The exposure window from --exposure S E, or --exposure-start S (or exif) plus the EXIF time."""
     if args.exposure is not None:
         return tuple(args.exposure)
     if args.exposure_start is not None:
         duration = args.exposure_time if args.exposure_time is not None else info.exposure_time
         if duration is None:
             raise TorchDeblurError("the photo has no EXIF exposure time: pass --exposure S E or --exposure-time")
-        return (args.exposure_start, args.exposure_start + duration)
+        start = args.exposure_start
+        if start == "exif":
+            from .calibrate import exif_frame_times
+
+            start = float(exif_frame_times([args.image], log)[0])
+        return (start, start + duration)
     raise TorchDeblurError("the exposure window is needed: pass --exposure S E (seconds on the IMU log's clock)")
 
 
@@ -66,7 +76,7 @@ def _photo_and_motion(args) -> tuple:
     image, info = read_image(args.image)
     log = read_imu(args.imu)
     cam = _camera(args, tuple(image.shape[-2:]), info)
-    return out, image, log, cam, _exposure(args, info)
+    return out, image, log, cam, _exposure(args, info, log)
 
 
 def cmd_deblur(args) -> int:
@@ -105,7 +115,9 @@ def cmd_psf(args) -> int:
     size = tuple(image.shape[-2:]) if image is not None else None
     cam = _camera(args, size, info)
     log = read_imu(args.imu)
-    exposure = _exposure(args, info)
+    if args.exposure_start == "exif" and not args.image:
+        raise TorchDeblurError("--exposure-start exif needs --image (the photo whose EXIF time is read)")
+    exposure = _exposure(args, info, log)
     field = psf_field(log, cam, exposure, grid=tuple(args.grid), distance=args.distance)
     field.plot(image=image, path=str(out), title=f"{cam.name} {cam.image_size}, exposure {exposure}")
     print(f"wrote {out}: {field.grid[0]}x{field.grid[1]} kernels of {field.kernel_size} px, {field.meta['samples']} path samples")
@@ -186,11 +198,48 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    import numpy as np
+
+    from .calibrate import calibrate
+    from .camera import Camera
+    from .imu import read_imu
+    from .io import read_image
+
+    out = Path(args.output)
+    _check_output(out, args.force)
+    first, info = read_image(args.frames[0])
+    log = read_imu(args.imu)
+    cam = Camera.from_profile(args.camera, image_size=tuple(first.shape[-2:]))
+    if args.frame_times is not None:
+        times = np.atleast_1d(np.loadtxt(args.frame_times, comments="#", dtype=np.float64))
+    else:
+        from .calibrate import exif_frame_times
+
+        times = exif_frame_times(args.frames, log)
+    exposure = args.exposure_time if args.exposure_time is not None else info.exposure_time
+    if exposure is None:
+        raise TorchDeblurError("the first frame has no EXIF exposure time: pass --exposure-time T (seconds)")
+    cal = calibrate(log, cam, frames=list(args.frames), frame_times=times, exposure_time=exposure,
+                    fit=args.fit, search=args.search)
+    print(cal.summary())
+    print(cal.table())
+    note = (f"fitted by `torchdeblur calibrate` from {len(args.frames)} frames ({args.frames[0]} ...) and {args.imu}\n"
+            + cal.summary())
+    cal.camera.to_profile(out, comment=note)
+    if args.plot:
+        cal.plot(args.plot)
+    print(f"wrote {out}" + (f" and {args.plot}" if args.plot else ""))
+    return 0
+
+
 def _common(p: argparse.ArgumentParser, image: bool = True) -> None:
     p.add_argument("--imu", required=True, help="IMU log: generic CSV, Sensor Logger folder, MATLAB Mobile .mat, Android text, Gyroflow .gcsv")
     p.add_argument("--camera", default="iphone13-wide", help="camera profile name or .yaml path (default: iphone13-wide)")
     p.add_argument("--exposure", nargs=2, type=float, metavar=("S", "E"), help="exposure window, seconds on the log's clock")
-    p.add_argument("--exposure-start", type=float, metavar="S", help="exposure start; the duration comes from EXIF or --exposure-time")
+    p.add_argument("--exposure-start", type=_start_or_exif, metavar="S", help="exposure start, seconds, or `exif` (EXIF "
+                   "DateTimeOriginal + SubSecTimeOriginal + OffsetTimeOriginal on a log with an absolute clock); the duration "
+                   "comes from EXIF or --exposure-time")
     p.add_argument("--exposure-time", type=float, metavar="T", help="exposure duration, seconds (overrides EXIF)")
     p.add_argument("--focal-length", type=float, metavar="MM", help="physical focal length, mm (overrides EXIF and the profile)")
     p.add_argument("--distance", type=float, metavar="M", help="scene distance, metres (default: far, rotation only)")
@@ -199,7 +248,7 @@ def _common(p: argparse.ArgumentParser, image: bool = True) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torchdeblur", description="Remove camera-shake blur using the phone's IMU log.")
-    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,psf,bench,demo}")
+    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,psf,bench,demo,calibrate}")
     sub.required = True
 
     p = sub.add_parser("deblur", help="deblur a photo with its IMU log")
@@ -236,6 +285,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(run=cmd_bench)
+
+    p = sub.add_parser("calibrate", help="fit time offset, readout and gyro scale to a burst; write a camera profile")
+    p.add_argument("frames", nargs="+", metavar="FRAME", help="two or more frames of a burst, in order")
+    p.add_argument("--imu", required=True, help="IMU log covering the burst (any format `deblur` reads)")
+    p.add_argument("--camera", default="iphone13-wide", help="camera profile to start from (name or .yaml path)")
+    when = p.add_mutually_exclusive_group(required=True)
+    when.add_argument("--frame-times", metavar="FILE", help="text file: each frame's exposure start (first row), "
+                      "seconds on the camera clock, one per line")
+    when.add_argument("--exif", action="store_true", help="exposure starts from EXIF DateTimeOriginal + SubSecTimeOriginal "
+                      "(+ OffsetTimeOriginal) against a log with an absolute clock")
+    p.add_argument("--exposure-time", type=float, metavar="T", help="exposure duration, seconds (default: EXIF)")
+    p.add_argument("--fit", nargs="+", default=None, metavar="NAME",
+                   help="parameters: time_offset readout_time gyro_scale cam_R_imu (default: the first three)")
+    p.add_argument("--search", type=float, default=0.1, metavar="S", help="half-width of the time-offset scan, seconds")
+    p.add_argument("--plot", metavar="PNG", help="also draw the residual against the offset and the motion per pair")
+    p.add_argument("-o", "--output", required=True, help="fitted camera profile (.yaml) that --camera accepts")
+    p.add_argument("--force", action="store_true", help="overwrite existing output")
+    p.set_defaults(run=cmd_calibrate)
 
     p = sub.add_parser("demo", help="the whole pipeline on bundled data, no arguments needed")
     p.add_argument("--out", default="torchdeblur-demo", help="output folder (default: ./torchdeblur-demo)")

@@ -17,6 +17,9 @@ _EXIF_IFD = 0x8769
 _EXPOSURE_TIME = 33434
 _FOCAL_LENGTH = 37386
 _FOCAL_35MM = 41989
+_DATETIME_ORIGINAL = 36867
+_SUBSEC_ORIGINAL = 37521
+_OFFSET_ORIGINAL = 36881
 
 
 @dataclass(frozen=True)
@@ -28,12 +31,18 @@ class PhotoInfo:
         focal_length_mm: the physical focal length.
         focal_length_35mm: the 35 mm-equivalent one (never used as the physical one).
         bits: bits per sample of the file.
+        capture_wall_time: ``DateTimeOriginal`` + ``SubSecTimeOriginal``, the camera's wall clock
+            as seconds since 1970-01-01 read as if it were UTC (no zone applied).
+        utc_offset: ``OffsetTimeOriginal`` in seconds (``"+02:00"`` is 7200), so the capture
+            instant in Unix time is ``capture_wall_time - utc_offset``; ``None`` = not recorded.
     """
 
     exposure_time: Optional[float] = None
     focal_length_mm: Optional[float] = None
     focal_length_35mm: Optional[float] = None
     bits: int = 8
+    capture_wall_time: Optional[float] = None
+    utc_offset: Optional[float] = None
 
 
 def _number(value) -> Optional[float]:
@@ -44,6 +53,30 @@ def _number(value) -> Optional[float]:
     except (TypeError, ValueError, ZeroDivisionError):
         return None
     return number if np.isfinite(number) and number > 0 else None
+
+
+def _wall_time(date, subsec) -> Optional[float]:
+    """``"YYYY:MM:DD HH:MM:SS"`` plus sub-second digits as seconds since 1970 (read as UTC), or ``None``."""
+    from datetime import datetime, timezone
+
+    if not isinstance(date, str):
+        return None
+    try:
+        stamp = datetime.strptime(date.strip().rstrip("\x00"), "%Y:%m:%d %H:%M:%S").replace(tzinfo=timezone.utc).timestamp()
+    except ValueError:
+        return None
+    digits = str(subsec).strip().rstrip("\x00") if subsec is not None else ""
+    return stamp + (float("0." + digits) if digits.isdigit() else 0.0)
+
+
+def _utc_offset(text) -> Optional[float]:
+    """``"+HH:MM"`` / ``"-HH:MM"`` as seconds, or ``None``."""
+    if not isinstance(text, str):
+        return None
+    t = text.strip().rstrip("\x00")
+    if len(t) != 6 or t[0] not in "+-" or t[3] != ":" or not (t[1:3] + t[4:]).isdigit():
+        return None
+    return (1 if t[0] == "+" else -1) * (int(t[1:3]) * 3600 + int(t[4:]) * 60)
 
 
 def read_image(path: Union[str, Path]) -> tuple:
@@ -69,6 +102,8 @@ def read_image(path: Union[str, Path]) -> tuple:
                 "exposure_time": _number(sub.get(_EXPOSURE_TIME)),
                 "focal_length_mm": _number(sub.get(_FOCAL_LENGTH)),
                 "focal_length_35mm": _number(sub.get(_FOCAL_35MM)),
+                "capture_wall_time": _wall_time(sub.get(_DATETIME_ORIGINAL), sub.get(_SUBSEC_ORIGINAL)),
+                "utc_offset": _utc_offset(sub.get(_OFFSET_ORIGINAL)),
             }
             if img.mode in ("I;16", "I;16B", "I;16L", "I"):
                 arr = np.asarray(img, dtype=np.float64) / 65535.0
