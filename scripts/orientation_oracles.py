@@ -5,7 +5,8 @@ writes what it prints to ``scripts/results/orientation_oracles.md`` (``--out``).
 
 iPhone: Motion("so3") vs Core Motion's Orientation.csv (and a raw Euler step, the "seed" integrator,
 left multiplication). Android D1: time shift (speed correlation, then refined), the IMU-to-camera
-rotation X for each reading of the pose quaternions, and the error of gyro vs visual relative
+rotation X for each reading of the pose quaternions, the shift and X refined by ``td.calibrate(poses=...)``
+(which also fits a gyro scale), and the error of gyro vs visual relative
 rotation over 1/30 s ... 1 s windows, with and without the shift and X. The helpers live in the test
 module so the script and the asserted numbers cannot drift apart.
 """
@@ -26,6 +27,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 import test_oracles as T  # noqa: E402
 from torchdeblur.rotation import matrix_to_rotvec, rotation_angle  # noqa: E402
 from torchdeblur.motion import Motion  # noqa: E402
+import torchdeblur as td  # noqa: E402
 
 
 RESULTS = ROOT / "scripts" / "results"
@@ -68,8 +70,13 @@ def android(data: Path) -> None:
     for name in T.POSE_CONVENTIONS:
         x, res = T.fit_axis_rotation(d, coarse, name)
         say(f"    {name:42s} rms {res:6.3f} deg   X = {np.round(x, 2).tolist()}")
-    shift, x = T.refine_shift(d, bounds=(coarse - 0.03, coarse + 0.03))
+    cal = td.calibrate(td.ImuLog(time=tg, gyro=d["gyro"]), T.make_camera(),
+                       poses=np.swapaxes(d["pose_R"], 1, 2), pose_times=tp, search=0.3)  # the file's poses: world-to-camera
+    shift, x = cal.camera.time_offset, cal.camera.cam_R_imu
     perm = np.round(x)
+    say("  td.calibrate(poses=...) (time offset, gyro scale, cam_R_imu; robust fit over the same windows):")
+    for line in cal.summary().splitlines():
+        say(f"    {line}")
     say(f"  refined: gyro_time = pose_time + {shift:.4f} s")
     say(f"  X (cam_R_imu) =\n{np.array2string(np.round(x, 4), prefix='    ')}")
     say(f"  nearest signed permutation {perm.astype(int).tolist()} (det {np.linalg.det(perm):+.0f}), "

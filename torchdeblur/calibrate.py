@@ -99,8 +99,10 @@ class Calibration:
             solution (``cam_R_imu``: ``(3,)`` radians, per axis of the correction).
         residual_px: ``(before, after)`` rms prediction error, pixels (poses: rotation error
             times the focal length).
-        pairs: one dict per frame pair (or pose window length): ``i, j, matches, measured_px,
-            predicted_before_px, predicted_after_px, residual_before_px, residual_after_px``.
+        pairs: one dict per frame pair: ``i, j, matches, measured_px, predicted_before_px,
+            predicted_after_px`` (median motion of the matches), ``residual_before_px,
+            residual_after_px`` (rms). With poses, one per window length ``j`` (in poses, ``i = 0``),
+            ``matches`` = the number of windows, motions = rotation angle times the focal length.
         scan: ``(offsets, residual_px)`` of the coarse time-offset scan, seconds and pixels.
         improved: whether the fit lowered the residual; if not, ``camera`` is ``initial``.
         source: ``"frames"`` or ``"poses"``.
@@ -495,6 +497,11 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
         src, dst = _match(feats[i], feats[i + 1], i, i + 1)
         if refine:
             src, dst = _refine(grey[i], grey[i + 1], src, dst)
+            if len(src) < MIN_MATCHES:
+                raise CalibrationError(
+                    f"frames {i} and {i + 1} share too few feature matches: {len(src)} left after the sub-pixel refinement "
+                    f"(need MIN_MATCHES = {MIN_MATCHES}; features near the border or without texture are dropped)"
+                )
         pairs.append((i, i + 1, src, dst))
     model = _FrameModel(log, camera, t, exposure_time, pairs)
     params = _Params(camera, fit)
@@ -507,15 +514,14 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
     r_init = fun(x_init)
     # coarse scan of the time offset, other values at their input
     offsets = camera.time_offset + np.arange(-search, search + SCAN_STEP / 2, SCAN_STEP)
-    scan = np.full(len(offsets), np.nan)
+    scan, costs = np.full(len(offsets), np.nan), np.full(len(offsets), np.inf)
     for k, off in enumerate(offsets):
         cam_k = replace(camera, time_offset=float(off))
         if model.covered(cam_k):
-            scan[k] = _point_rms(model.residuals(cam_k))
+            r = model.residuals(cam_k)
+            scan[k], costs[k] = _point_rms(r), _soft_l1(r, SOFT_L1_SCALE_PX)
     x_start = x_init.copy()
-    if "time_offset" in fit and np.isfinite(scan).any():
-        costs = [(_soft_l1(model.residuals(replace(camera, time_offset=float(o))), SOFT_L1_SCALE_PX) if np.isfinite(s) else np.inf)
-                 for o, s in zip(offsets, scan)]
+    if "time_offset" in fit and np.isfinite(costs).any():
         x_start = params.with_first_row_offset(x_start, float(offsets[int(np.argmin(costs))]))
     motion_note = (f"the matched features move by {np.median(np.linalg.norm(measured.reshape(-1, 2), axis=1)):.3g} px "
                    f"(median) between frames")
@@ -527,7 +533,7 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
             x = x_start.copy()
             x[k] += extra / UNIT["readout_time"]
             starts.append(x)
-    res = min((_solve(fun, params, x, model, SOFT_L1_SCALE_PX) for x in starts), key=lambda r: r.cost)
+    res = min((_solve(fun, params, x, SOFT_L1_SCALE_PX) for x in starts), key=lambda r: r.cost)
     before = _point_rms(r_init)
     after_r = fun(res.x)
     improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_PX)
@@ -548,7 +554,7 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
                    (offsets, scan), "frames", {"matches": int(sum(len(s) for (_, _, s, _) in pairs))})
 
 
-def _solve(fun, params: _Params, x_start: np.ndarray, model, f_scale: float):
+def _solve(fun, params: _Params, x_start: np.ndarray, f_scale: float):
     lo, hi = params.bounds()
     x_start = np.clip(x_start, lo, hi)
     try:
@@ -690,26 +696,26 @@ def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
     x_start = params.x0()
     motion = np.degrees(np.median(rotation_angle(np.swapaxes(r[:-1], 1, 2) @ r[1:])))
     _check_determined(fun, params, x_start, "poses", f"the poses turn by {motion:.3g} deg (median) from one to the next")
-    res = _solve(fun, params, x_start, model, SOFT_L1_SCALE_RAD * f)
+    res = _solve(fun, params, x_start, SOFT_L1_SCALE_RAD * f)
     fitted_cam = params.camera_at(res.x)
     after_r = fun(res.x)
     cov = _covariance(res, res.fun.size - res.x.size)
     improved = _soft_l1(after_r, SOFT_L1_SCALE_RAD * f) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_RAD * f)
     i, j = model.pairs(keep)
+    order = np.cumsum(keep) - 1  # index among the kept poses
+    angle = {name: rotation_angle(np.swapaxes(g[i], 1, 2) @ g[j]) * f for name, g in
+             (("measured", r), ("before", model.gyro_rotations(camera, keep)), ("after", model.gyro_rotations(fitted_cam, keep)))}
     table = []
-    for k in model.lengths:
-        sel = (np.searchsorted(np.flatnonzero(keep), j) - np.searchsorted(np.flatnonzero(keep), i)) == k
+    for k in model.lengths:  # one row per window length, in poses: "i" = 0, "j" = the length
+        sel = (order[j] - order[i]) == k
         if not sel.any():
             continue
-        vis = np.degrees(rotation_angle(np.swapaxes(r[i[sel]], 1, 2) @ r[j[sel]]))
         e0, e1 = (np.linalg.norm(v.reshape(-1, 3)[sel], axis=1) for v in (r_init, after_r))
-        g0 = model.gyro_rotations(camera, keep)
-        g1 = model.gyro_rotations(fitted_cam, keep)
         table.append({
             "i": 0, "j": k, "matches": int(sel.sum()),
-            "measured_px": float(np.median(np.radians(vis)) * f),
-            "predicted_before_px": float(np.median(rotation_angle(np.swapaxes(g0[i[sel]], 1, 2) @ g0[j[sel]])) * f),
-            "predicted_after_px": float(np.median(rotation_angle(np.swapaxes(g1[i[sel]], 1, 2) @ g1[j[sel]])) * f),
+            "measured_px": float(np.median(angle["measured"][sel])),
+            "predicted_before_px": float(np.median(angle["before"][sel])),
+            "predicted_after_px": float(np.median(angle["after"][sel])),
             "residual_before_px": float(np.sqrt(np.mean(e0 ** 2))),
             "residual_after_px": float(np.sqrt(np.mean(e1 ** 2))),
         })
