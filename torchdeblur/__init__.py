@@ -10,7 +10,7 @@ The public API (DESIGN section 5)::
 """
 
 from . import data, deconv, errors
-from .calibrate import Calibration, calibrate
+from .calibration import Calibration, calibrate
 from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .camera import Camera
 from .field import PSFField

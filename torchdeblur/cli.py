@@ -43,7 +43,7 @@ def _exposure(args, info, log=None) -> tuple:
             raise TorchDeblurError("the photo has no EXIF exposure time: pass --exposure S E or --exposure-time")
         start = args.exposure_start
         if start == "exif":
-            from .calibrate import exif_frame_times
+            from .calibration import exif_frame_times
 
             start = float(exif_frame_times([args.image], log)[0])
         return (start, start + duration)
@@ -201,7 +201,7 @@ def cmd_demo(args) -> int:
 def cmd_calibrate(args) -> int:
     import numpy as np
 
-    from .calibrate import calibrate
+    from .calibration import calibrate
     from .camera import Camera
     from .imu import read_imu
     from .io import read_image
@@ -214,7 +214,7 @@ def cmd_calibrate(args) -> int:
     if args.frame_times is not None:
         times = np.atleast_1d(np.loadtxt(args.frame_times, comments="#", dtype=np.float64))
     else:
-        from .calibrate import exif_frame_times
+        from .calibration import exif_frame_times
 
         times = exif_frame_times(args.frames, log)
     exposure = args.exposure_time if args.exposure_time is not None else info.exposure_time

@@ -62,6 +62,12 @@ cannot be determined from the observations."""
 MIN_MATCHES = 12
 """Fewest RANSAC-inlier matches a frame pair must keep."""
 ORB_KEYPOINTS = 800
+CROSS_PATCH = 13
+"""Side, pixels, of the patches the blur-invariant stage compares."""
+CROSS_MATCHES = 50
+"""Matches per frame pair the blur-invariant stage uses (spread over the pair's matches)."""
+CROSS_SCALE = 0.03
+"""Intensity difference beyond which its robust loss grows linearly."""
 PATCH = 24
 """Side, pixels, of the patches that refine each match to sub-pixel accuracy."""
 RANSAC_THRESHOLD_PX = 3.0
@@ -70,6 +76,8 @@ ROW_KNOTS = 9
 """Rows at which each frame's mean orientation is computed (interpolated between them)."""
 EXPOSURE_SAMPLES = 9
 """Orientations averaged over each exposure."""
+CENTROID_ITERATIONS = 2
+"""Fixed-point steps from a blur centroid back to its scene direction."""
 SCAN_STEP = 0.002
 """Step of the coarse time-offset scan, seconds."""
 READOUT_STARTS = (0.015, 0.035)
@@ -405,8 +413,8 @@ class _FrameModel:
             return False
         return True
 
-    def mean_h(self, camera: Camera) -> np.ndarray:
-        """``(N, ROW_KNOTS, 3, 3)``: ``K mean_s R(t_s)^T K^-1`` for each frame and knot row."""
+    def homographies(self, camera: Camera) -> np.ndarray:
+        """``(N, ROW_KNOTS, EXPOSURE_SAMPLES, 3, 3)``: ``K R(t_s)^T K^-1`` over each frame's exposure at each knot row."""
         delays = camera.row_delay(self.knots)
         t = (self.frame_times[:, None, None] + camera.time_offset + delays[None, :, None] + self.offsets[None, None, :])
         flat = t.ravel()
@@ -415,31 +423,102 @@ class _FrameModel:
         motion = Motion(self.log, camera, (a, b))
         rot = np.empty((flat.size, 3, 3))
         rot[order] = motion.trajectory(np.r_[a, flat[order]]).rotations[1:]
-        mean_rt = np.einsum("nks,nksij->nkji", np.broadcast_to(self.weights, t.shape), rot.reshape(t.shape + (3, 3)))
         k = camera.K
-        return k @ mean_rt @ np.linalg.inv(k)
+        return k @ np.swapaxes(rot, -1, -2).reshape(t.shape + (3, 3)) @ np.linalg.inv(k)
 
     def _at_rows(self, m: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``(n, 3, 3)``: the knots' matrices ``m`` ``(ROW_KNOTS, 3, 3)`` interpolated to rows ``v``."""
+        """``(n, ...)``: the knots' values ``m`` ``(ROW_KNOTS, ...)`` interpolated linearly to rows ``v``."""
         a = np.clip(v, 0, self.h - 1) / max(self.h - 1, 1) * (ROW_KNOTS - 1)
         b0 = np.clip(np.floor(a).astype(int), 0, ROW_KNOTS - 2)
-        f = (a - b0)[:, None, None]
+        f = (a - b0).reshape((-1,) + (1,) * (m.ndim - 1))
         return (1 - f) * m[b0] + f * m[b0 + 1]
 
+    def _centroid(self, hs: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``(n, 2)``: the time-weighted mean of ``proj(H_s x)`` over ``hs`` ``(n, S, 3, 3)``, ``x`` ``(n, 3)``."""
+        q = np.einsum("nsij,nj->nsi", hs, x)
+        return np.einsum("s,nsi->ni", self.weights, q[..., :2] / q[..., 2:3])
+
     def predict(self, camera: Camera) -> List[np.ndarray]:
-        """Predicted ``dst`` ``(n, 2)`` of every pair's matches."""
-        m = self.mean_h(camera)
+        """Predicted ``dst`` ``(n, 2)`` of every pair's matches: centroids of the blurred features.
+
+        The scene direction ``x`` whose blur centroid in frame ``i`` is ``src`` is found by
+        :data:`CENTROID_ITERATIONS` fixed-point steps from the mean homography's inverse; its
+        centroid in frame ``j`` is the prediction.
+        """
+        hs = self.homographies(camera)
         out = []
         for (i, j, src, dst) in self.pairs:
-            hi = self._at_rows(m[i], src[:, 1])
-            hj = self._at_rows(m[j], dst[:, 1])
-            x = np.linalg.solve(hi, np.c_[src, np.ones(len(src))][..., None])
-            q = (hj @ x)[..., 0]
-            out.append(q[:, :2] / q[:, 2:3])
+            hi = self._at_rows(hs[i], src[:, 1])
+            hj = self._at_rows(hs[j], dst[:, 1])
+            mi = np.einsum("s,nsij->nij", self.weights, hi)
+            q = src.copy()
+            for _ in range(CENTROID_ITERATIONS):
+                x = np.linalg.solve(mi, np.c_[q, np.ones(len(q))][..., None])[..., 0]
+                q = q + (src - self._centroid(hi, x))
+            x = np.linalg.solve(mi, np.c_[q, np.ones(len(q))][..., None])[..., 0]
+            out.append(self._centroid(hj, x))
+        return out
+
+    def paths(self, camera: Camera, pairs=None):
+        """Per pair: ``(path_i, path_j)`` ``(n, S, 2)``, where the scene point whose blur centroid
+        in frame ``i`` is ``src`` lies over each frame's exposure."""
+        hs = self.homographies(camera)
+        out = []
+        for (i, j, src, dst) in (self.pairs if pairs is None else pairs):
+            hi = self._at_rows(hs[i], src[:, 1])
+            hj = self._at_rows(hs[j], dst[:, 1])
+            mi = np.einsum("s,nsij->nij", self.weights, hi)
+            q = src.copy()
+            for _ in range(CENTROID_ITERATIONS):
+                x = np.linalg.solve(mi, np.c_[q, np.ones(len(q))][..., None])[..., 0]
+                q = q + (src - self._centroid(hi, x))
+            x = np.linalg.solve(mi, np.c_[q, np.ones(len(q))][..., None])[..., 0]
+            pi, pj = (np.einsum("nsij,nj->nsi", h, x) for h in (hi, hj))
+            out.append((pi[..., :2] / pi[..., 2:3], pj[..., :2] / pj[..., 2:3]))
         return out
 
     def residuals(self, camera: Camera) -> np.ndarray:
         return np.concatenate([(p - d).ravel() for p, (_, _, _, d) in zip(self.predict(camera), self.pairs)])
+
+
+class _CrossBlurModel:
+    """Blur-invariant photometric residuals: frame ``i`` blurred by frame ``j``'s PSF against frame
+    ``j`` blurred by frame ``i``'s, on a patch around each match.
+
+    Locally each blurred frame is the scene convolved with its PSF, ``B_i = S * k_i``, so
+    ``B_i * k_j = B_j * k_i`` whatever the scene, and the PSFs and the relative position both come
+    from the camera being fitted. Feature positions in blurred frames are biased by the blur's
+    shape (a cross-correlation peak is not a centroid); this comparison is not.
+    """
+
+    def __init__(self, frames: np.ndarray, geometric: _FrameModel):
+        self.frames, self.model = frames, geometric
+        r = CROSS_PATCH // 2
+        o = np.arange(-r, r + 1, dtype=np.float64)
+        self.grid = np.stack(np.meshgrid(o, o, indexing="xy"), axis=-1).reshape(-1, 2)  # (P, 2) as (du, dv)
+        self.pairs = []
+        for (i, j, src, dst) in geometric.pairs:
+            keep = np.unique(np.linspace(0, len(src) - 1, min(len(src), CROSS_MATCHES)).round().astype(int))
+            self.pairs.append((i, j, src[keep], dst[keep]))
+
+    def _sample(self, image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        from scipy.ndimage import map_coordinates
+
+        flat = uv.reshape(-1, 2)
+        return map_coordinates(image, [flat[:, 1], flat[:, 0]], order=1, mode="nearest").reshape(uv.shape[:-1])
+
+    def residuals(self, camera: Camera) -> np.ndarray:
+        w = self.model.weights
+        out = []
+        for (i, j, src, _), (pi, pj) in zip(self.pairs, self.model.paths(camera, self.pairs)):
+            ci, cj = np.einsum("s,nsi->ni", w, pi), np.einsum("s,nsi->ni", w, pj)  # the centroids (ci = src)
+            # B_i * k_j around ci and B_j * k_i around cj, on the same patch grid
+            at_i = ci[:, None, None, :] + self.grid[None, None] + (cj[:, None, :] - pj)[:, :, None, :]
+            at_j = cj[:, None, None, :] + self.grid[None, None] + (ci[:, None, :] - pi)[:, :, None, :]
+            a = np.einsum("s,nsp->np", w, self._sample(self.frames[i], at_i))
+            b = np.einsum("s,nsp->np", w, self._sample(self.frames[j], at_j))
+            out.append((a - b).ravel())
+        return np.concatenate(out)
 
 
 def _point_rms(r: np.ndarray) -> float:
@@ -471,7 +550,7 @@ def _check_determined(fun, params: _Params, x: np.ndarray, what: str, motion_not
             k += 1
 
 
-def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine) -> Calibration:
+def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine, cross_blur) -> Calibration:
     grey = _grey_frames(frames, camera)
     n = len(grey)
     if frame_times is None:
@@ -534,6 +613,9 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
             x[k] += extra / UNIT["readout_time"]
             starts.append(x)
     res = min((_solve(fun, params, x, SOFT_L1_SCALE_PX) for x in starts), key=lambda r: r.cost)
+    if cross_blur:
+        cross = _CrossBlurModel(grey, model)
+        res = _solve(lambda x: cross.residuals(params.camera_at(x)), params, res.x, CROSS_SCALE)
     before = _point_rms(r_init)
     after_r = fun(res.x)
     improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_PX)
@@ -559,7 +641,7 @@ def _solve(fun, params: _Params, x_start: np.ndarray, f_scale: float):
     x_start = np.clip(x_start, lo, hi)
     try:
         return least_squares(fun, x_start, loss="soft_l1", f_scale=f_scale, bounds=(lo, hi), x_scale=1.0,
-                             diff_step=1e-4, max_nfev=200)
+                             diff_step=1e-4, max_nfev=200, ftol=1e-6, xtol=1e-6)
     except ExposureError as exc:
         raise CalibrationError(
             f"the fit moved the frames outside the log ({exc}); the log must cover the frames plus the time-offset search"
@@ -781,6 +863,7 @@ def calibrate(
     search: float = 0.1,
     feature_scale: float = 1.0,
     refine: bool = True,
+    cross_blur: bool = True,
 ) -> Calibration:
     """Fit the camera's time offset, readout and gyro scale to what the photos show.
 
@@ -802,6 +885,8 @@ def calibrate(
         feature_scale: frames are resampled by this factor for feature detection (``0.5`` is
             faster at a similar number of matches on 360 x 480 bursts).
         refine: refine each match by patch cross-correlation at full resolution.
+        cross_blur: after the fit to the matches, refine it on blur-invariant photometric
+            residuals (:class:`_CrossBlurModel`); the uncertainties then come from that stage.
 
     Returns:
         :class:`Calibration`; ``.camera`` is the fitted camera.
@@ -825,7 +910,7 @@ def calibrate(
     if frames is not None:
         fit = _check_fit(fit, FRAME_FIT, "frames")
         feature_scale = check_positive(feature_scale, "feature_scale")
-        return _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine)
+        return _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine, cross_blur)
     fit = _check_fit(fit, POSE_FIT, "poses")
     return _fit_poses(log, camera, poses, pose_times, fit, search)
 

@@ -217,7 +217,7 @@ def _jpeg_with_exif(path, wall: str, subsec: str, offset):
 def test_exif_capture_time_on_a_unix_time_log(tmp_path):
     from datetime import datetime, timezone
 
-    from torchdeblur.calibrate import exif_frame_times
+    from torchdeblur.calibration import exif_frame_times
     from torchdeblur.io import read_image
 
     origin = datetime(2024, 5, 1, 8, 0, 0, tzinfo=timezone.utc).timestamp()  # t = 0 of the log
