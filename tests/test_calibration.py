@@ -42,11 +42,11 @@ def test_recovers_time_offset_readout_and_gyro_scale(burst, tmp_path):
     log, cam, frames, times = burst
     cal = td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE)
     assert cal.improved and cal.fitted == ("time_offset", "readout_time", "gyro_scale")
-    assert abs(cal.camera.time_offset - TRUE["time_offset"]) < 1e-3  # measured 11.85 ms
-    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 1.5e-3  # measured 20.10 ms
-    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01  # measured 1.152
+    assert abs(cal.camera.time_offset - TRUE["time_offset"]) < 1e-3  # measured 12.39 +- 0.34 ms
+    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 1.5e-3  # measured 19.14 +- 0.65 ms
+    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01  # measured 1.1516 +- 0.0022
     before, after = cal.residual_px
-    assert after < 0.2 * before and after < 1.0  # measured 5.6 -> 0.41 px
+    assert after < 0.2 * before and after < 1.0  # measured 3.1 -> 0.32 px
     for name in cal.fitted:
         assert 0 < cal.uncertainty[name] < {"gyro_scale": 0.01}.get(name, 1e-3)
     assert [(p["i"], p["j"]) for p in cal.pairs] == [(0, 1), (1, 2), (2, 3)]
@@ -62,7 +62,7 @@ def test_without_the_readout_the_offset_absorbs_half_of_it(burst):
     log, cam, frames, times = burst
     cal = td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=("time_offset", "gyro_scale"))
     mid = TRUE["time_offset"] + TRUE["readout_time"] / 2
-    assert abs(cal.camera.time_offset - mid) < 2e-3  # measured 22.8 ms against 22
+    assert abs(cal.camera.time_offset - mid) < 2e-3  # measured 21.6 ms against 22
     assert cal.camera.readout_time == 0.0 and "readout_time" not in cal.values
 
 

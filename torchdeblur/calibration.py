@@ -274,6 +274,23 @@ class _Params:
         return {name: (v * UNIT[name] if name == "cam_R_imu" else float(v[0]) * UNIT[name]) for name, v in self.split(sd).items()}
 
 
+def _match_covariance(fun, x: np.ndarray, r: np.ndarray, f_scale: float) -> np.ndarray:
+    """``s^2 (J^T J)^-1`` of the soft-L1 fit of the residuals ``fun`` at ``x`` (``r = fun(x)``).
+
+    ``J`` by central differences, each row weighted by ``sqrt(rho'(z))``, ``z = (r / f_scale)^2``
+    (the Gauss-Newton part of the robust Hessian, as ``least_squares`` forms it).
+    """
+    cols = []
+    for k in range(len(x)):
+        dx = np.zeros_like(x)
+        dx[k] = 1e-3
+        cols.append((fun(x + dx) - fun(x - dx)) / 2e-3)
+    weight = (1.0 + (r / f_scale) ** 2) ** -0.25
+    j = np.stack(cols, axis=1) * weight[:, None]
+    s2 = _soft_l1(r, f_scale) / max(r.size - len(x), 1)
+    return s2 * np.linalg.pinv(j.T @ j)
+
+
 def _covariance(res, dof: int) -> np.ndarray:
     """Gauss-Newton covariance ``s^2 (J^T J)^-1`` of a robust fit (``res.jac`` carries the loss)."""
     j = res.jac
@@ -620,7 +637,9 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
     after_r = fun(res.x)
     improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_PX)
     fitted_cam = params.camera_at(res.x)
-    cov = _covariance(res, res.fun.size - res.x.size)
+    # the uncertainty from the matches (about independent), also after the photometric stage: the
+    # pixels of a patch are not, and their Jacobian claimed ten times less than the errors seen
+    cov = _match_covariance(fun, res.x, after_r, SOFT_L1_SCALE_PX)
     pred0, pred1 = model.predict(camera), model.predict(fitted_cam)
     table = []
     for (i, j, s, d), p0, p1 in zip(pairs, pred0, pred1):
