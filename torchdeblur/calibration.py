@@ -4,15 +4,20 @@ The gyro predicts how the image moves between two frames; the frames themselves 
 moved. :func:`calibrate` fits the camera's ``time_offset``, ``readout_time``, ``gyro_scale``
 (and optionally a small ``cam_R_imu`` correction) so that the two agree: a coarse scan of the
 time offset, then a robust local least-squares fit (``scipy.optimize.least_squares``,
-``loss="soft_l1"``), with a 1-sigma uncertainty per fitted value from its Jacobian.
+``loss="soft_l1"``), with a 1-sigma uncertainty per fitted value from its Jacobian (of the
+match residuals, at the solution).
 
 Observations, either:
 
 * **frames** (a burst or video frames, blurred is the normal case): ORB feature matches between
   consecutive frames (scikit-image), filtered by a RANSAC homography and refined to sub-pixel
-  accuracy by patch cross-correlation; each match is predicted
-  through ``H_ij = K R_j^T R_i K^-1`` per row (rolling shutter), each frame's orientation averaged
-  over its exposure, so a blurred feature is predicted at the centroid of its blur;
+  accuracy by patch cross-correlation; each match is predicted through ``H_ij = K R_j^T R_i K^-1``
+  per row (rolling shutter), at the centroid of the feature's blur over each exposure. Then a
+  blur-invariant stage refines the fit: around each match, frame ``i`` blurred with frame ``j``'s
+  predicted PSF against frame ``j`` blurred with frame ``i``'s. The position of a feature in a
+  blurred frame is biased by the blur's shape; on 20 synthetic bursts with exposures up to
+  30 ms this stage took the gyro-scale error from up to 2.8 % to within 1 %
+  (``scripts/results/calibration_study.md``);
 * **poses** (camera orientations from another source, e.g. structure-from-motion): relative
   rotations over 0.2-0.5 s windows against the gyro's, after a time shift from the correlation of
   the angular speeds and the IMU-to-camera rotation from Wahba's problem (Kabsch).
