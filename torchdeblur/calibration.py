@@ -461,29 +461,16 @@ class _FrameModel:
         return np.einsum("s,nsi->ni", self.weights, q[..., :2] / q[..., 2:3])
 
     def predict(self, camera: Camera) -> List[np.ndarray]:
-        """Predicted ``dst`` ``(n, 2)`` of every pair's matches: centroids of the blurred features.
-
-        The scene direction ``x`` whose blur centroid in frame ``i`` is ``src`` is found by
-        :data:`CENTROID_ITERATIONS` fixed-point steps from the mean homography's inverse; its
-        centroid in frame ``j`` is the prediction.
-        """
-        hs = self.homographies(camera)
-        out = []
-        for (i, j, src, dst) in self.pairs:
-            hi = self._at_rows(hs[i], src[:, 1])
-            hj = self._at_rows(hs[j], dst[:, 1])
-            mi = np.einsum("s,nsij->nij", self.weights, hi)
-            q = src.copy()
-            for _ in range(CENTROID_ITERATIONS):
-                x = np.linalg.solve(mi, np.c_[q, np.ones(len(q))][..., None])[..., 0]
-                q = q + (src - self._centroid(hi, x))
-            x = np.linalg.solve(mi, np.c_[q, np.ones(len(q))][..., None])[..., 0]
-            out.append(self._centroid(hj, x))
-        return out
+        """Predicted ``dst`` ``(n, 2)`` of every pair's matches: the centroid of each feature's blur in frame ``j``."""
+        return [np.einsum("s,nsi->ni", self.weights, pj) for _, pj in self.paths(camera)]
 
     def paths(self, camera: Camera, pairs=None):
         """Per pair: ``(path_i, path_j)`` ``(n, S, 2)``, where the scene point whose blur centroid
-        in frame ``i`` is ``src`` lies over each frame's exposure."""
+        in frame ``i`` is ``src`` lies over each frame's exposure.
+
+        That point's direction ``x`` is found by :data:`CENTROID_ITERATIONS` fixed-point steps
+        from the inverse of the exposure's mean homography.
+        """
         hs = self.homographies(camera)
         out = []
         for (i, j, src, dst) in (self.pairs if pairs is None else pairs):
