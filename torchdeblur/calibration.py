@@ -279,17 +279,22 @@ class _Params:
         return {name: (v * UNIT[name] if name == "cam_R_imu" else float(v[0]) * UNIT[name]) for name, v in self.split(sd).items()}
 
 
-def _match_covariance(fun, x: np.ndarray, r: np.ndarray, f_scale: float) -> np.ndarray:
+def _match_covariance(fun, x: np.ndarray, r: np.ndarray, f_scale: float, lower: np.ndarray) -> np.ndarray:
     """``s^2 (J^T J)^-1`` of the soft-L1 fit of the residuals ``fun`` at ``x`` (``r = fun(x)``).
 
-    ``J`` by central differences, each row weighted by ``sqrt(rho'(z))``, ``z = (r / f_scale)^2``
-    (the Gauss-Newton part of the robust Hessian, as ``least_squares`` forms it).
+    ``J`` by central differences (forward ones within a step of a ``lower`` bound, such as a
+    readout of 0), each row weighted by ``sqrt(rho'(z))``, ``z = (r / f_scale)^2`` (the
+    Gauss-Newton part of the robust Hessian, as ``least_squares`` forms it).
     """
+    h = 1e-3
     cols = []
     for k in range(len(x)):
         dx = np.zeros_like(x)
-        dx[k] = 1e-3
-        cols.append((fun(x + dx) - fun(x - dx)) / 2e-3)
+        dx[k] = h
+        if x[k] - h < lower[k]:
+            cols.append((fun(x + dx) - r) / h)
+        else:
+            cols.append((fun(x + dx) - fun(x - dx)) / (2 * h))
     weight = (1.0 + (r / f_scale) ** 2) ** -0.25
     j = np.stack(cols, axis=1) * weight[:, None]
     s2 = _soft_l1(r, f_scale) / max(r.size - len(x), 1)
@@ -631,7 +636,7 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
     fitted_cam = params.camera_at(res.x)
     # the uncertainty from the matches (about independent), also after the photometric stage: the
     # pixels of a patch are not, and their Jacobian claimed ten times less than the errors seen
-    cov = _match_covariance(fun, res.x, after_r, SOFT_L1_SCALE_PX)
+    cov = _match_covariance(fun, res.x, after_r, SOFT_L1_SCALE_PX, params.bounds()[0])
     pred0, pred1 = model.predict(camera), model.predict(fitted_cam)
     table = []
     for (i, j, s, d), p0, p1 in zip(pairs, pred0, pred1):
