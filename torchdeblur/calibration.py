@@ -15,9 +15,9 @@ Observations, either:
   per row (rolling shutter), at the centroid of the feature's blur over each exposure. Then a
   blur-invariant stage refines the fit: around each match, frame ``i`` blurred with frame ``j``'s
   predicted PSF against frame ``j`` blurred with frame ``i``'s. The position of a feature in a
-  blurred frame is biased by the blur's shape; on 20 synthetic bursts with exposures up to
-  30 ms this stage took the gyro-scale error from up to 2.8 % to within 1 %
-  (``scripts/results/calibration_study.md``);
+  blurred frame is biased by the blur's shape: on 20 synthetic bursts with exposures up to
+  30 ms, 9 met the targets (1 ms, 1 ms, 1 %) without this stage (scale errors up to 2.8 %) and
+  19 with it; the 20th is refused for too few matches (``scripts/results/calibration_study.md``);
 * **poses** (camera orientations from another source, e.g. structure-from-motion): relative
   rotations over 0.2-0.5 s windows against the gyro's, after a time shift from the correlation of
   the angular speeds and the IMU-to-camera rotation from Wahba's problem (Kabsch).
