@@ -71,11 +71,10 @@ def test_gyro_scale_multiplies_the_rotation_angle():
     w = np.stack([0.3 * np.sin(4 * t), 0.5 * np.cos(3 * t), 0.2 + 0.0 * t], axis=-1)  # a varying axis
     log = ImuLog(time=t, gyro=w)
     times = np.array([0.1, 0.3, 0.6])
-    single = Motion(log, Camera(5.1, 0.0017, (37, 53)), (0.0, 1.0)).trajectory(times).rotations
     double = Motion(log, Camera(5.1, 0.0017, (37, 53), gyro_scale=2.0), (0.0, 1.0)).trajectory(times).rotations
     doubled_log = Motion(ImuLog(time=t, gyro=2 * w), Camera(5.1, 0.0017, (37, 53)), (0.0, 1.0)).trajectory(times).rotations
     np.testing.assert_allclose(double, doubled_log, atol=1e-12)
-    # about a fixed axis the angle is exactly twice (and not so about a turning axis: checked above)
+    # about a fixed axis the angle is exactly twice
     fixed = ImuLog(time=t, gyro=np.tile([0.1, -0.4, 0.2], (101, 1)))
     a1 = rotation_angle(Motion(fixed, CAM, (0.0, 1.0)).trajectory(times).rotations)
     a2 = rotation_angle(Motion(fixed, Camera(5.1, 0.0017, (37, 53), gyro_scale=2.0), (0.0, 1.0)).trajectory(times).rotations)
