@@ -10,6 +10,7 @@ The public API (DESIGN section 5)::
 """
 
 from . import color, data, dataset, deconv, errors, io
+from .calibration import Calibration, calibrate
 from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .camera import Camera
 from .color import linear_to_srgb, srgb_to_linear
@@ -30,6 +31,7 @@ __all__ = [
     "deconv",
     "errors",
     "io",
+    "Calibration",
     "Camera",
     "Deblur",
     "DegradationDataset",
@@ -40,6 +42,7 @@ __all__ = [
     "Plan",
     "Restoration",
     "SpatiallyVariantBlur",
+    "calibrate",
     "deblur",
     "estimate_gyro_bias",
     "homographies",

@@ -6,7 +6,8 @@ Convention:
     ``((W - 1) / 2, (H - 1) / 2)``. ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with
     ``fx = focal_length_mm / pixel_size_mm``: the *physical* focal length (about 5.1 mm on an
     iPhone 13 main camera), never the 35 mm-equivalent one. ``cam_R_imu`` maps IMU vectors into
-    the camera frame (``w_cam = cam_R_imu @ w_imu``) and must be a proper rotation.
+    the camera frame (``w_cam = cam_R_imu @ w_imu``) and must be a proper rotation;
+    ``gyro_scale`` multiplies the rates (``w_cam = gyro_scale * cam_R_imu @ w_imu``).
 """
 
 from __future__ import annotations
@@ -63,6 +64,9 @@ class Camera:
             the last row's; ``0`` = global shutter.
         time_offset: seconds added to camera times (the exposure) to find them on the IMU
             log's clock.
+        gyro_scale: factor on the gyro rates wherever motion is integrated (``w_cam =
+            gyro_scale * cam_R_imu @ w_imu``); ``1`` = the rates as logged. A gyro that
+            reads 20% low needs ``1.25`` (see :func:`torchdeblur.calibrate`).
         skew: ``K[0, 1]``.
         gyro_smoothing: smoothing factor ``s`` of the gyro splines (scipy ``UnivariateSpline``;
             ``0`` interpolates).
@@ -82,6 +86,7 @@ class Camera:
     principal_point: Optional[Tuple[float, float]] = None
     readout_time: float = 0.0
     time_offset: float = 0.0
+    gyro_scale: float = 1.0
     skew: float = 0.0
     gyro_smoothing: float = 0.0
     accel_smoothing: float = 0.0
@@ -102,6 +107,7 @@ class Camera:
             set_("principal_point", (float(pp[0]), float(pp[1])))
         set_("readout_time", check_positive(self.readout_time, "readout_time", strict=False))
         set_("time_offset", float(as_float64_array([self.time_offset], "time_offset", ndim=1)[0]))
+        set_("gyro_scale", check_positive(self.gyro_scale, "gyro_scale"))
         set_("skew", float(as_float64_array([self.skew], "skew", ndim=1)[0]))
         set_("gyro_smoothing", check_positive(self.gyro_smoothing, "gyro_smoothing", strict=False))
         set_("accel_smoothing", check_positive(self.accel_smoothing, "accel_smoothing", strict=False))
@@ -154,6 +160,44 @@ class Camera:
             cx, cy = self.principal_point
             pp = ((cx + 0.5) * scale - 0.5, (cy + 0.5) * scale - 0.5)
         return replace(self, image_size=(h, w), pixel_size_mm=self.pixel_size_mm / scale, principal_point=pp)
+
+    def to_profile(self, path: Union[str, Path], comment: Optional[str] = None) -> Path:
+        """Write this camera as a profile YAML that :meth:`from_profile` reads back (every field).
+
+        Args:
+            path: ``.yaml`` file to write (folders made as needed).
+            comment: text written as ``#`` lines at the top (e.g. how the values were fitted).
+
+        Returns:
+            ``path``.
+
+        Example:
+            >>> import tempfile, os
+            >>> cam = Camera(5.1, 0.0017, (37, 53), time_offset=0.012, gyro_scale=1.19)
+            >>> p = cam.to_profile(os.path.join(tempfile.mkdtemp(), "fitted.yaml"))
+            >>> back = Camera.from_profile(p)
+            >>> back.time_offset, back.gyro_scale, back.image_size, bool((back.cam_R_imu == cam.cam_R_imu).all())
+            (0.012, 1.19, (37, 53), True)
+        """
+        path = Path(path)
+        data = {
+            "name": self.name or path.stem,
+            "focal_length_mm": float(self.focal_length_mm),
+            "pixel_size_mm": float(self.pixel_size_mm),
+            "sensor_size": [int(v) for v in self.image_size],
+            "cam_R_imu": [[float(v) for v in row] for row in np.asarray(self.cam_R_imu)],
+            "principal_point": None if self.principal_point is None else [float(v) for v in self.principal_point],
+            "readout_time": float(self.readout_time),
+            "time_offset": float(self.time_offset),
+            "gyro_scale": float(self.gyro_scale),
+            "skew": float(self.skew),
+            "gyro_smoothing": float(self.gyro_smoothing),
+            "accel_smoothing": float(self.accel_smoothing),
+        }
+        head = "".join(f"# {line}\n" for line in (comment or "").splitlines())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(head + yaml.safe_dump(data, sort_keys=False))
+        return path
 
     @classmethod
     def from_profile(cls, profile: Union[str, Path], image_size: Optional[Tuple[int, int]] = None, **overrides) -> "Camera":

@@ -20,6 +20,9 @@ _EXIF_IFD = 0x8769
 _EXPOSURE_TIME = 33434
 _FOCAL_LENGTH = 37386
 _FOCAL_35MM = 41989
+_DATETIME_ORIGINAL = 36867
+_SUBSEC_ORIGINAL = 37521
+_OFFSET_ORIGINAL = 36881
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,10 @@ class PhotoInfo:
         linear: the file holds linear light (a PNG with ``gAMA`` 1.0, an ICC profile named
             linear, a floating-point TIFF); ``False``: sRGB-encoded, what
             ``linear="auto"`` of :func:`torchdeblur.restore` linearises.
+        capture_wall_time: ``DateTimeOriginal`` + ``SubSecTimeOriginal``, the camera's wall clock
+            as seconds since 1970-01-01 read as if it were UTC (no zone applied).
+        utc_offset: ``OffsetTimeOriginal`` in seconds (``"+02:00"`` is 7200), so the capture
+            instant in Unix time is ``capture_wall_time - utc_offset``; ``None`` = not recorded.
     """
 
     exposure_time: Optional[float] = None
@@ -41,6 +48,8 @@ class PhotoInfo:
     focal_length_35mm: Optional[float] = None
     bits: int = 8
     linear: bool = False
+    capture_wall_time: Optional[float] = None
+    utc_offset: Optional[float] = None
 
 
 def _number(value) -> Optional[float]:
@@ -136,6 +145,30 @@ def _plain_png(data: bytes) -> Optional[np.ndarray]:
     return values.astype(np.float64) / 65535.0
 
 
+def _wall_time(date, subsec) -> Optional[float]:
+    """``"YYYY:MM:DD HH:MM:SS"`` plus sub-second digits as seconds since 1970 (read as UTC), or ``None``."""
+    from datetime import datetime, timezone
+
+    if not isinstance(date, str):
+        return None
+    try:
+        stamp = datetime.strptime(date.strip().rstrip("\x00"), "%Y:%m:%d %H:%M:%S").replace(tzinfo=timezone.utc).timestamp()
+    except ValueError:
+        return None
+    digits = str(subsec).strip().rstrip("\x00") if subsec is not None else ""
+    return stamp + (float("0." + digits) if digits.isdigit() else 0.0)
+
+
+def _utc_offset(text) -> Optional[float]:
+    """``"+HH:MM"`` / ``"-HH:MM"`` as seconds, or ``None``."""
+    if not isinstance(text, str):
+        return None
+    t = text.strip().rstrip("\x00")
+    if len(t) != 6 or t[0] not in "+-" or t[3] != ":" or not (t[1:3] + t[4:]).isdigit():
+        return None
+    return (1 if t[0] == "+" else -1) * (int(t[1:3]) * 3600 + int(t[4:]) * 60)
+
+
 def read_image(path: Union[str, Path]) -> tuple:
     """Read a photo as ``(C, H, W)`` float32 in [0, 1] and its :class:`PhotoInfo`.
 
@@ -165,6 +198,8 @@ def read_image(path: Union[str, Path]) -> tuple:
                 "exposure_time": _number(sub.get(_EXPOSURE_TIME)),
                 "focal_length_mm": _number(sub.get(_FOCAL_LENGTH)),
                 "focal_length_35mm": _number(sub.get(_FOCAL_35MM)),
+                "capture_wall_time": _wall_time(sub.get(_DATETIME_ORIGINAL), sub.get(_SUBSEC_ORIGINAL)),
+                "utc_offset": _utc_offset(sub.get(_OFFSET_ORIGINAL)),
             }
             linear = _is_linear(img)
             if img.mode in ("RGBA", "LA", "PA") or (img.mode == "P" and "transparency" in img.info):

@@ -1,0 +1,254 @@
+"""td.calibrate: time offset, readout and gyro scale from a tiny rendered burst, and from real poses."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import torchdeblur as td
+from _bursts import render_burst
+from _scenes import camera, photo
+from torchdeblur.io import write_image
+from torchdeblur.errors import CalibrationError, ExposureError, TorchDeblurWarning
+from torchdeblur.rotation import rotation_angle
+
+SIZE, MARGIN, EXPOSURE = (96, 128), 16, 0.01
+TRUE = dict(time_offset=0.012, readout_time=0.02, gyro_scale=1.15)
+
+
+def shake(duration=1.5, rate=200.0, amplitude=1.0):
+    """A hand-shake-like gyro log: three sines of 2.5-5 Hz per axis, up to about 0.7 rad/s."""
+    t = np.arange(int(duration * rate) + 1) / rate
+    w = np.stack([0.5 * np.sin(2 * np.pi * 3.1 * t + 0.4) + 0.2 * np.sin(2 * np.pi * 5.3 * t),
+                  0.6 * np.cos(2 * np.pi * 2.6 * t) + 0.15 * np.sin(2 * np.pi * 4.7 * t + 1.0),
+                  0.2 * np.sin(2 * np.pi * 3.7 * t + 2.0)], axis=-1)
+    return td.ImuLog(time=t, gyro=amplitude * w)
+
+
+@pytest.fixture(scope="module")
+def burst():
+    """4 frames of 96 x 128 at 30 fps, 10 ms exposures, 8-bit noise and JPEG 90; the nominal camera."""
+    log = shake()
+    cam = camera(SIZE, focal_px=300.0)
+    times = 0.3 + np.arange(4) / 30.0
+    scene = photo((SIZE[0] + 2 * MARGIN, SIZE[1] + 2 * MARGIN), "astronaut").float()
+    frames = render_burst(scene, log, replace(cam, **TRUE), times, EXPOSURE, margin=MARGIN, noise_sigma=0.005,
+                          jpeg_quality=90, seed=0)
+    return log, cam, frames, times
+
+
+def test_recovers_time_offset_readout_and_gyro_scale(burst, tmp_path):
+    log, cam, frames, times = burst
+    cal = td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE)
+    assert cal.improved and cal.fitted == ("time_offset", "readout_time", "gyro_scale")
+    assert abs(cal.camera.time_offset - TRUE["time_offset"]) < 1e-3  # measured 12.39 +- 0.34 ms
+    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 1.5e-3  # measured 19.14 +- 0.65 ms
+    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01  # measured 1.1516 +- 0.0022
+    before, after = cal.residual_px
+    assert after < 0.2 * before and after < 1.0  # measured 3.1 -> 0.32 px
+    for name in cal.fitted:
+        assert 0 < cal.uncertainty[name] < {"gyro_scale": 0.01}.get(name, 1e-3)
+    assert [(p["i"], p["j"]) for p in cal.pairs] == [(0, 1), (1, 2), (2, 3)]
+    assert all(p["matches"] >= 50 and p["residual_after_px"] < p["residual_before_px"] for p in cal.pairs)
+    # the other values are untouched
+    assert cal.camera.focal_px == cam.focal_px and np.array_equal(cal.camera.cam_R_imu, cam.cam_R_imu)
+    assert cal.plot(tmp_path / "cal.png").stat().st_size > 1000
+    assert "readout_time" in cal.summary() and "| 0 | 1 |" in cal.table()
+
+
+def test_without_the_readout_the_offset_absorbs_half_of_it(burst):
+    """A rolling shutter fitted as global: the mid-frame time is what the matches pin down."""
+    log, cam, frames, times = burst
+    cal = td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=("time_offset", "gyro_scale"))
+    mid = TRUE["time_offset"] + TRUE["readout_time"] / 2
+    assert abs(cal.camera.time_offset - mid) < 2e-3  # measured 21.6 ms against 22
+    assert cal.camera.readout_time == 0.0 and "readout_time" not in cal.values
+
+
+def test_frames_from_files(burst, tmp_path):
+    log, cam, frames, times = burst
+    paths = [write_image(tmp_path / f"g{k}.png", f) for k, f in enumerate(frames)]
+    cal = td.calibrate(log, cam, frames=[str(p) for p in paths], frame_times=times, exposure_time=EXPOSURE,
+                       fit=("time_offset", "gyro_scale"))
+    assert cal.improved and cal.residual_px[1] < 1.5
+
+
+def test_fewer_than_two_frames(burst):
+    log, cam, frames, times = burst
+    with pytest.raises(CalibrationError, match="at least two frames"):
+        td.calibrate(log, cam, frames=frames[:1], frame_times=times[:1], exposure_time=EXPOSURE)
+
+
+def test_too_few_matches_names_the_frames(burst):
+    log, cam, frames, times = burst
+    flat = frames.clone()
+    flat[2] = 0.5
+    with pytest.raises(CalibrationError, match="frames 1 and 2 share too few feature matches"):
+        td.calibrate(log, cam, frames=flat, frame_times=times, exposure_time=EXPOSURE)
+
+
+def test_a_burst_without_rotation_names_what_cannot_be_determined(burst):
+    log, cam, frames, times = burst
+    still = td.ImuLog(time=log.time, gyro=np.zeros_like(log.gyro))
+    same = frames[:1].expand(4, -1, -1, -1)  # the scene does not move either
+    with pytest.raises(CalibrationError, match="`time_offset` cannot be determined"):
+        td.calibrate(still, cam, frames=same, frame_times=times, exposure_time=EXPOSURE)
+    with pytest.raises(CalibrationError, match="`gyro_scale` cannot be determined"):
+        td.calibrate(still, cam, frames=same, frame_times=times, exposure_time=EXPOSURE, fit=("gyro_scale",))
+
+
+def test_frame_times_outside_the_log(burst):
+    log, cam, frames, times = burst
+    with pytest.raises(ExposureError, match="outside the log"):
+        td.calibrate(log, cam, frames=frames, frame_times=times + 5.0, exposure_time=EXPOSURE)
+
+
+def test_a_fit_that_does_not_lower_the_residual_keeps_the_input(burst):
+    log, cam, frames, times = burst
+    fit = ("time_offset", "gyro_scale")
+    first = td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=fit)
+    with pytest.warns(TorchDeblurWarning, match="did not lower the residual"):
+        again = td.calibrate(log, first.camera, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=fit)
+    assert not again.improved and again.camera == first.camera
+    assert again.residual_px[0] == again.residual_px[1]
+
+
+def test_bad_arguments_are_named(burst):
+    log, cam, frames, times = burst
+    with pytest.raises(td.errors.InputValueError, match="`fit`"):
+        td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=("focal",))
+    with pytest.raises(td.errors.ShapeError, match="`frame_times`"):
+        td.calibrate(log, cam, frames=frames, frame_times=times[:3], exposure_time=EXPOSURE)
+    with pytest.raises(td.errors.InputValueError, match="either `frames`"):
+        td.calibrate(log, cam)
+    with pytest.raises(td.errors.ShapeError, match="Camera.from_profile"):
+        td.calibrate(log, camera((97, 128), 300.0), frames=frames, frame_times=times, exposure_time=EXPOSURE)
+    poses = np.tile(np.eye(3), (10, 1, 1))
+    with pytest.raises(CalibrationError, match="readout_time"):
+        td.calibrate(log, cam, poses=poses, pose_times=np.arange(10) / 30.0, fit=("readout_time",))
+
+
+def test_poses_recover_a_time_shift_and_axis_mapping_exactly():
+    """Poses made from the gyro itself (through a known cam_R_imu, 40 ms late, scale 0.9)."""
+    log = shake(duration=4.0, amplitude=0.8)
+    x_true = Rotation.from_euler("zyx", [90, 0, 180], degrees=True).as_matrix()
+    true = replace(camera(SIZE, 300.0), cam_R_imu=x_true, time_offset=0.04, gyro_scale=0.9)
+    pose_times = np.arange(0.3, 3.5, 1 / 30.0)
+    poses = td.Motion(log, true, (0.0, 4.0)).trajectory(pose_times + true.time_offset).rotations
+    cal = td.calibrate(log, camera(SIZE, 300.0), poses=poses, pose_times=pose_times)
+    assert abs(cal.camera.time_offset - 0.04) < 1e-4
+    assert abs(cal.camera.gyro_scale - 0.9) < 1e-3
+    assert np.degrees(rotation_angle(cal.camera.cam_R_imu.T @ x_true)) < 0.05
+    assert cal.residual_px[1] < 0.01 * cal.residual_px[0]
+
+
+def test_android_poses_give_the_oracles_time_shift_and_axis_mapping(shared_data):
+    """scripts/orientation_oracles.py found gyro_time = pose_time + 0.0671 s and X within 1.3 deg of
+    the signed permutation below; the calibration finds the same, with uncertainties."""
+    root = shared_data / "handheld_android" / "D1"
+    g, p = np.loadtxt(root / "gyroscope.txt"), np.loadtxt(root / "poses.txt")
+    log = td.ImuLog(time=g[:, 0] * 1e-9, gyro=g[:, 1:4])
+    world_R_cam = np.swapaxes(Rotation.from_quat(p[:, [5, 6, 7, 4]]).as_matrix(), 1, 2)  # the file: world-to-camera
+    cal = td.calibrate(log, camera((480, 640), 500.0), poses=world_R_cam, pose_times=p[:, 0] * 1e-9, search=0.3)
+    assert abs(cal.camera.time_offset - 0.0671) < 0.002, cal.summary()  # measured 67.8 +- 0.13 ms
+    assert 0 < cal.uncertainty["time_offset"] < 1e-3
+    perm = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    assert np.degrees(rotation_angle(perm.T @ cal.camera.cam_R_imu)) < 3.0  # measured 1.2 deg
+    assert abs(cal.camera.gyro_scale - 1.0) < 0.03  # measured 1.008 +- 0.0003
+    assert cal.residual_px[1] < 0.1 * cal.residual_px[0]
+
+
+# ----- command line -----
+
+
+def test_cli_calibrate_writes_a_profile_that_camera_accepts(burst, tmp_path, capsys):
+    from torchdeblur.cli import main
+
+    log, cam, frames, times = burst
+    paths = [str(write_image(tmp_path / f"f{k}.png", f)) for k, f in enumerate(frames)]
+    csv = log.to_csv(tmp_path / "log.csv")
+    profile = cam.to_profile(tmp_path / "nominal.yaml")
+    (tmp_path / "times.txt").write_text("# exposure starts, s\n" + "\n".join(f"{t:.9f}" for t in times) + "\n")
+    out = tmp_path / "fitted.yaml"
+    rc = main(["calibrate", *paths, "--imu", str(csv), "--camera", str(profile), "--frame-times", str(tmp_path / "times.txt"),
+               "--exposure-time", str(EXPOSURE), "-o", str(out), "--plot", str(tmp_path / "cal.png")])
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    assert "residual:" in printed and "time_offset:" in printed and "+-" in printed and "| 0 | 1 |" in printed
+    fitted = td.Camera.from_profile(out, image_size=SIZE)
+    assert abs(fitted.time_offset - TRUE["time_offset"]) < 1e-3
+    assert abs(fitted.readout_time - TRUE["readout_time"]) < 1.5e-3
+    assert abs(fitted.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01
+    assert fitted.focal_px == pytest.approx(cam.focal_px) and (tmp_path / "cal.png").is_file()
+    assert out.read_text().startswith("# fitted by `torchdeblur calibrate`")
+    rc = main(["calibrate", *paths, "--imu", str(csv), "--camera", str(profile), "--frame-times", str(tmp_path / "times.txt"),
+               "--exposure-time", str(EXPOSURE), "-o", str(out)])
+    assert rc == 2 and "exists" in capsys.readouterr().err
+
+
+def test_cli_calibrate_with_one_frame_is_one_error_line(burst, tmp_path, capsys):
+    from torchdeblur.cli import main
+
+    log, cam, frames, times = burst
+    path = str(write_image(tmp_path / "f.png", frames[0]))
+    (tmp_path / "t.txt").write_text(f"{times[0]}\n")
+    rc = main(["calibrate", path, "--imu", str(log.to_csv(tmp_path / "log.csv")), "--camera", str(cam.to_profile(tmp_path / "c.yaml")),
+               "--frame-times", str(tmp_path / "t.txt"), "--exposure-time", "0.01", "-o", str(tmp_path / "o.yaml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "at least two frames" in err[0]
+
+
+# ----- EXIF capture times -----
+
+
+def _jpeg_with_exif(path, wall: str, subsec: str, offset):
+    from PIL import Image
+
+    exif = Image.Exif()
+    sub = exif.get_ifd(0x8769)
+    sub[36867], sub[37521], sub[33434] = wall, subsec, 0.01
+    if offset is not None:
+        sub[36881] = offset
+    Image.fromarray(np.full((8, 8), 128, np.uint8)).save(path, exif=exif)
+    return path
+
+
+def test_exif_capture_time_on_a_unix_time_log(tmp_path):
+    from datetime import datetime, timezone
+
+    from torchdeblur.calibration import exif_frame_times
+    from torchdeblur.io import read_image
+
+    origin = datetime(2024, 5, 1, 8, 0, 0, tzinfo=timezone.utc).timestamp()  # t = 0 of the log
+    log = td.ImuLog(time=np.linspace(0, 10, 101), gyro=np.zeros((101, 3)), meta={"clock": "Unix time, seconds",
+                                                                                  "time_origin": origin})
+    p = _jpeg_with_exif(tmp_path / "a.jpg", "2024:05:01 10:00:03", "250", "+02:00")  # 08:00:03.25 UTC
+    info = read_image(p)[1]
+    assert info.utc_offset == 7200 and info.exposure_time == 0.01
+    np.testing.assert_allclose(exif_frame_times([p], log), [3.25], atol=1e-6)
+    np.testing.assert_allclose(exif_frame_times([p], log.shifted(0.5)), [3.75], atol=1e-6)
+    zoneless = _jpeg_with_exif(tmp_path / "b.jpg", "2024:05:01 10:00:03", "25", None)
+    with pytest.raises(td.errors.InputValueError, match="OffsetTimeOriginal"):
+        exif_frame_times([zoneless], log)
+    wall_log = td.ImuLog(time=log.time, gyro=log.gyro, meta={"clock": "MATLAB datetime without time zone, seconds since "
+                                                                      "1970-01-01 (as logged)", "time_origin": origin + 7200})
+    np.testing.assert_allclose(exif_frame_times([zoneless], wall_log), [3.25], atol=1e-6)
+    with pytest.raises(td.errors.InputValueError, match="not absolute"):
+        exif_frame_times([p], td.ImuLog(time=log.time, gyro=log.gyro))
+
+
+def test_deblur_exposure_start_exif_reads_the_window(tmp_path):
+    import argparse
+    from datetime import datetime, timezone
+
+    from torchdeblur.cli import _exposure
+    from torchdeblur.io import read_image
+
+    origin = datetime(2024, 5, 1, 8, 0, 0, tzinfo=timezone.utc).timestamp()
+    log = td.ImuLog(time=np.linspace(0, 10, 101), gyro=np.zeros((101, 3)), meta={"clock": "Unix time, seconds",
+                                                                                  "time_origin": origin})
+    p = _jpeg_with_exif(tmp_path / "a.jpg", "2024:05:01 08:00:04", "5", "+00:00")
+    args = argparse.Namespace(exposure=None, exposure_start="exif", exposure_time=None, image=str(p))
+    start, end = _exposure(args, read_image(p)[1], log)
+    assert start == pytest.approx(4.5) and end == pytest.approx(4.51)
