@@ -4,6 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import torch
 from scipy.spatial.transform import Rotation
 
 import torchdeblur as td
@@ -80,12 +81,49 @@ def test_fewer_than_two_frames(burst):
         td.calibrate(log, cam, frames=frames[:1], frame_times=times[:1], exposure_time=EXPOSURE)
 
 
-def test_too_few_matches_names_the_frames(burst):
+def _unmatchable(frames, index, kind):
+    """``frames`` with frame ``index`` replaced by flat grey or by uniform noise (no shared features)."""
+    out = frames.clone()
+    g = torch.Generator().manual_seed(index)
+    out[index] = 0.5 if kind == "grey" else torch.rand(out[index].shape, generator=g, dtype=out.dtype)
+    return out
+
+
+@pytest.mark.parametrize("index, kind, skipped", [(2, "grey", [(1, 2), (2, 3)]), (0, "noise", [(0, 1)])])
+def test_a_pair_with_too_few_matches_is_left_out_with_a_warning(burst, index, kind, skipped):
+    """Frame 2 grey: only pair 0-1 is left; frame 0 noise (as study case 2's first pair): pairs 1-2 and 2-3."""
     log, cam, frames, times = burst
-    flat = frames.clone()
-    flat[2] = 0.5
-    with pytest.raises(CalibrationError, match="frames 1 and 2 share too few feature matches"):
-        td.calibrate(log, cam, frames=flat, frame_times=times, exposure_time=EXPOSURE)
+    with pytest.warns(TorchDeblurWarning) as record:
+        cal = td.calibrate(log, cam, frames=_unmatchable(frames, index, kind), frame_times=times, exposure_time=EXPOSURE)
+    messages = [str(w.message) for w in record if issubclass(w.category, TorchDeblurWarning)]
+    assert len(messages) == len(skipped)
+    for (i, j), text in zip(skipped, messages):
+        assert text.startswith(f"frames {i} and {j} share too few feature matches: 0 matched, 0 consistent"), text
+        assert f"left out of the fit ({3 - len(skipped)} of 3 pairs used)" in text
+    assert cal.improved and cal.meta["skipped_pairs"] == skipped
+    # measured (grey / noise): 11.90 / 13.04 ms, 20.05 / 17.72 ms, 1.1526 / 1.1545
+    assert abs(cal.camera.time_offset - TRUE["time_offset"]) < 1.5e-3
+    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 3e-3
+    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01
+    assert [(p["i"], p["j"]) for p in cal.pairs] == [(0, 1), (1, 2), (2, 3)]
+    for p in cal.pairs:
+        if (p["i"], p["j"]) in skipped:
+            assert p["skipped"].startswith("0 matched") and p["matches"] == 0 and np.isnan(p["measured_px"])
+            assert f"| {p['i']} | {p['j']} | 0 | skipped: 0 matched" in cal.table()
+        else:
+            assert p["skipped"] is None and p["matches"] >= 50 and p["residual_after_px"] < p["residual_before_px"]
+
+
+def test_no_pair_with_enough_matches_names_every_pair(burst):
+    log, cam, frames, times = burst
+    grey = _unmatchable(_unmatchable(frames, 1, "grey"), 3, "noise")  # every pair holds a grey or a noise frame
+    with pytest.raises(CalibrationError, match="none of the 3 frame pairs can be used: frames 0 and 1 share too few "
+                                               "feature matches: 0 matched") as info:
+        td.calibrate(log, cam, frames=grey, frame_times=times, exposure_time=EXPOSURE)
+    assert "frames 1 and 2 share too few" in str(info.value) and "frames 2 and 3 share too few" in str(info.value)
+    with pytest.raises(CalibrationError, match="^frames 0 and 1 share too few feature matches: 0 matched, 0 consistent "
+                                               "with one homography \\(need MIN_MATCHES = 12\\)"):
+        td.calibrate(log, cam, frames=grey[:2], frame_times=times[:2], exposure_time=EXPOSURE)
 
 
 def test_a_burst_without_rotation_names_what_cannot_be_determined(burst):

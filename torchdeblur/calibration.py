@@ -17,7 +17,9 @@ Observations, either:
   predicted PSF against frame ``j`` blurred with frame ``i``'s. The position of a feature in a
   blurred frame is biased by the blur's shape: on 20 synthetic bursts with exposures up to
   30 ms, 9 met the targets (1 ms, 1 ms, 1 %) without this stage (scale errors up to 2.8 %) and
-  19 with it; the 20th is refused for too few matches (``scripts/results/calibration_study.md``);
+  19 with it; the 20th was refused for one pair with too few matches (``scripts/results/calibration_study.md``).
+  A pair with fewer than :data:`MIN_MATCHES` matches is left out of the fit (with a warning; its
+  row in :attr:`Calibration.pairs` says ``skipped``); the fit needs one usable pair;
 * **poses** (camera orientations from another source, e.g. structure-from-motion): relative
   rotations over 0.2-0.5 s windows against the gyro's, after a time shift from the correlation of
   the angular speeds and the IMU-to-camera rotation from Wahba's problem (Kabsch).
@@ -65,7 +67,8 @@ MIN_SENSITIVITY_PX = 0.1
 the norm over every residual: a few hundred matches pin down a change each moves by 0.01 px)
 cannot be determined from the observations."""
 MIN_MATCHES = 12
-"""Fewest RANSAC-inlier matches a frame pair must keep."""
+"""Fewest RANSAC-inlier matches (and, with ``refine``, sub-pixel refined ones) a frame pair must
+keep to be used; a pair with fewer is left out of the fit."""
 ORB_KEYPOINTS = 800
 CROSS_PATCH = 13
 """Side, pixels, of the patches the blur-invariant stage compares."""
@@ -114,8 +117,10 @@ class Calibration:
             times the focal length).
         pairs: one dict per frame pair: ``i, j, matches, measured_px, predicted_before_px,
             predicted_after_px`` (median motion of the matches), ``residual_before_px,
-            residual_after_px`` (rms). With poses, one per window length ``j`` (in poses, ``i = 0``),
-            ``matches`` = the number of windows, motions = rotation angle times the focal length.
+            residual_after_px`` (rms), ``skipped`` (``None``, or why the pair was left out of the
+            fit: then ``matches`` is the count it fell short with and the motions are NaN). With
+            poses, one per window length ``j`` (in poses, ``i = 0``), ``matches`` = the number of
+            windows, motions = rotation angle times the focal length, ``skipped`` = ``None``.
         scan: ``(offsets, residual_px)`` of the coarse time-offset scan, seconds and pixels.
         improved: whether the fit lowered the residual; if not, ``camera`` is ``initial``.
         source: ``"frames"`` or ``"poses"``.
@@ -154,6 +159,9 @@ class Calibration:
         head = "| i | j | matches | measured px | predicted before px | predicted after px | residual before px | residual after px |"
         rows = [head, "|" + "---|" * 8]
         for p in self.pairs:
+            if p.get("skipped"):
+                rows.append(f"| {p['i']} | {p['j']} | {p['matches']} | skipped: {p['skipped']} | - | - | - | - |")
+                continue
             rows.append(f"| {p['i']} | {p['j']} | {p['matches']} | {p['measured_px']:.2f} | {p['predicted_before_px']:.2f} | "
                         f"{p['predicted_after_px']:.2f} | {p['residual_before_px']:.3f} | {p['residual_after_px']:.3f} |")
         return "\n".join(rows)
@@ -359,15 +367,19 @@ def _features(grey: np.ndarray, feature_scale: float):
     return orb.keypoints[:, ::-1] / feature_scale, orb.descriptors  # (u, v) in full-resolution pixels
 
 
-def _match(fa, fb, i: int, j: int) -> Tuple[np.ndarray, np.ndarray]:
-    """RANSAC-inlier matches ``(src (n, 2), dst (n, 2))`` between frames ``i`` and ``j``."""
+def _match(fa, fb, i: int, j: int) -> Tuple[np.ndarray, np.ndarray, Optional[str]]:
+    """RANSAC-inlier matches ``(src (n, 2), dst (n, 2), None)`` between frames ``i`` and ``j``.
+
+    With fewer than :data:`MIN_MATCHES`: ``(src, dst, counts)``, the consistent matches found
+    (possibly none) and what was counted (``"11 matched, 0 consistent with one homography"``).
+    """
     from skimage.feature import match_descriptors
     from skimage.measure import ransac
     from skimage.transform import ProjectiveTransform
 
     (ka, da), (kb, db) = fa, fb
     m = match_descriptors(da, db, cross_check=True, max_ratio=0.8) if len(ka) and len(kb) else np.zeros((0, 2), int)
-    n = 0
+    empty = np.zeros((0, 2))
     if len(m) >= MIN_MATCHES:
         src, dst = ka[m[:, 0]], kb[m[:, 1]]
         with warnings.catch_warnings():
@@ -375,13 +387,18 @@ def _match(fa, fb, i: int, j: int) -> Tuple[np.ndarray, np.ndarray]:
             _, inliers = ransac((src, dst), ProjectiveTransform, min_samples=4, residual_threshold=RANSAC_THRESHOLD_PX,
                                 max_trials=1000, rng=0)
         if inliers is not None:
-            n = int(inliers.sum())
-            if n >= MIN_MATCHES:
-                return src[inliers], dst[inliers]
-    raise CalibrationError(
-        f"frames {i} and {j} share too few feature matches: {len(m)} matched, {n} consistent with one homography "
-        f"(need MIN_MATCHES = {MIN_MATCHES}): the frames show too little texture, too much blur, or different scenes"
-    )
+            src, dst = src[inliers], dst[inliers]
+            if len(src) >= MIN_MATCHES:
+                return src, dst, None
+            return src, dst, f"{len(m)} matched, {len(src)} consistent with one homography"
+    return empty, empty, f"{len(m)} matched, 0 consistent with one homography"
+
+
+def _too_few(i: int, j: int, counts: str, refined: bool) -> str:
+    """Why the pair of frames ``i`` and ``j`` cannot be used: ``counts`` from :func:`_match` or the refinement."""
+    why = ("features near the border or without texture are dropped" if refined
+           else "the frames show too little texture, too much blur, or different scenes")
+    return f"frames {i} and {j} share too few feature matches: {counts} (need MIN_MATCHES = {MIN_MATCHES}): {why}"
 
 
 def _refine(a: np.ndarray, b: np.ndarray, src: np.ndarray, dst: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -585,17 +602,25 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
             f"the log's clock, outside the log [{log.time[0]:.6g}, {log.time[-1]:.6g}] s (or across a gap): check both clocks"
         )
     feats = [_features(g, feature_scale) for g in grey]
-    pairs = []
+    pairs, skipped = [], []  # skipped: (i, j, matches kept, counts, reason)
     for i in range(n - 1):
-        src, dst = _match(feats[i], feats[i + 1], i, i + 1)
-        if refine:
+        src, dst, counts = _match(feats[i], feats[i + 1], i, i + 1)
+        refined = False
+        if counts is None and refine:
+            kept = len(src)
             src, dst = _refine(grey[i], grey[i + 1], src, dst)
             if len(src) < MIN_MATCHES:
-                raise CalibrationError(
-                    f"frames {i} and {i + 1} share too few feature matches: {len(src)} left after the sub-pixel refinement "
-                    f"(need MIN_MATCHES = {MIN_MATCHES}; features near the border or without texture are dropped)"
-                )
-        pairs.append((i, i + 1, src, dst))
+                counts, refined = f"{kept} consistent with one homography, {len(src)} left after the sub-pixel refinement", True
+        if counts is None:
+            pairs.append((i, i + 1, src, dst))
+        else:
+            skipped.append((i, i + 1, len(src), counts, _too_few(i, i + 1, counts, refined)))
+    if not pairs:
+        reasons = "; ".join(reason for (*_, reason) in skipped)
+        raise CalibrationError(reasons if n == 2 else f"none of the {n - 1} frame pairs can be used: {reasons}")
+    for (*_, reason) in skipped:  # the other pairs fit: leave these out, and say so
+        warnings.warn(f"{reason}; the pair is left out of the fit ({len(pairs)} of {n - 1} pairs used)",
+                      TorchDeblurWarning, stacklevel=3)
     model = _FrameModel(log, camera, t, exposure_time, pairs)
     params = _Params(camera, fit)
     x_init = params.x0()
@@ -647,9 +672,16 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
             "predicted_after_px": float(np.median(np.linalg.norm(p1 - s, axis=1))),
             "residual_before_px": _point_rms(p0 - d),
             "residual_after_px": _point_rms(p1 - d),
+            "skipped": None,
         })
+    nan = float("nan")
+    for (i, j, count, counts, _) in skipped:
+        table.append({"i": i, "j": j, "matches": count, "measured_px": nan, "predicted_before_px": nan,
+                      "predicted_after_px": nan, "residual_before_px": nan, "residual_after_px": nan, "skipped": counts})
+    table.sort(key=lambda p: p["i"])
     return _result(camera, fitted_cam, params, res, cov, before, _point_rms(after_r), improved, table,
-                   (offsets, scan), "frames", {"matches": int(sum(len(s) for (_, _, s, _) in pairs))})
+                   (offsets, scan), "frames", {"matches": int(sum(len(s) for (_, _, s, _) in pairs)),
+                                                "skipped_pairs": [(i, j) for (i, j, *_) in skipped]})
 
 
 def _solve(fun, params: _Params, x_start: np.ndarray, f_scale: float):
@@ -816,6 +848,7 @@ def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
             "predicted_after_px": float(np.median(angle["after"][sel])),
             "residual_before_px": float(np.sqrt(np.mean(e0 ** 2))),
             "residual_after_px": float(np.sqrt(np.mean(e1 ** 2))),
+            "skipped": None,
         })
     scan = (offsets, np.array([np.nan if not np.isfinite(c) else 1.0 - c for c in corr]))
     cal = _result(camera, fitted_cam, params, res, cov, _point_rms3(r_init), _point_rms3(after_r), improved, table,
@@ -908,14 +941,17 @@ def calibrate(
         :class:`Calibration`; ``.camera`` is the fitted camera.
 
     Raises:
-        CalibrationError: fewer than two frames or poses; a frame pair with too few matches; a
-            fitted parameter that the observations cannot determine (no rotation in the burst;
-            the message names it); ``readout_time`` asked of poses.
+        CalibrationError: fewer than two frames or poses; no frame pair with enough matches
+            (:data:`MIN_MATCHES`; the message names each pair and its counts); a fitted parameter
+            that the observations cannot determine (no rotation in the burst, or too few usable
+            pairs; the message names it); ``readout_time`` asked of poses.
         ExposureError: the frames (or poses) lie outside the log on its clock.
         InputValueError, ShapeError, InputTypeError: malformed arguments (named).
 
     Warns:
-        TorchDeblurWarning: the fit did not lower the residual; the input values are kept.
+        TorchDeblurWarning: the fit did not lower the residual; the input values are kept. A frame
+            pair with too few matches (named, with its counts) is left out of the fit, while
+            another pair remains.
     """
     if (frames is None) == (poses is None):
         raise InputValueError("pass either `frames` (with frame_times, exposure_time) or `poses` (with pose_times), not "
