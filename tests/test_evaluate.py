@@ -111,6 +111,13 @@ def test_missing_and_mismatched_pairs_are_reported_not_fatal(dataset, tmp_path):
     assert out.with_suffix(".png").stat().st_size > 0
 
 
+def test_a_corrupt_field_file_is_a_row_not_a_crash(dataset):
+    (dataset / "a_field.npz").write_bytes(b"PK\x03\x04 truncated")
+    rows = evaluate(dataset, ["identity"], progress=False)
+    assert rows_by(rows, "a", "identity")["status"].startswith("error: InputValueError: a_field.npz cannot be read")
+    assert rows_by(rows, "b", "identity")["status"] == "ok"
+
+
 def test_a_failing_method_is_a_row_not_a_crash(dataset):
     rows = evaluate(dataset, ["wiener:weight=-1", "identity"], progress=False)
     assert rows_by(rows, "a", "wiener:weight=-1")["status"] == "error: InputValueError: `weight` must be > 0, got -1.0"

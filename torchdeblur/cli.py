@@ -237,15 +237,16 @@ def cmd_calibrate(args) -> int:
     import numpy as np
 
     from .calibration import calibrate
-    from .camera import Camera
     from .imu import read_imu
     from .io import read_image
 
     out = Path(args.output)
     _check_output(out, args.force)
+    if args.plot:
+        _check_output(Path(args.plot), args.force)
     first, info = read_image(args.frames[0])
     log = read_imu(args.imu)
-    cam = Camera.from_profile(args.camera, image_size=tuple(first.shape[-2:]))
+    cam = _camera(args, tuple(first.shape[-2:]), info)  # the focal length `deblur` will use (EXIF or --focal-length)
     if args.frame_times is not None:
         times = np.atleast_1d(np.loadtxt(args.frame_times, comments="#", dtype=np.float64))
     else:
@@ -368,6 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     when.add_argument("--exif", action="store_true", help="exposure starts from EXIF DateTimeOriginal + SubSecTimeOriginal "
                       "(+ OffsetTimeOriginal) against a log with an absolute clock")
     p.add_argument("--exposure-time", type=float, metavar="T", help="exposure duration, seconds (default: EXIF)")
+    p.add_argument("--focal-length", type=float, metavar="MM", help="physical focal length, mm (default: EXIF, else the profile's)")
     p.add_argument("--fit", nargs="+", default=None, metavar="NAME",
                    help="parameters: time_offset readout_time gyro_scale cam_R_imu (default: the first three)")
     p.add_argument("--search", type=float, default=0.1, metavar="S", help="half-width of the time-offset scan, seconds")

@@ -773,17 +773,16 @@ def _line(record: dict) -> str:
 
 
 def _prepare_out(out: Path, settings: dict, force: bool) -> None:
-    """Create ``out``, or check that it holds this run's data; clear it with ``force``."""
+    """Check that the folder ``out`` holds this run's data (or nothing); clear it with ``force``.
+    Called with ``out/.lock`` held."""
     info = out / "dataset.json"
     ours = ("manifest.jsonl", "dataset.json")
-    if out.exists() and not out.is_dir():
-        raise DatasetMismatchError(f"output {out} exists and is not a folder")
-    if force and out.is_dir():
+    if force:
         for p in out.iterdir():
             if p.is_file() and (p.name in ours or p.name.endswith((".tmp", "_sharp.png", "_blurred.png", "_field.npz"))
                                 or (p.suffix == ".json" and p.stem.isdigit())):
                 p.unlink()
-    if out.is_dir() and not info.exists() and any(p.name != ".lock" for p in out.iterdir()):
+    if not info.exists() and any(p.name != ".lock" for p in out.iterdir()):
         raise DatasetMismatchError(
             f"output folder {out} is not empty and holds no dataset.json: it is not a dataset of this tool; "
             "choose an empty or new folder, or pass --force (force=True) to write into it")
@@ -798,7 +797,6 @@ def _prepare_out(out: Path, settings: dict, force: bool) -> None:
             raise DatasetMismatchError(
                 f"output folder {out} holds another run's data ({detail}); pass --force (force=True) to start over, "
                 "or choose another folder")
-    out.mkdir(parents=True, exist_ok=True)
     for p in out.iterdir():
         if p.name.startswith(".") and p.name.endswith(".tmp"):
             p.unlink()  # left by a killed run
@@ -923,8 +921,11 @@ def generate(
     workers = check_int(workers, "workers", minimum=1)
     out = Path(out)
     settings = dataset.settings()
-    _prepare_out(out, settings, force)
-    with _exclusive(out):
+    if out.exists() and not out.is_dir():
+        raise DatasetMismatchError(f"output {out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    with _exclusive(out):  # before anything in out is checked or removed: a running writer's files stay
+        _prepare_out(out, settings, force)
         return _generate(dataset, out, settings, engine, workers, ray_address, progress)
 
 

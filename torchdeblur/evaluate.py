@@ -61,6 +61,7 @@ import json
 import statistics
 import sys
 import time
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple, Union
@@ -145,12 +146,15 @@ def load_samples(dataset_dir: Union[str, Path]) -> List[Sample]:
 
 
 def _read_field(path: Path) -> PSFField:
-    with np.load(path) as data:
-        for key in ("kernels", "image_size"):
-            if key not in data:
-                raise InputValueError(f"{path.name} has no {key!r} array (it has {sorted(data.files)})")
-        kernels = torch.from_numpy(np.asarray(data["kernels"], dtype=np.float32))
-        size = tuple(int(v) for v in np.asarray(data["image_size"]).reshape(-1))
+    try:
+        with np.load(path) as data:
+            for key in ("kernels", "image_size"):
+                if key not in data:
+                    raise InputValueError(f"{path.name} has no {key!r} array (it has {sorted(data.files)})")
+            kernels = torch.from_numpy(np.asarray(data["kernels"], dtype=np.float32))
+            size = tuple(int(v) for v in np.asarray(data["image_size"]).reshape(-1))
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # truncated or not an .npz
+        raise InputValueError(f"{path.name} cannot be read as an .npz: {exc}") from None
     if len(size) != 2:
         raise InputValueError(f"{path.name}: `image_size` must be [H, W], got {list(size)}")
     return PSFField.from_kernels(kernels, image_size=size)

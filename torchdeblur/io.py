@@ -211,13 +211,13 @@ def read_image(path: Union[str, Path]) -> tuple:
                 arr = np.asarray(img, dtype=np.float64)
                 bits = 32
             else:
-                plain = _plain_png(path.read_bytes()) if wide else None
+                plain = _plain_png(path.read_bytes()) if wide and img.format == "PNG" else None
                 if plain is not None:
                     arr, bits = plain, 16
                 elif wide:
                     warnings.warn(
-                        f"{path} is a 16-bit RGB image; Pillow reads it at 8 bits per sample (save it as 16-bit TIFF "
-                        "to keep the precision)",
+                        f"{path} is a 16-bit RGB image; Pillow reads it at 8 bits per sample (torchdeblur reads 16-bit "
+                        "RGB PNGs whose rows use PNG filters 0-2, as its own writer makes them, at 16 bits)",
                         TorchDeblurWarning,
                         stacklevel=2,
                     )

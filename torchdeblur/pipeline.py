@@ -253,10 +253,10 @@ def restore(
         **({"grids": grids} if grids else {}),
     )
     seconds["plan"] = time.perf_counter() - t0
+    if not plan.deconvolve:  # the input comes back as it is: no colour decision to state
+        return Restoration(image=blurred, field=None, plan=plan, seconds=seconds)
     plan = replace(plan, decisions=plan.decisions + [
         Decision("colour", "linear" if linearise else "as given", describe_linear(linearise, info).split(": ", 1)[1])])
-    if not plan.deconvolve:
-        return Restoration(image=blurred, field=None, plan=plan, seconds=seconds)
     t0 = time.perf_counter()
     field = psf_field(
         log, camera, exposure, plan.grid, plan.distance,
@@ -280,7 +280,8 @@ def restore(
         image, steps = _regularised(blurred, field, cfg, options, linearise, rule, photo)
         plan = replace(plan, decisions=plan.decisions + steps)
     seconds["deconvolution"] = time.perf_counter() - t0
-    return Restoration(image=image, field=field, plan=plan, seconds=seconds, linearised=linearise)
+    # the safeguard's last resort returns the input itself, which was not linearised
+    return Restoration(image=image, field=field, plan=plan, seconds=seconds, linearised=linearise and image is not blurred)
 
 
 SAFEGUARD_STEPS = 2
