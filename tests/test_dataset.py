@@ -25,6 +25,7 @@ from torchdeblur.dataset import (
     SyntheticShake,
     generate,
 )
+from torchdeblur.color import linear_to_srgb, srgb_to_linear
 from torchdeblur.field import PSFField
 from torchdeblur.io import encode_png, read_image, write_image
 
@@ -110,10 +111,12 @@ def test_two_runs_with_the_same_seed_and_one_or_two_workers_give_identical_files
     assert tree(tmp_path / "other")["00000000_blurred.png"] != a["00000000_blurred.png"]
 
 
-def test_the_stored_field_and_sharp_image_reproduce_the_blurred_one(src, tmp_path):
-    """spatially_variant forward model, no noise, 16 bits: blurring sharp.png with the .npz gives blurred.png."""
+@pytest.mark.parametrize("linear", [True, False])
+def test_the_stored_field_and_sharp_image_reproduce_the_blurred_one(src, tmp_path, linear):
+    """spatially_variant forward model, no noise, 16 bits: blurring sharp.png with the .npz gives
+    blurred.png, in linear light (linearised, blurred, re-encoded) or on the encoded values."""
     ds = DegradationDataset(src, per_image=1, seed=1, forward="spatially_variant", size=(37, 53), bits=16,
-                            noise=NoiseDistribution(model="none"))
+                            noise=NoiseDistribution(model="none"), linear=linear)
     generate(ds, tmp_path / "out", progress=False)
     records = [json.loads(line) for line in (tmp_path / "out" / "manifest.jsonl").read_text().splitlines()]
     assert len(records) == 3
@@ -125,9 +128,13 @@ def test_the_stored_field_and_sharp_image_reproduce_the_blurred_one(src, tmp_pat
         field = PSFField.from_kernels(torch.from_numpy(kernels), image_size=tuple(size))
         sharp, blurred = read_image(tmp_path / "out" / r["sharp"])[0], read_image(tmp_path / "out" / r["blurred"])[0]
         assert tuple(sharp.shape[-2:]) == (37, 53) == tuple(size)
-        expected = spatially_variant_blur(sharp, field)
-        assert float((expected - blurred).abs().max()) <= 0.5 / 65535 + 1e-6
+        if linear:
+            expected = linear_to_srgb(spatially_variant_blur(srgb_to_linear(sharp), field)).clamp(0, 1)
+        else:
+            expected = spatially_variant_blur(sharp, field)
+        assert float((expected - blurred).abs().max()) <= 0.5 / 65535 + 1e-5
         meta = json.loads((tmp_path / "out" / r["meta"]).read_text())
+        assert meta["linear_light"] is linear and json.loads((tmp_path / "out" / "dataset.json").read_text())["settings"]["linear"] is linear
         assert meta["seed"] == 1 and meta["forward"] == "spatially_variant" and meta["noise"] == {"model": "none"}
 
 

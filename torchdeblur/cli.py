@@ -114,7 +114,7 @@ def cmd_dataset(args) -> int:
     dataset = DegradationDataset(args.src, per_image=args.per_image, seed=args.seed, motion=motion,
                                  size=None if args.size is None else tuple(args.size), forward=args.forward,
                                  grid=tuple(args.grid), noise=NoiseDistribution(model=args.noise.replace("-", "_")),
-                                 camera=args.camera, bits=args.bits)
+                                 camera=args.camera, bits=args.bits, linear=not args.encoded)
     summary = generate(dataset, args.out, engine=args.engine, workers=args.workers, force=args.force,
                        ray_address=args.ray_address)
     for item in summary["skipped"]:
@@ -318,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="synthetic hand shake, or IMU log files/folders to cut windows from (never copied)")
     p.add_argument("--size", nargs=2, type=int, metavar=("H", "W"), help="centre-crop and resize every image to H x W")
     p.add_argument("--bits", type=int, default=8, choices=(8, 16), help="PNG bit depth of sharp and blurred images")
+    p.add_argument("--encoded", action="store_true", help="blur and noise the sRGB-encoded values as they are "
+                   "(default: in linear light, then re-encoded)")
     p.add_argument("--forward", default="projective", choices=("projective", "spatially_variant"),
                    help="exact projective blur (default) or the spatially-variant field")
     p.add_argument("--grid", nargs=2, type=int, default=(3, 4), metavar=("ROWS", "COLS"), help="cells of the stored field")

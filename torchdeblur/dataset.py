@@ -3,7 +3,9 @@
 :class:`DegradationDataset` is a :class:`torch.utils.data.Dataset` over a folder of sharp
 images: sample ``i`` blurs image ``i // per_image`` with one camera motion (a window of a real
 IMU log, or synthetic hand shake drawn by :class:`ShakeDistribution`), so its whole image has
-one spatially-variant field from one motion, and adds sensor noise. Sample ``i`` is a pure
+one spatially-variant field from one motion, and adds sensor noise, both in linear light
+(an sRGB source is linearised first and the result re-encoded; ``linear=False`` for the
+encoded values). Sample ``i`` is a pure
 function of ``(seed, i)`` and the settings: every random draw comes from generators derived
 from ``numpy.random.SeedSequence([seed, i])``, nothing global is drawn from, and the work runs
 on one torch thread, so the bytes do not depend on the worker count, the order or the engine.
@@ -64,6 +66,7 @@ import torch
 
 from ._check import check_choice, check_int, check_pair, check_real, choose
 from .camera import Camera
+from .color import linear_to_srgb, srgb_to_linear
 from .data import hand_shake
 from .errors import InputValueError
 from .field import PSFField
@@ -547,6 +550,13 @@ class DegradationDataset(torch.utils.data.Dataset):
             its focal length and field of view over the longer image side; ``cam_R_imu`` is
             identity (the motions are in camera axes), readout time is drawn per sample.
         bits: 8 or 16: the sharp image is quantised to it before blurring, as it is written.
+        linear: ``True`` (default): blur and noise act in linear light, where blur is a sum of
+            light and sensor noise is Poisson-Gaussian: a source read as sRGB-encoded (every
+            8/16-bit file without a linear tag, :attr:`~torchdeblur.io.PhotoInfo.linear`) is
+            linearised (:func:`~torchdeblur.color.srgb_to_linear`), blurred, noised and
+            re-encoded, so the pairs are what :func:`torchdeblur.restore` with
+            ``linear="auto"`` models; a source tagged linear stays linear. ``False``: blur and
+            noise act on the encoded values (the seed's way).
 
     Returns (``dataset[i]``):
         dict with ``"id"`` (str), ``"index"``, ``"source"`` (path relative to ``root``),
@@ -584,6 +594,7 @@ class DegradationDataset(torch.utils.data.Dataset):
     noise: NoiseDistribution = dc_field(default_factory=NoiseDistribution)
     camera: str = "generic"
     bits: int = 8
+    linear: bool = True
 
     def __post_init__(self):
         self.root = Path(self.root)
@@ -599,8 +610,9 @@ class DegradationDataset(torch.utils.data.Dataset):
         check_choice(self.forward, tuple(FORWARD_MODELS), "forward")
         self.grid = check_pair(self.grid, "grid")
         check_choice(self.bits, (8, 16), "bits")
+        check_choice(self.linear, (True, False), "linear")
         self._profile = Camera.from_profile(self.camera)
-        self._cache: Tuple[Optional[str], Optional[torch.Tensor]] = (None, None)
+        self._cache: Tuple[Optional[str], Optional[torch.Tensor], bool] = (None, None, False)
         self._settings: Optional[dict] = None
 
     def __len__(self) -> int:
@@ -623,6 +635,7 @@ class DegradationDataset(torch.utils.data.Dataset):
             "per_image": self.per_image,
             "size": None if self.size is None else list(self.size),
             "bits": self.bits,
+            "linear": self.linear,
             "forward": self.forward,
             "grid": list(self.grid),
             "camera": {"profile": self.camera, "focal_length_mm": p.focal_length_mm, "pixel_size_mm": p.pixel_size_mm,
@@ -640,16 +653,17 @@ class DegradationDataset(torch.utils.data.Dataset):
         """Path (relative to ``root``) of the image of sample ``index``."""
         return self.sources[index // self.per_image]
 
-    def _image(self, name: str) -> torch.Tensor:
+    def _image(self, name: str) -> Tuple[torch.Tensor, bool]:
+        """The quantised sharp image of source ``name`` and whether its file is tagged linear."""
         from .io import read_image
 
         if self._cache[0] != name:
             try:
-                image, _ = read_image(self.root / name)
+                image, info = read_image(self.root / name)
             except (InputValueError, OSError) as exc:
                 raise SourceImageError(str(exc).replace(str(self.root) + os.sep, "")) from None
-            self._cache = (name, quantize(fit_image(image, self.size), self.bits))
-        return self._cache[1]
+            self._cache = (name, quantize(fit_image(image, self.size), self.bits), info.linear)
+        return self._cache[1], self._cache[2]
 
     def _camera_for(self, size: Tuple[int, int], readout: float) -> Camera:
         p = self._profile
@@ -668,7 +682,8 @@ class DegradationDataset(torch.utils.data.Dataset):
         t = time.perf_counter()
         name = self.source_of(index)
         with one_thread():
-            sharp = self._image(name)
+            sharp, tagged_linear = self._image(name)
+            linearise = self.linear and not tagged_linear
             seconds["read"] = time.perf_counter() - t
             motion_seq, noise_seq = np.random.SeedSequence([self.seed, index]).spawn(2)
             rng = np.random.default_rng(motion_seq)
@@ -683,11 +698,14 @@ class DegradationDataset(torch.utils.data.Dataset):
                                  distance=draw.distance, gyro_time_shift=draw.timing_shift)
             seconds["psf"] = time.perf_counter() - t
             t = time.perf_counter()
-            blurred = FORWARD_MODELS[self.forward](sharp, field, draw, cam)
+            light = srgb_to_linear(sharp) if linearise else sharp
+            blurred = FORWARD_MODELS[self.forward](light, field, draw, cam)
             seconds["blur"] = time.perf_counter() - t
             t = time.perf_counter()
             generator = torch.Generator("cpu").manual_seed(_seed_int(noise_seq))
             blurred = _apply_noise(blurred, noise_params, generator)
+            if linearise:
+                blurred = linear_to_srgb(blurred).clamp(0.0, 1.0)
             seconds["noise"] = time.perf_counter() - t
         meta = {
             "id": self.sample_id(index),
@@ -703,6 +721,7 @@ class DegradationDataset(torch.utils.data.Dataset):
             "readout_time_s": draw.readout_time,
             "observed": {"time_offset_s": draw.time_offset, "timing_shift_s": list(draw.timing_shift)},
             "noise": noise_params,
+            "linear_light": linearise,
             "forward": self.forward,
             "grid": list(self.grid),
             "camera": {"focal_px": cam.focal_px, "principal_point": [float(v) for v in cam.K[:2, 2]]},
