@@ -17,10 +17,10 @@ Observations, either:
   predicted PSF against frame ``j`` blurred with frame ``i``'s. The position of a feature in a
   blurred frame is biased by the blur's shape: on 20 synthetic bursts with exposures up to
   30 ms, 9 met the targets (1 ms, 1 ms, 1 %) without this stage (scale errors up to 2.8 %) and
-  19 with it, the 20th refused then for one pair with too few matches. Such a pair (fewer than
+  19 with it, case 2 refused then for one pair with too few matches. Such a pair (fewer than
   :data:`MIN_MATCHES`) is now left out of the fit, with a warning and ``skipped`` in its row of
-  :attr:`Calibration.pairs`, and the fit needs one usable pair: 20 of 20 met the targets, the
-  20th from 4 of its 5 pairs (``scripts/results/calibration_study.md``);
+  :attr:`Calibration.pairs`, and the fit needs one usable pair: 20 of 20 met the targets,
+  case 2 from 4 of its 5 pairs (``scripts/results/calibration_study.md``);
 * **poses** (camera orientations from another source, e.g. structure-from-motion): relative
   rotations over 0.2-0.5 s windows against the gyro's, after a time shift from the correlation of
   the angular speeds and the IMU-to-camera rotation from Wahba's problem (Kabsch).
