@@ -936,7 +936,8 @@ def calibrate(
             faster at a similar number of matches on 360 x 480 bursts).
         refine: refine each match by patch cross-correlation at full resolution.
         cross_blur: after the fit to the matches, refine it on blur-invariant photometric
-            residuals (:class:`_CrossBlurModel`); the uncertainties then come from that stage.
+            residuals (:class:`_CrossBlurModel`); the uncertainties still come from the matches' robust
+            Jacobian at the final values (the photometric residuals are correlated within a patch).
 
     Returns:
         :class:`Calibration`; ``.camera`` is the fitted camera.

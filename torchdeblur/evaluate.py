@@ -50,8 +50,8 @@ CSV columns (one row per sample x method, in the order of the samples, then of `
 
 Besides the CSV, :func:`evaluate` writes ``<output>.md`` (per method: samples scored, mean and
 median PSNR and SSIM, median seconds and peak memory, and every row that is not ``ok``) and
-``<output>.png`` (PSNR against seconds on a log axis: one point per sample, the mean of each
-method drawn larger; ``identity`` as a horizontal line).
+``<output>.png`` (PSNR against seconds on a log axis: one point per sample, and per method its mean
+PSNR at its median seconds drawn larger; ``identity`` as a horizontal line).
 """
 
 from __future__ import annotations

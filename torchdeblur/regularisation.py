@@ -10,8 +10,8 @@ the noise (:func:`~torchdeblur.deconv.weights.noise_level`, robust to JPEG) plus
 error of a PSF whose length is off by the fraction ``u`` (to first order the blur of a path
 scaled by ``1 + u`` differs from ``A y`` by about ``u (A y - y)``; the blurred ``y`` stands
 for the sharp image, whose differences are larger: :data:`PSF_ERROR_GAIN` ``g``). :data:`REGULARISERS` turns
-it into each method's own weight. :func:`safeguard` checks the result without a reference and
-says whether to strengthen the prior.
+it into each method's own weight. :func:`noise_amplification` checks the result without a reference; :func:`torchdeblur.restore`
+strengthens the prior while it fails.
 """
 
 from __future__ import annotations
