@@ -135,6 +135,8 @@ BAD_INPUT = [
      r"`time` must be strictly increasing, but time\[2\] = 0.005 < time\[1\] = 0.01 \(unsorted; first bad index 2"),
     (dict(time=[0.0, 0.01, 0.02, 0.02, 0.04], gyro=Z5), InputValueError,
      r"`time` must be strictly increasing.*\(duplicated timestamp; first bad index 3"),
+    (dict(time=[0.0, 5e-324, 0.02, 0.03, 0.04], gyro=Z5), InputValueError,
+     r"`time`\[0\] and \[1\] are 5e-324 s apart: too close for their rate to exist in float64"),
     (dict(time=N5, gyro=Z5.astype(str)), InputTypeError, r"`gyro` must be a real numeric array, got strings"),
     (dict(time=N5, gyro=Z5 + 1j), InputTypeError, r"`gyro` must be a real numeric array, got complex"),
     (dict(time=N5, gyro=torch.zeros(5, 3, dtype=torch.complex64)), InputTypeError, r"`gyro` must be a real numeric"),

@@ -69,6 +69,14 @@ def _validated(time: Any, gyro: Any, accel: Any, gravity: Any, names: Tuple[str,
         if a is not None:
             check_finite_rows(a, name, hint)
     check_increasing(t, n_time, hint)
+    if n > 1:
+        with np.errstate(over="ignore", divide="ignore"):
+            too_close = np.flatnonzero(~np.isfinite(1.0 / np.diff(t)))
+        if too_close.size:
+            i = int(too_close[0]) + 1
+            raise InputValueError(
+                f"`{n_time}`[{i - 1}] and [{i}] are {float(t[i] - t[i - 1])!r} s apart: too close for their rate to "
+                "exist in float64 (check the time unit)")
     for a in out:
         if a is not None:
             a.flags.writeable = False
