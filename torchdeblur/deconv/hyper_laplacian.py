@@ -452,6 +452,8 @@ def _solve_operator(
     x = op.extend(y)
     domain = tuple(x.shape[-2:])
     pre = _Fourier(mean_psf, domain, lam)
+    t = None  # every observation in the data term: its A^T y is the same for every x-step
+    aty = lam * op.adjoint(y) if trusted is None else None
     step = 0
     for beta in betas:
         denom = pre.lam_k2 + beta * pre.d2
@@ -460,9 +462,10 @@ def _solve_operator(
             return irfft2(torch.fft.rfft2(r) / denom, s=domain)
 
         for _ in range(inner_iterations):
-            # clipped observations are lower bounds: in the data term only where A x falls below them
-            t = None if trusted is None else torch.lerp((op.forward(x) < y).to(y.dtype), torch.ones_like(y), trusted)
-            aty = lam * op.adjoint(y if t is None else y * t)
+            if trusted is not None:
+                # clipped observations are lower bounds: in the data term only where A x falls below them
+                t = torch.lerp((op.forward(x) < y).to(y.dtype), torch.ones_like(y), trusted)
+                aty = lam * op.adjoint(y * t)
 
             def normal(v: torch.Tensor, t=t, beta=beta) -> torch.Tensor:
                 gx, gy = forward_differences(v)
