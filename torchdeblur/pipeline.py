@@ -310,12 +310,13 @@ def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: 
     for attempt in range(SAFEGUARD_STEPS + 1):
         weight = rule(sigma) if photo or attempt else {}
         out = deconv.deblur_field(y, field, method=cfg.method, spatial=cfg.spatial, **{**options, **weight})
+        if not cfg.safeguard:
+            return back(linear_to_srgb(out) if linearise else out), steps
         amplification = float(noise_amplification(out, y).max())
-        if not cfg.safeguard or amplification <= AMPLIFICATION_LIMIT:
-            if attempt or cfg.safeguard:
-                steps.append(Decision("safeguard", "passed", (
-                    f"noise amplification {amplification:.2f} <= {AMPLIFICATION_LIMIT:g}"
-                    + (f" after {attempt} strengthening(s)" if attempt else ""))))
+        if amplification <= AMPLIFICATION_LIMIT:
+            steps.append(Decision("safeguard", "passed", (
+                f"noise amplification {amplification:.2f} <= {AMPLIFICATION_LIMIT:g}"
+                + (f" after {attempt} strengthening(s)" if attempt else ""))))
             return back(linear_to_srgb(out) if linearise else out), steps
         steps.append(Decision("safeguard", "stronger prior", (
             f"noise amplification {amplification:.2f} > {AMPLIFICATION_LIMIT:g}: noise level doubled to "
