@@ -64,7 +64,7 @@ from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple, Un
 import numpy as np
 import torch
 
-from ._check import check_choice, check_int, check_pair, check_real, choose
+from ._check import check_choice, check_int, check_pair, check_real
 from .camera import Camera
 from .color import linear_to_srgb, srgb_to_linear
 from .data import hand_shake
@@ -72,7 +72,7 @@ from .errors import InputValueError
 from .field import PSFField
 from .imu import STANDARD_GRAVITY, ImuLog, read_imu
 from .io import encode_png
-from .noise import gaussian_noise, per_axis_time_shift, poisson_gaussian_noise, quantize, seed_noise
+from .noise import add_noise, per_axis_time_shift, quantize
 
 __all__ = [
     "FORMAT_VERSION",
@@ -384,14 +384,11 @@ class NoiseDistribution:
 
 
 def _apply_noise(image: torch.Tensor, params: dict, generator: torch.Generator) -> torch.Tensor:
-    models: Dict[str, Callable[[], torch.Tensor]] = {
-        "poisson_gaussian": lambda: poisson_gaussian_noise(image, params.get("photons", 1.0), params.get("read_sigma", 0.0),
-                                                           generator=generator),
-        "gaussian": lambda: gaussian_noise(image, params.get("sigma", 0.0), generator=generator),
-        "seed": lambda: seed_noise(image, generator=generator),
-        "none": lambda: image,
-    }
-    return choose(models, params["model"], "noise model")().clamp(0.0, 1.0)
+    """The drawn noise model of :class:`NoiseDistribution` (:func:`~torchdeblur.noise.add_noise`), clipped to [0, 1]."""
+    if params["model"] == "none":
+        return image.clamp(0.0, 1.0)
+    options = {k: v for k, v in params.items() if k != "model"}
+    return add_noise(image, params["model"], generator=generator, **options).clamp(0.0, 1.0)
 
 
 # ----------------------------------------------------------------------------------------------
