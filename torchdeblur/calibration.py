@@ -553,9 +553,10 @@ class _CrossBlurModel:
         return np.concatenate(out)
 
 
-def _point_rms(r: np.ndarray) -> float:
-    """Rms length of the ``(du, dv)`` prediction errors in a flat residual vector."""
-    return float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
+def _point_rms(r: np.ndarray, dim: int = 2) -> float:
+    """Rms length of the ``dim``-vectors in a flat residual vector: the ``(du, dv)`` prediction
+    errors of frames (2), the rotation vectors of poses (3)."""
+    return float(np.sqrt(np.mean(np.sum(r.reshape(-1, dim) ** 2, axis=1))))
 
 
 def _soft_l1(r: np.ndarray, scale: float) -> float:
@@ -852,14 +853,10 @@ def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
             "skipped": None,
         })
     scan = (offsets, np.array([np.nan if not np.isfinite(c) else 1.0 - c for c in corr]))
-    cal = _result(camera, fitted_cam, params, res, cov, _point_rms3(r_init), _point_rms3(after_r), improved, table,
+    cal = _result(camera, fitted_cam, params, res, cov, _point_rms(r_init, 3), _point_rms(after_r, 3), improved, table,
                   scan, "poses", {"speed_correlation": float(np.nanmax(corr)), "coarse_offset": coarse,
                                   "windows": int(len(i))})
     return cal
-
-
-def _point_rms3(r: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum(r.reshape(-1, 3) ** 2, axis=1))))
 
 
 def exif_frame_times(paths: Sequence, log) -> np.ndarray:
