@@ -77,7 +77,7 @@ def _alpha_dropped(img, path: Path):
     """``img`` without its alpha channel; a transparent pixel has no colour to deblur, so
     anything but a fully opaque alpha is refused."""
     alpha = np.asarray(img.getchannel("A"))
-    if alpha.min() < alpha.max() or alpha.min() < (65535 if alpha.dtype == np.uint16 else 255):
+    if alpha.min() < 255:  # Pillow's alpha band is 8-bit in every mode that has one
         raise InputValueError(
             f"{path} has an alpha channel with transparent pixels (alpha {int(alpha.min())}..{int(alpha.max())}); "
             "their colour is undefined: flatten it onto a background first (e.g. PIL Image.alpha_composite)"
@@ -211,17 +211,17 @@ def read_image(path: Union[str, Path]) -> tuple:
                 arr = np.asarray(img, dtype=np.float64)
                 bits = 32
             else:
-                plain = _plain_png(path.read_bytes()) if wide and img.format == "PNG" else None
-                if plain is not None:
-                    arr, bits = plain, 16
-                elif wide:
-                    warnings.warn(
-                        f"{path} is a 16-bit RGB image; Pillow reads it at 8 bits per sample (torchdeblur reads 16-bit "
-                        "RGB PNGs whose rows use PNG filters 0-2, as its own writer makes them, at 16 bits)",
-                        TorchDeblurWarning,
-                        stacklevel=2,
-                    )
-                if plain is None:
+                arr = _plain_png(path.read_bytes()) if wide and img.format == "PNG" else None
+                if arr is not None:
+                    bits = 16
+                else:
+                    if wide:
+                        warnings.warn(
+                            f"{path} is a 16-bit RGB image; Pillow reads it at 8 bits per sample (torchdeblur reads "
+                            "16-bit RGB PNGs whose rows use PNG filters 0-2, as its own writer makes them, at 16 bits)",
+                            TorchDeblurWarning,
+                            stacklevel=2,
+                        )
                     img = img.convert("L" if img.mode in ("L", "1") else "RGB")
                     arr = np.asarray(img, dtype=np.float64) / 255.0
                     bits = 8
