@@ -152,10 +152,10 @@ def cmd_bench(args) -> int:
         if not args.json:
             print(f"  ... {name}", file=sys.stderr, flush=True)
 
-    size, scene, repeats, methods = ((QUICK["size"], QUICK["scene"], QUICK["repeats"], QUICK["methods"]) if args.quick
-                                     else (tuple(args.size), args.scene, args.repeats, ["wiener", "richardson_lucy"]))
-    report = bench(size, scene=scene, methods=methods if args.methods is None else args.methods, restore=not args.no_restore,
-                   repeats=repeats, device=args.device, progress=progress)
+    setting = dict(QUICK) if args.quick else {"size": tuple(args.size), "scene": args.scene, "repeats": args.repeats}
+    if args.methods is not None:  # else bench's own default, or QUICK's
+        setting["methods"] = args.methods
+    report = bench(**setting, restore=not args.no_restore, device=args.device, progress=progress)
     print(json.dumps(report, indent=2) if args.json else format_table(report))
     return 0
 
