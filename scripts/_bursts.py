@@ -108,9 +108,32 @@ def shake_log(path, start: float, duration: float):
     return log.slice(log.time[0] + start, log.time[0] + start + duration)
 
 
+def study_setup(argv, description: str, *, cases: int, seed: int, results: str, size) -> tuple:
+    """The command line the calibration studies share (``--cases``, ``--seed``, ``--data`` the
+    shared data folder, ``--out`` the results file ``scripts/results/<results>``), on one torch
+    thread: ``(args, the whole phone_shake_gyro train log, the nominal camera of size ``size``:
+    the iPhone 13 wide profile with identity cam_R_imu and unsmoothed gyro splines)``."""
+    import argparse
+    from pathlib import Path
+
+    from torchdeblur.imu import read_imu
+
+    root = Path(__file__).resolve().parents[1]
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--cases", type=int, default=cases)
+    parser.add_argument("--seed", type=int, default=seed)
+    parser.add_argument("--data", type=Path, default=root.parent / "shared" / "data")
+    parser.add_argument("--out", type=Path, default=root / "scripts" / "results" / results)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    full = read_imu(args.data / "phone_shake_gyro" / "gyro_train.txt")
+    nominal = replace(Camera.from_profile("iphone13-wide", image_size=size), cam_R_imu=None, gyro_smoothing=0.0)
+    return args, full, nominal
+
+
 def burst_times(count: int, fps: float, start: float) -> np.ndarray:
     """``(count,)`` exposure starts ``1 / fps`` apart from ``start``."""
     return start + np.arange(count) / fps
 
 
-__all__ = ["render_burst", "shake_log", "burst_times", "ROWS_PER_BAND"]
+__all__ = ["render_burst", "shake_log", "study_setup", "burst_times", "ROWS_PER_BAND"]

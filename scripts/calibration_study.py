@@ -15,20 +15,16 @@ true camera (PSNR against the same frame rendered with a zero exposure).
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import torch
 
 import torchdeblur as td
-from _bursts import render_burst
+from _bursts import render_burst, study_setup
 from _scenes import photo, write_results
-from torchdeblur.imu import read_imu
 
-ROOT = Path(__file__).resolve().parents[1]
 SIZE, MARGIN, FPS, NOISE, JPEG = (360, 480), 40, 30.0, 2.0 / 255, 90
 SCENES = ("astronaut", "coffee", "rocket", "chelsea")
 TARGET = {"time_offset": 1e-3, "readout_time": 1e-3, "gyro_scale": 0.01}
@@ -46,16 +42,7 @@ def case(rng, log, index):
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=12)
-    parser.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data")
-    parser.add_argument("--out", type=Path, default=ROOT / "scripts" / "results" / "calibration_study.md")
-    args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    full = read_imu(args.data / "phone_shake_gyro" / "gyro_train.txt")
-    nominal = replace(td.Camera.from_profile("iphone13-wide", image_size=SIZE), cam_R_imu=None, readout_time=0.0,
-                      time_offset=0.0, gyro_scale=1.0, gyro_smoothing=0.0)
+    args, full, nominal = study_setup(argv, __doc__.splitlines()[0], cases=20, seed=12, results="calibration_study.md", size=SIZE)
     rng = np.random.default_rng(args.seed)
     rows, psnr_rows = [], []
     t_all = time.perf_counter()

@@ -14,20 +14,16 @@ Where the score's minimum lies far from the truth, single-photo refinement does 
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import torch
 
 import torchdeblur as td
-from _bursts import render_burst
+from _bursts import render_burst, study_setup
 from _scenes import photo, write_results
-from torchdeblur.imu import read_imu
 
-ROOT = Path(__file__).resolve().parents[1]
 SIZE, MARGIN, NOISE, JPEG, GRID = (360, 480), 40, 2.0 / 255, 90, (6, 8)
 OFFSETS = np.arange(-0.04, 0.0401, 0.005)
 SCALES = np.array([0.8, 0.9, 1.0, 1.1, 1.25])
@@ -40,15 +36,7 @@ def sparsity(x: torch.Tensor) -> float:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=3)
-    parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data")
-    parser.add_argument("--out", type=Path, default=ROOT / "scripts" / "results" / "single_photo_study.md")
-    args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    full = read_imu(args.data / "phone_shake_gyro" / "gyro_train.txt")
-    nominal = replace(td.Camera.from_profile("iphone13-wide", image_size=SIZE), cam_R_imu=None, gyro_smoothing=0.0)
+    args, full, nominal = study_setup(argv, __doc__.splitlines()[0], cases=3, seed=7, results="single_photo_study.md", size=SIZE)
     rng = np.random.default_rng(args.seed)
     lines = ["# Single-photo refinement of time offset and gyro scale (`python scripts/single_photo_study.py`)", "",
              __doc__.split("\n\n", 2)[2].strip(), ""]
