@@ -156,18 +156,18 @@ def liu_jia_extension(x: torch.Tensor, shape: Tuple[int, int], psf: torch.Tensor
         b[..., 0, 1:-1] = _interp(b[..., 0, 0], b[..., 0, -1], ww)
         b[..., -1, 1:-1] = _interp(b[..., -1, 0], b[..., -1, -1], ww)
         b = harmonic_fill(b)
-    top = torch.cat([x, b[..., :, 1:-1]], dim=-1) if ww > 0 else x
-    if hw == 0:
-        return top
+    out = x.new_empty(*batch, h + hw, w + ww)  # written once, block by block
+    out[..., :h, :w] = x
     if ww > 0:
+        out[..., :h, w:] = b[..., :, 1:-1]
+    if hw > 0:
+        out[..., h:, :w] = a[..., 1:-1, :]
+    if hw > 0 and ww > 0:
         c = x.new_zeros(*batch, hw + 2, ww + 2)
         c[..., 0, :], c[..., -1, :] = b[..., -1, :], b[..., 0, :]
         c[..., :, 0], c[..., :, -1] = a[..., :, -1], a[..., :, 0]
-        c = harmonic_fill(c)
-        bottom = torch.cat([a[..., 1:-1, :], c[..., 1:-1, 1:-1]], dim=-1)
-    else:
-        bottom = a[..., 1:-1, :]
-    return torch.cat([top, bottom], dim=-2)
+        out[..., h:, w:] = harmonic_fill(c)[..., 1:-1, 1:-1]
+    return out
 
 
 def _split_index(n: int, size: int, device) -> torch.Tensor:

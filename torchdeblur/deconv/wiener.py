@@ -141,8 +141,10 @@ def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str
     ext = PERIODIC_EXTENSIONS[border](y, shape, psf)
     otf = psf_to_otf(psf, shape)
     power = balance * regulariser_power(reg, shape, y.dtype, y.device)
-    filt = otf.conj() / (otf.abs() ** 2 + power)
-    return irfft2(filt * torch.fft.rfft2(ext), s=shape)[..., :h, :w]
+    filt = torch.div(otf.conj(), (otf.real.square() + otf.imag.square()).add_(power))  # one PSF, every channel
+    spec = torch.fft.rfft2(ext)
+    spec = spec * filt if spec.requires_grad or filt.requires_grad else spec.mul_(filt)
+    return irfft2(spec, s=shape)[..., :h, :w]
 
 
 def wiener(
