@@ -23,7 +23,7 @@ from .color import describe_linear, linear_to_srgb, resolve_linear, srgb_to_line
 from .deconv import DEFAULT_METHOD
 from .errors import ConfigError, InputValueError, ShapeError, TorchDeblurWarning
 from .field import PSFField
-from .plan import Decision, Plan, make_plan
+from .plan import FIELD_TOLERANCE, Decision, Plan, make_plan
 from .psf import psf_field
 from .deconv.saturation import SATURATION_DILATION, SATURATION_LEVEL
 from .deconv.weights import NOISE_FLOOR, estimate_noise
@@ -65,7 +65,7 @@ class PipelineConfig:
     integrator: str = "so3"
     max_step: float = 0.25
     translation_threshold: float = 0.1
-    field_tolerance: float = 0.5
+    field_tolerance: float = FIELD_TOLERANCE
     blur_threshold: float = 0.5
     time_budget: Optional[float] = None
     memory_budget: Optional[float] = None
