@@ -30,10 +30,6 @@ BORDER_TYPES = ("reflect", "replicate", "circular", "constant")
 and OpenCV's ``BORDER_REFLECT_101``), ``replicate`` repeats it, ``circular`` wraps around,
 ``constant`` is zero."""
 
-# Kernel size from which method="auto" switches from direct convolution (kornia filter2d) to
-# the FFT path, by compute dtype. Measured on 2 CPU threads (scripts/bench_blur.py, "method
-# crossover" table, 768 x 1024 RGB, 3 x 4 grid): in float32 direct is faster up to k = 13;
-
 def _ramp_linear(z: torch.Tensor) -> torch.Tensor:
     return z.clamp(0.0, 1.0)
 
