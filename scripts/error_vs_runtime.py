@@ -63,7 +63,8 @@ runs; 0 for the blurred input; in (g) the estimate where the seed pipeline was n
 ``centroid_px`` (part a: the PSF errors above); ``note`` (what the row needs said); ``runs``
 (timed runs behind the median, warm-ups not counted; 0 = not run); ``peak_mib`` (parts f and g:
 the resident memory the first run added above what was resident before it, MiB, sampled every
-2 ms by :func:`torchdeblur.bench.peak_memory`). Empty = not measured.
+2 ms by :func:`torchdeblur.bench.peak_memory`, the C heap's free pages returned to the system
+first so that memory reused from earlier rows counts). Empty = not measured.
 
 Writes ``scripts/results/error_vs_runtime.md``, ``.csv`` and ``.png`` (``--out`` stem; ``--quick``,
 a smoke test of about a minute, writes under the git-ignored ``results/``: the short scene, few
@@ -76,9 +77,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import ctypes
 import dataclasses
 import platform
 import sys
+import textwrap
 import time
 from pathlib import Path
 from typing import Callable, Dict, List, Optional
@@ -184,14 +187,24 @@ def fft_floor(image: torch.Tensor, repeats: int) -> float:
     return timed(lambda: torch.fft.irfft2(torch.fft.rfft2(image), s=size), max(repeats, 5))[1]
 
 
+def release_free_memory() -> None:
+    """Return the C heap's free pages to the system (glibc ``malloc_trim``; elsewhere nothing), so that
+    the resident set before a run does not hold memory that the run would reuse unseen."""
+    try:
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def measure(rows: List[Row], scene: str, floor: float, repeats: int, part: str, family: str, label: str,
             fn: Callable[[], object], score=None, default=False, note="", memory=False):
     """Time ``fn`` (median of ``repeats`` runs), score its output, append the row and print it; returns the output.
 
     ``score`` maps the output to a dict of :class:`Row` metrics; ``memory`` measures the first run's peak
-    resident memory (:func:`torchdeblur.bench.peak_memory`).
+    resident memory (:func:`torchdeblur.bench.peak_memory`) after :func:`release_free_memory`.
     """
     if memory:
+        release_free_memory()
         (out, mib), seconds = timed(lambda: peak_memory(fn, torch.device("cpu")), repeats)
     else:
         (out, mib), seconds = timed(lambda: (fn(), None), repeats)
@@ -602,6 +615,7 @@ POINTS_ONLY = ("pipeline", "scikit-image (one PSF)", "seed's way", "plan: leave 
 
 
 def plot(rows: List[Row], path: Path, panels) -> None:
+    """Draw each of ``panels`` (:func:`groups`) per scene: error against seconds, the front dotted, defaults starred."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -636,7 +650,7 @@ def plot(rows: List[Row], path: Path, panels) -> None:
                 ax.set_yscale("log")
             ax.set_xlabel("seconds (median, log)")
             ax.set_ylabel(f"{key.replace('_', ' ')} {unit}".strip() + (" (lower is better)" if not higher else ""))
-            ax.set_title(f"{scene}: {title}", fontsize=9)
+            ax.set_title(textwrap.fill(f"{scene}: {title}", 70), fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=6)
     fig.suptitle("Error against run time (stars: defaults)")
@@ -663,7 +677,6 @@ def main(argv=None) -> int:
     scenes = args.scenes or (["short"] if args.quick else list(SCENES))
     scale = QUICK_SCALE if args.quick else 1.0
     size_f, size_g = scaled(SIZE_1MP, scale), scaled(SIZE_12MP, scale)
-    panels = groups(size_f, size_g)
     start = time.perf_counter()
     rows: List[Row] = []
     for name in scenes:
@@ -673,6 +686,7 @@ def main(argv=None) -> int:
         rows += rows_f
         if not args.no_12mp:
             rows += timed_12mp(name, log, exposure, size_g, seed_s, size_f, args.seed_limit, args.quick)
+    panels = [g for g in groups(size_f, size_g) if any(r.part in g[0] for r in rows)]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.with_suffix(".csv").open("w", newline="") as f:

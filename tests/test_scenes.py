@@ -70,3 +70,18 @@ def test_error_vs_runtime_pareto_and_psf_errors():
     b[0, 1, 2, 4] = 1.0  # two pixels right of the centre
     l1, centroid = psf_errors(PSFField.from_kernels(a, (9, 9)), PSFField.from_kernels(b, (9, 9)))
     assert l1 == 1.0 and centroid == 2.0  # (0 + 2) / 2 cells; the shifted cell's centroid is 2 px off
+
+
+def test_error_vs_runtime_large_parts_rows(tmp_path):
+    """Parts (f) and (g) at a tiny size: their rows, and the seed pipeline run or estimated by the limit."""
+    import error_vs_runtime as E
+
+    log, exposure = E.scene_log("short"), E.SCENES["short"]["exposure"]
+    rows, seed = E.anchors_1mp("short", log, exposure, (48, 64), 1, True, tmp_path)
+    assert [r.label for r in rows][1:] == ["skimage wiener balance 1e-2", "td.restore default", "td.restore fast"]
+    assert seed is None and all(r.part == "f" and r.psnr is not None for r in rows)
+    assert rows[2].default and rows[1].peak_mib is not None and list(tmp_path.glob("error_vs_runtime_short_48x64_*.pt"))
+    g = E.timed_12mp("short", log, exposure, (96, 128), 2.0, (48, 64), 1.0, True)
+    assert g[-1].label.endswith("estimated") and g[-1].seconds == 8.0 and g[-1].psnr is None and g[-1].runs == 0
+    g = E.timed_12mp("short", log, exposure, (96, 128), 2.0, (48, 64), 10.0, True)
+    assert g[-1].label == "td.restore seed (the thesis as printed)" and g[-1].runs == 1 and g[-1].psnr is not None
