@@ -43,9 +43,10 @@ moves more than 0.2 px per step) plus the thesis' 8-bit noise. Rows:
   (:func:`torchdeblur.spatially_variant_blur` with the 3 x 4 field of that size: the exact blur
   takes too long there) plus the same noise; the anchors of (f), ``td.restore`` default and
   fast, one run each, with time and peak memory; the seed pipeline only where its estimate
-  (its 1 MP time x the ratio of pixels, its cost being about linear in pixels x PSFs and both
-  sizes using 3 x 4 PSFs) is under ``--seed-limit`` seconds, else a row with the estimate and
-  no error. Its PSNR / SSIM are of a forward-model blur, not comparable with (a)-(f).
+  (the larger of its 1 MP time x the ratio of pixels, both sizes using 3 x 4 PSFs, and 12 x the
+  scikit-image ``unsupervised_wiener`` row of (g), which it runs once per PSF) is under
+  ``--seed-limit`` seconds, else a row with the estimate and no error. Its PSNR (no SSIM: 12 s a row at 12 MP) is of a forward-model blur, not comparable
+  with (a)-(f).
 
 Interior = ``k`` px from every border (``k`` the 3 x 4 field's kernel size); outputs clipped to
 [0, 1]. Every time is the median of ``--repeats`` runs (the first run included; runs under
@@ -443,8 +444,11 @@ def timed_12mp(name: str, log: ImuLog, exposure, size, seed_1mp: Optional[float]
                quick: bool) -> List[Row]:
     """Part (g): the photo at ``size`` with the scene's camera, blurred by the forward model; one run of each.
 
-    ``seed_1mp`` (seconds of the seed pipeline at ``size_1mp``, or ``None``) gives the seed pipeline's
-    estimate here; it runs only where that is under ``seed_limit`` seconds.
+    The seed pipeline runs only where its estimate is under ``seed_limit`` seconds: the larger of
+    ``seed_1mp`` (its seconds at ``size_1mp``; ``None``: not run, no estimate) times the ratio of
+    pixels and the 3 x 4 PSFs times scikit-image's ``unsupervised_wiener`` measured here (the seed
+    runs that once per PSF on the whole image; its iteration count varies, so that time is not
+    linear in pixels: 0.8 to 1.5 x the seed pipeline at 0.25, 1 and 3 MP here).
     """
     cam = camera(size, FOCAL)
     sharp = photo(size, name="camera", grey=True, dtype=torch.float32)
@@ -456,9 +460,8 @@ def timed_12mp(name: str, log: ImuLog, exposure, size, seed_1mp: Optional[float]
     floor = fft_floor(noisy, 5)
     print(f"scene {name} (g): {size[0]}x{size[1]} grey, f = {FOCAL:.0f} px, k = {k}, forward blur {t_blur:.1f} s, "
           f"floor {floor * 1e3:.2f} ms", flush=True)
-    score = scored(sharp, k)
-    dec = lambda o: dict(zip(("psnr", "ssim"), score(o)))  # noqa: E731
-    rows = [Row(name, "g", "input", "blurred input (forward model, no deconvolution)", False, 0.0, 0.0, *score(noisy))]
+    dec = lambda o: {"psnr": float(td.psnr(o.clamp(0, 1), sharp, crop=k)[0])}  # noqa: E731 (SSIM: 12 s a row here)
+    rows = [Row(name, "g", "input", "blurred input (forward model, no deconvolution)", False, 0.0, 0.0, **dec(noisy))]
     for label, fn in skimage_anchors(noisy, field)[: 1 if quick else 3]:
         measure(rows, name, floor, 1, "g", "scikit-image (one PSF)", label, fn, score=dec, note="1 run", memory=True)
     plan = default_plan(log, cam, exposure, PipelineConfig.load("default"))
@@ -470,15 +473,19 @@ def timed_12mp(name: str, log: ImuLog, exposure, size, seed_1mp: Optional[float]
     if seed_1mp is None:
         print(f"  {name:5s} (g) {label}: not run (no 1 MP run to estimate from)", flush=True)
         return rows
-    estimate = seed_1mp * size[0] * size[1] / (size_1mp[0] * size_1mp[1])
+    ratio = size[0] * size[1] / (size_1mp[0] * size_1mp[1])
+    unsupervised = [r.seconds for r in rows if r.label == "skimage unsupervised_wiener"]
+    per_psf = GRID[0] * GRID[1] * unsupervised[0] if unsupervised else 0.0
+    estimate = max(seed_1mp * ratio, per_psf)
+    how = (f"estimated {estimate:.0f} s: the larger of {seed_1mp:.0f} s at 1 MP x {ratio:.1f} the pixels and "
+           f"{GRID[0] * GRID[1]} PSFs x the skimage unsupervised_wiener row ({per_psf:.0f} s)")
     if estimate <= seed_limit:
         measure(rows, name, floor, 1, "g", "pipeline", label, lambda: td.restore(noisy, log, cam, exposure, config="seed").image,
-                score=dec, note=f"1 run (estimated {estimate:.0f} s from 1 MP)", memory=True)
+                score=dec, note=f"1 run ({how})", memory=True)
     else:
         rows.append(Row(name, "g", "seed pipeline (estimate, not run)", f"{label}, estimated", False, estimate,
-                        estimate / floor, note=f"not run: {seed_1mp:.0f} s at 1 MP x {size[0] * size[1] / (size_1mp[0] * size_1mp[1]):.1f} "
-                        f"the pixels = {estimate:.0f} s, over --seed-limit {seed_limit:.0f} s"))
-        print(f"  {name:5s} (g) {label}: not run, estimated {estimate:.0f} s > {seed_limit:.0f} s", flush=True)
+                        estimate / floor, note=f"not run: {how}, over --seed-limit {seed_limit:.0f} s"))
+        print(f"  {name:5s} (g) {label}: not run, {how}, over {seed_limit:.0f} s", flush=True)
     return rows
 
 
