@@ -672,9 +672,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per setting (median)")
     ap.add_argument("--quick", action="store_true", help="a smoke test: few settings, the short scene only, parts (f) "
                     f"and (g) at {QUICK_SCALE} x their sizes with three rows each and no seed pipeline")
-    ap.add_argument("--no-12mp", action="store_true", help="leave out part (g) (12 MP: about 2 GB of memory)")
+    ap.add_argument("--no-12mp", action="store_true", help="leave out part (g) (12 MP: peaks of about 1.6 GB by 4 x those at 3 MP, and 10 min)")
     ap.add_argument("--seed-limit", type=float, default=SEED_LIMIT,
-                    help="seconds the seed pipeline may take at 12 MP by its estimate from 1 MP; over it, a row with the estimate")
+                    help="seconds the seed pipeline may take at 12 MP by its estimate (see timed_12mp); over it, a row with the estimate")
     ap.add_argument("--scenes", nargs="*", default=None, help=f"of {list(SCENES)} (default: all; --quick: short)")
     ap.add_argument("--out", default=None, help="output path stem (default: scripts/results/error_vs_runtime; "
                     "--quick: the git-ignored results/error_vs_runtime_quick)")
