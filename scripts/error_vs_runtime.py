@@ -35,7 +35,7 @@ moves more than 0.2 px per step) plus the thesis' 8-bit noise. Rows:
   same scene at a finer resolution), the exact projective blur (cached in the git-ignored
   ``results/cache/``, not a result) and the same noise; scikit-image ``wiener``,
   ``richardson_lucy`` (30 it.) and ``unsupervised_wiener`` as (d), the seed pipeline as
-  printed (``td.restore(..., config="seed")``, one run: a minute or more) and ``td.restore``
+  printed (``td.restore(..., config="seed")``, one run: 20 s or more) and ``td.restore``
   default and fast, with the FFT floor of that size;
 - (g) timed at 12 MP: the photo at ``SIZE_12MP`` (3024 x 4032, a phone's full resolution) with
   the scene's camera unchanged (``f = 3000 px`` is the iPhone 13 wide camera at its own 12 MP,
@@ -45,8 +45,8 @@ moves more than 0.2 px per step) plus the thesis' 8-bit noise. Rows:
   fast, one run each, with time and peak memory; the seed pipeline only where its estimate
   (the larger of its 1 MP time x the ratio of pixels, both sizes using 3 x 4 PSFs, and 12 x the
   scikit-image ``unsupervised_wiener`` row of (g), which it runs once per PSF) is under
-  ``--seed-limit`` seconds, else a row with the estimate and no error. Its PSNR (no SSIM: 12 s a row at 12 MP) is of a forward-model blur, not comparable
-  with (a)-(f).
+  ``--seed-limit`` seconds, else a row with the estimate and no error. Its PSNR (no SSIM: 12 s
+  a row at 12 MP) is of a forward-model blur, not comparable with (a)-(f).
 
 Interior = ``k`` px from every border (``k`` the 3 x 4 field's kernel size); outputs clipped to
 [0, 1]. Every time is the median of ``--repeats`` runs (the first run included; runs under
@@ -80,6 +80,7 @@ import argparse
 import csv
 import ctypes
 import dataclasses
+import hashlib
 import platform
 import sys
 import textwrap
@@ -414,8 +415,8 @@ def anchors_1mp(name: str, log: ImuLog, exposure, size, repeats: int, quick: boo
     """
     cam = camera(size, FOCAL * size[0] / SIZE[0])
     sharp = photo(size, name="camera", grey=True, dtype=torch.float32)
-    clean, t_exact = cached_exact_blur(sharp, log, cam, exposure,
-                                       cache / f"error_vs_runtime_{name}_{size[0]}x{size[1]}_f{cam.focal_px:.0f}.pt")
+    key = hashlib.sha1(repr((SCENES[name], size, cam.focal_px)).encode()).hexdigest()[:10]
+    clean, t_exact = cached_exact_blur(sharp, log, cam, exposure, cache / f"error_vs_runtime_{name}_{size[0]}x{size[1]}_{key}.pt")
     noisy = seed_noise(clean, generator=0, round_input=False)
     field = td.psf_field(log, cam, exposure, GRID)
     k = field.kernel_size
