@@ -1,6 +1,6 @@
 """Real photos are not synthetic ones: linear light, clipped highlights, JPEG, phone noise, PSF errors.
 
-Scene: scikit-image's ``astronaut`` resized to 576 x 768 (H x W), taken as
+Scene: scikit-image's ``astronaut`` (``--scene``: another) resized to 576 x 768 (H x W), taken as
 sRGB-encoded and linearised (IEC 61966-2-1); six lamps (discs of radius 3-6 px) at 2, 4, 8,
 12, 16 and 20 times white are painted into the linear scene. 0.1 s of smooth hand shake
 (:func:`torchdeblur.data.hand_shake`, 4-12 Hz, RMS 0.15 / 0.15 / 0.05 rad/s), camera of
@@ -13,18 +13,21 @@ Every method is given the photo's encoded values and an IMU log with an error: g
 1.0, 1.2 (calibrations are ~20% off) and time offset 0, +5, -5 ms (:data:`PSF_ERRORS`).
 ``default`` and ``fast`` are :func:`torchdeblur.restore` with those pipelines and
 ``info=PhotoInfo()`` (what :func:`torchdeblur.io.read_image` returns for a JPEG: ``linear="auto"``
-linearises); ``by hand`` is today's best by hand, the baseline to beat: the photo linearised by
+linearises; the default deconvolves a photo with its ``photo_method``, Richardson-Lucy with the
+saturation mask and a total-variation weight from the effective noise); ``by hand`` is today's best by hand, the baseline to beat: the photo linearised by
 hand, :func:`torchdeblur.deblur` with Richardson-Lucy (30 iterations, no saturation mask) on
 the 3 x 4 field of :func:`torchdeblur.psf_field`, re-encoded. With the exact PSF, also the
-default without linearisation (``linear=False``) and without the saturation mask
+default's photo deconvolver without linearisation (``linear=False``) and without the saturation mask
 (``saturation="off"``).
 
 PSNR and SSIM against the sharp image (encoded, lamps clipped at white) over the interior (the
 largest kernel size from the border), outputs clipped to [0, 1]; "gain" is the PSNR above the
 blurred input's. Times are wall seconds of the whole call (plan, PSFs, deconvolution), CPU.
 
-Writes ``scripts/results/realism.md`` and the figure ``scripts/results/realism.png``. The exact
-blurred images are cached in the git-ignored ``results/cache/``.
+Writes ``scripts/results/realism.md`` and the figure ``scripts/results/realism.png`` (``--out``:
+that file and the figure beside it; ``--scene``: another scikit-image photo, ``--seed``: another
+shake, as checks that the rules are not fitted to one image). The exact blurred images are
+cached in the git-ignored ``results/cache/``.
 
     flock /tmp/torchdeblur-bench.lock python scripts/realism.py [--quick]
 """
@@ -91,9 +94,9 @@ def jpeg(encoded: torch.Tensor, quality: int) -> torch.Tensor:
     return torch.from_numpy(out).permute(2, 0, 1)[None]
 
 
-def blurred_linear(lin: torch.Tensor, seed: int, cache: Path) -> torch.Tensor:
-    """The exact projective blur of the linear scene over the exposure (cached)."""
-    path = cache / f"realism_{seed}_{SIZE[0]}x{SIZE[1]}_{SHAKE[0]}_{SHAKE[2]}_{len(LAMPS)}.pt"
+def blurred_linear(lin: torch.Tensor, seed: int, cache: Path, name: str = "astronaut") -> torch.Tensor:
+    """The exact projective blur of the linear scene ``name`` over the exposure (cached)."""
+    path = cache / f"realism_{name}_{seed}_{SIZE[0]}x{SIZE[1]}_{SHAKE[0]}_{SHAKE[2]}_{len(LAMPS)}.pt"
     if path.is_file():
         return torch.load(path)
     fine = hand_shake(duration=LOG_SPAN, rate=8000.0, rms=SHAKE, band=(4.0, 12.0), seed=seed)
@@ -118,8 +121,10 @@ def _notes(result) -> str:
 
 
 def default_without(option: dict, linear):
+    """The default's photo deconvolver with ``option`` added, and ``linear``."""
     cfg = td.pipeline.PipelineConfig.load("default")
-    cfg = replace(cfg, method_options={**cfg.method_options, **option}, name="default-ablation")
+    cfg = replace(cfg, method=cfg.photo_method or cfg.method, photo_method=None, method_options=option,
+                  name="default-ablation")
     return lambda y, log, cam: td.restore(y, log, cam, EXPOSURE, config=cfg, info=PhotoInfo(), linear=linear)
 
 
@@ -140,7 +145,7 @@ def run(names, isos, qualities, errors, seed: int, cache: Path, figure_path: Pat
     figure = {}
     for name in names:
         lin, sharp = scene(name)
-        blurred = blurred_linear(lin, seed, cache)
+        blurred = blurred_linear(lin, seed, cache, name)
         base = hand_shake(duration=LOG_SPAN, rate=1000.0, rms=SHAKE, band=(4.0, 12.0), seed=seed)
         cam0 = camera(SIZE, FOCAL)
         crop = max(crop, td.psf_field(base, cam0, EXPOSURE, grid=(3, 4)).kernel_size)
@@ -232,22 +237,25 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one scene, ISO 1600, JPEG q85, exact and 0.8 gyro")
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--scene", default="astronaut", help="the scikit-image photo (a check on a second scene)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     torch.set_num_threads(max(1, torch.get_num_threads()))
     if args.quick:
-        spec = (["astronaut"], ["ISO 1600"], [85], PSF_ERRORS[:2])
+        spec = ([args.scene], ["ISO 1600"], [85], PSF_ERRORS[:2])
     else:
-        spec = (["astronaut"], list(ISO), list(QUALITIES), PSF_ERRORS)
+        spec = ([args.scene], list(ISO), list(QUALITIES), PSF_ERRORS)
     t0 = time.perf_counter()
-    rows, crop = run(*spec, args.seed, ROOT / "results" / "cache", ROOT / "scripts" / "results" / "realism.png")
+    out = Path(args.out) if args.out else ROOT / "scripts" / "results" / ("realism_quick.md" if args.quick else "realism.md")
+    figure = out.with_suffix(".png")
+    rows, crop = run(*spec, args.seed, ROOT / "results" / "cache", figure)
     head = (f"# Realism: linear light, clipped lamps, phone noise, JPEG, PSF errors\n\n"
             f"{' '.join(__doc__.split(chr(10) + chr(10))[1].split())}\n\n"
-            f"Scene {SIZE[0]} x {SIZE[1]}, hand-shake seed {args.seed}, interior = {crop} px in; "
+            f"Scene {args.scene}, {SIZE[0]} x {SIZE[1]}, hand-shake seed {args.seed}, interior = {crop} px in; "
             f"{'--quick; ' if args.quick else ''}torch {torch.__version__}, {torch.get_num_threads()} thread(s); "
-            f"total {time.perf_counter() - t0:.0f} s.\n\n![realism](realism.png)\n\n## Targets (issue 13)\n\n")
+            f"total {time.perf_counter() - t0:.0f} s.\n\n![realism]({figure.name})\n\n## Targets (issue 13)\n\n")
     text = head + targets(rows) + "\n\n## Every method, every condition\n\n" + table(rows, crop) + "\n"
-    write_results(args.out or ROOT / "scripts" / "results" / ("realism_quick.md" if args.quick else "realism.md"), text)
+    write_results(out, text)
     return 0
 
 

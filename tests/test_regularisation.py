@@ -96,3 +96,30 @@ def test_safeguard_strengthens_the_prior_then_returns_the_input(monkeypatch):
     cfg = pipeline.PipelineConfig(name="explicit", method="wiener", method_options={"weight": 1e-2})
     result = td.restore(x, log, cam, (0.2, 0.3), config=cfg)
     assert "safeguard" not in [d.name for d in result.plan.decisions]
+
+
+def test_the_measured_rules():
+    from torchdeblur.regularisation import RL_TV_LIMIT, RL_TV_SCALE, WIENER_LIMITS, WIENER_SCALE
+
+    wiener, rl = REGULARISERS["wiener"], REGULARISERS["richardson_lucy"]
+    assert wiener(7 / 255)["weight"] == pytest.approx(WIENER_SCALE * 49) == pytest.approx(0.294)
+    assert wiener(0.0)["weight"] == WIENER_LIMITS[0] and wiener(1.0)["weight"] == WIENER_LIMITS[1] == 1.0
+    assert rl(8 / 255)["weight"] == pytest.approx(RL_TV_SCALE * 8) == pytest.approx(0.008)
+    assert rl(1.0)["weight"] == RL_TV_LIMIT < 0.25  # Richardson-Lucy refuses 0.25
+
+
+def test_a_photo_gets_the_photo_method_a_tensor_the_method():
+    x, log, cam = _moving_scene()
+    assert pipeline.PipelineConfig.load("default").photo_method == "richardson_lucy"
+    cfg = pipeline.PipelineConfig(name="p", method="wiener", photo_method="richardson_lucy", time_budget=None)
+    photo = td.restore(x, log, cam, (0.2, 0.3), config=cfg, info=PhotoInfo(), linear=False)
+    assert next(d for d in photo.plan.decisions if d.name == "method").choice == "richardson_lucy"
+    noise = next(d for d in photo.plan.decisions if d.name == "noise")
+    assert "richardson_lucy with {'weight'" in noise.reason
+    weight = REGULARISERS["richardson_lucy"](float(effective_noise(x, photo.field, saturation="auto")[0]))["weight"]
+    expected = td.deblur(x, photo.field, "richardson_lucy", options={"weight": weight, "saturation": "auto"})
+    torch.testing.assert_close(photo.image, expected)
+    tensor = td.restore(x, log, cam, (0.2, 0.3), config=cfg)
+    assert "method" not in [d.name for d in tensor.plan.decisions]
+    torch.testing.assert_close(tensor.image, td.deblur(x, tensor.field, "wiener",
+                                                       options={**tensor.plan.method_options, "saturation": "off"}))

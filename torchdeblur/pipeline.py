@@ -40,6 +40,9 @@ class PipelineConfig:
         name: for reports.
         method: deconvolver name (see :data:`torchdeblur.deconv.METHODS`).
         method_options: keyword arguments of that deconvolver.
+        photo_method: the deconvolver for a photo (:func:`restore` with ``info``, or
+            ``linear=True``), with its own default options; ``None``: ``method``. A tensor
+            without ``info`` (rendered, synthetic) always gets ``method``.
         spatial: ``"windows"`` (overlapping regions blended with the forward model's
             partition of unity) or ``"seed"`` (the thesis: the whole image once per PSF, hard
             stitch).
@@ -60,6 +63,7 @@ class PipelineConfig:
     name: str = "default"
     method: str = DEFAULT_METHOD
     method_options: Dict[str, Any] = dc_field(default_factory=dict)
+    photo_method: Optional[str] = None
     spatial: str = "windows"
     grid: Optional[Tuple[int, int]] = None
     integrator: str = "so3"
@@ -208,6 +212,11 @@ def restore(
             ``"colour"`` decision says which was done.
         info: the :class:`~torchdeblur.io.PhotoInfo` of the photo, or ``None``.
 
+    Method: a photo (``info`` given, or ``linear=True``) is deconvolved with the config's
+    ``photo_method`` where it has one (the default pipeline: Richardson-Lucy with its
+    total-variation term, see ``configs/pipelines/default.yaml``; plan decision ``"method"``),
+    anything else with its ``method``.
+
     Regularisation and safeguard (``spatial="windows"``, methods of
     :data:`~torchdeblur.regularisation.REGULARISERS` whose weight the options leave unset): for
     a photo (``info`` given, or ``linear=True``) the weight comes from
@@ -232,6 +241,11 @@ def restore(
     """
     cfg = PipelineConfig.load(config)
     linearise = resolve_linear(linear, info)
+    photo = info is not None or linearise
+    tensor_method = cfg.method
+    photo_method = photo and cfg.photo_method is not None and cfg.photo_method != cfg.method
+    if photo_method:
+        cfg = replace(cfg, method=cfg.photo_method, method_options={})
     x4, _ = as_image_batch(blurred, "blurred")
     if tuple(x4.shape[-2:]) != tuple(camera.image_size):
         raise ShapeError(f"`blurred` is {tuple(x4.shape[-2:])} but `camera.image_size` is {camera.image_size}")
@@ -265,7 +279,9 @@ def restore(
     seconds["psf"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     options = plan.method_options if cfg.spatial == "windows" else cfg.method_options
-    photo = info is not None or linearise
+    if photo_method:
+        plan = replace(plan, decisions=plan.decisions + [Decision("method", cfg.method, (
+            f"a photo: the pipeline's photo_method, not {tensor_method} (its method for tensors without PhotoInfo)"))])
     if cfg.spatial == "windows" and "saturation" in inspect.signature(deconv.METHODS[cfg.method]).parameters \
             and "saturation" not in options:
         options = {**options, "saturation": "auto" if photo else "off"}

@@ -27,7 +27,8 @@ from .deconv.wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
 from .blur import spatially_variant_blur
 from .field import PSFField
 
-__all__ = ["AMPLIFICATION_LIMIT", "PSF_ERROR_GAIN", "PSF_UNCERTAINTY", "REGULARISERS", "effective_noise", "noise_amplification"]
+__all__ = ["AMPLIFICATION_LIMIT", "PSF_ERROR_GAIN", "PSF_UNCERTAINTY", "REGULARISERS", "RL_TV_SCALE", "WIENER_SCALE",
+           "effective_noise", "noise_amplification"]
 
 PSF_UNCERTAINTY = 0.2
 """Default ``u``: the fraction by which a PSF's length may be off (gyro calibrations are
@@ -48,34 +49,64 @@ result destroyed by amplified noise reads many times its input."""
 
 _REFERENCE_SIGMA = 1.0 / 255.0
 
-WIENER_SCALE = 3e-3
-"""Wiener's balance at one 8-bit step of effective noise, ``weight = 3e-3 (255 sigma)^2``
-(three times the 8-bit default, :data:`~torchdeblur.deconv.wiener.DEFAULT_WEIGHT`): measured on
-a 384 x 384 crop of ``scripts/realism.py``'s scene (JPEG 85, true PSF): the best balance of
-1e-3 ... 0.1 was 0.03 at ISO 200 and 0.1 at ISO 1600, where the effective noise reads about
-3.5 and 6.4 / 255; with the 20%-short gyro 0.1 or more."""
+WIENER_SCALE = 6e-3
+"""Wiener's balance at one 8-bit step of effective noise, ``weight = 6e-3 (255 sigma)^2``, kept
+within ``[1e-3, 1]`` (:data:`WIENER_LIMITS`): the ``fast`` pipeline's worst case. Measured on
+``scripts/realism.py``'s scene (576 x 768, JPEG 85, ISO 200 / 1600, the whole image, the
+plan's 1 x 1 grid; the effective noise reads 7-9 / 255 with both PSFs), gain over the input at
+a fixed balance 0.1 / 0.3 / 1 / 3: true PSF +5.4 / +4.5 / +3.6 / +2.8 dB (ISO 200; ISO 1600
+0.4-0.1 dB less), 20%-short gyro +0.6 / +1.3 / +2.1 / +2.2 dB. The previous ``3e-3`` within
+``[1e-3, 0.3]`` gave 0.15-0.26 there: +0.81 dB with the short gyro, below the 1 dB the issue
+asks; ``6e-3`` gives 0.3-0.5: at least +1.3 dB with it, 4-4.5 dB with the true PSF."""
+
+WIENER_LIMITS = (WIENER_WEIGHT, 1.0)
+"""The range of the Wiener balance the rule gives (below: the 8-bit default; above: a filter
+that barely deblurs)."""
+
+RL_TV_SCALE = 1e-3
+"""Richardson-Lucy's total-variation weight (Dey et al. 2006, ``weight`` of
+:func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy`) per 8-bit step of effective noise,
+``weight = 1e-3 (255 sigma)``, at most :data:`RL_TV_LIMIT`; its iterations stay its default 30.
+Measured on ``scripts/realism.py``'s scene (576 x 768, JPEG 85, saturation mask, the plan's
+grid; the effective noise reads 7-9 / 255, so the rule gives 0.007-0.009), PSNR (input 14.6
+dB) at 30 iterations, ISO 200 / ISO 1600: weight 0: true PSF 24.11 / 22.28 dB, 20%-short gyro
+18.35 / 17.82; 0.002: 24.22 / 22.94, 18.41 / 18.06; 0.006: 24.21 / 23.46, 18.46 / 18.26.
+With a finer grid (field tolerance 0.25 px): 0.006: 24.24 / 23.48, 18.56 / 18.36; 0.01:
+24.16 / 23.62, 18.59 / 18.45; 0.02: 23.90 / 23.56, 18.62 / 18.53. Linear in ``sigma`` (not the
+MAP ``sigma^2``) so that the safeguard's doubling strengthens it without leaving that flat
+range; 40-45 iterations gained 0.4-0.7 dB with the true PSF and lost 0.1-0.4 with the short
+gyro."""
+
+RL_TV_LIMIT = 0.2
+"""Largest total-variation weight the rule gives (Richardson-Lucy refuses 0.25 and more: its
+curvature term must stay below ``A^T 1``)."""
 
 
 def _wiener(sigma: float) -> dict:
     # the balance of a Wiener-Hunt filter is a noise-to-signal power ratio: it scales as sigma^2
-    return {"weight": min(max(WIENER_SCALE * (sigma / _REFERENCE_SIGMA) ** 2, WIENER_WEIGHT), 0.3)}
+    return {"weight": min(max(WIENER_SCALE * (sigma / _REFERENCE_SIGMA) ** 2, WIENER_LIMITS[0]), WIENER_LIMITS[1])}
 
 
 def _total_variation(sigma: float) -> dict:
     return {"weight": TV_WEIGHT * (sigma / _REFERENCE_SIGMA) ** 2}
 
 
+def _richardson_lucy(sigma: float) -> dict:
+    return {"weight": min(RL_TV_SCALE * sigma / _REFERENCE_SIGMA, RL_TV_LIMIT)}
+
+
 REGULARISERS: Dict[str, Callable[[float], dict]] = {
     "hyper_laplacian": lambda sigma: {"noise_sigma": sigma},
+    "richardson_lucy": _richardson_lucy,
     "wiener": _wiener,
     "total_variation": _total_variation,
 }
 """Method -> ``f(sigma_eff) -> options``: the hyper-Laplacian's data weight from the noise level
 (:func:`~torchdeblur.deconv.weights.default_lambda`), Wiener's balance and total variation's
 weight as ``sigma^2`` (the MAP scaling; Wiener's :data:`WIENER_SCALE`, kept within
-``[1e-3, 0.3]``; total variation's from its 8-bit default). Richardson-Lucy and the unsupervised samplers are not in it: the samplers
-estimate their own weight, and Richardson-Lucy's regularisation is its iteration count, for
-which no rule was measured."""
+:data:`WIENER_LIMITS`; total variation's from its 8-bit default), Richardson-Lucy's
+total-variation weight as ``sigma`` (:data:`RL_TV_SCALE`; its iterations stay its default).
+The unsupervised samplers are not in it: they estimate their own weight."""
 
 
 def effective_noise(y: torch.Tensor, field: PSFField, uncertainty: float = PSF_UNCERTAINTY,

@@ -3,6 +3,12 @@
 name: default
 method: hyper_laplacian
 method_options: {}
+# A photo (restore with PhotoInfo, or linear=True): Richardson-Lucy, 30 iterations, saturation
+# mask, total-variation weight from the effective noise (regularisation.RL_TV_SCALE). On
+# scripts/realism.py's scene (JPEG, phone noise, clipped lamps; ISO 200 / 1600, JPEG 85) the
+# hyper-Laplacian with its best noise level reached 21.3 dB with the true PSF (input 14.6) and
+# +2.5 dB at best with the 20%-short gyro; this 24.2 / 23.5 dB and +3.8 / +3.6 dB.
+photo_method: richardson_lucy
 grid: null               # null = the plan's coarsest grid within field_tolerance
 integrator: so3
 max_step: 0.25           # px between path samples
