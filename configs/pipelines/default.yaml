@@ -5,9 +5,10 @@ method: hyper_laplacian
 method_options: {}
 # A photo (restore with PhotoInfo, or linear=True): Richardson-Lucy, 30 iterations, saturation
 # mask, total-variation weight from the effective noise (regularisation.RL_TV_SCALE). On
-# scripts/realism.py's scene (JPEG, phone noise, clipped lamps; ISO 200 / 1600, JPEG 85) the
-# hyper-Laplacian with its best noise level reached 21.3 dB with the true PSF (input 14.6) and
-# +2.5 dB at best with the 20%-short gyro; this 24.2 / 23.5 dB and +3.8 / +3.6 dB.
+# scripts/realism.py's scene (JPEG 85 / 95, ISO 200 / 1600, clipped lamps; input 14.6 dB) the
+# hyper-Laplacian reached 20.9-21.3 dB with the true PSF at its best noise level (19.2 with
+# its operator solver) and +2.5 dB at best with the 20%-short gyro; this 23.6-24.3 dB and
+# +3.7-3.8 dB (scripts/results/realism.md), in less than half the time.
 photo_method: richardson_lucy
 grid: null               # null = the plan's coarsest grid within field_tolerance
 integrator: so3
