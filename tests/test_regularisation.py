@@ -99,11 +99,15 @@ def test_safeguard_strengthens_the_prior_then_returns_the_input(monkeypatch):
 
 
 def test_the_measured_rules():
-    from torchdeblur.regularisation import RL_TV_LIMIT, RL_TV_SCALE, WIENER_LIMITS, WIENER_SCALE
+    from torchdeblur.regularisation import RL_TV_LIMIT, RL_TV_SCALE, WIENER_LIMITS, WIENER_PSF_BALANCE, WIENER_SCALE
 
     wiener, rl = REGULARISERS["wiener"], REGULARISERS["richardson_lucy"]
-    assert wiener(7 / 255)["weight"] == pytest.approx(WIENER_SCALE * 49) == pytest.approx(0.294)
-    assert wiener(0.0)["weight"] == WIENER_LIMITS[0] and wiener(1.0)["weight"] == WIENER_LIMITS[1] == 1.0
+    assert wiener(7 / 255)["weight"] == pytest.approx(WIENER_SCALE * 49) == pytest.approx(0.147)
+    # the PSF-length uncertainty sets a least balance, 0.5 at u = 0.2, as u^2
+    assert wiener(7 / 255, 0.2)["weight"] == WIENER_PSF_BALANCE == 0.5
+    assert wiener(7 / 255, 0.1)["weight"] == pytest.approx(0.147)  # 0.125 from the uncertainty: the noise wins
+    assert wiener(16 / 255, 0.2)["weight"] == pytest.approx(WIENER_SCALE * 256)  # 0.768: the noise wins
+    assert wiener(0.0)["weight"] == WIENER_LIMITS[0] and wiener(1.0, 0.2)["weight"] == WIENER_LIMITS[1] == 1.0
     assert rl(8 / 255)["weight"] == pytest.approx(RL_TV_SCALE * 8) == pytest.approx(0.008)
     assert rl(1.0)["weight"] == RL_TV_LIMIT < 0.25  # Richardson-Lucy refuses 0.25
 

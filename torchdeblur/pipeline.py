@@ -317,14 +317,14 @@ def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: 
         sigma = float(eff.max())
         steps = [Decision("noise", f"{sigma * 255:.2f}/255", (
             f"a photo: fine-band noise (JPEG-robust) {float(noise.max()) * 255:.2f}/255, PSF uncertainty "
-            f"{cfg.psf_uncertainty:.0%} -> {float(psf.max()) * 255:.2f}/255; {cfg.method} with {rule(sigma)}"))]
+            f"{cfg.psf_uncertainty:.0%} -> {float(psf.max()) * 255:.2f}/255; {cfg.method} with {rule(sigma, cfg.psf_uncertainty)}"))]
     else:
         sigma = max(float((estimate_noise(y) ** 2).mean(dim=1).sqrt().max()), NOISE_FLOOR)
         steps = [Decision("noise", "method default", (
             f"a tensor without PhotoInfo: {cfg.method}'s own default weight (finest-band noise {sigma * 255:.2f}/255, "
             "true PSFs assumed)"))]
     for attempt in range(SAFEGUARD_STEPS + 1):
-        weight = rule(sigma) if photo or attempt else {}
+        weight = rule(sigma, cfg.psf_uncertainty if photo else 0.0) if photo or attempt else {}
         out = deconv.deblur_field(y, field, method=cfg.method, spatial=cfg.spatial, **{**options, **weight})
         if not cfg.safeguard:
             return back(linear_to_srgb(out) if linearise else out), steps

@@ -27,8 +27,8 @@ from .deconv.wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
 from .blur import spatially_variant_blur
 from .field import PSFField
 
-__all__ = ["AMPLIFICATION_LIMIT", "PSF_ERROR_GAIN", "PSF_UNCERTAINTY", "REGULARISERS", "RL_TV_SCALE", "WIENER_SCALE",
-           "effective_noise", "noise_amplification"]
+__all__ = ["AMPLIFICATION_LIMIT", "PSF_ERROR_GAIN", "PSF_UNCERTAINTY", "REGULARISERS", "RL_TV_LIMIT", "RL_TV_SCALE",
+           "WIENER_LIMITS", "WIENER_PSF_BALANCE", "WIENER_SCALE", "effective_noise", "noise_amplification"]
 
 PSF_UNCERTAINTY = 0.2
 """Default ``u``: the fraction by which a PSF's length may be off (gyro calibrations are
@@ -49,19 +49,30 @@ result destroyed by amplified noise reads many times its input."""
 
 _REFERENCE_SIGMA = 1.0 / 255.0
 
-WIENER_SCALE = 6e-3
-"""Wiener's balance at one 8-bit step of effective noise, ``weight = 6e-3 (255 sigma)^2``, kept
-within ``[1e-3, 1]`` (:data:`WIENER_LIMITS`): the ``fast`` pipeline's worst case. Measured on
-``scripts/realism.py``'s scene (576 x 768, JPEG 85, ISO 200 / 1600, the whole image, the
-plan's 1 x 1 grid; the effective noise reads 7-9 / 255 with both PSFs), gain over the input at
-a fixed balance 0.1 / 0.3 / 1 / 3: true PSF +5.4 / +4.5 / +3.6 / +2.8 dB (ISO 200; ISO 1600
-0.4-0.1 dB less), 20%-short gyro +0.6 / +1.3 / +2.1 / +2.2 dB. The previous ``3e-3`` within
-``[1e-3, 0.3]`` gave 0.15-0.26 there: +0.81 dB with the short gyro, below the 1 dB the issue
-asks; ``6e-3`` gives 0.3-0.5: at least +1.3 dB with it, 4-4.5 dB with the true PSF."""
+WIENER_SCALE = 3e-3
+"""Wiener's balance at one 8-bit step of effective noise, ``weight = 3e-3 (255 sigma)^2``
+(three times the 8-bit default, :data:`~torchdeblur.deconv.wiener.DEFAULT_WEIGHT`): measured on
+a 384 x 384 crop of ``scripts/realism.py``'s scene (JPEG 85, true PSF): the best balance of
+1e-3 ... 0.1 was 0.03 at ISO 200 and 0.1 at ISO 1600, where the effective noise reads about
+3.5 and 6.4 / 255. A PSF that is off needs more: :data:`WIENER_PSF_BALANCE`."""
+
+WIENER_PSF_BALANCE = 0.5
+"""Wiener's least balance for a PSF whose length may be off by ``u = 0.2``, as
+``0.5 (u / 0.2)^2`` (the re-blur error is about ``u`` times the blur's own change, a power
+ratio: ``u^2``). Not from the effective noise: a length error is an error *relative* to the
+signal, the balance it needs is the same for a dull and a contrasted image, while
+``rms(A y - y)`` is not (5.5-6 / 255 on ``coffee``, 7-9 / 255 on ``astronaut`` with the same
+shake; through ``sigma^2`` it gave Wiener 0.18 on ``coffee``: +0.40 dB with the 20%-short
+gyro). Measured on ``scripts/realism.py``'s scenes (576 x 768, JPEG 85, the whole image, the
+plan's 1 x 1 grid), gain over the input at a fixed balance 0.3 / 0.5 / 1, ISO 200 (ISO 1600
+within 0.1 dB): ``coffee`` 20%-short gyro +0.85 / +1.30 / +1.85 dB, true PSF +4.03 / +3.63 /
++3.14; ``astronaut`` short gyro +1.32 / - / +2.13, true PSF +4.53 / - / +3.56 (0.1: +0.56 and
++5.42). 0.5 keeps the short gyro above the 1 dB the issue asks on both, for about 0.5 dB of
+the true PSF's gain."""
 
 WIENER_LIMITS = (WIENER_WEIGHT, 1.0)
 """The range of the Wiener balance the rule gives (below: the 8-bit default; above: a filter
-that barely deblurs)."""
+that barely deblurs; the safeguard's strengthening stops there)."""
 
 RL_TV_SCALE = 1e-3
 """Richardson-Lucy's total-variation weight (Dey et al. 2006, ``weight`` of
@@ -82,29 +93,32 @@ RL_TV_LIMIT = 0.2
 curvature term must stay below ``A^T 1``)."""
 
 
-def _wiener(sigma: float) -> dict:
+def _wiener(sigma: float, uncertainty: float = 0.0) -> dict:
     # the balance of a Wiener-Hunt filter is a noise-to-signal power ratio: it scales as sigma^2
-    return {"weight": min(max(WIENER_SCALE * (sigma / _REFERENCE_SIGMA) ** 2, WIENER_LIMITS[0]), WIENER_LIMITS[1])}
+    balance = max(WIENER_SCALE * (sigma / _REFERENCE_SIGMA) ** 2, WIENER_PSF_BALANCE * (uncertainty / PSF_UNCERTAINTY) ** 2)
+    return {"weight": min(max(balance, WIENER_LIMITS[0]), WIENER_LIMITS[1])}
 
 
-def _total_variation(sigma: float) -> dict:
+def _total_variation(sigma: float, uncertainty: float = 0.0) -> dict:
     return {"weight": TV_WEIGHT * (sigma / _REFERENCE_SIGMA) ** 2}
 
 
-def _richardson_lucy(sigma: float) -> dict:
+def _richardson_lucy(sigma: float, uncertainty: float = 0.0) -> dict:
     return {"weight": min(RL_TV_SCALE * sigma / _REFERENCE_SIGMA, RL_TV_LIMIT)}
 
 
-REGULARISERS: Dict[str, Callable[[float], dict]] = {
-    "hyper_laplacian": lambda sigma: {"noise_sigma": sigma},
+REGULARISERS: Dict[str, Callable[..., dict]] = {
+    "hyper_laplacian": lambda sigma, uncertainty=0.0: {"noise_sigma": sigma},
     "richardson_lucy": _richardson_lucy,
     "wiener": _wiener,
     "total_variation": _total_variation,
 }
-"""Method -> ``f(sigma_eff) -> options``: the hyper-Laplacian's data weight from the noise level
+"""Method -> ``f(sigma_eff, uncertainty=0) -> options`` (``uncertainty``: the PSF-length fraction
+``u`` already in ``sigma_eff``; only Wiener uses it again, :data:`WIENER_PSF_BALANCE`): the
+hyper-Laplacian's data weight from the noise level
 (:func:`~torchdeblur.deconv.weights.default_lambda`), Wiener's balance and total variation's
-weight as ``sigma^2`` (the MAP scaling; Wiener's :data:`WIENER_SCALE`, kept within
-:data:`WIENER_LIMITS`; total variation's from its 8-bit default), Richardson-Lucy's
+weight as ``sigma^2`` (the MAP scaling; Wiener's :data:`WIENER_SCALE`, at least
+:data:`WIENER_PSF_BALANCE` for the uncertainty, kept within :data:`WIENER_LIMITS`; total variation's from its 8-bit default), Richardson-Lucy's
 total-variation weight as ``sigma`` (:data:`RL_TV_SCALE`; its iterations stay its default).
 The unsupervised samplers are not in it: they estimate their own weight."""
 
