@@ -31,15 +31,19 @@ from .windows import partition_windows
 
 __all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds"]
 
-OVERHEAD = {"operator": 1.5, "regions": 3.0}
+OVERHEAD = {"operator": 1.0, "regions": 1.5}
 """Measured time over modelled time of the two solver families (the element-wise work the model
 does not count: forward differences, divisions by transfer functions, the Liu-Jia extension's
-sine transforms and each tile's transfer functions), on 2 CPU threads: operator solvers
-1.16-1.6 (Richardson-Lucy, hyper-Laplacian at 4 and 8 CG steps; 768 x 1024 RGB, 3 x 4 field of
-63 px kernels), per-region solvers 4.0-5.3 there (hyper-Laplacian masked and fixed, Wiener;
-measured with 512 MiB chunks: the 128 MiB chunks of :data:`~torchdeblur.engine.CHUNK_BYTES`
-made that hyper-Laplacian 2.5x faster, so 3.0 errs high there) and 2.3 at 12 MP
-(hyper-Laplacian, one region a chunk either way)."""
+sine transforms and each tile's transfer functions), 2 CPU threads, nothing else running:
+``deblur_field`` on :func:`torchdeblur.bench`'s astronaut blurred by its "global" scene's field,
+against :func:`deconvolution_cost` divided by this factor:
+
+- per region, 768 x 1024 RGB, 3 x 4 field: hyper-Laplacian 0.70 (k = 19) and 0.91 (k = 63),
+  Wiener 1.11 and 1.26; 12 MP RGB: hyper-Laplacian on one region 1.58 (k = 49), Wiener on
+  3 x 4 regions 1.41 (k = 65). 1.5 is the 12 MP value, high for small images, where the
+  seconds are few.
+- operator, 768 x 1024 RGB, 3 x 4 field of 63 px kernels: Richardson-Lucy 0.47, hyper-Laplacian
+  0.52; not measured at 12 MP, where the per-region ratio is 1.7-2x its 1 MP value: 1.0."""
 
 _SPEEDS: Dict[str, Tuple[float, float]] = {}
 
