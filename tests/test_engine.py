@@ -119,12 +119,9 @@ def test_regions_in_chunks_equal_regions_at_once():
         return tiles * psfs.sum((-2, -1))[:, None, None, None] + psfs[:, None, :1, :1]
 
     once = deconvolve_regions(x, field, solve)
-    calls = len(seen)
     chunked = deconvolve_regions(x, field, solve, max_bytes=1)
     torch.testing.assert_close(chunked, once, rtol=0, atol=1e-14)
-    # at once: one call per tile shape (edge and interior rows x edge and interior columns), both
-    # images together; in chunks of one cell: 12 calls of both images
-    assert sorted(seen[:calls]) == [2 * 2, 2 * 2, 2 * 4, 2 * 4] and seen[calls:] == [2] * 12
+    assert seen[0] == 2 * 12 and seen[1:] == [2] * 12  # all cells at once, then one cell (both images) a chunk
     # the identity solver returns the image: the windows sum to one
     torch.testing.assert_close(deconvolve_regions(x, field, lambda t, p: t, max_bytes=1), x, rtol=0, atol=1e-13)
 

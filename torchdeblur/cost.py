@@ -123,16 +123,16 @@ def operator_area(image_size: Tuple[int, int], grid: Tuple[int, int], radius: in
 def region_area(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int, pad: int, *, window: str = "hat",
                 overlap: float = 1.0) -> Tuple[float, int]:
     """The tiles of :func:`~torchdeblur.engine.deconvolve_regions`: their transform area over ``H W``
-    (each tile of its window's support plus ``margin`` within the image, extended by ``pad`` for
-    the solver's border), and the pixels of the largest tile."""
+    (each tile of its window's support plus ``margin``, extended by ``pad`` for the solver's
+    border), and the pixels of one tile."""
     h, w = image_size
-    transforms, longest = [], []
+    lengths = []
     for size, cells in ((h, grid[0]), (w, grid[1])):
         win = partition_windows(size, cells, window=window, overlap=overlap)
-        lengths = [min(hi + margin, size) - max(lo - margin, 0) for lo, hi in win.support]
-        transforms.append(sum(fast_size(n + pad) for n in lengths))
-        longest.append(max(lengths))
-    return transforms[0] * transforms[1] / (h * w), longest[0] * longest[1]
+        lengths.append(min(win.length + 2 * margin, size))
+    th, tw = lengths
+    area = grid[0] * grid[1] * fast_size(th + pad) * fast_size(tw + pad)
+    return area / (h * w), th * tw
 
 
 @dataclass(frozen=True)

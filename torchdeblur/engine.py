@@ -423,17 +423,13 @@ def region_margin(radius: int) -> int:
 
 
 def _region_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
-    """Tiles of one axis, one per cell: ``(start, length, window on the tile)``, each the support of
-    its window grown by ``margin`` on both sides and clipped to the image (so the edge cells' tiles
-    are shorter than the interior ones: at 12 MP on a 3 x 4 grid, 30% less area than tiles of one
-    length)."""
+    """Tile starts and windows of one axis: equal-length tiles inside the image that hold each
+    window's support plus ``margin`` (shifted inwards at the image's edges)."""
     win = partition_windows(size, cells, window=window, overlap=overlap, dtype=dtype, device=device)
-    dense = win.dense()
-    tiles = []
-    for i, (lo, hi) in enumerate(win.support):
-        start, stop = max(lo - margin, 0), min(hi + margin, size)
-        tiles.append((start, stop - start, dense[i, start:stop]))
-    return tiles
+    length = min(win.length + 2 * margin, size)
+    starts = [min(max(s - margin, 0), size - length) for s in win.starts.tolist()]
+    idx = torch.tensor(starts, device=device)[:, None] + torch.arange(length, device=device)
+    return starts, length, torch.gather(win.dense(), 1, idx)  # (cells, length): each window on its tile
 
 
 def deconvolve_regions(
@@ -450,10 +446,9 @@ def deconvolve_regions(
 
     Each cell ``(i, j)`` of the field gets a tile of the blurred image: the support of its
     window (the partition of unity of :func:`~torchdeblur.windows.partition_windows`, the one
-    :class:`FieldOperator` uses) grown by ``margin`` pixels on each side and clipped to the
-    image. The cells whose tiles have one shape (the interior ones; those at the image's edges
-    are shorter) are deconvolved together, a chunk of them at a time (all images of the batch
-    together), ``deconvolve(tiles, psfs)`` with
+    :class:`FieldOperator` uses) grown by ``margin`` pixels on each side, shifted inwards where
+    it would leave the image, so all tiles have one size. The tiles are deconvolved a chunk of
+    cells at a time (all images of the batch together), ``deconvolve(tiles, psfs)`` with
     ``tiles`` ``(B * n, C, Th, Tw)`` and ``psfs`` ``(B * n, k', k')`` image-major (the ``n``
     cells of image 0 first), each chunk's working memory about ``max_bytes``
     (:data:`CHUNK_BYTES`); the results are weighted by their windows and added:
@@ -498,26 +493,22 @@ def deconvolve_regions(
     kernels = kernels.expand(b, *kernels.shape[1:]).to(dtype=dtype, device=x.device)
     gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
     margin = region_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
-    rows = _region_tiles(h, gh, margin, window, overlap, dtype, x.device)
-    cols = _region_tiles(w, gw, margin, window, overlap, dtype, x.device)
+    rows, th, rw = _region_tiles(h, gh, margin, window, overlap, dtype, x.device)
+    cols, tw, cw = _region_tiles(w, gw, margin, window, overlap, dtype, x.device)
     budget = CHUNK_BYTES if max_bytes is None else int(max_bytes)
-    groups: Dict[Tuple[int, int], list] = {}  # cells whose tiles have one shape, solved together
-    for i in range(gh):
-        for j in range(gw):
-            groups.setdefault((rows[i][1], cols[j][1]), []).append((i, j))
+    per_cell = b * c * th * tw * x.element_size() * REGION_WORK
+    step = max(1, budget // per_cell)
+    cells = [(i, j) for i in range(gh) for j in range(gw)]
     result = torch.zeros(b, c, h, w, dtype=dtype, device=x.device)
-    for (th, tw), cells in groups.items():
-        step = max(1, budget // (b * c * th * tw * x.element_size() * REGION_WORK))
-        for first in range(0, len(cells), step):
-            chunk = cells[first: first + step]
-            n = len(chunk)
-            tiles = torch.stack([x[:, :, rows[i][0]: rows[i][0] + th, cols[j][0]: cols[j][0] + tw] for i, j in chunk], dim=1)
-            psfs = torch.stack([kernels[:, i, j] for i, j in chunk], dim=1)  # (B, n, k, k)
-            out = deconvolve(tiles.reshape(b * n, c, th, tw), psfs.reshape(b * n, k, k))
-            if tuple(out.shape) != (b * n, c, th, tw):
-                raise ShapeError(f"`deconvolve` must return tiles of shape {(b * n, c, th, tw)}, got {tuple(out.shape)}")
-            out = out.to(dtype).view(b, n, c, th, tw)
-            for m, (i, j) in enumerate(chunk):
-                window_ij = rows[i][2][:, None] * cols[j][2][None, :]
-                result[:, :, rows[i][0]: rows[i][0] + th, cols[j][0]: cols[j][0] + tw].addcmul_(out[:, m], window_ij)
+    for first in range(0, len(cells), step):
+        chunk = cells[first: first + step]
+        n = len(chunk)
+        tiles = torch.stack([x[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] for i, j in chunk], dim=1)
+        psfs = torch.stack([kernels[:, i, j] for i, j in chunk], dim=1)  # (B, n, k, k)
+        out = deconvolve(tiles.reshape(b * n, c, th, tw), psfs.reshape(b * n, k, k))
+        if tuple(out.shape) != (b * n, c, th, tw):
+            raise ShapeError(f"`deconvolve` must return tiles of shape {(b * n, c, th, tw)}, got {tuple(out.shape)}")
+        out = out.to(dtype).view(b, n, c, th, tw)
+        for m, (i, j) in enumerate(chunk):
+            result[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] += out[:, m] * (rw[i][:, None] * cw[j][None, :])
     return restore(result.to(blurred.dtype))
