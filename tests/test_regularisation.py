@@ -127,3 +127,22 @@ def test_a_photo_gets_the_photo_method_a_tensor_the_method():
     assert "method" not in [d.name for d in tensor.plan.decisions]
     torch.testing.assert_close(tensor.image, td.deblur(x, tensor.field, "wiener",
                                                        options={**tensor.plan.method_options, "saturation": "off"}))
+
+
+def test_a_photo_over_the_time_budget_falls_back_to_the_method():
+    x, log, cam = _moving_scene()
+
+    def estimate(method):
+        return td.make_plan(log, cam, (0.2, 0.3), method=method, channels=1).cost.seconds
+
+    rl, wiener = estimate("richardson_lucy"), estimate("wiener")
+    assert wiener < rl
+    budget = (rl * wiener) ** 0.5  # Richardson-Lucy over it, Wiener within it
+    cfg = pipeline.PipelineConfig(name="p", method="wiener", photo_method="richardson_lucy", time_budget=budget)
+    photo = td.restore(x, log, cam, (0.2, 0.3), config=cfg, info=PhotoInfo(), linear=False)
+    decision = next(d for d in photo.plan.decisions if d.name == "method")
+    assert decision.choice == "wiener" and "fits no grid within the time budget" in decision.reason
+    # within the budget the photo method stays
+    roomy = td.restore(x, log, cam, (0.2, 0.3), config=pipeline.PipelineConfig(
+        name="p", method="wiener", photo_method="richardson_lucy", time_budget=rl * 10), info=PhotoInfo(), linear=False)
+    assert next(d for d in roomy.plan.decisions if d.name == "method").choice == "richardson_lucy"

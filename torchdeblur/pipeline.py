@@ -215,7 +215,10 @@ def restore(
     Method: a photo (``info`` given, or ``linear=True``) is deconvolved with the config's
     ``photo_method`` where it has one (the default pipeline: Richardson-Lucy with its
     total-variation term, see ``configs/pipelines/default.yaml``; plan decision ``"method"``),
-    anything else with its ``method``.
+    anything else with its ``method``. Where the photo method fits no grid within the
+    config's ``time_budget`` by the plan's estimate (Richardson-Lucy's 60 operator
+    applications on a 12 MP photo) and ``method`` does, ``method`` is used, and the decision
+    says so.
 
     Regularisation and safeguard (``spatial="windows"``, methods of
     :data:`~torchdeblur.regularisation.REGULARISERS` whose weight the options leave unset): for
@@ -242,7 +245,7 @@ def restore(
     cfg = PipelineConfig.load(config)
     linearise = resolve_linear(linear, info)
     photo = info is not None or linearise
-    tensor_method = cfg.method
+    tensor_cfg = cfg
     photo_method = photo and cfg.photo_method is not None and cfg.photo_method != cfg.method
     if photo_method:
         cfg = replace(cfg, method=cfg.photo_method, method_options={})
@@ -252,20 +255,33 @@ def restore(
     seconds: Dict[str, float] = {}
     t0 = time.perf_counter()
     grids = (cfg.grid,) if cfg.grid is not None else None
-    plan = make_plan(
-        log, camera, exposure, distance,
-        translation_threshold=cfg.translation_threshold,
-        field_tolerance=cfg.field_tolerance,
-        blur_threshold=cfg.blur_threshold,
-        method=cfg.method if cfg.spatial == "windows" else "wiener",
-        method_options=cfg.method_options,
-        images=x4.shape[0],
-        channels=x4.shape[1],
-        time_budget=cfg.time_budget,
-        memory_budget=None if cfg.memory_budget is None else int(cfg.memory_budget * 2**30),
-        device=str(x4.device),
-        **({"grids": grids} if grids else {}),
-    )
+
+    def planned(c: PipelineConfig) -> Plan:
+        return make_plan(
+            log, camera, exposure, distance,
+            translation_threshold=c.translation_threshold,
+            field_tolerance=c.field_tolerance,
+            blur_threshold=c.blur_threshold,
+            method=c.method if c.spatial == "windows" else "wiener",
+            method_options=c.method_options,
+            images=x4.shape[0],
+            channels=x4.shape[1],
+            time_budget=c.time_budget,
+            memory_budget=None if c.memory_budget is None else int(c.memory_budget * 2**30),
+            device=str(x4.device),
+            **({"grids": grids} if grids else {}),
+        )
+
+    plan = planned(cfg)
+    method_note = f"a photo: the pipeline's photo_method, not {tensor_cfg.method} (its method for tensors without PhotoInfo)"
+    if photo_method and _over_budget(plan, cfg.time_budget):
+        # the photo method on no grid within the time budget (a large photo): the tensor method, if it fits
+        tensor_plan = planned(tensor_cfg)
+        if not _over_budget(tensor_plan, cfg.time_budget):
+            method_note = (f"a photo, but the photo_method {cfg.method} fits no grid within the time budget "
+                           f"(est. {plan.cost.seconds:.3g} s > {cfg.time_budget:g} s): {tensor_cfg.method}, est. "
+                           f"{tensor_plan.cost.seconds:.3g} s")
+            plan, cfg = tensor_plan, tensor_cfg
     seconds["plan"] = time.perf_counter() - t0
     if not plan.deconvolve:  # the input comes back as it is: no colour decision to state
         return Restoration(image=blurred, field=None, plan=plan, seconds=seconds)
@@ -280,8 +296,7 @@ def restore(
     t0 = time.perf_counter()
     options = plan.method_options if cfg.spatial == "windows" else cfg.method_options
     if photo_method:
-        plan = replace(plan, decisions=plan.decisions + [Decision("method", cfg.method, (
-            f"a photo: the pipeline's photo_method, not {tensor_method} (its method for tensors without PhotoInfo)"))])
+        plan = replace(plan, decisions=plan.decisions + [Decision("method", cfg.method, method_note)])
     if cfg.spatial == "windows" and "saturation" in inspect.signature(deconv.METHODS[cfg.method]).parameters \
             and "saturation" not in options:
         options = {**options, "saturation": "auto" if photo else "off"}
@@ -303,6 +318,11 @@ def restore(
 SAFEGUARD_STEPS = 2
 """How many times :func:`restore` doubles the noise level behind the prior's weight before it
 gives up and returns the input."""
+
+
+def _over_budget(plan: Plan, time_budget: Optional[float]) -> bool:
+    """Whether the plan's chosen deconvolution is estimated over ``time_budget`` seconds."""
+    return time_budget is not None and plan.cost is not None and plan.cost.seconds > time_budget
 
 
 def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: bool, rule, photo: bool) -> tuple:
