@@ -141,11 +141,11 @@ def _interpolate_cells(cells: torch.Tensor, points: torch.Tensor, image_size: Tu
 
 FIELD_TOLERANCE = 0.25
 """Default ``field_tolerance``, pixels RMS. Measured (``scripts/error_vs_runtime.py``, 0.44 MP,
-8-bit noise): at 0.5 the short scene (5.5 px of blur) got one PSF (0.34 px RMS off) and
-36.09 dB, 1.0 dB behind per-region Wiener on the true 3 x 4 field; at 0.25 it gets 2 x 2
-(0.14 px) and 37.20 dB in 0.53 s against 0.26 s; the long scene (35 px) moves from 2 x 2
-(0.31 px, 31.92 dB) to 3 x 4 (0.16 px, 31.99 dB) at the same time. Large photos are held by
-the time budget instead."""
+8-bit noise): at 0.5 the short scene (5.5 px of blur) gets one PSF (0.34 px RMS off) and
+36.09 dB in 0.16 s, 1.0 dB behind per-region Wiener on the true 3 x 4 field; at 0.25 it gets
+2 x 2 (0.14 px) and 37.20 dB in 0.41 s; the long scene (35 px) moves from 2 x 2 (0.31 px) to
+3 x 4 (0.16 px, 31.99 dB in 3.37 s; 1 x 1: 31.18 dB). Large photos are held by the time
+budget instead."""
 
 
 def make_plan(

@@ -17,5 +17,5 @@ translation_threshold: 0.1
 field_tolerance: 0.25     # px RMS (plan.FIELD_TOLERANCE: measured in scripts/error_vs_runtime.py)
 blur_threshold: 0.5
 time_budget: 30        # seconds of deconvolution by the plan's estimate; the plan keeps the most accurate field within it
-                       # (30: a 12 MP photo's default restore within 40x its FFT floor, issue 11)
+                       # (30: the 12 MP bench's default restore, a tensor, within 40x its FFT floor, issue 11)
 memory_budget: null     # GiB; null = half the memory available when it starts
