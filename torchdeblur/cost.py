@@ -41,7 +41,9 @@ against :func:`deconvolution_cost` divided by this factor:
 - per region, 768 x 1024 RGB, 3 x 4 field: hyper-Laplacian 0.70 (k = 19) and 0.91 (k = 63),
   Wiener 1.11 and 1.26; 12 MP RGB: hyper-Laplacian on one region 1.58 (k = 49), Wiener on
   3 x 4 regions 1.41 (k = 65). 1.5 is the 12 MP value, high for small images, where the
-  seconds are few.
+  seconds are few. Measured while edge tiles were cut to their own support (since reverted):
+  one region is the same either way; the 12 MP Wiener's stretched tiles are 1.4x the area
+  and took 8.4 s against 4.6 s, about 1.8.
 - operator, 768 x 1024 RGB, 3 x 4 field of 63 px kernels: Richardson-Lucy 0.47, hyper-Laplacian
   0.52; not measured at 12 MP, where the per-region ratio is 1.7-2x its 1 MP value: 1.0."""
 
