@@ -133,3 +133,14 @@ def test_regions_crop_kernels_to_their_support():
     sizes = []
     deconvolve_regions(torch.rand(1, 1, 40, 40, dtype=torch.float64), field, lambda t, p: sizes.append(p.shape) or t)
     assert sizes == [torch.Size([1, 5, 5])]
+
+
+def test_regions_pass_the_trusted_tiles_with_the_image_tiles():
+    field = PSFField(sparse_kernels(2, 3, 4, 9, seed=3), (37, 53))
+    g = torch.Generator().manual_seed(4)
+    x = torch.rand(2, 3, 37, 53, generator=g, dtype=torch.float64)
+    mask = (torch.rand(2, 1, 37, 53, generator=g) > 0.3).double()
+    # each tile weighted by its own cut of the mask, blended by windows that sum to one: x . mask
+    for max_bytes in (None, 1):
+        out = deconvolve_regions(x, field, lambda t, p, m: t * m, trusted=mask, max_bytes=max_bytes)
+        torch.testing.assert_close(out, x * mask, rtol=0, atol=1e-13)

@@ -441,6 +441,7 @@ def deconvolve_regions(
     window: str = "hat",
     overlap: float = 1.0,
     max_bytes: Optional[int] = None,
+    trusted: Optional[torch.Tensor] = None,
 ) -> torch.Tensor:
     """Per-region deconvolution with any single-PSF function, blended by the windows.
 
@@ -467,6 +468,9 @@ def deconvolve_regions(
             inverse's boundary ringing).
         window, overlap: the windows, as :func:`~torchdeblur.windows.partition_windows`.
         max_bytes: working memory of one chunk (``REGION_WORK`` arrays per tile pixel).
+        trusted: optional ``(B, 1, H, W)`` observation weights (1 = data, 0 = clipped, e.g.
+            :func:`~torchdeblur.deconv.saturation.saturation_mask`), cut into tiles with the
+            image and passed on: ``deconvolve(tiles, psfs, trusted_tiles (N, 1, Th, Tw))``.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred``.
@@ -496,7 +500,9 @@ def deconvolve_regions(
     rows, th, rw = _region_tiles(h, gh, margin, window, overlap, dtype, x.device)
     cols, tw, cw = _region_tiles(w, gw, margin, window, overlap, dtype, x.device)
     budget = CHUNK_BYTES if max_bytes is None else int(max_bytes)
-    per_cell = b * c * th * tw * x.element_size() * REGION_WORK
+    if trusted is not None:
+        trusted = trusted.to(dtype=dtype, device=x.device).expand(b, 1, h, w)
+    per_cell = b * (c + (trusted is not None)) * th * tw * x.element_size() * REGION_WORK
     step = max(1, budget // per_cell)
     cells = [(i, j) for i in range(gh) for j in range(gw)]
     result = torch.zeros(b, c, h, w, dtype=dtype, device=x.device)
@@ -505,7 +511,11 @@ def deconvolve_regions(
         n = len(chunk)
         tiles = torch.stack([x[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] for i, j in chunk], dim=1)
         psfs = torch.stack([kernels[:, i, j] for i, j in chunk], dim=1)  # (B, n, k, k)
-        out = deconvolve(tiles.reshape(b * n, c, th, tw), psfs.reshape(b * n, k, k))
+        if trusted is None:
+            out = deconvolve(tiles.reshape(b * n, c, th, tw), psfs.reshape(b * n, k, k))
+        else:
+            weights = torch.stack([trusted[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] for i, j in chunk], dim=1)
+            out = deconvolve(tiles.reshape(b * n, c, th, tw), psfs.reshape(b * n, k, k), weights.reshape(b * n, 1, th, tw))
         if tuple(out.shape) != (b * n, c, th, tw):
             raise ShapeError(f"`deconvolve` must return tiles of shape {(b * n, c, th, tw)}, got {tuple(out.shape)}")
         out = out.to(dtype).view(b, n, c, th, tw)

@@ -633,17 +633,12 @@ def hyper_laplacian_field(
         )
         return restore(out.to(blurred.dtype))
 
-    def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:  # tiles of a chunk of cells, image-major
+    def solve(tiles: torch.Tensor, psfs: torch.Tensor, trusted_tiles=None) -> torch.Tensor:  # a chunk of cells, image-major
         kern = _prepare_psf(psfs, tiles.shape[0], c, dtype, tiles.device)
         lam_tiles = lam_img.expand(b).repeat_interleave(tiles.shape[0] // b).reshape(-1, 1, 1, 1)
-        if trusted is None:
-            return _solve(tiles, kern, lam_tiles, alpha, betas, inner_iterations, border, None, None)
-        # the mask travels as one more channel of the tiles, and comes back unchanged
-        out = _solve(tiles[:, :c], kern, lam_tiles, alpha, betas, inner_iterations, border, None, None, tiles[:, c:])
-        return torch.cat([out, tiles[:, c:]], dim=1)
+        return _solve(tiles, kern, lam_tiles, alpha, betas, inner_iterations, border, None, None, trusted_tiles)
 
-    both = y if trusted is None else torch.cat([y, trusted], dim=1)
-    out = deconvolve_regions(both, field, solve, margin=margin, window=window, overlap=overlap)[:, :c]
+    out = deconvolve_regions(y, field, solve, margin=margin, window=window, overlap=overlap, trusted=trusted)
     if callback is not None:
         callback(len(betas) * inner_iterations - 1, out)
     return restore(out.to(blurred.dtype))

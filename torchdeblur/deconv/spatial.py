@@ -150,9 +150,9 @@ def context_margin(radius: int) -> int:
     return 2 * (2 * radius + 1)
 
 
-def _regions(blurred, field, solve, margin, window, overlap, callback):
+def _regions(blurred, field, solve, margin, window, overlap, callback, trusted=None):
     margin = context_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
-    out = deconvolve_regions(blurred, field, solve, margin=margin, window=window, overlap=overlap)
+    out = deconvolve_regions(blurred, field, solve, margin=margin, window=window, overlap=overlap, trusted=trusted)
     if callback is not None:
         callback(0, out)
     return out
@@ -214,17 +214,12 @@ def wiener_field(
     x, restore = as_image_batch(blurred, "blurred")
     trusted = saturation_mask(x.to(compute_dtype(x.dtype)), saturation)
     if trusted is not None:
-        c = x.shape[1]
         check_positive(weight, "weight")
 
-        def masked(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
-            out = masked_wiener(tiles[:, :c], psfs, weight, tiles[:, c:], reg=reg, num_iter=max(num_iter, 1))
-            return torch.cat([out, tiles[:, c:]], dim=1)
+        def masked(tiles: torch.Tensor, psfs: torch.Tensor, trusted_tiles: torch.Tensor) -> torch.Tensor:
+            return masked_wiener(tiles, psfs, weight, trusted_tiles, reg=reg, num_iter=max(num_iter, 1))
 
-        both = torch.cat([x.to(trusted.dtype), trusted], dim=1)
-        out = _regions(both, field, masked, margin, window, overlap, None)[:, :c]
-        if callback is not None:
-            callback(0, out)
+        out = _regions(x.to(trusted.dtype), field, masked, margin, window, overlap, callback, trusted)
         return restore(out.to(x.dtype))
 
     def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
