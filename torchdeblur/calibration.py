@@ -49,7 +49,7 @@ import numpy as np
 import torch
 from scipy.optimize import least_squares
 
-from ._check import as_float64_array, check_positive
+from ._check import as_float64_array, check_increasing, check_positive
 from .camera import Camera
 from .errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from .motion import Motion
@@ -593,8 +593,7 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
     t = as_float64_array(frame_times, "frame_times", ndim=1)
     if t.shape != (n,):
         raise ShapeError(f"`frame_times` must have shape (N,) = ({n},), one per frame, got {t.shape}")
-    if np.any(np.diff(t) <= 0):
-        raise InputValueError("`frame_times` must be strictly increasing")
+    check_increasing(t, "frame_times")
     exposure_time = check_positive(exposure_time, "exposure_time", strict=False)
     probe = _FrameModel(log, camera, t, exposure_time, [])
     if not probe.covered(camera):
@@ -801,8 +800,7 @@ def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
     t = as_float64_array(pose_times, "pose_times", ndim=1)
     if t.shape != (len(r),):
         raise ShapeError(f"`pose_times` must have shape (M,) = ({len(r)},), got {t.shape}")
-    if np.any(np.diff(t) <= 0):
-        raise InputValueError("`pose_times` must be strictly increasing")
+    check_increasing(t, "pose_times")
     model = _PoseModel(log, r, t)
     if model.keep(camera.time_offset).sum() < max(model.lengths) + 2:
         raise ExposureError(
