@@ -766,6 +766,11 @@ def write_sample(dataset: DegradationDataset, index: int, out: PathLike) -> dict
     return {"status": "ok", "record": record, "seconds": seconds}
 
 
+def _write_manifest(out: Path, done: Dict[int, dict]) -> None:
+    """Rewrite ``manifest.jsonl`` atomically: one line per finished sample, in index order."""
+    _atomic_write(out / "manifest.jsonl", "".join(_line(done[i]) for i in sorted(done)).encode())
+
+
 def _read_manifest(out: Path, expected: int) -> Dict[int, dict]:
     """The complete samples of a manifest: parseable lines whose four files exist, by index."""
     path = out / "manifest.jsonl"
@@ -955,7 +960,7 @@ def _generate(dataset: DegradationDataset, out: Path, settings: dict, engine: st
     if not info.exists():
         _atomic_write(info, _json_bytes({"format": FORMAT_VERSION, "settings": settings, "summary": {"complete": False}}))
     done = _read_manifest(out, len(dataset))
-    _atomic_write(out / "manifest.jsonl", "".join(_line(done[i]) for i in sorted(done)).encode())
+    _write_manifest(out, done)
     pending = [i for i in range(len(dataset)) if i not in done]
     skipped: Dict[str, str] = {}
     start = time.perf_counter()
@@ -975,7 +980,7 @@ def _generate(dataset: DegradationDataset, out: Path, settings: dict, engine: st
                 skipped[result["source"]] = result["reason"]
             bar.update()
     seconds = time.perf_counter() - start
-    _atomic_write(out / "manifest.jsonl", "".join(_line(done[i]) for i in sorted(done)).encode())
+    _write_manifest(out, done)
     summary = {
         "complete": len(done) + len(skipped) * dataset.per_image == len(dataset),
         "samples": len(done),
