@@ -90,15 +90,71 @@ def test_chunks_and_cache_do_not_change_the_result(monkeypatch):
 
     kern = sparse_kernels(1, 4, 5, 15, seed=4)
     g = torch.Generator().manual_seed(5)
-    big = FieldOperator(kern, (40, 50), dtype=torch.float64)
+    big = FieldOperator(kern, (40, 50), dtype=torch.float64, tiling="windows")
     monkeypatch.setattr(engine, "SPECTRA_BYTES", 0)
-    small = FieldOperator(kern, (40, 50), dtype=torch.float64, max_bytes=1)  # one tile per chunk, nothing cached
-    assert big._cache and not small._cache
+    small = FieldOperator(kern, (40, 50), dtype=torch.float64, max_bytes=1, tiling="windows")  # a tile per chunk, none cached
+    blocks = FieldOperator(kern, (40, 50), dtype=torch.float64, tiling="blocks")  # nothing cached
+    assert big._cache and not small._cache and not blocks._cache
     x = torch.randn(2, 3, *big.domain, generator=g, dtype=torch.float64)
     y = torch.randn(2, 3, 40, 50, generator=g, dtype=torch.float64)
-    torch.testing.assert_close(small.forward(x), big.forward(x), rtol=0, atol=1e-13)
-    torch.testing.assert_close(small.adjoint(y), big.adjoint(y), rtol=0, atol=1e-13)
+    for op in (small, blocks):
+        torch.testing.assert_close(op.forward(x), big.forward(x), rtol=0, atol=1e-13)
+        torch.testing.assert_close(op.adjoint(y), big.adjoint(y), rtol=0, atol=1e-13)
+    assert not blocks._spectra
     assert len(list(small._chunks(small.rows[0], small.cols[0], 6))) == small.rows[0].cells.numel() * small.cols[0].cells.numel()
+
+
+@pytest.mark.parametrize("window,overlap", [("hat", 1.0), ("hat", 0.5), ("cosine", 1.0), ("hat", 0.0)])
+@pytest.mark.parametrize("size,grid,k,batched", [((23, 31), (2, 3), 9, False), ((24, 30), (3, 2), 11, True),
+                                                  ((40, 52), (4, 5), 5, True), ((17, 16), (1, 1), 7, False)])
+def test_blocks_are_the_windows_operator(window, overlap, size, grid, k, batched):
+    kern = sparse_kernels(2 if batched else 1, *grid, k, seed=k + grid[0])
+    windows = FieldOperator(kern, size, window=window, overlap=overlap, dtype=torch.float64, method="fft", tiling="windows")
+    blocks = FieldOperator(kern, size, window=window, overlap=overlap, dtype=torch.float64, method="fft", tiling="blocks")
+    assert (windows.tiling, blocks.tiling) == ("windows", "blocks")
+    assert [(b.start, b.stop) for b in blocks.rows][0][0] == 0 and blocks.rows[-1].stop == blocks.domain[0]
+    assert all(p.stop == q.start for p, q in zip(blocks.cols, blocks.cols[1:]))  # blocks partition the domain
+    g = torch.Generator().manual_seed(9)
+    x = torch.randn(2, 3, *blocks.domain, generator=g, dtype=torch.float64)
+    y = torch.randn(2, 3, *size, generator=g, dtype=torch.float64)
+    torch.testing.assert_close(blocks.forward(x), windows.forward(x), rtol=0, atol=1e-12)
+    torch.testing.assert_close(blocks.adjoint(y), windows.adjoint(y), rtol=0, atol=1e-12)
+    lhs, rhs = (blocks.forward(x) * y).sum(), (x * blocks.adjoint(y)).sum()
+    assert abs(float(lhs - rhs)) <= 1e-12 * float(lhs.abs())
+
+
+def test_blocks_merge_the_pieces_at_window_centres():
+    # hat windows at overlap 1: a window is alone only at its centre sample; that sample joins a block
+    op = FieldOperator(sparse_kernels(1, 3, 4, 9), (300, 400), dtype=torch.float64, tiling="blocks")
+    assert [b.cells for b in op.rows] == [(0,), (0, 1), (1, 2), (2,)]
+    assert [b.cells for b in op.cols] == [(0,), (0, 1), (1, 2), (2, 3), (3,)]
+
+
+def test_auto_tiling_takes_the_lesser_work():
+    from torchdeblur.engine import transform_work
+
+    chosen = {}
+    for size, grid in (((600, 800), (3, 4)), ((240, 320), (12, 16))):
+        kern = sparse_kernels(1, *grid, 15, dtype=torch.float32)
+        ops = {t: FieldOperator(kern, size, method="fft", tiling=t) for t in ("windows", "blocks")}
+        work = {t: transform_work(op.rows, op.cols, t) for t, op in ops.items()}
+        chosen[grid] = FieldOperator(kern, size, method="fft").tiling
+        assert chosen[grid] == min(work, key=work.get)
+    # large cells: blocks; many small cells: the blocks' tensor operations outweigh their fewer pixels
+    assert chosen == {(3, 4): "blocks", (12, 16): "windows"}
+    assert FieldOperator(sparse_kernels(1, 3, 4, 9, dtype=torch.float32), (600, 800)).tiling == "windows"  # direct
+
+
+def test_gradcheck_through_blocks():
+    kern = torch.rand(1, 2, 3, 5, 5, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    kern.add_(0.1).requires_grad_(True)  # every entry non-zero: a perturbation cannot change the measured support
+    x = torch.rand(1, 1, 12, 14, dtype=torch.float64, requires_grad=True)
+
+    def blur(a, k):
+        op = FieldOperator(k, (8, 10), dtype=torch.float64, method="fft", tiling="blocks")
+        return op.forward(a[..., : op.domain[0], : op.domain[1]])
+
+    assert torch.autograd.gradcheck(blur, (x, kern))
 
 
 def test_gradcheck_through_cropped_tiles():

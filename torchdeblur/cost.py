@@ -25,7 +25,7 @@ from ._fft import fast_size
 from .deconv import METHODS
 from .deconv.spatial import context_margin
 from .deconv.hyper_laplacian import LONG_PSF, SCHEDULES, _shrink, beta_schedule
-from .engine import CHUNK_BYTES, REGION_WORK, FieldOperator, _axis_tiles, region_margin
+from .engine import CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, region_margin, spectra_size, transform_work
 from .errors import InputValueError
 from .windows import partition_windows
 
@@ -55,15 +55,17 @@ def speeds(device: str = "cpu") -> Tuple[float, float]:
 
     Measured once per process and device (about 0.5 s): the median of 3 forward applications
     of a :class:`~torchdeblur.engine.FieldOperator` (a 2 x 2 field of 31 px kernels on a
-    ``(1, 3, 1024, 1024)`` image: FFTs, cutting and overlap-adding together) divided by its
-    tiles' transform area, and the hyper-Laplacian's shrinkage of ``2^20`` gradients.
+    ``(1, 3, 1024, 1024)`` image, tiled by windows: FFTs, cutting and overlap-adding together)
+    divided by its :func:`~torchdeblur.engine.transform_work` (the unit in which both the
+    operator's blocks or tiles and the per-region tiles are counted), and the hyper-Laplacian's
+    shrinkage of ``2^20`` gradients.
     """
     dev = torch.device(device)
     key = str(dev)
     if key not in _SPEEDS:
         g = torch.Generator().manual_seed(0)
         kern = torch.rand(1, 2, 2, 31, 31, generator=g).to(dev)
-        op = FieldOperator(kern / kern.sum((-2, -1), keepdim=True), (1024, 1024), device=dev)
+        op = FieldOperator(kern / kern.sum((-2, -1), keepdim=True), (1024, 1024), device=dev, tiling="windows")
         x = torch.rand(1, 3, *op.domain, generator=g).to(dev)
         v = torch.randn(2**20, generator=g).to(dev) * 0.05
 
@@ -80,8 +82,8 @@ def speeds(device: str = "cpu") -> Tuple[float, float]:
                 times.append(time.perf_counter() - t0)
             return sorted(times)[1]
 
-        area, _ = operator_area((1024, 1024), (2, 2), 15)
-        _SPEEDS[key] = (median(lambda: op.forward(x)) / (area * 3 * 1024 * 1024), median(lambda: _shrink(v, 8.0, 2.0 / 3.0)) / v.numel())
+        area = transform_work(op.rows, op.cols, "windows")
+        _SPEEDS[key] = (median(lambda: op.forward(x)) / (area * 3), median(lambda: _shrink(v, 8.0, 2.0 / 3.0)) / v.numel())
     return _SPEEDS[key]
 
 
@@ -99,8 +101,9 @@ def available_memory() -> int:
 
 def operator_area(image_size: Tuple[int, int], grid: Tuple[int, int], radius: int, *, window: str = "hat",
                   overlap: float = 1.0) -> Tuple[float, int]:
-    """One application of the field operator: its tiles' transform area over ``H W``, and the
-    number of complex values of its cached kernel spectra.
+    """One application of the field operator: its transform work over ``H W`` (in the tiling
+    :class:`~torchdeblur.engine.FieldOperator` chooses, :func:`~torchdeblur.engine.transform_work`),
+    and the number of complex values of its cached kernel spectra.
 
     Args:
         image_size: ``(H, W)``.
@@ -109,17 +112,14 @@ def operator_area(image_size: Tuple[int, int], grid: Tuple[int, int], radius: in
             full ``2 radius + 1`` box, an upper bound).
 
     Example:
-        >>> area, _ = operator_area((768, 1024), (1, 1), 0)
-        >>> round(area, 3)
+        >>> area, _ = operator_area((768, 1024), (1, 1), 0)   # one tile: one FFT pair, and its few operations
+        >>> round(area, 2)
         1.0
     """
     h, w = image_size
     extent = 2 * radius + 1
-    rows = _axis_tiles(h, grid[0], radius, radius, extent, window, overlap, torch.float32, None)
-    cols = _axis_tiles(w, grid[1], radius, radius, extent, window, overlap, torch.float32, None)
-    area = sum(r.cells.numel() * r.nfft for r in rows) * sum(c.cells.numel() * c.nfft for c in cols)
-    spectra = sum(r.cells.numel() * r.nfft for r in rows) * sum(c.cells.numel() * (c.nfft // 2 + 1) for c in cols)
-    return area / (h * w), spectra
+    tiling, rows, cols = choose_tiling(image_size, grid, (radius,) * 4, (extent, extent), window, overlap)
+    return transform_work(rows, cols, tiling) / (h * w), spectra_size(rows, cols, tiling)
 
 
 def region_area(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int, pad: int, *, window: str = "hat",

@@ -21,6 +21,18 @@ What the cost depends on, and what it does not:
 - **Kernel transforms cached.** The kernels' spectra are computed once per operator (up to
   :data:`SPECTRA_BYTES`; else once per chunk and call), so an iterative solver pays one FFT pair
   per tile for :meth:`FieldOperator.forward` and one for :meth:`FieldOperator.adjoint`.
+- **Blocks where they are cheaper.** The domain can also be cut into *blocks*, the pieces
+  between window centres where the same few windows overlap (:data:`TILINGS`). A block's
+  contribution is ``K_ij * (w_ij . x)`` summed over its windows ``ij``, and the sum is taken in
+  the Fourier domain, so each block costs one inverse transform. The windows are separable,
+  ``w_ij = a_i(r) b_j(c)``, so the forward transforms share their first pass: one transform along
+  the columns per column window ``j``, one along the rows per pair ``ij``. With hat windows at
+  overlap 1 every interior point lies in four windows: windowed tiles transform it four times
+  forwards and four times back, blocks about three times in all. At 12 MP with a 3 x 4 field of
+  65 px kernels the blur took 1.18 s as blocks against 2.23 s as tiles (0.58 s FFT floor, 2
+  threads). Window tiles win on small images with many cells, where a block's few hundred
+  pixels do not pay for its tensor operations; ``tiling="auto"`` picks the one with less work
+  (:func:`transform_work`).
 - **Batched.** Batch, channels and the tiles of a chunk go through one batched transform;
   tiles are cut (window applied in the same pass) and overlap-added as slices, one copy each.
 - **Small kernels directly.** Below :data:`FFT_FROM_KERNEL_SIZE` (measured) a tile is
@@ -43,18 +55,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Dict, Optional, Tuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from kornia.filters import filter2d
 
-from ._check import as_image_batch, check_int
+from ._check import as_image_batch, check_choice, check_int
 from ._fft import fast_size, irfft2
 from ._image import compute_dtype
 from .errors import InputValueError, ShapeError
 from .field import field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "BlurOperator", "FieldOperator", "deconvolve_regions", "kernel_support", "region_margin", "support_radius"]
+__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "kernel_support", "region_margin", "support_radius", "transform_work"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -75,6 +88,11 @@ float64 fast too: there the float32 rule is used."""
 
 METHODS = ("auto", "fft", "direct")
 """How tiles are convolved: by FFT, directly, or chosen by :data:`FFT_FROM_KERNEL_SIZE`."""
+
+TILINGS = ("auto", "windows", "blocks")
+"""How :class:`FieldOperator` cuts its domain for the FFT: one tile per window (its support),
+blocks between the window centres, or whichever has less work (:func:`transform_work`). Both give the same operator to rounding; direct convolution always
+uses windows."""
 
 
 def kernel_support(kernels: torch.Tensor) -> Tuple[Tuple[int, int], Tuple[int, int]]:
@@ -142,6 +160,113 @@ def _axis_tiles(size: int, cells: int, before: int, after: int, extent: int, win
 
 
 @dataclass(frozen=True)
+class _Block:
+    """A piece ``[start, stop)`` of one axis of the domain and the windows non-zero on it."""
+
+    start: int
+    stop: int
+    cells: Tuple[int, ...]  # the windows that overlap the block
+    weights: torch.Tensor  # (n, stop - start) their values on it
+    nfft: int  # transform length >= stop - start + extent - 1
+
+
+def _axis_blocks(size: int, cells: int, before: int, after: int, extent: int, window: str, overlap: float,
+                 dtype, device) -> Tuple[_Block, ...]:
+    """Blocks of one axis over the domain ``[-before, size + after)`` with the fewest transforms.
+
+    The axis splits where the set of non-zero windows changes; consecutive pieces are merged
+    into blocks by dynamic programming over ``sum (windows + 1) * nfft`` (each block transforms
+    once per window forwards and once back), so a one-sample piece at a window's centre joins a
+    neighbour instead of paying a transform padded by the kernel.
+    """
+    margin = max(before, after)
+    win = partition_windows(size, cells, window=window, overlap=overlap, margin=margin, dtype=torch.float64)
+    dense = win.dense()[:, margin - before: margin + size + after]
+    active = (dense > 0).numpy()
+    cuts = np.flatnonzero((active[:, 1:] != active[:, :-1]).any(0)) + 1
+    bounds = [0, *cuts.tolist(), active.shape[1]]
+    best, prev = [0.0] + [float("inf")] * (len(bounds) - 1), [0] * len(bounds)
+    for e in range(1, len(bounds)):
+        for s in range(e):
+            n = int(active[:, bounds[s]: bounds[e]].any(1).sum())
+            cost = best[s] + (n + 1) * fast_size(bounds[e] - bounds[s] + extent - 1)
+            if cost < best[e]:
+                best[e], prev[e] = cost, s
+    out, e = [], len(bounds) - 1
+    while e > 0:
+        lo, hi = bounds[prev[e]], bounds[e]
+        members = np.flatnonzero(active[:, lo:hi].any(1)).tolist()
+        out.append(_Block(lo, hi, tuple(members), dense[members, lo:hi].to(dtype=dtype, device=device),
+                          fast_size(hi - lo + extent - 1)))
+        e = prev[e]
+    return tuple(out[::-1])
+
+
+CALL_PIXELS = 600
+"""The fixed cost of one tensor operation of the tile loop (a transform, a product, a paste), in
+pixels of FFT-pair work: about 25 us against 45 ns a pixel, 2 CPU threads (fitted to the forward
+blur, windows against blocks, at 240 x 320 with 3 x 4 cells and 768 x 1024 with 3 x 4 and
+12 x 16 cells). It is why many small blocks lose to batched window tiles on small images."""
+
+
+def transform_work(rows, cols, tiling: str) -> float:
+    """Work of one application of the operator, in pixels of FFT pairs, with :data:`CALL_PIXELS`
+    per tensor operation.
+
+    ``windows``: one forward and one inverse 2-D transform per tile, ``sum Nr Nc``, batched by
+    tile group (about six operations a group). ``blocks``: per block of ``nr x nc`` windows,
+    ``nc`` transforms along the columns of its ``Lr`` rows and ``nr nc`` along the rows
+    forwards (each a quarter of a pair's work per pixel) and one inverse 2-D transform,
+    ``(nc Lr / Nr / 4 + nr nc / 4 + 1 / 2) Nr Nc``, in ``3 + 2 nc + 4 nr nc`` operations.
+
+    Args:
+        rows, cols: the axes' tile groups (``windows``) or blocks (``blocks``).
+    """
+    if tiling == "windows":
+        work = sum(len(r.cells) * r.nfft for r in rows) * sum(len(c.cells) * c.nfft for c in cols)
+        return float(work + 6 * len(rows) * len(cols) * CALL_PIXELS)
+    work = 0.0
+    for r in rows:
+        for c in cols:
+            nr, nc = len(r.cells), len(c.cells)
+            work += (nc * (r.stop - r.start) / r.nfft / 4 + nr * nc / 4 + 0.5) * r.nfft * c.nfft
+            work += (3 + 2 * nc + 4 * nr * nc) * CALL_PIXELS
+    return work
+
+
+def choose_tiling(image_size: Tuple[int, int], grid: Tuple[int, int], margins: Tuple[int, int, int, int],
+                  extent: Tuple[int, int], window: str, overlap: float, tiling: str = "auto", dtype=torch.float32,
+                  device=None):
+    """The tiling of :class:`FieldOperator`'s domain: ``(name, rows, cols)``, the axes' tile groups
+    or blocks; ``"auto"`` takes the one with less :func:`transform_work`.
+
+    Args:
+        image_size: ``(H, W)``; grid: ``(gh, gw)``.
+        margins: ``(top, bottom, left, right)`` of the domain; extent: the kernels' ``(rows, cols)``.
+        window, overlap: as :func:`~torchdeblur.windows.partition_windows`.
+        tiling: one of :data:`TILINGS`.
+    """
+    (h, w), (gh, gw), (top, bottom, left, right) = image_size, grid, margins
+    choices = {}
+    if tiling != "blocks":
+        choices["windows"] = (_axis_tiles(h, gh, top, bottom, extent[0], window, overlap, dtype, device),
+                              _axis_tiles(w, gw, left, right, extent[1], window, overlap, dtype, device))
+    if tiling != "windows":
+        choices["blocks"] = (_axis_blocks(h, gh, top, bottom, extent[0], window, overlap, dtype, device),
+                             _axis_blocks(w, gw, left, right, extent[1], window, overlap, dtype, device))
+    name = min(choices, key=lambda t: transform_work(*choices[t], t))
+    return (name, *choices[name])
+
+
+def spectra_size(rows, cols, tiling: str) -> int:
+    """Complex values of the kernel spectra one field of a tiling holds (per kernel batch)."""
+    if tiling == "windows":
+        return sum(len(r.cells) * len(c.cells) * r.nfft * (c.nfft // 2 + 1) for r in rows for c in cols)
+    shapes = {(i, j, r.nfft, c.nfft) for r in rows for c in cols for i in r.cells for j in c.cells}
+    return sum(nr * (nc // 2 + 1) for _, _, nr, nc in shapes)
+
+
+@dataclass(frozen=True)
 class BlurOperator:
     """A blur ``A`` from an unknown domain to the observed image, with its adjoint.
 
@@ -175,16 +300,18 @@ class FieldOperator:
         dtype, device: of the computation (``kernels`` are cast).
         method: one of :data:`METHODS`.
         max_bytes: bound on the transforms of one chunk of tiles (:data:`CHUNK_BYTES` if
-            ``None``); kernel spectra are cached up to :data:`SPECTRA_BYTES`.
+            ``None``; blocks go one at a time); kernel spectra are cached up to :data:`SPECTRA_BYTES`.
+        tiling: one of :data:`TILINGS`.
 
     Attributes:
         margins: ``(top, bottom, left, right)``: how far the domain reaches beyond the image,
             the kernels' measured support (at most ``k // 2``).
         domain: ``(H + top + bottom, W + left + right)``.
         radius: ``k // 2``.
+        tiling: ``"windows"`` or ``"blocks"``, as chosen.
 
     Raises:
-        InputValueError: kernels that overflow ``dtype``; unknown ``method``.
+        InputValueError: kernels that overflow ``dtype``; unknown ``method`` or ``tiling``.
 
     Example:
         >>> k = torch.rand(1, 2, 3, 5, 5, dtype=torch.float64); k /= k.sum((-2, -1), keepdim=True)
@@ -196,9 +323,10 @@ class FieldOperator:
 
     def __init__(self, kernels: torch.Tensor, image_size: Tuple[int, int], *, window: str = "hat",
                  overlap: float = 1.0, dtype: torch.dtype = torch.float32, device=None, method: str = "auto",
-                 max_bytes: Optional[int] = None):
+                 max_bytes: Optional[int] = None, tiling: str = "auto"):
         if method not in METHODS:
             raise InputValueError(f"`method` must be one of {METHODS}, got {method!r}")
+        check_choice(tiling, TILINGS, "tiling")
         self.h, self.w = (int(image_size[0]), int(image_size[1]))
         k = kernels.shape[-1]
         self.radius = c = k // 2
@@ -218,17 +346,17 @@ class FieldOperator:
         # full convolution of a tile starting at domain index s lands at output index s + n, which is
         # image position s + n - top + (r0 - c); the image starts at output index top + c - r0
         self.offset = (top + c - r0, left + c - c0)
-        self.rows = _axis_tiles(self.h, kernels.shape[1], top, bottom, self.extent[0], window, overlap, dtype, device)
-        self.cols = _axis_tiles(self.w, kernels.shape[2], left, right, self.extent[1], window, overlap, dtype, device)
         if method == "auto":
             rule = dtype if torch.device(device or "cpu").type == "cpu" else torch.float32
             method = "fft" if max(self.extent) >= FFT_FROM_KERNEL_SIZE.get(rule, 15) else "direct"
         self.method = method
         self.max_bytes = CHUNK_BYTES if max_bytes is None else int(max_bytes)
-        self._spectra: Dict[Tuple[int, int], torch.Tensor] = {}
-        cached = sum(self.kernels.shape[0] * rg.cells.numel() * cg.cells.numel() * rg.nfft * (cg.nfft // 2 + 1)
-                     for rg in self.rows for cg in self.cols) * 2 * self.kernels.element_size()
-        self._cache = method == "fft" and cached <= SPECTRA_BYTES
+        self.tiling, self.rows, self.cols = choose_tiling(
+            (self.h, self.w), kernels.shape[1:3], self.margins, self.extent, window, overlap,
+            "windows" if method == "direct" else tiling, dtype, device)
+        self._spectra: Dict[Tuple[int, ...], torch.Tensor] = {}
+        cached = self.kernels.shape[0] * spectra_size(self.rows, self.cols, self.tiling)
+        self._cache = method == "fft" and cached * 2 * self.kernels.element_size() <= SPECTRA_BYTES
 
     # -- geometry ------------------------------------------------------------------------------
 
@@ -280,6 +408,53 @@ class FieldOperator:
         if key not in self._spectra:
             self._spectra[key] = torch.fft.rfft2(self._kernels(rg, cg, slice(None), slice(None)), s=(rg.nfft, cg.nfft))
         return self._spectra[key][:, ri, ci]
+
+    def _block_spectrum(self, i: int, j: int, nr: int, nc: int) -> torch.Tensor:
+        """Kernel ``(i, j)``'s spectrum ``(Bk, 1, nr, nc // 2 + 1)`` for a block's transform (cached)."""
+        key = (i, j, nr, nc)
+        spec = self._spectra.get(key)
+        if spec is None:
+            spec = torch.fft.rfft2(self.kernels[:, i, j], s=(nr, nc))[:, None]
+            if self._cache:
+                self._spectra[key] = spec
+        return spec
+
+    def _forward_blocks(self, x: torch.Tensor, canvas: torch.Tensor) -> None:
+        """Add ``sum_ij K_ij * (w_ij . x)`` into ``canvas`` block by block, the sum in the Fourier domain."""
+        er, ec = self.extent
+        track = torch.is_grad_enabled() and (x.requires_grad or self.kernels.requires_grad)
+        for rb in self.rows:
+            for cb in self.cols:
+                piece = x[..., rb.start: rb.stop, cb.start: cb.stop]
+                total = None
+                for b, j in zip(cb.weights, cb.cells):
+                    cols = torch.fft.rfft(piece * b, n=cb.nfft, dim=-1)
+                    for a, i in zip(rb.weights, rb.cells):
+                        spec = torch.fft.fft(cols * a[:, None], n=rb.nfft, dim=-2)
+                        kspec = self._block_spectrum(i, j, rb.nfft, cb.nfft)
+                        term = spec * kspec if track else spec.mul_(kspec)
+                        total = term if total is None else (total + term if track else total.add_(term))
+                lr, lc = rb.stop - rb.start + er - 1, cb.stop - cb.start + ec - 1
+                canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += irfft2(total, (rb.nfft, cb.nfft))[..., :lr, :lc]
+
+    def _adjoint_blocks(self, canvas: torch.Tensor, out: torch.Tensor) -> None:
+        """Write the transpose of :meth:`_forward_blocks` of ``canvas`` into ``out``, block by block."""
+        er, ec = self.extent
+        for rb in self.rows:
+            for cb in self.cols:
+                lr, lc = rb.stop - rb.start, cb.stop - cb.start
+                spec = torch.fft.rfft2(canvas[..., rb.start: rb.stop + er - 1, cb.start: cb.stop + ec - 1],
+                                       s=(rb.nfft, cb.nfft))
+                total = None
+                for b, j in zip(cb.weights, cb.cells):
+                    cols = None
+                    for a, i in zip(rb.weights, rb.cells):
+                        rows = torch.fft.ifft(spec * self._block_spectrum(i, j, rb.nfft, cb.nfft).conj(), dim=-2)[..., :lr, :]
+                        rows = rows * a[:, None]
+                        cols = rows if cols is None else cols + rows
+                    term = torch.fft.irfft(cols, n=cb.nfft, dim=-1)[..., :lc] * b
+                    total = term if total is None else total + term
+                out[..., rb.start: rb.stop, cb.start: cb.stop] = total
 
     def _chunks(self, rg: _Axis, cg: _Axis, batch: int):
         """Rectangular chunks ``(row slice, col slice)`` of a group's tiles within ``max_bytes``."""
@@ -342,13 +517,10 @@ class FieldOperator:
         """Blur a domain array ``(B, C, *domain)`` into ``(B, C, H, W)``."""
         er, ec = self.extent
         canvas = x.new_zeros(*x.shape[:-2], self.domain[0] + er - 1, self.domain[1] + ec - 1)
-        for rg in self.rows:
-            for cg in self.cols:
-                for ri, ci in self._chunks(rg, cg, x.shape[0] * x.shape[1]):
-                    tiles = self._cut(x, rg.starts[ri], cg.starts[ci], (rg.length, cg.length), self._windows(rg, cg, ri, ci))
-                    out = self._convolve(tiles, rg, cg, ri, ci, adjoint=False)
-                    del tiles
-                    self._paste(canvas, out, rg.starts[ri], cg.starts[ci])
+        if self.tiling == "blocks":
+            self._forward_blocks(x, canvas)
+        else:
+            self._forward_windows(x, canvas)
         a, b = self.offset
         return canvas[..., a: a + self.h, b: b + self.w]
 
@@ -357,16 +529,35 @@ class FieldOperator:
         er, ec = self.extent
         a, b = self.offset
         canvas = F.pad(y, (b, self.domain[1] + ec - 1 - b - self.w, a, self.domain[0] + er - 1 - a - self.h))
-        out = y.new_zeros(*y.shape[:-2], *self.domain)
+        if self.tiling == "blocks":
+            out = y.new_empty(*y.shape[:-2], *self.domain)
+            self._adjoint_blocks(canvas, out)
+        else:
+            out = y.new_zeros(*y.shape[:-2], *self.domain)
+            self._adjoint_windows(canvas, out)
+        return out
+
+    def _forward_windows(self, x: torch.Tensor, canvas: torch.Tensor) -> None:
+        """Overlap-add ``K_ij * (w_ij . x)`` into ``canvas``, a chunk of window tiles at a time."""
         for rg in self.rows:
             for cg in self.cols:
-                for ri, ci in self._chunks(rg, cg, y.shape[0] * y.shape[1]):
+                for ri, ci in self._chunks(rg, cg, x.shape[0] * x.shape[1]):
+                    tiles = self._cut(x, rg.starts[ri], cg.starts[ci], (rg.length, cg.length), self._windows(rg, cg, ri, ci))
+                    out = self._convolve(tiles, rg, cg, ri, ci, adjoint=False)
+                    del tiles
+                    self._paste(canvas, out, rg.starts[ri], cg.starts[ci])
+
+    def _adjoint_windows(self, canvas: torch.Tensor, out: torch.Tensor) -> None:
+        """Add the transpose of :meth:`_forward_windows` of ``canvas`` into ``out``."""
+        er, ec = self.extent
+        for rg in self.rows:
+            for cg in self.cols:
+                for ri, ci in self._chunks(rg, cg, canvas.shape[0] * canvas.shape[1]):
                     tiles = self._cut(canvas, rg.starts[ri], cg.starts[ci], (rg.length + er - 1, cg.length + ec - 1))
                     corr = self._convolve(tiles, rg, cg, ri, ci, adjoint=True)
                     del tiles
                     corr = corr * self._windows(rg, cg, ri, ci)
                     self._paste(out, corr, rg.starts[ri], cg.starts[ci])
-        return out
 
 
 def _native_pad(margins: Tuple[int, int, int, int], size: Tuple[int, int], border_type: str) -> bool:
