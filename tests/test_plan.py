@@ -96,3 +96,16 @@ def test_a_field_that_fits_no_budget_is_a_clear_error():
     assert hurried.cost.seconds == min(
         make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, grids=[g], time_budget=1e-6).cost.seconds
         for g in [(1, 1), (2, 2), (3, 4), (6, 8), (12, 16), (24, 32)])
+
+
+def test_the_cost_counts_the_saturation_masks_refreshes():
+    from torchdeblur.cost import deconvolution_cost
+    from torchdeblur.deconv.hyper_laplacian import MASK_REFRESHES
+
+    opts = {"solver": "regions"}
+    plain = deconvolution_cost("hyper_laplacian", opts, (512, 512), (2, 2), 10)
+    masked = deconvolution_cost("hyper_laplacian", {**opts, "saturation": "auto"}, (512, 512), (2, 2), 10)
+    assert f"{MASK_REFRESHES} mask refreshes" in masked.detail and "refreshes" not in plain.detail
+    assert 0.75 * MASK_REFRESHES < masked.seconds / plain.seconds <= MASK_REFRESHES  # the shrinkage is not repeated
+    off = deconvolution_cost("hyper_laplacian", {**opts, "saturation": "off"}, (512, 512), (2, 2), 10)
+    assert off.seconds == plain.seconds

@@ -142,6 +142,12 @@ def test_a_photo_over_the_time_budget_falls_back_to_the_method():
     photo = td.restore(x, log, cam, (0.2, 0.3), config=cfg, info=PhotoInfo(), linear=False)
     decision = next(d for d in photo.plan.decisions if d.name == "method")
     assert decision.choice == "wiener" and "fits no grid within the time budget" in decision.reason
+    assert decision.reason.endswith("(within the budget)")
+    # both over the budget: the one estimated faster
+    tight = td.restore(x, log, cam, (0.2, 0.3), config=pipeline.PipelineConfig(
+        name="p", method="wiener", photo_method="richardson_lucy", time_budget=wiener / 2), info=PhotoInfo(), linear=False)
+    decision = next(d for d in tight.plan.decisions if d.name == "method")
+    assert decision.choice == "wiener" and not decision.reason.endswith("(within the budget)")
     # within the budget the photo method stays
     roomy = td.restore(x, log, cam, (0.2, 0.3), config=pipeline.PipelineConfig(
         name="p", method="wiener", photo_method="richardson_lucy", time_budget=rl * 10), info=PhotoInfo(), linear=False)

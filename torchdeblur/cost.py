@@ -24,7 +24,7 @@ import torch
 from ._fft import fast_size
 from .deconv import METHODS
 from .deconv.spatial import context_margin
-from .deconv.hyper_laplacian import LONG_PSF, SCHEDULES, _shrink, beta_schedule
+from .deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink, beta_schedule
 from .engine import CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, region_margin, spectra_size, transform_work
 from .errors import InputValueError
 from .windows import partition_windows
@@ -211,7 +211,11 @@ def deconvolution_cost(
                             f"hyper-Laplacian, operator, {levels} levels x {cg} CG")
         masked = opts.get("border", "masked") == "masked"
         margin = opts.get("margin") if opts.get("margin") is not None else region_margin(radius)
-        return regions(margin, 2 * radius, steps * (2 if masked else 1), 2 * steps, f"hyper-Laplacian, regions, {levels} levels")
+        # clipped pixels (a saturation mask) re-solve each x-step MASK_REFRESHES times: counted
+        # whenever the option asks for a mask, an upper bound for a photo without clipped pixels
+        refresh = MASK_REFRESHES if opts.get("saturation", "off") not in ("off", None) else 1
+        return regions(margin, 2 * radius, steps * (2 if masked or refresh > 1 else 1) * refresh, 2 * steps,
+                       f"hyper-Laplacian, regions, {levels} levels" + (f", {refresh} mask refreshes" if refresh > 1 else ""))
     if method == "wiener":
         border = opts.get("border", "liu_jia")
         pairs = 2 * opts.get("num_iter", 30) if border == "masked" else 1

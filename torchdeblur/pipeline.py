@@ -256,14 +256,22 @@ def restore(
     t0 = time.perf_counter()
     grids = (cfg.grid,) if cfg.grid is not None else None
 
+    def saturation(c: PipelineConfig) -> Optional[str]:
+        """The saturation option the method gets by default (``None``: it has one, or none is set)."""
+        if c.spatial == "windows" and "saturation" in inspect.signature(deconv.METHODS[c.method]).parameters \
+                and "saturation" not in c.method_options:
+            return "auto" if photo else "off"
+        return None
+
     def planned(c: PipelineConfig) -> Plan:
+        sat = saturation(c)  # costed with the plan: a mask re-solves the hyper-Laplacian's x-steps
         return make_plan(
             log, camera, exposure, distance,
             translation_threshold=c.translation_threshold,
             field_tolerance=c.field_tolerance,
             blur_threshold=c.blur_threshold,
             method=c.method if c.spatial == "windows" else "wiener",
-            method_options=c.method_options,
+            method_options=c.method_options if sat is None else {**c.method_options, "saturation": sat},
             images=x4.shape[0],
             channels=x4.shape[1],
             time_budget=c.time_budget,
@@ -275,12 +283,14 @@ def restore(
     plan = planned(cfg)
     method_note = f"a photo: the pipeline's photo_method, not {tensor_cfg.method} (its method for tensors without PhotoInfo)"
     if photo_method and _over_budget(plan, cfg.time_budget):
-        # the photo method on no grid within the time budget (a large photo): the tensor method, if it fits
+        # the photo method on no grid within the time budget (a large photo): the tensor method, if it
+        # fits or is at least estimated faster
         tensor_plan = planned(tensor_cfg)
-        if not _over_budget(tensor_plan, cfg.time_budget):
+        if tensor_plan.cost is not None and tensor_plan.cost.seconds < plan.cost.seconds:
+            fits = "" if _over_budget(tensor_plan, cfg.time_budget) else " (within the budget)"
             method_note = (f"a photo, but the photo_method {cfg.method} fits no grid within the time budget "
                            f"(est. {plan.cost.seconds:.3g} s > {cfg.time_budget:g} s): {tensor_cfg.method}, est. "
-                           f"{tensor_plan.cost.seconds:.3g} s")
+                           f"{tensor_plan.cost.seconds:.3g} s{fits}")
             plan, cfg = tensor_plan, tensor_cfg
     seconds["plan"] = time.perf_counter() - t0
     if not plan.deconvolve:  # the input comes back as it is: no colour decision to state
@@ -297,9 +307,7 @@ def restore(
     options = plan.method_options if cfg.spatial == "windows" else cfg.method_options
     if photo_method:
         plan = replace(plan, decisions=plan.decisions + [Decision("method", cfg.method, method_note)])
-    if cfg.spatial == "windows" and "saturation" in inspect.signature(deconv.METHODS[cfg.method]).parameters \
-            and "saturation" not in options:
-        options = {**options, "saturation": "auto" if photo else "off"}
+    if saturation(cfg) is not None:
         plan = replace(plan, decisions=plan.decisions + [Decision("saturation", options["saturation"], (
             f"a photo: pixels at or above {SATURATION_LEVEL} (and a {SATURATION_DILATION} px rim) are taken as "
             "clipped" if photo else "a tensor without PhotoInfo: its bright pixels are taken as data (pass "
