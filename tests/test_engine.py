@@ -200,3 +200,30 @@ def test_regions_pass_the_trusted_tiles_with_the_image_tiles():
     for max_bytes in (None, 1):
         out = deconvolve_regions(x, field, lambda t, p, m: t * m, trusted=mask, max_bytes=max_bytes)
         torch.testing.assert_close(out, x * mask, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("window,overlap", [("hat", 1.0), ("cosine", 0.5)])
+def test_filtered_blocks_with_the_whole_image_as_context_are_the_windowed_filters(window, overlap):
+    from torchdeblur.deconv import wiener_field
+    from torchdeblur.deconv.wiener import wiener
+    from torchdeblur.windows import partition_windows
+
+    kern = sparse_kernels(1, 3, 4, 7, seed=11)[0]
+    y = torch.rand(2, 3, 37, 52, generator=torch.Generator().manual_seed(12), dtype=torch.float64)
+    field = PSFField(kern, (37, 52))
+    # every block's tile is the whole image: x = sum_ij w_ij . wiener(y, k_ij), exactly
+    out = wiener_field(y, field, 1e-2, margin=60, window=window, overlap=overlap)
+    wr = partition_windows(37, 3, window=window, overlap=overlap).dense()
+    wc = partition_windows(52, 4, window=window, overlap=overlap).dense()
+    ref = sum(wr[i][:, None] * wc[j][None, :] * wiener(y, kern[i, j], 1e-2, border="liu_jia")
+              for i in range(3) for j in range(4))
+    torch.testing.assert_close(out, ref, rtol=0, atol=1e-12)
+
+
+def test_filtered_blocks_keep_an_unblurred_image():
+    from torchdeblur.deconv import wiener_field
+
+    delta = torch.zeros(2, 3, 9, 9, dtype=torch.float64)
+    delta[..., 4, 4] = 1.0
+    y = torch.rand(1, 3, 40, 50, dtype=torch.float64)
+    torch.testing.assert_close(wiener_field(y, PSFField(delta, (40, 50))), y, rtol=0, atol=1e-12)

@@ -23,16 +23,18 @@ import torch
 
 from ._fft import fast_size
 from .deconv import METHODS
-from .deconv.spatial import context_margin
+from .deconv.boundary import UNPADDED
+from .deconv.spatial import BLOCK_BORDERS, context_margin
 from .deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink, beta_schedule
-from .engine import CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, region_margin, spectra_size, transform_work
+from .engine import (CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, filter_margin, filter_work, region_margin,
+                     spectra_size, transform_work)
 from .errors import InputValueError
 from .windows import partition_windows
 
 __all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds"]
 
-OVERHEAD = {"operator": 1.0, "regions": 1.5}
-"""Measured time over modelled time of the two solver families (the element-wise work the model
+OVERHEAD = {"operator": 1.0, "regions": 1.5, "blocks": 1.3}
+"""Measured time over modelled time of the solver families (the element-wise work the model
 does not count: forward differences, divisions by transfer functions, the Liu-Jia extension's
 sine transforms and each tile's transfer functions), 2 CPU threads, nothing else running:
 ``deblur_field`` on :func:`torchdeblur.bench`'s astronaut blurred by its "global" scene's field,
@@ -45,7 +47,12 @@ against :func:`deconvolution_cost` divided by this factor:
   one region is the same either way; the 12 MP Wiener's stretched tiles are 1.4x the area
   and took 8.4 s against 4.6 s, about 1.8.
 - operator, 768 x 1024 RGB, 3 x 4 field of 63 px kernels: Richardson-Lucy 0.47, hyper-Laplacian
-  0.52; not measured at 12 MP, where the per-region ratio is 1.7-2x its 1 MP value: 1.0."""
+  0.52; not measured at 12 MP, where the per-region ratio is 1.7-2x its 1 MP value: 1.0.
+  Measured with window tiles, before the operator's blocks; the work is now counted in the
+  tiling the operator chooses.
+- blocks (the Wiener filter on :func:`~torchdeblur.engine.filter_regions`), random kernels:
+  12 MP, 3 x 4 cells, k = 65: 0.93; 768 x 1024, 3 x 4, k = 55: 1.27; 6 x 8, k = 19: 1.61;
+  1200 x 1600, 6 x 8, k = 101: 1.41: 1.3."""
 
 _SPEEDS: Dict[str, Tuple[float, float]] = {}
 
@@ -218,6 +225,12 @@ def deconvolution_cost(
                        f"hyper-Laplacian, regions, {levels} levels" + (f", {refresh} mask refreshes" if refresh > 1 else ""))
     if method == "wiener":
         border = opts.get("border", "liu_jia")
+        if border in BLOCK_BORDERS:  # clipped pixels would make it the masked solve: not known before the run
+            margin = opts.get("margin") if opts.get("margin") is not None else filter_margin(radius)
+            pad = max(2 * radius + 1, 8) if border not in UNPADDED else 0
+            area = filter_work(image_size, grid, margin, pad, window=window, overlap=overlap) / (h * w)
+            return Cost(OVERHEAD["blocks"] * area * per_op * pixels, 3 * image_bytes + CHUNK_BYTES,
+                        f"Wiener on blocks, {border}: {area:.2f}x the image in FFT pairs")
         pairs = 2 * opts.get("num_iter", 30) if border == "masked" else 1
         margin = opts.get("margin") if opts.get("margin") is not None else context_margin(radius)
         return regions(margin, 2 * radius + 8, pairs, 0, f"Wiener per region, {border}")

@@ -67,7 +67,7 @@ from .errors import InputValueError, ShapeError
 from .field import field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "kernel_support", "region_margin", "support_radius", "transform_work"]
+__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_margin", "support_radius", "transform_work"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -713,3 +713,132 @@ def deconvolve_regions(
         for m, (i, j) in enumerate(chunk):
             result[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] += out[:, m] * (rw[i][:, None] * cw[j][None, :])
     return restore(result.to(blurred.dtype))
+
+
+# ----------------------------------------------------------------------------------------------
+# per region, one linear filter per cell: blocks, the windows' blend in the Fourier domain
+# ----------------------------------------------------------------------------------------------
+
+
+def filter_margin(radius: int) -> int:
+    """The default context of :func:`filter_regions` around each block, pixels: ``8 radius``.
+
+    Measured on the three scenes of ``scripts/deblur_quality.py`` (768 x 1024, k = 55 / 51 / 71),
+    the per-region Wiener filter on blocks against the per-window tiles with ``2 (2 radius + 1)``
+    context: +0.01 / +3.69 / -0.73 dB at ``4 radius + 2``, +1.54 / +2.15 / +0.17 dB at
+    ``8 radius``. A block's edge lies on a window centre, where that window's weight is one, so
+    it needs more context than a window's tile, whose edge has weight zero.
+    """
+    return 8 * radius
+
+
+def _filter_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
+    """The blocks of one image axis, each with its tile ``[lo, hi)``: the block plus ``margin``, within the image."""
+    blocks = _axis_blocks(size, cells, 0, 0, 1, window, overlap, dtype, device)
+    return [(b, max(0, b.start - margin), min(size, b.stop + margin)) for b in blocks]
+
+
+def filter_regions(
+    blurred: torch.Tensor,
+    field,
+    transfer: Callable[[torch.Tensor, Tuple[int, int]], torch.Tensor],
+    extend: Callable[[torch.Tensor, Tuple[int, int]], torch.Tensor],
+    padded: bool = True,
+    *,
+    margin: Optional[int] = None,
+    window: str = "hat",
+    overlap: float = 1.0,
+) -> torch.Tensor:
+    """Per-region linear filtering, ``x = sum_ij w_ij . F^-1(G_ij F(tile))``, one block at a time.
+
+    The image is cut into the blocks of :class:`FieldOperator` (the pieces between window
+    centres where the same windows overlap). Each block's tile (the block and ``margin`` pixels
+    around it, within the image) is extended by ``extend`` to fast sizes at least
+    ``max(k', 8)`` larger (the band of :func:`~torchdeblur.deconv.boundary.extension_shape`)
+    and transformed once; each window ``ij`` over the block gets its filter ``G_ij``
+    (``transfer``) and the results are blended by the windows in the same pass as the inverse
+    transform (the separable windows: one inverse along the rows per window pair, one along
+    the columns per column window). The result is the per-window filter of
+    :func:`deconvolve_regions` with each region's tiles cut around the blocks instead of the
+    windows: one forward transform per block instead of one per window and cell.
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+        field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``.
+        transfer: ``G(psfs (Bk, k', k'), (N0, N1)) -> (Bk, N0, N1 // 2 + 1)`` complex, a
+            window's filter on a tile's transform (kernels cropped to their support, centred).
+        extend: ``f(tile (B, C, th, tw), (N0, N1)) -> (B, C, N0, N1)``, the tile at ``[:th, :tw]``.
+        padded: whether ``extend`` grows the tile (else ``(N0, N1) = (th, tw)``).
+        margin: context around each block, pixels; ``None`` = :func:`filter_margin`.
+        window, overlap: the windows, as :func:`~torchdeblur.windows.partition_windows`.
+
+    Returns:
+        The filtered image in the layout and dtype of ``blurred``.
+
+    Example:
+        >>> from torchdeblur.field import PSFField
+        >>> field = PSFField.from_kernels(torch.ones(2, 3, 3, 3) / 9, (37, 53))
+        >>> ones = lambda k, s: torch.ones(k.shape[0], s[0], s[1] // 2 + 1, dtype=torch.complex64)
+        >>> x = torch.rand(1, 3, 37, 53)
+        >>> out = filter_regions(x, field, ones, lambda t, s: t, padded=False)   # the all-pass filter
+        >>> bool(torch.allclose(out, x, atol=1e-6))
+        True
+    """
+    x, restore = as_image_batch(blurred, "blurred")
+    h, w = x.shape[-2:]
+    kernels = field_kernels_for(field, x)
+    dtype = compute_dtype(x.dtype)
+    x = x.to(dtype)
+    r = support_radius(kernels)
+    centre = kernels.shape[-1] // 2
+    kernels = kernels[..., centre - r: centre + r + 1, centre - r: centre + r + 1].to(dtype=dtype, device=x.device)
+    margin = filter_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
+    pad = max(2 * r + 1, 8) if padded else 0
+    rows = _filter_tiles(h, kernels.shape[1], margin, window, overlap, dtype, x.device)
+    cols = _filter_tiles(w, kernels.shape[2], margin, window, overlap, dtype, x.device)
+    out = torch.empty_like(x)
+    filters: Dict[Tuple[int, int, int, int], torch.Tensor] = {}  # a window's filter, kept while its blocks last
+    for n, (rb, t0, t1) in enumerate(rows):
+        later = set(rows[n + 1][0].cells) if n + 1 < len(rows) else set()
+        for cb, s0, s1 in cols:
+            shape = (fast_size(t1 - t0 + pad), fast_size(s1 - s0 + pad)) if pad else (t1 - t0, s1 - s0)
+            # the spectrum transposed, (N1 // 2 + 1, N0): the inverse along the rows, once per window
+            # pair, runs over contiguous memory; the one along the columns once per column window
+            spec = torch.fft.rfft2(extend(x[..., t0:t1, s0:s1], shape)).transpose(-1, -2).contiguous()
+            total = None
+            for b, j in zip(cb.weights, cb.cells):
+                rows_part = None
+                for a, i in zip(rb.weights, rb.cells):
+                    key = (i, j, *shape)
+                    if key not in filters:
+                        filters[key] = transfer(kernels[:, i, j], shape)[:, None].transpose(-1, -2).contiguous()
+                    part = torch.fft.ifft(spec * filters[key], dim=-1)[..., rb.start - t0: rb.stop - t0]
+                    part.mul_(a)
+                    rows_part = part if rows_part is None else rows_part.add_(part)
+                part = torch.fft.irfft(rows_part, n=shape[1], dim=-2)[..., cb.start - s0: cb.stop - s0, :]
+                part = part * b[:, None]
+                total = part if total is None else total.add_(part)
+            out[..., rb.start: rb.stop, cb.start: cb.stop] = total.transpose(-1, -2)
+        for key in [key for key in filters if key[0] not in later]:
+            del filters[key]
+    return restore(out.to(blurred.dtype))
+
+
+def filter_work(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int, pad: int, *, window: str = "hat",
+                overlap: float = 1.0) -> float:
+    """Work of :func:`filter_regions`, in pixels of FFT pairs as :func:`transform_work`: per block's
+    ``N0 x N1`` transform, one forward (half a pair), ``nr nc`` inverses along the rows (a quarter
+    each) and ``nc`` along the columns of its rows (``Lr / N0`` of a quarter), in
+    ``2 + 4 nr nc + 3 nc`` operations of :data:`CALL_PIXELS`."""
+    h, w = image_size
+    rows = _filter_tiles(h, grid[0], margin, window, overlap, torch.float32, None)
+    cols = _filter_tiles(w, grid[1], margin, window, overlap, torch.float32, None)
+    work = 0.0
+    for rb, t0, t1 in rows:
+        n0 = fast_size(t1 - t0 + pad) if pad else t1 - t0
+        for cb, s0, s1 in cols:
+            n1 = fast_size(s1 - s0 + pad) if pad else s1 - s0
+            nr, nc = len(rb.cells), len(cb.cells)
+            work += (0.5 + nr * nc / 4 + nc * (rb.stop - rb.start) / n0 / 4) * n0 * n1
+            work += (2 + 4 * nr * nc + 3 * nc) * CALL_PIXELS
+    return work

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import inspect
 import math
+from functools import partial
 from typing import Callable, Dict, Optional, Union
 
 import numpy as np
@@ -39,16 +40,17 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive, choose
 from .._image import compute_dtype, finite_or_raise
-from ..engine import FieldOperator, deconvolve_regions, support_radius
+from ..engine import FieldOperator, deconvolve_regions, filter_regions, support_radius
 from ..errors import InputTypeError
 from ..field import PSFField, field_kernels_for
-from .boundary import check_border
+from .boundary import PERIODIC_EXTENSIONS, UNPADDED, check_border
 from .hyper_laplacian import hyper_laplacian, hyper_laplacian_field
 from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, unsupervised_wiener_skimage
 from .saturation import saturation_mask
 from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
 from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
+from ._fourier import psf_to_otf, regulariser_power
 from .wiener import WIENER_BORDERS, Callback, is_identity_psf, masked_wiener, wiener
 
 OPERATOR_BORDERS = ("masked",)
@@ -174,11 +176,15 @@ def wiener_field(
 ) -> torch.Tensor:
     """Wiener-Hunt deconvolution per region, blended with the forward model's windows.
 
-    Each cell's window support plus ``margin`` pixels of the blurred image around it is
-    deconvolved with the cell's PSF by :func:`~torchdeblur.deconv.wiener.wiener` (all regions
-    of all images in one batched call), weighted by its window and added. A region's edges
-    inside the photo have real image beyond them and are handled like the photo's border
-    (``border``), far enough from the window (``margin``) that their error falls off.
+    Each cell's PSF filters the blurred image where its window is non-zero, and the results
+    are weighted by the windows and added. With the one-FFT borders (:data:`BLOCK_BORDERS`,
+    the default ``"liu_jia"``) this runs on the engine's blocks
+    (:func:`~torchdeblur.engine.filter_regions`): each block between window centres, with
+    ``margin`` pixels of context, is extended by ``border``, transformed once and filtered by
+    each of its windows' PSFs. Otherwise each window's support plus ``margin`` is deconvolved
+    by :func:`~torchdeblur.deconv.wiener.wiener` (all regions of all images in one batched
+    call). A tile's edges inside the photo have real image beyond them and are handled like
+    the photo's border, far enough away (``margin``) that their error falls off.
 
     Args:
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
@@ -189,8 +195,9 @@ def wiener_field(
             have real image beyond them and lie ``margin`` pixels from its window, and the
             unknown-boundary model costs ``2 num_iter`` FFT pairs per region.
         callback: ``callback(0, x)`` once, with the blended result.
-        margin: pixels of context around each window's support; ``None`` =
-            :func:`context_margin` of the kernels' measured support radius.
+        margin: pixels of context around each block (:data:`BLOCK_BORDERS`) or window's support;
+            ``None`` = :func:`~torchdeblur.engine.filter_margin` or :func:`context_margin` of
+            the kernels' measured support radius.
         window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
         saturation: clipped highlights, as :func:`richardson_lucy_field`: where the image has
             clipped pixels, every region is solved with them (and their rim) masked out of the
@@ -222,10 +229,36 @@ def wiener_field(
         out = _regions(x.to(trusted.dtype), field, masked, margin, window, overlap, callback, trusted)
         return restore(out.to(x.dtype))
 
+    if border in BLOCK_BORDERS:
+        weight = check_positive(weight, "weight")
+        out = filter_regions(blurred, field, partial(_wiener_transfer, weight=weight, reg=reg),
+                             partial(PERIODIC_EXTENSIONS[border], psf=None), border not in UNPADDED, margin=margin, window=window, overlap=overlap)
+        if callback is not None:
+            callback(0, as_image_batch(out, "out")[0])
+        return out
+
     def solve(tiles: torch.Tensor, psfs: torch.Tensor) -> torch.Tensor:
         return wiener(tiles, psfs, weight, reg=reg, border=border, num_iter=num_iter)
 
     return _regions(blurred, field, solve, margin, window, overlap, callback)
+
+
+BLOCK_BORDERS = ("liu_jia", "reflect", "circular")
+"""The borders for which :func:`wiener_field` filters on the engine's blocks
+(:func:`~torchdeblur.engine.filter_regions`); ``"masked"`` and ``"edgetaper"`` (which tapers
+each tile by its own PSF) solve per window tile (:func:`~torchdeblur.engine.deconvolve_regions`)."""
+
+
+def _wiener_transfer(psfs: torch.Tensor, shape, weight: float, reg) -> torch.Tensor:
+    """The Wiener-Hunt filter ``conj(K) / (|K|^2 + weight |D|^2)`` of ``(N, k, k)`` PSFs on an
+    ``(N0, N1)`` torus, ``1 / sum(psf)`` for an identity PSF (as :func:`~torchdeblur.deconv.wiener.wiener`)."""
+    otf = psf_to_otf(psfs, shape)
+    den = (otf.real.square() + otf.imag.square()).add_(weight * regulariser_power(reg, shape, psfs.dtype, psfs.device))
+    filt = torch.view_as_complex(torch.view_as_real(otf) / den[..., None]).conj()
+    ident = is_identity_psf(psfs[:, None])
+    if bool(ident.any()):
+        filt = torch.where(ident[:, None, None], (1 / psfs.sum((-2, -1)))[:, None, None].to(filt.dtype), filt)
+    return filt
 
 
 def _identity_field(kernels: torch.Tensor) -> bool:
