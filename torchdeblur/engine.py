@@ -410,14 +410,17 @@ class FieldOperator:
         return self._spectra[key][:, ri, ci]
 
     def _block_spectrum(self, i: int, j: int, nr: int, nc: int) -> torch.Tensor:
-        """Kernel ``(i, j)``'s spectrum ``(Bk, 1, nr, nc // 2 + 1)`` for a block's transform (cached)."""
+        """Kernel ``(i, j)``'s spectrum for a block's transform, transposed: ``(Bk, 1, nc // 2 + 1, nr)`` (cached)."""
         key = (i, j, nr, nc)
         spec = self._spectra.get(key)
         if spec is None:
-            spec = torch.fft.rfft2(self.kernels[:, i, j], s=(nr, nc))[:, None]
+            spec = torch.fft.rfft2(self.kernels[:, i, j], s=(nr, nc))[:, None].transpose(-1, -2).contiguous()
             if self._cache:
                 self._spectra[key] = spec
         return spec
+
+    # The blocks keep their spectra transposed, (N1 // 2 + 1, N0): every transform along the rows
+    # (one per window pair) then runs over contiguous memory, which on the CPU is the faster half.
 
     def _forward_blocks(self, x: torch.Tensor, canvas: torch.Tensor) -> None:
         """Add ``sum_ij K_ij * (w_ij . x)`` into ``canvas`` block by block, the sum in the Fourier domain."""
@@ -428,14 +431,15 @@ class FieldOperator:
                 piece = x[..., rb.start: rb.stop, cb.start: cb.stop]
                 total = None
                 for b, j in zip(cb.weights, cb.cells):
-                    cols = torch.fft.rfft(piece * b, n=cb.nfft, dim=-1)
+                    cols = torch.fft.rfft(piece * b, n=cb.nfft, dim=-1).transpose(-1, -2).contiguous()
                     for a, i in zip(rb.weights, rb.cells):
-                        spec = torch.fft.fft(cols * a[:, None], n=rb.nfft, dim=-2)
+                        spec = torch.fft.fft(cols * a, n=rb.nfft, dim=-1)
                         kspec = self._block_spectrum(i, j, rb.nfft, cb.nfft)
                         term = spec * kspec if track else spec.mul_(kspec)
                         total = term if total is None else (total + term if track else total.add_(term))
                 lr, lc = rb.stop - rb.start + er - 1, cb.stop - cb.start + ec - 1
-                canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += irfft2(total, (rb.nfft, cb.nfft))[..., :lr, :lc]
+                rows = torch.fft.ifft(total, dim=-1)[..., :lr].transpose(-1, -2)
+                canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += torch.fft.irfft(rows, n=cb.nfft, dim=-1)[..., :lc]
 
     def _adjoint_blocks(self, canvas: torch.Tensor, out: torch.Tensor) -> None:
         """Write the transpose of :meth:`_forward_blocks` of ``canvas`` into ``out``, block by block."""
@@ -444,15 +448,15 @@ class FieldOperator:
             for cb in self.cols:
                 lr, lc = rb.stop - rb.start, cb.stop - cb.start
                 spec = torch.fft.rfft2(canvas[..., rb.start: rb.stop + er - 1, cb.start: cb.stop + ec - 1],
-                                       s=(rb.nfft, cb.nfft))
+                                       s=(rb.nfft, cb.nfft)).transpose(-1, -2).contiguous()
                 total = None
                 for b, j in zip(cb.weights, cb.cells):
                     cols = None
                     for a, i in zip(rb.weights, rb.cells):
-                        rows = torch.fft.ifft(spec * self._block_spectrum(i, j, rb.nfft, cb.nfft).conj(), dim=-2)[..., :lr, :]
-                        rows = rows * a[:, None]
+                        rows = torch.fft.ifft(spec * self._block_spectrum(i, j, rb.nfft, cb.nfft).conj(), dim=-1)[..., :lr]
+                        rows = rows * a
                         cols = rows if cols is None else cols + rows
-                    term = torch.fft.irfft(cols, n=cb.nfft, dim=-1)[..., :lc] * b
+                    term = torch.fft.irfft(cols.transpose(-1, -2), n=cb.nfft, dim=-1)[..., :lc] * b
                     total = term if total is None else total + term
                 out[..., rb.start: rb.stop, cb.start: cb.stop] = total
 
