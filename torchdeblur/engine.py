@@ -409,18 +409,33 @@ class FieldOperator:
             self._spectra[key] = torch.fft.rfft2(self._kernels(rg, cg, slice(None), slice(None)), s=(rg.nfft, cg.nfft))
         return self._spectra[key][:, ri, ci]
 
-    def _block_spectrum(self, i: int, j: int, nr: int, nc: int) -> torch.Tensor:
-        """Kernel ``(i, j)``'s spectrum for a block's transform, transposed: ``(Bk, 1, nc // 2 + 1, nr)`` (cached)."""
-        key = (i, j, nr, nc)
+    def _block_spectrum(self, i: int, j: int, nr: int, nc: int, transposed: bool = True) -> torch.Tensor:
+        """Kernel ``(i, j)``'s spectrum for a block's transform, ``(Bk, 1, nc // 2 + 1, nr)``
+        (``transposed``) or ``(Bk, 1, nr, nc // 2 + 1)`` (cached)."""
+        key = (i, j, nr, nc, transposed)
         spec = self._spectra.get(key)
         if spec is None:
-            spec = torch.fft.rfft2(self.kernels[:, i, j], s=(nr, nc))[:, None].transpose(-1, -2).contiguous()
+            spec = torch.fft.rfft2(self.kernels[:, i, j], s=(nr, nc))[:, None]
+            spec = spec.transpose(-1, -2).contiguous() if transposed else spec
             if self._cache:
                 self._spectra[key] = spec
         return spec
 
-    # The blocks keep their spectra transposed, (N1 // 2 + 1, N0): every transform along the rows
-    # (one per window pair) then runs over contiguous memory, which on the CPU is the faster half.
+    # A block of several windows keeps its spectra transposed, (N1 // 2 + 1, N0): every transform
+    # along the rows (one per window pair) then runs over contiguous memory, which on the CPU is
+    # the faster half. A block of one window is one plain FFT convolution (transposing a 12 MP
+    # spectrum costs more than it saves: 1.9 s against 1.1 s for a 1 x 1 field's blur).
+
+    def _single(self, piece: torch.Tensor, rb: _Block, cb: _Block, adjoint: bool) -> torch.Tensor:
+        """The one-window block: ``K * (w . piece)`` in full, or its transpose, the valid correlation."""
+        kspec = self._block_spectrum(rb.cells[0], cb.cells[0], rb.nfft, cb.nfft, transposed=False)
+        s = (rb.nfft, cb.nfft)
+        if adjoint:
+            lr, lc = rb.stop - rb.start, cb.stop - cb.start
+            out = irfft2(torch.fft.rfft2(piece, s=s) * kspec.conj(), s)[..., :lr, :lc]
+            return out * (rb.weights[0][:, None] * cb.weights[0][None, :])
+        lr, lc = rb.stop - rb.start + self.extent[0] - 1, cb.stop - cb.start + self.extent[1] - 1
+        return irfft2(torch.fft.rfft2(piece * (rb.weights[0][:, None] * cb.weights[0][None, :]), s=s) * kspec, s)[..., :lr, :lc]
 
     def _forward_blocks(self, x: torch.Tensor, canvas: torch.Tensor) -> None:
         """Add ``sum_ij K_ij * (w_ij . x)`` into ``canvas`` block by block, the sum in the Fourier domain."""
@@ -429,6 +444,10 @@ class FieldOperator:
         for rb in self.rows:
             for cb in self.cols:
                 piece = x[..., rb.start: rb.stop, cb.start: cb.stop]
+                lr, lc = rb.stop - rb.start + er - 1, cb.stop - cb.start + ec - 1
+                if len(rb.cells) == len(cb.cells) == 1:
+                    canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += self._single(piece, rb, cb, False)
+                    continue
                 total = None
                 for b, j in zip(cb.weights, cb.cells):
                     cols = torch.fft.rfft(piece * b, n=cb.nfft, dim=-1).transpose(-1, -2).contiguous()
@@ -437,7 +456,6 @@ class FieldOperator:
                         kspec = self._block_spectrum(i, j, rb.nfft, cb.nfft)
                         term = spec * kspec if track else spec.mul_(kspec)
                         total = term if total is None else (total + term if track else total.add_(term))
-                lr, lc = rb.stop - rb.start + er - 1, cb.stop - cb.start + ec - 1
                 rows = torch.fft.ifft(total, dim=-1)[..., :lr].transpose(-1, -2)
                 canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += torch.fft.irfft(rows, n=cb.nfft, dim=-1)[..., :lc]
 
@@ -447,8 +465,11 @@ class FieldOperator:
         for rb in self.rows:
             for cb in self.cols:
                 lr, lc = rb.stop - rb.start, cb.stop - cb.start
-                spec = torch.fft.rfft2(canvas[..., rb.start: rb.stop + er - 1, cb.start: cb.stop + ec - 1],
-                                       s=(rb.nfft, cb.nfft)).transpose(-1, -2).contiguous()
+                piece = canvas[..., rb.start: rb.stop + er - 1, cb.start: cb.stop + ec - 1]
+                if len(rb.cells) == len(cb.cells) == 1:
+                    out[..., rb.start: rb.stop, cb.start: cb.stop] = self._single(piece, rb, cb, True)
+                    continue
+                spec = torch.fft.rfft2(piece, s=(rb.nfft, cb.nfft)).transpose(-1, -2).contiguous()
                 total = None
                 for b, j in zip(cb.weights, cb.cells):
                     cols = None
