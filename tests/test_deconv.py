@@ -581,3 +581,14 @@ def test_callback_is_called_with_an_image(name):
     deblur_field(y, field, name, callback=lambda i, x: seen.append((i, tuple(x.shape))), **options)
     assert seen and all(shape == tuple(y.shape) for _, shape in seen)
     assert [i for i, _ in seen] == sorted(i for i, _ in seen)
+
+
+def test_total_variation_curvature_is_the_divergence_of_the_unit_gradient():
+    from torchdeblur.deconv.richardson_lucy import TV_EPSILON, forward_differences, forward_differences_adjoint, \
+        total_variation_curvature
+
+    x = torch.rand(2, 3, 13, 17, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    dx, dy = forward_differences(x)
+    mag = torch.sqrt(dx * dx + dy * dy + TV_EPSILON**2)
+    torch.testing.assert_close(total_variation_curvature(x), -forward_differences_adjoint(dx / mag, dy / mag),
+                               rtol=0, atol=1e-12)

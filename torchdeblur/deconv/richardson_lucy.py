@@ -20,6 +20,7 @@ import warnings
 from typing import Callable, Optional, Tuple, Union
 
 import torch
+import torch.nn.functional as F
 
 from .._check import as_image_batch, check_int, check_positive
 from ..engine import BlurOperator
@@ -92,9 +93,15 @@ def total_variation_curvature(x: torch.Tensor, epsilon: float = TV_EPSILON) -> t
         >>> total_variation_curvature(x).abs().sum(-1).squeeze().round(decimals=3)   # on the step
         tensor([0., 6., 6., 0., 0.], dtype=torch.float64)
     """
-    dx, dy = forward_differences(x)
-    mag = torch.sqrt(dx * dx + dy * dy + epsilon**2)
-    return -forward_differences_adjoint(dx / mag, dy / mag)
+    # -D^T (dx / |grad|, dy / |grad|) written out: the last column of px and row of py are zero
+    dx = F.pad(torch.diff(x, dim=-1), (0, 1))
+    dy = F.pad(torch.diff(x, dim=-2), (0, 0, 0, 1))
+    inv = torch.rsqrt(dx * dx + dy * dy + epsilon**2)
+    px, py = dx * inv, dy * inv
+    out = px + py
+    out[..., :, 1:] -= px[..., :, :-1]
+    out[..., 1:, :] -= py[..., :-1, :]
+    return out
 
 
 def richardson_lucy_iterations(
