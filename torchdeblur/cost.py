@@ -54,6 +54,14 @@ against :func:`deconvolution_cost` divided by this factor:
   12 MP, 3 x 4 cells, k = 65: 0.93; 768 x 1024, 3 x 4, k = 55: 1.27; 6 x 8, k = 19: 1.61;
   1200 x 1600, 6 x 8, k = 101: 1.41: 1.3."""
 
+RL_PASSES, RL_TV_PASSES = 8, 15
+"""Richardson-Lucy's element-wise work per iteration beside its two operator applications, in
+units of the measured shrinkage speed: the ratio, the weights, the update (and its setup once);
+the total-variation term's curvature on top. Measured at 12 MP RGB on one PSF, 2 threads: 4.39 s
+an iteration, 2.2 s of it the operator, 1.44 s the curvature; the arrays there are far larger
+than any cache, which the shrinkage's 2^20 elements are not (at 768 x 1024 the estimate is
+about 3x the measured time)."""
+
 _SPEEDS: Dict[str, Tuple[float, float]] = {}
 
 
@@ -236,7 +244,9 @@ def deconvolution_cost(
         return regions(margin, 2 * radius + 8, pairs, 0, f"Wiener per region, {border}")
     if method == "richardson_lucy":
         n = opts.get("num_iter", 30)
-        return operator(2 * n, 0, 6, f"Richardson-Lucy, {n} iterations")
+        passes = RL_PASSES + (RL_TV_PASSES if opts.get("weight", 0) else 0)
+        return operator(2 * n + 1, n * passes + RL_PASSES, 6,
+                        f"Richardson-Lucy, {n} iterations, {passes} full-size passes each")
     if method == "total_variation":
         n, inner = opts.get("num_iter", 8), opts.get("inner_iterations", 10)
         return operator(2 * n * (inner + 1), 0, 8, f"total variation, {n} x {inner} CG")
