@@ -152,3 +152,15 @@ def test_a_photo_over_the_time_budget_falls_back_to_the_method():
     roomy = td.restore(x, log, cam, (0.2, 0.3), config=pipeline.PipelineConfig(
         name="p", method="wiener", photo_method="richardson_lucy", time_budget=rl * 10), info=PhotoInfo(), linear=False)
     assert next(d for d in roomy.plan.decisions if d.name == "method").choice == "richardson_lucy"
+
+
+def test_a_photo_is_costed_with_the_weights_its_regulariser_sets():
+    from torchdeblur.cost import RL_PASSES, RL_TV_PASSES
+
+    x, log, cam = _moving_scene()
+    cfg = pipeline.PipelineConfig(name="p", method="wiener", photo_method="richardson_lucy")
+    photo = td.restore(x, log, cam, (0.2, 0.3), config=cfg, info=PhotoInfo(), linear=False)
+    budget = next(d for d in photo.plan.decisions if d.name == "budget")
+    assert f"{RL_PASSES + RL_TV_PASSES} full-size passes" in budget.reason  # the total-variation term, costed
+    assert "weight" not in photo.plan.method_options  # and then set from the noise, not from the plan
+    assert any(d.name == "noise" and "weight" in d.reason for d in photo.plan.decisions)

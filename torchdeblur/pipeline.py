@@ -265,13 +265,17 @@ def restore(
 
     def planned(c: PipelineConfig) -> Plan:
         sat = saturation(c)  # costed with the plan: a mask re-solves the hyper-Laplacian's x-steps
-        return make_plan(
+        # a photo's weights, which the regulariser sets after the plan, are costed too
+        # (Richardson-Lucy's total-variation term is half its time at 12 MP), then left for it to set
+        rule = REGULARISERS.get(c.method) if c.spatial == "windows" and photo else None
+        later = {} if rule is None or set(rule(1.0)) & set(c.method_options) else rule(1 / 255)
+        plan = make_plan(
             log, camera, exposure, distance,
             translation_threshold=c.translation_threshold,
             field_tolerance=c.field_tolerance,
             blur_threshold=c.blur_threshold,
             method=c.method if c.spatial == "windows" else "wiener",
-            method_options=c.method_options if sat is None else {**c.method_options, "saturation": sat},
+            method_options={**c.method_options, **later, **({} if sat is None else {"saturation": sat})},
             images=x4.shape[0],
             channels=x4.shape[1],
             time_budget=c.time_budget,
@@ -279,6 +283,7 @@ def restore(
             device=str(x4.device),
             **({"grids": grids} if grids else {}),
         )
+        return replace(plan, method_options={k: v for k, v in plan.method_options.items() if k not in later})
 
     plan = planned(cfg)
     method_note = f"a photo: the pipeline's photo_method, not {tensor_cfg.method} (its method for tensors without PhotoInfo)"
