@@ -29,10 +29,10 @@ What the cost depends on, and what it does not:
   the columns per column window ``j``, one along the rows per pair ``ij``. With hat windows at
   overlap 1 every interior point lies in four windows: windowed tiles transform it four times
   forwards and four times back, blocks about three times in all. At 12 MP with a 3 x 4 field of
-  65 px kernels the blur took 1.18 s as blocks against 2.23 s as tiles (0.58 s FFT floor, 2
-  threads). Window tiles win on small images with many cells, where a block's few hundred
-  pixels do not pay for its tensor operations; ``tiling="auto"`` picks the one with less work
-  (:func:`transform_work`).
+  65 px kernels the blur took 1.04 s as blocks against 2.23 s as tiles, an operator built once
+  (0.58 s FFT floor, 2 threads; ``scripts/results/bench_engine.md`` for a fresh one). Window
+  tiles win on small images with many cells, where a block's few hundred pixels do not pay for
+  its tensor operations; ``tiling="auto"`` picks the one with less work (:func:`transform_work`).
 - **Batched.** Batch, channels and the tiles of a chunk go through one batched transform;
   tiles are cut (window applied in the same pass) and overlap-added as slices, one copy each.
 - **Small kernels directly.** Below :data:`FFT_FROM_KERNEL_SIZE` (measured) a tile is
@@ -91,8 +91,8 @@ METHODS = ("auto", "fft", "direct")
 
 TILINGS = ("auto", "windows", "blocks")
 """How :class:`FieldOperator` cuts its domain for the FFT: one tile per window (its support),
-blocks between the window centres, or whichever has less work (:func:`transform_work`). Both give the same operator to rounding; direct convolution always
-uses windows."""
+blocks between the window centres, or whichever has less work (:func:`transform_work`). Both
+give the same operator to rounding; direct convolution always uses windows."""
 
 
 def kernel_support(kernels: torch.Tensor) -> Tuple[Tuple[int, int], Tuple[int, int]]:
