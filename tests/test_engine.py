@@ -204,20 +204,49 @@ def test_regions_pass_the_trusted_tiles_with_the_image_tiles():
 
 @pytest.mark.parametrize("window,overlap", [("hat", 1.0), ("cosine", 0.5)])
 def test_filtered_blocks_with_the_whole_image_as_context_are_the_windowed_filters(window, overlap):
-    from torchdeblur.deconv import wiener_field
+    from functools import partial
+
+    from torchdeblur.deconv.boundary import liu_jia_extension
+    from torchdeblur.deconv.spatial import _wiener_transfer
     from torchdeblur.deconv.wiener import wiener
+    from torchdeblur.engine import filter_regions
     from torchdeblur.windows import partition_windows
 
     kern = sparse_kernels(1, 3, 4, 7, seed=11)[0]
     y = torch.rand(2, 3, 37, 52, generator=torch.Generator().manual_seed(12), dtype=torch.float64)
     field = PSFField(kern, (37, 52))
     # every block's tile is the whole image: x = sum_ij w_ij . wiener(y, k_ij), exactly
-    out = wiener_field(y, field, 1e-2, margin=60, window=window, overlap=overlap)
+    out = filter_regions(y, field, partial(_wiener_transfer, weight=1e-2, reg="laplacian"),
+                         lambda t, s: liu_jia_extension(t, s), margin=60, window=window, overlap=overlap)
     wr = partition_windows(37, 3, window=window, overlap=overlap).dense()
     wc = partition_windows(52, 4, window=window, overlap=overlap).dense()
     ref = sum(wr[i][:, None] * wc[j][None, :] * wiener(y, kern[i, j], 1e-2, border="liu_jia")
               for i in range(3) for j in range(4))
     torch.testing.assert_close(out, ref, rtol=0, atol=1e-12)
+
+
+def test_wiener_field_filters_on_blocks_where_the_context_fits_a_cell():
+    from functools import partial
+
+    from torchdeblur.deconv import wiener_field
+    from torchdeblur.deconv.boundary import liu_jia_extension
+    from torchdeblur.deconv.spatial import _wiener_transfer, context_margin
+    from torchdeblur.deconv.wiener import wiener
+    from torchdeblur.engine import filter_fits, filter_margin, filter_regions
+
+    kern = sparse_kernels(1, 2, 3, 7, seed=13)[0]  # support radius 3: blocks' context 24 px
+    y = torch.rand(1, 3, 60, 90, generator=torch.Generator().manual_seed(14), dtype=torch.float64)
+    blocks = partial(filter_regions, transfer=partial(_wiener_transfer, weight=1e-2, reg="laplacian"),
+                     extend=lambda t, s: liu_jia_extension(t, s))
+    big = PSFField(kern, (60, 90))  # 30 px cells
+    assert filter_fits((60, 90), (2, 3), filter_margin(support_radius(kern)))
+    torch.testing.assert_close(wiener_field(y, big, 1e-2), blocks(y, big), rtol=0, atol=0)
+    small = PSFField(kern, (40, 60))  # 20 px cells: the window tiles
+    x = y[..., :40, :60]
+    assert not filter_fits((40, 60), (2, 3), filter_margin(support_radius(kern)))
+    windows = deconvolve_regions(x, small, lambda t, p: wiener(t, p, 1e-2, border="liu_jia"),
+                                 margin=context_margin(support_radius(kern)))
+    torch.testing.assert_close(wiener_field(x, small, 1e-2), windows, rtol=0, atol=0)
 
 
 def test_filtered_blocks_keep_an_unblurred_image():

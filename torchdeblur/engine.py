@@ -67,7 +67,7 @@ from .errors import InputValueError, ShapeError
 from .field import field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_margin", "support_radius", "transform_work"]
+__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_fits", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_margin", "support_radius", "transform_work"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -755,6 +755,25 @@ def filter_margin(radius: int) -> int:
     it needs more context than a window's tile, whose edge has weight zero.
     """
     return 8 * radius
+
+
+def filter_fits(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int) -> bool:
+    """Whether :func:`filter_regions` is the better per-region filter: its blocks' context
+    (``margin``) fits within a cell.
+
+    Where cells are small against the PSF, a window's tile (two cells and the margin of
+    :func:`deconvolve_regions`) holds more context than a block's. Per-region Wiener (liu_jia),
+    blocks with :func:`filter_margin` against window tiles: +1.39 / +2.15 dB on
+    ``scripts/deblur_quality.py``'s scenes whose cells are 256 px and ``8 radius`` is 216 and
+    200 px, +0.71 dB where it is 280 px; -2.72 dB on ``scripts/error_vs_runtime.py``'s long scene
+    (192 px cells, 248 px context; -0.86 dB even with the whole image as context); +1.60 dB at
+    12 MP (1008 px cells, 256 px; ``scripts/bench_engine.py``).
+
+    Example:
+        >>> filter_fits((3024, 4032), (3, 4), 256), filter_fits((576, 768), (3, 4), 248)
+        (True, False)
+    """
+    return margin <= min(image_size[0] / grid[0], image_size[1] / grid[1])
 
 
 def _filter_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):

@@ -40,7 +40,7 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive, choose
 from .._image import compute_dtype, finite_or_raise
-from ..engine import FieldOperator, deconvolve_regions, filter_regions, support_radius
+from ..engine import FieldOperator, deconvolve_regions, filter_fits, filter_margin, filter_regions, support_radius
 from ..errors import InputTypeError
 from ..field import PSFField, field_kernels_for
 from .boundary import PERIODIC_EXTENSIONS, UNPADDED, check_border
@@ -178,7 +178,8 @@ def wiener_field(
 
     Each cell's PSF filters the blurred image where its window is non-zero, and the results
     are weighted by the windows and added. With the one-FFT borders (:data:`BLOCK_BORDERS`,
-    the default ``"liu_jia"``) this runs on the engine's blocks
+    the default ``"liu_jia"``), where the context fits in a cell
+    (:func:`~torchdeblur.engine.filter_fits`), this runs on the engine's blocks
     (:func:`~torchdeblur.engine.filter_regions`): each block between window centres, with
     ``margin`` pixels of context, is extended by ``border``, transformed once and filtered by
     each of its windows' PSFs. Otherwise each window's support plus ``margin`` is deconvolved
@@ -195,9 +196,10 @@ def wiener_field(
             have real image beyond them and lie ``margin`` pixels from its window, and the
             unknown-boundary model costs ``2 num_iter`` FFT pairs per region.
         callback: ``callback(0, x)`` once, with the blended result.
-        margin: pixels of context around each block (:data:`BLOCK_BORDERS`) or window's support;
-            ``None`` = :func:`~torchdeblur.engine.filter_margin` or :func:`context_margin` of
-            the kernels' measured support radius.
+        margin: pixels of context around each block or window's support; ``None`` =
+            :func:`~torchdeblur.engine.filter_margin` (blocks) or :func:`context_margin`
+            (windows) of the kernels' measured support radius. A given margin decides the
+            choice too (blocks where it fits in a cell).
         window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
         saturation: clipped highlights, as :func:`richardson_lucy_field`: where the image has
             clipped pixels, every region is solved with them (and their rim) masked out of the
@@ -229,10 +231,12 @@ def wiener_field(
         out = _regions(x.to(trusted.dtype), field, masked, margin, window, overlap, callback, trusted)
         return restore(out.to(x.dtype))
 
-    if border in BLOCK_BORDERS:
+    r = support_radius(field.kernels)
+    context = filter_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
+    if border in BLOCK_BORDERS and filter_fits(tuple(field.image_size), field.kernels.shape[-4:-2], context):
         weight = check_positive(weight, "weight")
         out = filter_regions(blurred, field, partial(_wiener_transfer, weight=weight, reg=reg),
-                             partial(PERIODIC_EXTENSIONS[border], psf=None), border not in UNPADDED, margin=margin, window=window, overlap=overlap)
+                             partial(PERIODIC_EXTENSIONS[border], psf=None), border not in UNPADDED, margin=context, window=window, overlap=overlap)
         if callback is not None:
             callback(0, as_image_batch(out, "out")[0])
         return out
