@@ -1,10 +1,11 @@
 """Benchmark of spatially_variant_blur on a 12 MP RGB photo, beside the FFT floor.
 
 The floor is one ``torch.fft.rfft2`` + ``irfft2`` of the whole image at a fast padded size
-(``H + k - 1``, ``W + k - 1`` rounded up to an even 7-smooth length), measured in the same
+(``H + k - 1``, ``W + k - 1`` rounded up by :func:`torchdeblur._fft.fast_size`), measured in the same
 run: what a single, spatially invariant FFT blur costs at least. Medians of several runs,
-float32 (and float64 once), 3 x 4 grid, kernels 31 and 61. Also: a stage-by-stage breakdown of
-the FFT path, the direct-vs-FFT crossover that sets ``method="auto"``, and deepinv's
+float32 (and float64 once), 3 x 4 grid, kernels 31 and 61. Also: the engine's two tilings of
+the FFT path (window tiles and blocks, :data:`torchdeblur.engine.TILINGS`) against their
+modelled work, the direct-vs-FFT crossover that sets ``method="auto"``, and deepinv's
 ``SpaceVaryingBlur`` when deepinv is importable.
 
 Prints the tables and writes them (markdown) to ``scripts/results/bench_blur.md`` (``--out``).
@@ -26,6 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import torchdeblur.blur as B  # noqa: E402
+from torchdeblur._fft import fast_size  # noqa: E402
+from torchdeblur.engine import FFT_FROM_KERNEL_SIZE, FieldOperator, transform_work  # noqa: E402
 from torchdeblur.field import PSFField  # noqa: E402
 
 from _scenes import random_kernels, write_results  # noqa: E402
@@ -61,56 +64,24 @@ def med(ts):
     return sorted(ts)[len(ts) // 2]
 
 
-def floor_time(x, k, runs):
-    s = (B._fast_len(x.shape[-2] + k - 1), B._fast_len(x.shape[-1] + k - 1))
-    return median_time(lambda: torch.fft.irfft2(torch.fft.rfft2(x, s=s), s=s), runs), s
-
-
-def stages(x, field, overlap):
-    """Time each stage of the FFT path once (after a warm-up call), summed over the tile groups."""
-    out = dict.fromkeys(["checks + plan", "pad", "cut + window", "rfft2 tiles", "rfft2 kernels", "multiply",
-                         "irfft2 tiles", "overlap-add"], 0.0)
-    B.spatially_variant_blur(x, field, overlap=overlap, method="fft")
-    t = time.perf_counter()
-    xx, _, kern, rows, cols, radius, _, _ = B._prepare(x, field, "reflect", "hat", overlap, "fft", "image")
-    out["checks + plan"] = time.perf_counter() - t
-    h, w = xx.shape[-2:]
-    t = time.perf_counter()
-    xp = B._pad(xx, radius, "reflect")
-    out["pad"] = time.perf_counter() - t
-    canvas = torch.zeros(1, 3, h + 4 * radius, w + 4 * radius)
-    tile_px, sizes = 0, []
-    for rg in rows:
-        for cg in cols:
-            t = time.perf_counter()
-            tiles = B._cut(xp, rg, cg, (rg.tile, cg.tile), radius, B._windows_2d(rg, cg))
-            out["cut + window"] += time.perf_counter() - t
-            s = (rg.nfft, cg.nfft)
-            sizes.append(f"{len(rg.cells)}x{len(cg.cells)} of {s[0]}x{s[1]}")
-            tile_px += len(rg.cells) * len(cg.cells) * s[0] * s[1]
-            t = time.perf_counter()
-            spec = torch.fft.rfft2(tiles, s=s)
-            out["rfft2 tiles"] += time.perf_counter() - t
-            t = time.perf_counter()
-            kspec = torch.fft.rfft2(B._group_kernels(kern, rg, cg), s=s)[:, None]
-            out["rfft2 kernels"] += time.perf_counter() - t
-            t = time.perf_counter()
-            spec.mul_(kspec)
-            out["multiply"] += time.perf_counter() - t
-            t = time.perf_counter()
-            res = torch.fft.irfft2(spec, s=s)[..., : rg.out, : cg.out]
-            out["irfft2 tiles"] += time.perf_counter() - t
-            t = time.perf_counter()
-            B._paste(canvas, res, rg, cg, radius)
-            out["overlap-add"] += time.perf_counter() - t
-    return out, ", ".join(sizes), tile_px
+def tilings(x, field, overlap, runs):
+    """The operator's forward blur by each tiling (built once, spectra cached): seconds, modelled work."""
+    rows = []
+    kern = field.kernels[None]
+    for tiling in ("windows", "blocks"):
+        op = FieldOperator(kern, field.image_size, overlap=overlap, tiling=tiling)
+        xp = op.pad(x)
+        seconds = median_time(lambda: op.forward(xp), runs)
+        rows.append((tiling, seconds, transform_work(op.rows, op.cols, tiling) / (x.shape[-2] * x.shape[-1]),
+                     len(op.rows) * len(op.cols)))
+    return rows
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="a 3 MP image instead of 12 MP")
-    ap.add_argument("--main-only", action="store_true", help="only the main table (no stages, crossover, deepinv)")
+    ap.add_argument("--main-only", action="store_true", help="only the main table (no tilings, crossover, deepinv)")
     ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "bench_blur.md"))
     args = ap.parse_args(argv)
     h, w = (1512, 2016) if args.quick else (3024, 4032)
@@ -133,7 +104,7 @@ def main(argv=None) -> int:
     for dtype, k, overlap in configs:
         x = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(1), dtype=dtype)
         field = PSFField(kernels=random_kernels(grid, k, dtype), image_size=(h, w))
-        sz = (B._fast_len(h + k - 1), B._fast_len(w + k - 1))
+        sz = (fast_size(h + k - 1), fast_size(w + k - 1))
         fns = [lambda: torch.fft.irfft2(torch.fft.rfft2(x, s=sz), s=sz),
                lambda: B.spatially_variant_blur(x, field, overlap=overlap)]
         if dtype == torch.float32 and overlap == 1.0:
@@ -154,19 +125,17 @@ def main(argv=None) -> int:
         print(f"written {args.out}")
         return 0
 
-    # where the time goes
+    # the two tilings of the FFT path
     x = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(1))
-    breakdown = ["", "## Stages of the FFT path (float32, k = 61, one call)", "",
-                 "| overlap | tile groups (rows x cols of FFT size) | FFT pixels / image pixels | "
-                 + " | ".join(["checks + plan", "pad", "cut + window", "rfft2 tiles", "rfft2 kernels", "multiply",
-                               "irfft2 tiles", "overlap-add"]) + " |",
-                 "|---|---|---:|" + "---:|" * 8]
     field = PSFField(kernels=random_kernels(grid, 61, torch.float32), image_size=(h, w))
+    breakdown = ["", "## The operator's tilings (float32, k = 61, built once, kernel spectra cached)", "",
+                 "| overlap | tiling | pieces | modelled work / image pixels | forward median s | auto picks |",
+                 "|---|---|---:|---:|---:|---|"]
     for overlap in (1.0, 0.5):
-        st, sizes, tile_px = stages(x, field, overlap)
-        breakdown.append(f"| {overlap} | {sizes} | {tile_px / (h * w):.2f} | "
-                         + " | ".join(f"{v:.2f}" for v in st.values()) + " |")
-    print("\n".join(breakdown), flush=True)
+        picked = FieldOperator(field.kernels[None], (h, w), overlap=overlap).tiling
+        for tiling, seconds, work, pieces in tilings(x, field, overlap, args.runs):
+            breakdown.append(f"| {overlap} | {tiling} | {pieces} | {work:.2f} | {seconds:.2f} | {picked} |")
+            print(breakdown[-1], flush=True)
     lines += breakdown
 
     # method crossover (sets FFT_FROM_KERNEL_SIZE)
@@ -178,7 +147,8 @@ def main(argv=None) -> int:
             f = PSFField(kernels=random_kernels(grid, k, dtype), image_size=(768, 1024))
             d = median_time(lambda: B.spatially_variant_blur(xs, f, method="direct"), args.runs)
             ff = median_time(lambda: B.spatially_variant_blur(xs, f, method="fft"), args.runs)
-            row = f"| {str(dtype).replace('torch.', '')} | {k} | {d:.3f} | {ff:.3f} | {B._auto_method(k, dtype, xs.device)} |"
+            auto = "fft" if k >= FFT_FROM_KERNEL_SIZE[dtype] else "direct"
+            row = f"| {str(dtype).replace('torch.', '')} | {k} | {d:.3f} | {ff:.3f} | {auto} |"
             cross.append(row)
             print(row, flush=True)
     lines += cross
