@@ -257,7 +257,7 @@ def restore(
     grids = (cfg.grid,) if cfg.grid is not None else None
 
     def saturation(c: PipelineConfig) -> Optional[str]:
-        """The saturation option the method gets by default (``None``: it has one, or none is set)."""
+        """The saturation option ``restore`` sets for the method (``None``: the options set it, or the method has none)."""
         if c.spatial == "windows" and "saturation" in inspect.signature(deconv.METHODS[c.method]).parameters \
                 and "saturation" not in c.method_options:
             return "auto" if photo else "off"

@@ -49,8 +49,8 @@ from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, uns
 from .saturation import saturation_mask
 from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
-from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
 from ._fourier import psf_to_otf, regulariser_power
+from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
 from .wiener import WIENER_BORDERS, Callback, is_identity_psf, masked_wiener, wiener
 
 OPERATOR_BORDERS = ("masked",)
@@ -236,7 +236,8 @@ def wiener_field(
     if border in BLOCK_BORDERS and filter_fits(tuple(field.image_size), field.kernels.shape[-4:-2], context):
         weight = check_positive(weight, "weight")
         out = filter_regions(blurred, field, partial(_wiener_transfer, weight=weight, reg=reg),
-                             partial(PERIODIC_EXTENSIONS[border], psf=None), border not in UNPADDED, margin=context, window=window, overlap=overlap)
+                             partial(PERIODIC_EXTENSIONS[border], psf=None), border not in UNPADDED,
+                             margin=context, window=window, overlap=overlap)
         if callback is not None:
             callback(0, as_image_batch(out, "out")[0])
         return out
