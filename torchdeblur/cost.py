@@ -59,8 +59,8 @@ RL_PASSES, RL_TV_PASSES = 8, 15
 units of the measured shrinkage speed: the ratio, the weights, the update (and its setup once);
 the total-variation term's curvature on top. Measured at 12 MP RGB on one PSF, 2 threads: 4.39 s
 an iteration, 2.2 s of it the operator, 1.44 s the curvature; the arrays there are far larger
-than any cache, which the shrinkage's 2^20 elements are not (at 768 x 1024 the estimate is
-about 3x the measured time)."""
+than any cache, which the shrinkage's 2^20 elements are not (at 768 x 1024, 3 x 4 cells, the
+estimate is about 2.3x the measured time)."""
 
 _SPEEDS: Dict[str, Tuple[float, float]] = {}
 
@@ -233,11 +233,11 @@ def deconvolution_cost(
                        f"hyper-Laplacian, regions, {levels} levels" + (f", {refresh} mask refreshes" if refresh > 1 else ""))
     if method == "wiener":
         border = opts.get("border", "liu_jia")
-        margin = opts.get("margin") if opts.get("margin") is not None else filter_margin(radius)
+        context = opts.get("margin") if opts.get("margin") is not None else filter_margin(radius)
         # clipped pixels would make it the masked solve: not known before the run
-        if border in BLOCK_BORDERS and filter_fits(image_size, grid, margin):
+        if border in BLOCK_BORDERS and filter_fits(image_size, grid, context):
             pad = max(2 * radius + 1, 8) if border not in UNPADDED else 0
-            area = filter_work(image_size, grid, margin, pad, window=window, overlap=overlap) / (h * w)
+            area = filter_work(image_size, grid, context, pad, window=window, overlap=overlap) / (h * w)
             return Cost(OVERHEAD["blocks"] * area * per_op * pixels, 3 * image_bytes + CHUNK_BYTES,
                         f"Wiener on blocks, {border}: {area:.2f}x the image in FFT pairs")
         pairs = 2 * opts.get("num_iter", 30) if border == "masked" else 1
