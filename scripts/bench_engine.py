@@ -33,7 +33,7 @@ from _scenes import write_results  # noqa: E402
 from torchdeblur.bench import bench, format_table  # noqa: E402
 
 RUNS = [  # (title, size, scene, methods, restore)
-    ("12 MP RGB, 3 x 4 field", (3024, 4032), "global", ["wiener", "hyper_laplacian:solver=regions"], True),
+    ("12 MP RGB, 3 x 4 field", (3024, 4032), "global", ["wiener", "wiener:blocks=true", "hyper_laplacian:solver=regions"], True),
     ("768 x 1024 RGB, 3 x 4 field", (768, 1024), "global",
      ["wiener", "richardson_lucy", "total_variation", "hyper_laplacian"], True),
     ("1200 x 1600 RGB, rolling shutter, dense 24 x 32 field", (1200, 1600), "rolling", [], True),

@@ -225,28 +225,24 @@ def test_filtered_blocks_with_the_whole_image_as_context_are_the_windowed_filter
     torch.testing.assert_close(out, ref, rtol=0, atol=1e-12)
 
 
-def test_wiener_field_filters_on_blocks_where_the_context_fits_a_cell():
+def test_wiener_field_filters_on_blocks_when_asked():
     from functools import partial
 
     from torchdeblur.deconv import wiener_field
     from torchdeblur.deconv.boundary import liu_jia_extension
     from torchdeblur.deconv.spatial import _wiener_transfer, context_margin
     from torchdeblur.deconv.wiener import wiener
-    from torchdeblur.engine import filter_fits, filter_margin, filter_regions
+    from torchdeblur.engine import filter_regions
 
-    kern = sparse_kernels(1, 2, 3, 7, seed=13)[0]  # support radius 3: blocks' context 24 px
+    kern = sparse_kernels(1, 2, 3, 7, seed=13)[0]
     y = torch.rand(1, 3, 60, 90, generator=torch.Generator().manual_seed(14), dtype=torch.float64)
-    blocks = partial(filter_regions, transfer=partial(_wiener_transfer, weight=1e-2, reg="laplacian"),
-                     extend=lambda t, s: liu_jia_extension(t, s))
-    big = PSFField(kern, (60, 90))  # 30 px cells
-    assert filter_fits((60, 90), (2, 3), filter_margin(support_radius(kern)))
-    torch.testing.assert_close(wiener_field(y, big, 1e-2), blocks(y, big), rtol=0, atol=0)
-    small = PSFField(kern, (40, 60))  # 20 px cells: the window tiles
-    x = y[..., :40, :60]
-    assert not filter_fits((40, 60), (2, 3), filter_margin(support_radius(kern)))
-    windows = deconvolve_regions(x, small, lambda t, p: wiener(t, p, 1e-2, border="liu_jia"),
+    field = PSFField(kern, (60, 90))
+    blocks = filter_regions(y, field, partial(_wiener_transfer, weight=1e-2, reg="laplacian"),
+                            lambda t, s: liu_jia_extension(t, s))
+    torch.testing.assert_close(wiener_field(y, field, 1e-2, blocks=True), blocks, rtol=0, atol=0)
+    windows = deconvolve_regions(y, field, lambda t, p: wiener(t, p, 1e-2, border="liu_jia"),
                                  margin=context_margin(support_radius(kern)))
-    torch.testing.assert_close(wiener_field(x, small, 1e-2), windows, rtol=0, atol=0)
+    torch.testing.assert_close(wiener_field(y, field, 1e-2), windows, rtol=0, atol=0)
 
 
 def test_filtered_blocks_keep_an_unblurred_image():
@@ -255,4 +251,4 @@ def test_filtered_blocks_keep_an_unblurred_image():
     delta = torch.zeros(2, 3, 9, 9, dtype=torch.float64)
     delta[..., 4, 4] = 1.0
     y = torch.rand(1, 3, 40, 50, dtype=torch.float64)
-    torch.testing.assert_close(wiener_field(y, PSFField(delta, (40, 50))), y, rtol=0, atol=1e-12)
+    torch.testing.assert_close(wiener_field(y, PSFField(delta, (40, 50)), blocks=True), y, rtol=0, atol=1e-12)

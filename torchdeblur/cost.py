@@ -26,7 +26,7 @@ from .deconv import METHODS
 from .deconv.boundary import UNPADDED
 from .deconv.spatial import BLOCK_BORDERS, context_margin
 from .deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink, beta_schedule
-from .engine import (CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, filter_fits, filter_margin, filter_work,
+from .engine import (CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, filter_margin, filter_work,
                      region_margin, spectra_size, transform_work)
 from .errors import InputValueError
 from .windows import partition_windows
@@ -233,9 +233,9 @@ def deconvolution_cost(
                        f"hyper-Laplacian, regions, {levels} levels" + (f", {refresh} mask refreshes" if refresh > 1 else ""))
     if method == "wiener":
         border = opts.get("border", "liu_jia")
-        context = opts.get("margin") if opts.get("margin") is not None else filter_margin(radius)
         # clipped pixels would make it the masked solve: not known before the run
-        if border in BLOCK_BORDERS and filter_fits(image_size, grid, context):
+        if opts.get("blocks") and border in BLOCK_BORDERS:
+            context = opts.get("margin") if opts.get("margin") is not None else filter_margin(radius)
             pad = max(2 * radius + 1, 8) if border not in UNPADDED else 0
             area = filter_work(image_size, grid, context, pad, window=window, overlap=overlap) / (h * w)
             return Cost(OVERHEAD["blocks"] * area * per_op * pixels, 3 * image_bytes + CHUNK_BYTES,

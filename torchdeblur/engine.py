@@ -67,7 +67,7 @@ from .errors import InputValueError, ShapeError
 from .field import field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_fits", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_margin", "support_radius", "transform_work"]
+__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_margin", "support_radius", "transform_work"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -751,29 +751,16 @@ def filter_margin(radius: int) -> int:
     Measured on the three scenes of ``scripts/deblur_quality.py`` (768 x 1024, k = 55 / 51 / 71),
     the per-region Wiener filter on blocks against the per-window tiles with ``2 (2 radius + 1)``
     context: +0.01 / +3.69 / -0.73 dB at ``4 radius + 2``, +1.54 / +2.15 / +0.17 dB at
-    ``8 radius``. A block's edge lies on a window centre, where that window's weight is one, so
-    it needs more context than a window's tile, whose edge has weight zero.
+    ``8 radius``; +1.60 dB at 12 MP (``scripts/bench_engine.py``). A block's edge lies on a
+    window centre, where that window's weight is one, so it needs more context than a window's
+    tile, whose edge has weight zero. Not enough everywhere: on ``scripts/error_vs_runtime.py``'s
+    long scene, -2.72 dB at 0.44 MP (3 x 4 cells) and -6.45 dB at 1 MP (2 x 2 cells, the fast
+    pipeline's field), where the window tiles are the whole image; -0.86 and 0 dB with the
+    whole image as every block's context. Long PSFs under a weak prior ring from a tile's cut
+    farther than any margin that keeps blocks cheap, which is why
+    :func:`~torchdeblur.deconv.wiener_field` takes blocks only when asked.
     """
     return 8 * radius
-
-
-def filter_fits(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int) -> bool:
-    """Whether :func:`filter_regions` is the better per-region filter: its blocks' context
-    (``margin``) fits within a cell.
-
-    Where cells are small against the PSF, a window's tile (two cells and the margin of
-    :func:`deconvolve_regions`) holds more context than a block's. Per-region Wiener (liu_jia),
-    blocks with :func:`filter_margin` against window tiles: +1.39 / +2.15 dB on
-    ``scripts/deblur_quality.py``'s scenes whose cells are 256 px and ``8 radius`` is 216 and
-    200 px, +0.71 dB where it is 280 px; -2.72 dB on ``scripts/error_vs_runtime.py``'s long scene
-    (192 px cells, 248 px context; -0.86 dB even with the whole image as context); +1.60 dB at
-    12 MP (1008 px cells, 256 px; ``scripts/bench_engine.py``).
-
-    Example:
-        >>> filter_fits((3024, 4032), (3, 4), 256), filter_fits((576, 768), (3, 4), 248)
-        (True, False)
-    """
-    return margin <= min(image_size[0] / grid[0], image_size[1] / grid[1])
 
 
 def _filter_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
@@ -809,8 +796,9 @@ def filter_regions(
     Args:
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
         field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``.
-        transfer: ``G(psfs (Bk, k', k'), (N0, N1)) -> (Bk, N0, N1 // 2 + 1)`` complex, a
-            window's filter on a tile's transform (kernels cropped to their support, centred).
+        transfer: ``G(psfs (Bk, k', k'), (N0, N1)) -> (Bk, N1 // 2 + 1, N0)`` complex, a
+            window's filter on a tile's real transform, laid out transposed (the rows'
+            frequencies last; kernels cropped to their support, centred).
         extend: ``f(tile (B, C, th, tw), (N0, N1)) -> (B, C, N0, N1)``, the tile at ``[:th, :tw]``.
         padded: whether ``extend`` grows the tile (else ``(N0, N1) = (th, tw)``).
         margin: context around each block, pixels; ``None`` = :func:`filter_margin`.
@@ -822,7 +810,7 @@ def filter_regions(
     Example:
         >>> from torchdeblur.field import PSFField
         >>> field = PSFField.from_kernels(torch.ones(2, 3, 3, 3) / 9, (37, 53))
-        >>> ones = lambda k, s: torch.ones(k.shape[0], s[0], s[1] // 2 + 1, dtype=torch.complex64)
+        >>> ones = lambda k, s: torch.ones(k.shape[0], s[1] // 2 + 1, s[0], dtype=torch.complex64)
         >>> x = torch.rand(1, 3, 37, 53)
         >>> out = filter_regions(x, field, ones, lambda t, s: t, padded=False)   # the all-pass filter
         >>> bool(torch.allclose(out, x, atol=1e-6))
@@ -855,7 +843,7 @@ def filter_regions(
                 for a, i in zip(rb.weights, rb.cells):
                     key = (i, j, *shape)
                     if key not in filters:
-                        filters[key] = transfer(kernels[:, i, j], shape)[:, None].transpose(-1, -2).contiguous()
+                        filters[key] = transfer(kernels[:, i, j], shape)[:, None]
                     part = torch.fft.ifft(spec * filters[key], dim=-1)[..., rb.start - t0: rb.stop - t0]
                     part.mul_(a)
                     rows_part = part if rows_part is None else rows_part.add_(part)

@@ -57,6 +57,27 @@ def psf_to_otf(psf: torch.Tensor, shape: Tuple[int, int]) -> torch.Tensor:
     return torch.fft.rfft2(padded)
 
 
+def psf_to_otf_transposed(psf: torch.Tensor, shape: Tuple[int, int]) -> torch.Tensor:
+    """:func:`psf_to_otf` laid out transposed, ``(..., N1 // 2 + 1, N0)``, contiguous.
+
+    Computed that way round: the transform along the columns runs on the kernel's ``kh`` rows
+    only, the one along the rows over contiguous memory (the layout the engine's blocks filter in).
+
+    Example:
+        >>> k = torch.rand(2, 5, 3, dtype=torch.float64)
+        >>> bool(torch.allclose(psf_to_otf_transposed(k, (9, 8)), psf_to_otf(k, (9, 8)).transpose(-1, -2)))
+        True
+    """
+    kh, kw = psf.shape[-2:]
+    n0, n1 = shape
+    rows = torch.remainder(torch.arange(kh, device=psf.device) - kh // 2, n0)
+    cols = torch.remainder(torch.arange(kw, device=psf.device) - kw // 2, n1)
+    padded = psf.new_zeros(*psf.shape[:-2], kh, n1).index_add(-1, cols, psf)
+    half = torch.fft.rfft(padded, dim=-1).transpose(-1, -2)  # (..., N1 // 2 + 1, kh)
+    spread = half.new_zeros(*half.shape[:-1], n0).index_add(-1, rows, half)
+    return torch.fft.fft(spread, dim=-1)
+
+
 def regulariser_power(reg: Union[str, torch.Tensor], shape: Tuple[int, int], dtype: torch.dtype, device) -> torch.Tensor:
     """``|D|^2`` of a regulariser on an ``(N0, N1)`` torus, ``(N0, N1 // 2 + 1)`` real.
 

@@ -40,7 +40,7 @@ import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive, choose
 from .._image import compute_dtype, finite_or_raise
-from ..engine import FieldOperator, deconvolve_regions, filter_fits, filter_margin, filter_regions, support_radius
+from ..engine import FieldOperator, deconvolve_regions, filter_margin, filter_regions, support_radius
 from ..errors import InputTypeError
 from ..field import PSFField, field_kernels_for
 from .boundary import PERIODIC_EXTENSIONS, UNPADDED, check_border
@@ -49,7 +49,7 @@ from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, uns
 from .saturation import saturation_mask
 from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
-from ._fourier import psf_to_otf, regulariser_power
+from ._fourier import psf_to_otf_transposed, regulariser_power
 from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
 from .wiener import WIENER_BORDERS, Callback, is_identity_psf, masked_wiener, wiener
 
@@ -173,18 +173,17 @@ def wiener_field(
     window: str = "hat",
     overlap: float = 1.0,
     saturation: Union[str, float, None] = "off",
+    blocks: bool = False,
 ) -> torch.Tensor:
     """Wiener-Hunt deconvolution per region, blended with the forward model's windows.
 
     Each cell's PSF filters the blurred image where its window is non-zero, and the results
-    are weighted by the windows and added. With the one-FFT borders (:data:`BLOCK_BORDERS`,
-    the default ``"liu_jia"``), where the context fits in a cell
-    (:func:`~torchdeblur.engine.filter_fits`), this runs on the engine's blocks
-    (:func:`~torchdeblur.engine.filter_regions`): each block between window centres, with
-    ``margin`` pixels of context, is extended by ``border``, transformed once and filtered by
-    each of its windows' PSFs. Otherwise each window's support plus ``margin`` is deconvolved
-    by :func:`~torchdeblur.deconv.wiener.wiener` (all regions of all images in one batched
-    call). A tile's edges inside the photo have real image beyond them and are handled like
+    are weighted by the windows and added: each window's support plus ``margin`` is
+    deconvolved by :func:`~torchdeblur.deconv.wiener.wiener` (all regions of all images in one
+    batched call). With ``blocks`` and a one-FFT border (:data:`BLOCK_BORDERS`) it runs on the
+    engine's blocks instead (:func:`~torchdeblur.engine.filter_regions`): each block between
+    window centres, with ``margin`` pixels of context, is extended by ``border``, transformed
+    once and filtered by each of its windows' PSFs. A tile's edges inside the photo have real image beyond them and are handled like
     the photo's border, far enough away (``margin``) that their error falls off.
 
     Args:
@@ -196,16 +195,20 @@ def wiener_field(
             have real image beyond them and lie ``margin`` pixels from its window, and the
             unknown-boundary model costs ``2 num_iter`` FFT pairs per region.
         callback: ``callback(0, x)`` once, with the blended result.
-        margin: pixels of context around each block or window's support; ``None`` =
-            :func:`~torchdeblur.engine.filter_margin` (blocks) or :func:`context_margin`
-            (windows) of the kernels' measured support radius. A given margin decides the
-            choice too (blocks where it fits in a cell).
+        margin: pixels of context around each window's support (or block); ``None`` =
+            :func:`context_margin` (:func:`~torchdeblur.engine.filter_margin` for blocks) of
+            the kernels' measured support radius.
         window, overlap: the blending windows (:func:`~torchdeblur.blur.partition_windows`).
         saturation: clipped highlights, as :func:`richardson_lucy_field`: where the image has
             clipped pixels, every region is solved with them (and their rim) masked out of the
             data term, by the unknown-boundary solve
             (:func:`~torchdeblur.deconv.wiener.masked_wiener`, ``num_iter`` conjugate-gradient
             steps); an image without clipped pixels keeps the one-FFT filter.
+        blocks: filter on the engine's blocks: one transform per block instead of one per
+            window, 3.7x the FFT floor at 12 MP RGB with a 3 x 4 field against 9.1x, and
+            +1.4 to +2.2 dB where cells are large against the PSF; but as much as 6 dB worse
+            where long PSFs ring from a block's cut (measured in
+            :func:`~torchdeblur.engine.filter_margin`).
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
@@ -231,9 +234,8 @@ def wiener_field(
         out = _regions(x.to(trusted.dtype), field, masked, margin, window, overlap, callback, trusted)
         return restore(out.to(x.dtype))
 
-    r = support_radius(field.kernels)
-    context = filter_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
-    if border in BLOCK_BORDERS and filter_fits(tuple(field.image_size), field.kernels.shape[-4:-2], context):
+    if blocks and border in BLOCK_BORDERS:
+        context = filter_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
         weight = check_positive(weight, "weight")
         out = filter_regions(blurred, field, partial(_wiener_transfer, weight=weight, reg=reg),
                              partial(PERIODIC_EXTENSIONS[border], psf=None), border not in UNPADDED,
@@ -256,9 +258,11 @@ each tile by its own PSF) solve per window tile (:func:`~torchdeblur.engine.deco
 
 def _wiener_transfer(psfs: torch.Tensor, shape, weight: float, reg) -> torch.Tensor:
     """The Wiener-Hunt filter ``conj(K) / (|K|^2 + weight |D|^2)`` of ``(N, k, k)`` PSFs on an
-    ``(N0, N1)`` torus, ``1 / sum(psf)`` for an identity PSF (as :func:`~torchdeblur.deconv.wiener.wiener`)."""
-    otf = psf_to_otf(psfs, shape)
-    den = (otf.real.square() + otf.imag.square()).add_(weight * regulariser_power(reg, shape, psfs.dtype, psfs.device))
+    ``(N0, N1)`` torus, transposed ``(N, N1 // 2 + 1, N0)`` as :func:`~torchdeblur.engine.filter_regions`
+    takes it; ``1 / sum(psf)`` for an identity PSF (as :func:`~torchdeblur.deconv.wiener.wiener`)."""
+    otf = psf_to_otf_transposed(psfs, shape)
+    power = regulariser_power(reg, shape, psfs.dtype, psfs.device).transpose(-1, -2)
+    den = (otf.real.square() + otf.imag.square()).add_(weight * power)
     filt = torch.view_as_complex(torch.view_as_real(otf) / den[..., None]).conj()
     ident = is_identity_psf(psfs[:, None])
     if bool(ident.any()):
