@@ -225,6 +225,34 @@ def test_filtered_blocks_with_the_whole_image_as_context_are_the_windowed_filter
     torch.testing.assert_close(out, ref, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("size,grid,k,margin", [((90, 120), (2, 2), 9, 20), ((90, 121), (3, 4), 7, 13),
+                                                 ((64, 80), (2, 3), 11, 9)])
+def test_filtered_blocks_are_each_blocks_tile_filtered(size, grid, k, margin):
+    from functools import partial
+
+    from torchdeblur.deconv.boundary import liu_jia_extension
+    from torchdeblur.deconv.spatial import _wiener_transfer
+    from torchdeblur.deconv.wiener import wiener
+    from torchdeblur.engine import _filter_tiles, filter_regions
+
+    kern = torch.rand(*grid, k, k, generator=torch.Generator().manual_seed(k), dtype=torch.float64)
+    kern /= kern.sum((-2, -1), keepdim=True)
+    y = torch.rand(1, 2, *size, generator=torch.Generator().manual_seed(15), dtype=torch.float64)
+    field = PSFField(kern, size)
+    out = filter_regions(y, field, partial(_wiener_transfer, weight=1e-2, reg="laplacian"),
+                         lambda t, s: liu_jia_extension(t, s), margin=margin)
+    # each block: its windows' Wiener filters of the block's own tile (block + margin, in the image)
+    ref = torch.zeros_like(y)
+    for rb, t0, t1 in _filter_tiles(size[0], grid[0], margin, "hat", 1.0, torch.float64, None):
+        for cb, s0, s1 in _filter_tiles(size[1], grid[1], margin, "hat", 1.0, torch.float64, None):
+            for a, i in zip(rb.weights, rb.cells):
+                for b, j in zip(cb.weights, cb.cells):
+                    x = wiener(y[..., t0:t1, s0:s1], kern[i, j], 1e-2, border="liu_jia")
+                    ref[..., rb.start:rb.stop, cb.start:cb.stop] += (
+                        a[:, None] * b[None, :] * x[..., rb.start - t0: rb.stop - t0, cb.start - s0: cb.stop - s0])
+    torch.testing.assert_close(out, ref, rtol=0, atol=1e-12)
+
+
 def test_wiener_field_filters_on_blocks_when_asked():
     from functools import partial
 
