@@ -27,6 +27,16 @@ the squared forward differences, ``|D|^2 = 4 - 2 cos w0 - 2 cos w1 ~ |w|^2`` (th
 power spectrum ``1 / |w|^2`` natural images follow). ``identity``: ``|D|^2 = 1`` (Tikhonov)."""
 
 
+def _torus_indices(psf: torch.Tensor, shape: Tuple[int, int]) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Where a PSF's rows and columns land on an ``(N0, N1)`` torus: entry ``(i, j)`` goes to
+    ``((i - kh // 2) mod N0, (j - kw // 2) mod N1)``, padded and rolled; a kernel larger than the
+    torus wraps round onto it (circular convolution is then still exact)."""
+    kh, kw = psf.shape[-2:]
+    rows = torch.remainder(torch.arange(kh, device=psf.device) - kh // 2, shape[0])
+    cols = torch.remainder(torch.arange(kw, device=psf.device) - kw // 2, shape[1])
+    return rows, cols
+
+
 def psf_to_otf(psf: torch.Tensor, shape: Tuple[int, int]) -> torch.Tensor:
     """Transfer function of a PSF on an ``(N0, N1)`` torus (MATLAB's ``psf2otf``, real half).
 
@@ -46,13 +56,9 @@ def psf_to_otf(psf: torch.Tensor, shape: Tuple[int, int]) -> torch.Tensor:
         >>> bool(torch.allclose(y, torch.roll(x, 1, dims=1)))
         True
     """
-    kh, kw = psf.shape[-2:]
     n0, n1 = shape
-    # entry (i, j) goes to ((i - kh // 2) mod N0, (j - kw // 2) mod N1): padded and rolled, and a
-    # kernel larger than the torus wraps round onto it (circular convolution is then still exact)
-    rows = torch.remainder(torch.arange(kh, device=psf.device) - kh // 2, n0)
-    cols = torch.remainder(torch.arange(kw, device=psf.device) - kw // 2, n1)
-    folded = psf.new_zeros(*psf.shape[:-2], n0, kw).index_add(-2, rows, psf)
+    rows, cols = _torus_indices(psf, shape)
+    folded = psf.new_zeros(*psf.shape[:-2], n0, psf.shape[-1]).index_add(-2, rows, psf)
     padded = psf.new_zeros(*psf.shape[:-2], n0, n1).index_add(-1, cols, folded)
     return torch.fft.rfft2(padded)
 
@@ -68,11 +74,9 @@ def psf_to_otf_transposed(psf: torch.Tensor, shape: Tuple[int, int]) -> torch.Te
         >>> bool(torch.allclose(psf_to_otf_transposed(k, (9, 8)), psf_to_otf(k, (9, 8)).transpose(-1, -2)))
         True
     """
-    kh, kw = psf.shape[-2:]
     n0, n1 = shape
-    rows = torch.remainder(torch.arange(kh, device=psf.device) - kh // 2, n0)
-    cols = torch.remainder(torch.arange(kw, device=psf.device) - kw // 2, n1)
-    padded = psf.new_zeros(*psf.shape[:-2], kh, n1).index_add(-1, cols, psf)
+    rows, cols = _torus_indices(psf, shape)
+    padded = psf.new_zeros(*psf.shape[:-2], psf.shape[-2], n1).index_add(-1, cols, psf)
     half = torch.fft.rfft(padded, dim=-1).transpose(-1, -2)  # (..., N1 // 2 + 1, kh)
     spread = half.new_zeros(*half.shape[:-1], n0).index_add(-1, rows, half)
     return torch.fft.fft(spread, dim=-1)
