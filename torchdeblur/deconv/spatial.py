@@ -205,8 +205,8 @@ def wiener_field(
             (:func:`~torchdeblur.deconv.wiener.masked_wiener`, ``num_iter`` conjugate-gradient
             steps); an image without clipped pixels keeps the one-FFT filter.
         blocks: filter on the engine's blocks: one transform per block instead of one per
-            window, 3.7x the FFT floor at 12 MP RGB with a 3 x 4 field against 9.1x, and
-            +1.4 to +2.2 dB where cells are large against the PSF; but as much as 6 dB worse
+            window (12 MP RGB, 3 x 4 field: 4.3 s against 9.2 s, ``scripts/bench_engine.py``),
+            +0.2 to +2.2 dB where cells are large against the PSF, but as much as 6 dB worse
             where long PSFs ring from a block's cut (measured in
             :func:`~torchdeblur.engine.filter_margin`).
 
@@ -251,9 +251,10 @@ def wiener_field(
 
 
 BLOCK_BORDERS = ("liu_jia", "reflect", "circular")
-"""The borders for which :func:`wiener_field` filters on the engine's blocks
-(:func:`~torchdeblur.engine.filter_regions`); ``"masked"`` and ``"edgetaper"`` (which tapers
-each tile by its own PSF) solve per window tile (:func:`~torchdeblur.engine.deconvolve_regions`)."""
+"""The borders for which :func:`wiener_field` filters on the engine's blocks when asked
+(``blocks=True``, :func:`~torchdeblur.engine.filter_regions`); ``"masked"`` and ``"edgetaper"``
+(which tapers each tile by its own PSF) always solve per window tile
+(:func:`~torchdeblur.engine.deconvolve_regions`)."""
 
 
 def _wiener_transfer(psfs: torch.Tensor, shape, weight: float, reg) -> torch.Tensor:
