@@ -470,16 +470,9 @@ class FieldOperator:
                     out[..., rb.start: rb.stop, cb.start: cb.stop] = self._single(piece, rb, cb, True)
                     continue
                 spec = torch.fft.rfft2(piece, s=(rb.nfft, cb.nfft)).transpose(-1, -2).contiguous()
-                total = None
-                for b, j in zip(cb.weights, cb.cells):
-                    cols = None
-                    for a, i in zip(rb.weights, rb.cells):
-                        rows = torch.fft.ifft(spec * self._block_spectrum(i, j, rb.nfft, cb.nfft).conj(), dim=-1)[..., :lr]
-                        rows = rows * a
-                        cols = rows if cols is None else cols + rows
-                    term = torch.fft.irfft(cols.transpose(-1, -2), n=cb.nfft, dim=-1)[..., :lc] * b
-                    total = term if total is None else total + term
-                out[..., rb.start: rb.stop, cb.start: cb.stop] = total
+                out[..., rb.start: rb.stop, cb.start: cb.stop] = _blend_inverse(
+                    spec, lambda i, j: self._block_spectrum(i, j, rb.nfft, cb.nfft).conj(), rb, slice(0, lr), cb,
+                    slice(0, lc), cb.nfft)
 
     def _chunks(self, rg: _Axis, cg: _Axis, batch: int):
         """Rectangular chunks ``(row slice, col slice)`` of a group's tiles within ``max_bytes``."""
@@ -583,6 +576,32 @@ class FieldOperator:
                     del tiles
                     corr = corr * self._windows(rg, cg, ri, ci)
                     self._paste(out, corr, rg.starts[ri], cg.starts[ci])
+
+
+def _blend_inverse(spec: torch.Tensor, filters: Callable[[int, int], torch.Tensor], rb: _Block, rows: slice,
+                   cb: _Block, cols: slice, n1: int) -> torch.Tensor:
+    """``sum_ij a_i b_j . F^-1(G_ij . spec)`` on a block, the separable windows applied within the
+    inverse: one transform along the rows per window pair, one along the columns per column window.
+
+    Args:
+        spec: a tile's real spectrum, transposed ``(..., N1 // 2 + 1, N0)``.
+        filters: ``G(i, j)``, broadcastable to ``spec``.
+        rb, cb: the block's axes (their windows' cells and weights); rows, cols: where the block
+            lies in the tile.
+        n1: the tile's transform length along the columns.
+
+    Returns:
+        ``(..., rows, cols)``.
+    """
+    total = None
+    for b, j in zip(cb.weights, cb.cells):
+        part = None
+        for a, i in zip(rb.weights, rb.cells):
+            term = torch.fft.ifft(spec * filters(i, j), dim=-1)[..., rows] * a
+            part = term if part is None else part + term
+        term = torch.fft.irfft(part.transpose(-1, -2), n=n1, dim=-1)[..., cols] * b
+        total = term if total is None else total + term
+    return total
 
 
 def _native_pad(margins: Tuple[int, int, int, int], size: Tuple[int, int], border_type: str) -> bool:
@@ -834,23 +853,18 @@ def filter_regions(
         later = set(rows[n + 1][0].cells) if n + 1 < len(rows) else set()
         for cb, s0, s1 in cols:
             shape = (fast_size(t1 - t0 + pad), fast_size(s1 - s0 + pad)) if pad else (t1 - t0, s1 - s0)
-            # the spectrum transposed, (N1 // 2 + 1, N0): the inverse along the rows, once per window
-            # pair, runs over contiguous memory; the one along the columns once per column window
+            # the spectrum transposed, (N1 // 2 + 1, N0), as the blocks of FieldOperator keep theirs
             spec = torch.fft.rfft2(extend(x[..., t0:t1, s0:s1], shape)).transpose(-1, -2).contiguous()
-            total = None
-            for b, j in zip(cb.weights, cb.cells):
-                rows_part = None
-                for a, i in zip(rb.weights, rb.cells):
-                    key = (i, j, *shape)
-                    if key not in filters:
-                        filters[key] = transfer(kernels[:, i, j], shape)[:, None]
-                    part = torch.fft.ifft(spec * filters[key], dim=-1)[..., rb.start - t0: rb.stop - t0]
-                    part.mul_(a)
-                    rows_part = part if rows_part is None else rows_part.add_(part)
-                part = torch.fft.irfft(rows_part, n=shape[1], dim=-2)[..., cb.start - s0: cb.stop - s0, :]
-                part = part * b[:, None]
-                total = part if total is None else total.add_(part)
-            out[..., rb.start: rb.stop, cb.start: cb.stop] = total.transpose(-1, -2)
+
+            def window_filter(i: int, j: int, shape=shape) -> torch.Tensor:
+                key = (i, j, *shape)
+                if key not in filters:
+                    filters[key] = transfer(kernels[:, i, j], shape)[:, None]
+                return filters[key]
+
+            out[..., rb.start: rb.stop, cb.start: cb.stop] = _blend_inverse(
+                spec, window_filter, rb, slice(rb.start - t0, rb.stop - t0), cb, slice(cb.start - s0, cb.stop - s0),
+                shape[1])
         for key in [key for key in filters if key[0] not in later]:
             del filters[key]
     return restore(out.to(blurred.dtype))

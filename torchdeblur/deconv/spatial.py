@@ -51,7 +51,7 @@ from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, ri
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
 from ._fourier import psf_to_otf_transposed, regulariser_power
 from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
-from .wiener import WIENER_BORDERS, Callback, is_identity_psf, masked_wiener, wiener
+from .wiener import WIENER_BORDERS, Callback, is_identity_psf, masked_wiener, wiener, wiener_filter
 
 OPERATOR_BORDERS = ("masked",)
 """The border of the field-operator solvers: their domain reaches ``k // 2`` beyond the photo."""
@@ -261,10 +261,8 @@ def _wiener_transfer(psfs: torch.Tensor, shape, weight: float, reg) -> torch.Ten
     """The Wiener-Hunt filter ``conj(K) / (|K|^2 + weight |D|^2)`` of ``(N, k, k)`` PSFs on an
     ``(N0, N1)`` torus, transposed ``(N, N1 // 2 + 1, N0)`` as :func:`~torchdeblur.engine.filter_regions`
     takes it; ``1 / sum(psf)`` for an identity PSF (as :func:`~torchdeblur.deconv.wiener.wiener`)."""
-    otf = psf_to_otf_transposed(psfs, shape)
     power = regulariser_power(reg, shape, psfs.dtype, psfs.device).transpose(-1, -2)
-    den = (otf.real.square() + otf.imag.square()).add_(weight * power)
-    filt = torch.view_as_complex(torch.view_as_real(otf) / den[..., None]).conj()
+    filt = wiener_filter(psf_to_otf_transposed(psfs, shape), weight * power)
     ident = is_identity_psf(psfs[:, None])
     if bool(ident.any()):
         filt = torch.where(ident[:, None, None], (1 / psfs.sum((-2, -1)))[:, None, None].to(filt.dtype), filt)

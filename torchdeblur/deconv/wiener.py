@@ -133,6 +133,13 @@ def _masked(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, num_iter: i
     return conjugate_gradient(normal, rhs, x, num_iter, callback=step)[..., :h, :w]
 
 
+def wiener_filter(otf: torch.Tensor, power: torch.Tensor) -> torch.Tensor:
+    """``conj(K) / (|K|^2 + power)``, one PSF's transfer function for every channel, taken on the
+    real view (3x faster than a complex division)."""
+    den = (otf.real.square() + otf.imag.square()).add_(power)
+    return torch.view_as_complex(torch.view_as_real(otf) / den[..., None]).conj()
+
+
 def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str) -> torch.Tensor:
     """The Wiener filter on the torus of a periodic extension of ``y``, cropped."""
     h, w = y.shape[-2:]
@@ -141,9 +148,7 @@ def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str
     ext = PERIODIC_EXTENSIONS[border](y, shape, psf)
     otf = psf_to_otf(psf, shape)
     power = balance * regulariser_power(reg, shape, y.dtype, y.device)
-    den = (otf.real.square() + otf.imag.square()).add_(power)
-    # conj(K) / den, one PSF for every channel; on the real view (3x faster than a complex division)
-    filt = torch.view_as_complex(torch.view_as_real(otf) / den[..., None]).conj()
+    filt = wiener_filter(otf, power)
     spec = torch.fft.rfft2(ext)
     spec = spec * filt if spec.requires_grad or filt.requires_grad else spec.mul_(filt)
     return irfft2(spec, s=shape)[..., :h, :w]
