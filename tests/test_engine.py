@@ -182,6 +182,23 @@ def test_regions_in_chunks_equal_regions_at_once():
     torch.testing.assert_close(deconvolve_regions(x, field, lambda t, p: t, max_bytes=1), x, rtol=0, atol=1e-13)
 
 
+@pytest.mark.parametrize("method,options", [
+    ("wiener", {}), ("wiener", {"border": "masked", "num_iter": 3}), ("wiener", {"saturation": 0.9, "num_iter": 3}),
+    ("hyper_laplacian", {"solver": "regions", "num_iter": 2}), ("unsupervised_wiener", {"num_iter": 20, "min_num_iter": 18, "generator": 0}),
+])
+def test_region_solvers_leave_the_image_alone_when_its_tiles_are_views(monkeypatch, method, options):
+    # a chunk of one cell hands the solver views of the image, not copies
+    import torchdeblur.engine as engine
+    from torchdeblur.deconv import deblur_field
+
+    monkeypatch.setattr(engine, "CHUNK_BYTES", 1)
+    field = PSFField(sparse_kernels(1, 2, 2, 7, seed=9)[0], (30, 34))
+    x = torch.rand(2, 3, 30, 34, generator=torch.Generator().manual_seed(10), dtype=torch.float64)
+    kept = x.clone()
+    deblur_field(x, field, method, **options)
+    assert torch.equal(x, kept)
+
+
 def test_regions_crop_kernels_to_their_support():
     kern = torch.zeros(1, 1, 31, 31, dtype=torch.float64)
     kern[0, 0, 15, 15:18] = 1 / 3  # reaches 2 px: k' = 5

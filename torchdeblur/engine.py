@@ -697,7 +697,8 @@ def deconvolve_regions(
         field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``, kernels
             ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
         deconvolve: ``f(tiles (N, C, Th, Tw), psfs (N, k', k')) -> (N, C, Th, Tw)``; it sees
-            a tile's outer edge as an image boundary (so it should handle boundaries).
+            a tile's outer edge as an image boundary (so it should handle boundaries). A
+            chunk of one cell passes views of ``blurred``, which it must not write to.
         margin: pixels of context around each window's support, discarded after the solve;
             ``None`` = ``2 support_radius(kernels)`` (the reach of the PSF's blur and of its
             inverse's boundary ringing).
@@ -744,18 +745,21 @@ def deconvolve_regions(
     for first in range(0, len(cells), step):
         chunk = cells[first: first + step]
         n = len(chunk)
-        tiles = torch.stack([x[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] for i, j in chunk], dim=1)
+
+        def cut(a: torch.Tensor) -> torch.Tensor:  # (B * n, C', th, tw): the chunk's tiles, a view for one cell
+            parts = [a[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] for i, j in chunk]
+            return (torch.stack(parts, dim=1) if n > 1 else parts[0][:, None]).reshape(b * n, a.shape[1], th, tw)
+
         psfs = torch.stack([kernels[:, i, j] for i, j in chunk], dim=1)  # (B, n, k, k)
         if trusted is None:
-            out = deconvolve(tiles.reshape(b * n, c, th, tw), psfs.reshape(b * n, k, k))
+            out = deconvolve(cut(x), psfs.reshape(b * n, k, k))
         else:
-            weights = torch.stack([trusted[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] for i, j in chunk], dim=1)
-            out = deconvolve(tiles.reshape(b * n, c, th, tw), psfs.reshape(b * n, k, k), weights.reshape(b * n, 1, th, tw))
+            out = deconvolve(cut(x), psfs.reshape(b * n, k, k), cut(trusted))
         if tuple(out.shape) != (b * n, c, th, tw):
             raise ShapeError(f"`deconvolve` must return tiles of shape {(b * n, c, th, tw)}, got {tuple(out.shape)}")
         out = out.to(dtype).view(b, n, c, th, tw)
         for m, (i, j) in enumerate(chunk):
-            result[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw] += out[:, m] * (rw[i][:, None] * cw[j][None, :])
+            result[:, :, rows[i]: rows[i] + th, cols[j]: cols[j] + tw].addcmul_(out[:, m], rw[i][:, None] * cw[j][None, :])
     return restore(result.to(blurred.dtype))
 
 
