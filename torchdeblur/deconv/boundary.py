@@ -75,12 +75,12 @@ def _interp(a: torch.Tensor, b: torch.Tensor, n: int) -> torch.Tensor:
 def _dst1(x: torch.Tensor, dim: int) -> torch.Tensor:
     """Type-I discrete sine transform along ``dim``: ``X_k = sum_j x_j sin(pi j k / (n + 1))``.
 
-    Through the FFT of the odd extension ``[0, x, 0, -reversed(x)]`` of length ``2 (n + 1)``.
+    Through the real FFT of the odd extension ``[0, x, 0, -reversed(x)]`` of length ``2 (n + 1)``.
     """
     x = x.movedim(dim, -1)
     z = torch.zeros_like(x[..., :1])
     ext = torch.cat([z, x, z, -x.flip(-1)], dim=-1)
-    out = -torch.fft.fft(ext, dim=-1).imag[..., 1 : x.shape[-1] + 1] / 2
+    out = -torch.fft.rfft(ext, dim=-1).imag[..., 1 : x.shape[-1] + 1] / 2
     return out.movedim(-1, dim)
 
 
