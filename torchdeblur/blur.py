@@ -144,7 +144,7 @@ def spatially_variant_blur(
             ``1`` (default) is the most accurate; smaller is cheaper (tiles ``(1 + overlap)``
             cells wide per axis).
         method: ``"auto"`` (as measured on CPU: direct convolution with kornia's ``filter2d``
-            for float32 kernels up to ``k = 13`` (float64: ``k = 3``), FFT for larger ones, see
+            for float32 kernels up to ``k = 9`` (float64: ``k = 3``), FFT for larger ones, see
             :data:`FFT_FROM_KERNEL_SIZE`), ``"fft"`` or ``"direct"``; all give the same
             result to rounding.
 

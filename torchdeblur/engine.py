@@ -79,10 +79,11 @@ SPECTRA_BYTES = 2**30
 """Kernel spectra up to this size are cached by :class:`FieldOperator` for every later call
 (a 3 x 4 field at 12 MP holds about 200 MB); larger ones are recomputed per chunk and call."""
 
-FFT_FROM_KERNEL_SIZE = {torch.float32: 15, torch.float64: 5}
+FFT_FROM_KERNEL_SIZE = {torch.float32: 11, torch.float64: 5}
 """Kernel extent from which ``method="auto"`` convolves tiles by FFT instead of directly (kornia
 ``filter2d``), by compute dtype. Measured on 2 CPU threads (``scripts/bench_blur.py``, "method
-crossover", 768 x 1024 RGB, 3 x 4 grid): in float32 direct is faster up to k = 13; PyTorch's
+crossover", 768 x 1024 RGB, 3 x 4 grid, the block tiling): in float32 direct is faster up to
+k = 9 (0.082 s against 0.099 s), FFT from k = 11 (0.106 s against 0.122 s); PyTorch's
 CPU float64 convolution has no fast kernel, so there FFT wins from k = 5 on. GPUs convolve
 float64 fast too: there the float32 rule is used."""
 
