@@ -83,7 +83,8 @@ FFT_FROM_KERNEL_SIZE = {torch.float32: 11, torch.float64: 5}
 """Kernel extent from which ``method="auto"`` convolves tiles by FFT instead of directly (kornia
 ``filter2d``), by compute dtype. Measured on 2 CPU threads (``scripts/bench_blur.py``, "method
 crossover", 768 x 1024 RGB, 3 x 4 grid, the block tiling): in float32 direct is faster up to
-k = 9 (0.082 s against 0.099 s), FFT from k = 11 (0.106 s against 0.122 s); PyTorch's
+k = 9 (0.035 s against 0.041 s), FFT from k = 11 (0.041 s against 0.043 s; at k = 13 0.042 s
+against 0.054 s); PyTorch's
 CPU float64 convolution has no fast kernel, so there FFT wins from k = 5 on. GPUs convolve
 float64 fast too: there the float32 rule is used."""
 

@@ -17,5 +17,7 @@ translation_threshold: 0.1
 field_tolerance: 0.25     # px RMS (plan.FIELD_TOLERANCE: measured in scripts/error_vs_runtime.py)
 blur_threshold: 0.5
 time_budget: 30        # seconds of deconvolution by the plan's estimate; the plan keeps the most accurate field within it
-                       # (30: the 12 MP bench's default restore, a tensor, within 40x its FFT floor, issue 11)
+                       # (scripts/bench_engine.py's 12 MP restore, a tensor: 1x1 at 19.9x its FFT floor on
+                       # 2026-12-15 (floor 1.19 s); 2x2 at 43.4x, +3.35 dB, on a faster machine on 2026-12-18
+                       # (floor 0.55 s), where 30 s is 55 floors: a budget in seconds is not one in floors)
 memory_budget: null     # GiB; null = half the memory available when it starts

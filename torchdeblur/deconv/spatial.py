@@ -205,9 +205,11 @@ def wiener_field(
             (:func:`~torchdeblur.deconv.wiener.masked_wiener`, ``num_iter`` conjugate-gradient
             steps); an image without clipped pixels keeps the one-FFT filter.
         blocks: filter on the engine's blocks: one transform per block instead of one per
-            window (12 MP RGB, 3 x 4 field: 4.3 s against 9.2 s, ``scripts/bench_engine.py``),
-            +0.2 to +2.2 dB where cells are large against the PSF, but as much as 6 dB worse
-            where long PSFs ring from a block's cut (measured in
+            window (12 MP RGB, 3 x 4 field: 1.9 s against 3.5 s, ``scripts/bench_engine.py``),
+            +0.2 to +2.2 dB on ``scripts/deblur_quality.py``'s scenes and the 12 MP bench, but
+            1.0 to 1.3 dB worse on ``scripts/error_vs_runtime.py``'s long scene at 12 MP (cells
+            of 1008 px, k = 73 to 85) and as much as 6 dB worse at 1 MP, where long PSFs under
+            a weak prior ring from a block's cut (measured in
             :func:`~torchdeblur.engine.filter_margin`).
 
     Returns:
