@@ -23,6 +23,7 @@ from .motion import Motion, estimate_gyro_bias
 from .pipeline import Deblur, PipelineConfig, Restoration, deblur, restore
 from .plan import Plan, make_plan
 from .psf import homographies, psf_field, rasterize
+from .allocator import reuse_freed_memory
 
 __all__ = [
     "color",
@@ -55,6 +56,7 @@ __all__ = [
     "read_image",
     "read_imu",
     "restore",
+    "reuse_freed_memory",
     "spatially_variant_blur",
     "spatially_variant_blur_adjoint",
     "srgb_to_linear",

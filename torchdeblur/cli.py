@@ -15,6 +15,7 @@ from typing import List, Optional
 
 import torch
 
+from .allocator import reuse_freed_memory
 from .errors import TorchDeblurError
 
 DEMO_SIZE = (384, 512)
@@ -398,5 +399,12 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
 
 
+def entry() -> int:
+    """The ``torchdeblur`` command: :func:`main` in a process that keeps its freed memory for reuse
+    (:func:`~torchdeblur.allocator.reuse_freed_memory`: about half the time at 12 MP)."""
+    reuse_freed_memory()
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(entry())

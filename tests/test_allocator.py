@@ -1,0 +1,40 @@
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+PROBE = textwrap.dedent("""
+    import sys, torch
+    from torchdeblur.allocator import reuse_freed_memory
+
+    def rss():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * 4096
+
+    applied = reuse_freed_memory() if sys.argv[1] == "reuse" else None
+    x = torch.ones(200 * 2**20 // 4)  # 200 MB, above glibc's own mmap threshold
+    held = rss()
+    del x
+    print(applied, (held - rss()) / 2**20)
+""")
+
+
+def freed_mib(mode: str):
+    out = subprocess.run([sys.executable, "-c", PROBE, mode], capture_output=True, text=True, check=True).stdout.split()
+    return out[0], float(out[1])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt: Linux only")
+def test_freed_arrays_stay_in_the_process_for_reuse():
+    # by default a freed 200 MB array goes back to the system; after reuse_freed_memory it stays
+    assert freed_mib("default")[1] > 150
+    applied, given_back = freed_mib("reuse")
+    assert applied == "True" and given_back < 10
+
+
+def test_the_command_keeps_freed_memory():
+    from importlib.metadata import entry_points
+
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "torchdeblur"]
+    assert script.value == "torchdeblur.cli:entry"

@@ -1,0 +1,54 @@
+"""Keep freed memory in the process, so that large arrays are not faulted in afresh each time.
+
+glibc's ``malloc`` serves every array above its mmap threshold (128 KiB, raised by itself to at
+most 32 MiB) with a fresh ``mmap`` and returns it to the system when it is freed. A 12 MP RGB
+float32 image is 146 MB: every temporary of that size, in every FFT and element-wise pass, is
+then zero-filled by the kernel one 4 KiB page at a time on first touch. That costs as much as
+the pass itself. :func:`reuse_freed_memory` raises both thresholds, so freed arrays stay in the
+process's heap and are reused.
+
+Measured by ``scripts/bench_allocator.py`` (``scripts/results/bench_allocator.md``): at 12 MP
+RGB the per-region hyper-Laplacian on a 2 x 2 field, and the FFT floor itself, take about half
+the time. The multiple of the floor stays about the same, since the floor gains as much. The
+process's peak resident memory grows by about 0.5 GB (freed arrays it keeps).
+
+It is process-wide, so the library never calls it on its own. The ``torchdeblur`` command calls
+it at start (:func:`torchdeblur.cli.entry`). A program that restores large photos may call it
+once before the work.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import sys
+
+__all__ = ["reuse_freed_memory"]
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+_LIMIT = 2**31 - 1
+"""Both thresholds, bytes (the largest ``int`` mallopt takes): arrays up to 2 GiB come from the
+heap, and free memory at its top is returned to the system once it exceeds 2 GiB."""
+
+
+def reuse_freed_memory() -> bool:
+    """Raise glibc's mmap and trim thresholds for this process (see the module's docstring).
+
+    Returns:
+        ``True`` where both were set (Linux with glibc), ``False`` elsewhere (nothing changed).
+
+    Example:
+        >>> isinstance(reuse_freed_memory(), bool)
+        True
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (e.g. musl has no mallopt)
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, _LIMIT)) and bool(mallopt(_M_TRIM_THRESHOLD, _LIMIT))
