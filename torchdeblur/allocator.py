@@ -7,10 +7,17 @@ then zero-filled by the kernel one 4 KiB page at a time on first touch. That cos
 the pass itself. :func:`reuse_freed_memory` raises both thresholds, so freed arrays stay in the
 process's heap and are reused.
 
-Measured by ``scripts/bench_allocator.py`` (``scripts/results/bench_allocator.md``): at 12 MP
-RGB the per-region hyper-Laplacian on a 2 x 2 field, and the FFT floor itself, take about half
-the time. The multiple of the floor stays about the same, since the floor gains as much. The
-process's peak resident memory grows by about 0.5 GB (freed arrays it keeps).
+Measured by ``scripts/bench_allocator.py`` (``scripts/results/bench_allocator.md``), at 12 MP
+RGB in fresh processes:
+
+- the per-region hyper-Laplacian on a 2 x 2 field takes 1.8x less time;
+- the per-window Wiener takes 1.4-1.6x less;
+- the FFT floor takes 2.1-2.6x less, so the multiples of the floor grow;
+- the plan's estimates, calibrated on small arrays, hold at 12 MP: the default restore spends
+  29-30 s of its 30 s budget, where without it the same plan spent 11 and 25 s (45 s in an
+  earlier run of the script);
+- the process's peak resident memory grows by 0.3-0.5 GB (the freed arrays it keeps; what it
+  keeps is also missing from the available memory later plans in the process see).
 
 It is process-wide, so the library never calls it on its own. The ``torchdeblur`` command calls
 it at start (:func:`torchdeblur.cli.entry`). A program that restores large photos may call it
