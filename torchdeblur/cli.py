@@ -401,7 +401,7 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def entry() -> int:
     """The ``torchdeblur`` command: :func:`main` in a process that keeps its freed memory for reuse
-    (:func:`~torchdeblur.allocator.reuse_freed_memory`: about half the time at 12 MP)."""
+    (:func:`~torchdeblur.allocator.reuse_freed_memory`: 1.3-1.8x less time at 12 MP)."""
     reuse_freed_memory()
     return main()
 
