@@ -46,7 +46,8 @@ def reuse_freed_memory() -> bool:
         ``True`` where both were set (Linux with glibc), ``False`` elsewhere (nothing changed).
 
     Example:
-        >>> isinstance(reuse_freed_memory(), bool)
+        >>> import torchdeblur as td
+        >>> td.reuse_freed_memory()  # doctest: +SKIP
         True
     """
     if not sys.platform.startswith("linux"):
