@@ -46,17 +46,11 @@ import torch
 sys.path.insert(0, {str(ROOT)!r})
 import torchdeblur as td
 applied = td.reuse_freed_memory() if {mode!r} == "reuse" else False
-from torchdeblur.bench import SCENES, _astronaut
-from torchdeblur.camera import Camera
-from torchdeblur.data import hand_shake
+from torchdeblur.bench import SCENES, scene_inputs
 from torchdeblur.deconv import deblur_field
 h, w = {SIZE}
 spec = SCENES["global"]
-cam = Camera.from_profile("iphone13-wide", image_size=(h, w), readout_time=spec["readout_time"])
-log = hand_shake(duration=1.0, seed=0, rms=spec["rms"])
-field = td.psf_field(log, cam, spec["exposure"], grid=spec["grid"])
-image = _astronaut(h, w)
-blurred = td.spatially_variant_blur(image, field)
+cam, log, field, image, blurred = scene_inputs((h, w), "global")
 
 def timed(fn):
     t0 = time.perf_counter()

@@ -40,7 +40,7 @@ from .errors import InputValueError
 from .pipeline import deblur, restore as restore_fn
 from .psf import psf_field
 
-__all__ = ["QUICK", "SCENES", "Stage", "bench", "format_table", "parse_method", "peak_memory"]
+__all__ = ["QUICK", "SCENES", "Stage", "bench", "format_table", "parse_method", "peak_memory", "scene_inputs"]
 
 SCENES: Dict[str, dict] = {
     "global": dict(rms=(0.08, 0.08, 0.03), exposure=(0.4, 0.5), readout_time=0.0, grid=(3, 4)),
@@ -156,11 +156,7 @@ def bench(
     spec = SCENES[scene]
     dev = torch.device(device)
     h, w = size
-    cam = Camera.from_profile("iphone13-wide", image_size=(h, w), readout_time=spec["readout_time"])
-    log = hand_shake(duration=1.0, seed=0, rms=spec["rms"])
-    field = psf_field(log, cam, spec["exposure"], grid=spec["grid"], device=dev)
-    image = _astronaut(h, w).to(dev)
-    blurred = spatially_variant_blur(image, field)
+    cam, log, field, image, blurred = scene_inputs(size, scene, device)
     crop = min(field.kernel_size, (min(h, w) - 1) // 2)
 
     def error(restored: torch.Tensor) -> float:
@@ -207,6 +203,19 @@ def bench(
         "input_psnr": error(blurred),
         "stages": [asdict(s) for s in stages],
     }
+
+
+def scene_inputs(size: Tuple[int, int], scene: str = "global", device: str = "cpu"):
+    """The inputs :func:`bench` times: ``(camera, log, field, image, blurred)`` for a scene of
+    :data:`SCENES` at ``size = (H, W)``: the iPhone 13 wide camera, 1 s of synthetic hand shake
+    (seed 0), the scene's field, scikit-image's astronaut ``(1, 3, H, W)`` and its blur by the field."""
+    spec = SCENES[scene]
+    h, w = size
+    cam = Camera.from_profile("iphone13-wide", image_size=(h, w), readout_time=spec["readout_time"])
+    log = hand_shake(duration=1.0, seed=0, rms=spec["rms"])
+    field = psf_field(log, cam, spec["exposure"], grid=spec["grid"], device=torch.device(device))
+    image = _astronaut(h, w).to(device)
+    return cam, log, field, image, spatially_variant_blur(image, field)
 
 
 def _astronaut(h: int, w: int) -> torch.Tensor:
