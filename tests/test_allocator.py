@@ -38,3 +38,16 @@ def test_the_command_keeps_freed_memory():
 
     (script,) = [e for e in entry_points(group="console_scripts") if e.name == "torchdeblur"]
     assert script.value == "torchdeblur.cli:entry"
+
+
+@pytest.mark.parametrize("command,reused", [(["bench", "--quick"], False), (["demo"], True)])
+def test_the_command_reuses_freed_memory_except_to_bench(monkeypatch, command, reused):
+    # bench's peak-memory column needs each stage's memory given back
+    from torchdeblur import cli
+
+    calls = []
+    monkeypatch.setattr(cli, "reuse_freed_memory", lambda: calls.append(True))
+    monkeypatch.setattr(cli, f"cmd_{command[0]}", lambda args: 0)
+    assert cli.main(command, reuse_memory=True) == 0
+    assert calls == ([True] if reused else [])
+    assert cli.main(command) == 0 and len(calls) == reused  # main alone, as tests call it: never

@@ -389,9 +389,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Optional[List[str]] = None) -> int:
+def main(argv: Optional[List[str]] = None, *, reuse_memory: bool = False) -> int:
+    """Run one command; ``reuse_memory``: first keep this process's freed memory for reuse
+    (:func:`~torchdeblur.allocator.reuse_freed_memory`), for every command but ``bench``, whose
+    peak-memory column needs each stage's memory given back."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if reuse_memory and args.run is not cmd_bench:
+        reuse_freed_memory()
     try:
         return args.run(args)
     except (TorchDeblurError, FileNotFoundError, FileExistsError, ValueError, TypeError, ImportError) as exc:
@@ -401,9 +406,9 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def entry() -> int:
     """The ``torchdeblur`` command: :func:`main` in a process that keeps its freed memory for reuse
-    (:func:`~torchdeblur.allocator.reuse_freed_memory`: 1.3-1.8x less time at 12 MP)."""
-    reuse_freed_memory()
-    return main()
+    (:func:`~torchdeblur.allocator.reuse_freed_memory`: 1.3-1.8x less time at 12 MP), except
+    ``bench``, which times the library as a program that does not call it gets it."""
+    return main(reuse_memory=True)
 
 
 if __name__ == "__main__":
