@@ -17,6 +17,7 @@ from torchdeblur.deconv.hyper_laplacian import (
     NOISE_FLOOR,
     _Fourier,
     _grad,
+    _solve,
     beta_schedule,
     default_lambda,
     deconvolve_regions,
@@ -529,6 +530,25 @@ def test_gradcheck_gaussian_prior():
     psf = _asymmetric_psf(3, seed=22).requires_grad_()
     fn = lambda img, k: hyper_laplacian(img, k, weight=50.0, alpha=2.0, beta_max=8.0)  # noqa: E731
     assert torch.autograd.gradcheck(fn, (x, psf), eps=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("border", ["masked", "liu_jia", "circular"])
+@pytest.mark.parametrize("alpha", [2.0 / 3.0, 1.0, 0.8, 1.5, 2.0])
+@pytest.mark.parametrize("clipped", [False, True])
+def test_solver_loop_that_reuses_its_arrays_matches_the_autograd_loop(monkeypatch, border, alpha, clipped):
+    # without autograd the loop shrinks in place, reuses its scratch arrays and lets SciPy's
+    # inverse transform overwrite the spectra (its route forced here for small images); the
+    # autograd loop allocates every array afresh and takes torch's transforms
+    monkeypatch.setattr("torchdeblur._fft.SCIPY_FROM_PIXELS", 0)
+    y = torch.rand(2, 3, 23, 30, generator=_gen(31), dtype=F64)
+    psf = _asymmetric_psf(5, seed=32)[None, None]
+    lam = torch.tensor([300.0, 800.0], dtype=F64).reshape(2, 1, 1, 1)
+    trusted = (torch.rand(2, 1, 23, 30, generator=_gen(33), dtype=F64) > 0.2).to(F64) if clipped else None
+    betas = beta_schedule(1.0, 64.0)
+    out = _solve(y, psf, lam, alpha, betas, 1, border, None, None, trusted)
+    ref = _solve(y.clone().requires_grad_(), psf, lam, alpha, betas, 1, border, None, None, trusted).detach()
+    assert torch.allclose(out, ref, rtol=0, atol=1e-10)
+    assert not torch.equal(out, y)
 
 
 @pytest.mark.parametrize("alpha", [0.5, 2.0 / 3.0, 1.0])

@@ -12,7 +12,13 @@ SCIPY_FROM_PIXELS = 2_000_000
 """Transform size (pixels of one 2-D transform) from which :func:`irfft2` takes SciPy's pocketfft."""
 
 
-def irfft2(spec: torch.Tensor, s: Tuple[int, int], norm: Optional[str] = None) -> torch.Tensor:
+def irfft2(
+    spec: torch.Tensor,
+    s: Tuple[int, int],
+    norm: Optional[str] = None,
+    *,
+    overwrite: bool = False,
+) -> torch.Tensor:
     """``torch.fft.irfft2(spec, s=s, norm=norm)``, by the faster of two two-step routes on the CPU.
 
     The inverse real transform is the slow half of every FFT convolution here (the forward one
@@ -25,6 +31,10 @@ def irfft2(spec: torch.Tensor, s: Tuple[int, int], norm: Optional[str] = None) -
     and on other devices; SciPy's two steps (on ``torch.get_num_threads()`` workers) for large
     CPU ones.
 
+    ``overwrite=True``: ``spec`` may be destroyed, and SciPy's complex step then works in place
+    instead of faulting in a fresh array of the spectrum's size page by page (an iterative
+    solver's loop: torch's own out= variants copy internally and were slower still).
+
     Example:
         >>> spec = torch.fft.rfft2(torch.rand(2, 9, 12, dtype=torch.float64))
         >>> bool(torch.allclose(irfft2(spec, (9, 12)), torch.fft.irfft2(spec, s=(9, 12))))
@@ -36,7 +46,7 @@ def irfft2(spec: torch.Tensor, s: Tuple[int, int], norm: Optional[str] = None) -
     ):
         return torch.fft.irfft(torch.fft.ifft(spec, n=n0, dim=-2, norm=norm), n=n1, dim=-1, norm=norm)
     workers = torch.get_num_threads()
-    rows = scipy.fft.ifft(spec.detach().resolve_conj().numpy(), n=n0, axis=-2, norm=norm, workers=workers)
+    rows = scipy.fft.ifft(spec.detach().resolve_conj().numpy(), n=n0, axis=-2, norm=norm, workers=workers, overwrite_x=overwrite)
     return torch.from_numpy(scipy.fft.irfft(rows, n=n1, axis=-1, norm=norm, workers=workers, overwrite_x=True))
 
 

@@ -200,13 +200,14 @@ def _difference_otfs(size: Tuple[int, int], dtype, device) -> Tuple[torch.Tensor
     return dx, dy
 
 
-def _grad(x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+def _grad(x: torch.Tensor, out: Optional[Tuple[torch.Tensor, torch.Tensor]] = None) -> Tuple[torch.Tensor, torch.Tensor]:
     """Circular forward differences ``(x[u + 1] - x[u], x[v + 1] - x[v])``, each written in one
-    pass (``torch.roll`` first copies: 1.10 s against 0.21 s at 12 MP RGB, 2 threads); under
-    autograd by ``torch.diff`` (``out=`` has no gradient)."""
+    pass (``torch.roll`` first copies: 1.10 s against 0.21 s at 12 MP RGB, 2 threads), into
+    ``out`` (two tensors like ``x``) where given; under autograd by ``torch.diff`` (``out=``
+    has no gradient)."""
     if torch.is_grad_enabled() and x.requires_grad:
         return torch.diff(x, dim=-1, append=x[..., :1]), torch.diff(x, dim=-2, append=x[..., :1, :])
-    gx, gy = torch.empty_like(x), torch.empty_like(x)
+    gx, gy = (torch.empty_like(x), torch.empty_like(x)) if out is None else out
     torch.sub(x[..., 1:], x[..., :-1], out=gx[..., :-1])
     torch.sub(x[..., :1], x[..., -1:], out=gx[..., -1:])
     torch.sub(x[..., 1:, :], x[..., :-1, :], out=gy[..., :-1, :])
@@ -214,9 +215,10 @@ def _grad(x: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
     return gx, gy
 
 
-def _grad_adjoint(wx: torch.Tensor, wy: torch.Tensor) -> torch.Tensor:
-    """The transpose of :func:`_grad`: ``(wx[u - 1] - wx[u]) + (wy[v - 1] - wy[v])``, in place on one array."""
-    g = torch.neg(wx).sub_(wy)
+def _grad_adjoint(wx: torch.Tensor, wy: torch.Tensor, out: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """The transpose of :func:`_grad`: ``(wx[u - 1] - wx[u]) + (wy[v - 1] - wy[v])``, in place
+    on one array (``out`` where given)."""
+    g = torch.neg(wx, out=out).sub_(wy)
     g[..., 1:].add_(wx[..., :-1])
     g[..., :1].add_(wx[..., -1:])
     g[..., 1:, :].add_(wy[..., :-1, :])
@@ -225,7 +227,10 @@ def _grad_adjoint(wx: torch.Tensor, wy: torch.Tensor) -> torch.Tensor:
 
 
 class _Fourier:
-    """Transfer functions of one problem, computed once: ``|K|^2``, ``|Dx|^2 + |Dy|^2``, ``conj(K)``."""
+    """Transfer functions of one problem, computed once: ``|K|^2``, ``|Dx|^2 + |Dy|^2``, ``conj(K)``.
+
+    The steps take ``scratch`` tensors for the solver's loop to reuse (see
+    :func:`~torchdeblur._fft.irfft2`); ``None``: fresh tensors (autograd)."""
 
     def __init__(self, psf: torch.Tensor, size: Tuple[int, int], lam: torch.Tensor):
         self.size = size
@@ -237,17 +242,18 @@ class _Fourier:
         self.lam_k2 = lam * self.k2
         self.lam_kconj = lam * self.k.conj()
 
-    def blur(self, x_hat: torch.Tensor) -> torch.Tensor:
-        return irfft2(self.k * x_hat, s=self.size)
+    def blur(self, x_hat: torch.Tensor, scratch=None) -> torch.Tensor:
+        return irfft2(torch.mul(self.k, x_hat, out=scratch), s=self.size, overwrite=True)
 
     def data_term(self, y: torch.Tensor) -> torch.Tensor:
         """``lam conj(K) Y``."""
         spec = torch.fft.rfft2(y)
         return spec * self.lam_kconj if spec.requires_grad or self.lam_kconj.requires_grad else spec.mul_(self.lam_kconj)
 
-    def x_step(self, data: torch.Tensor, wx: torch.Tensor, wy: torch.Tensor, beta: float) -> torch.Tensor:
-        """Solve ``(lam K^T K + beta D^T D) x = lam K^T y + beta D^T w``; returns ``X`` (Fourier)."""
-        rhs = torch.fft.rfft2(_grad_adjoint(wx, wy)).mul_(beta).add_(data)
+    def x_step(self, data: torch.Tensor, wx: torch.Tensor, wy: torch.Tensor, beta: float, scratch=None) -> torch.Tensor:
+        """Solve ``(lam K^T K + beta D^T D) x = lam K^T y + beta D^T w``; returns ``X`` (Fourier)
+        (``scratch``: real, like ``wx``, for ``D^T w``)."""
+        rhs = torch.fft.rfft2(_grad_adjoint(wx, wy, out=scratch)).mul_(beta).add_(data)
         return rhs.div_(self.lam_k2 + beta * self.d2)
 
 
@@ -280,21 +286,33 @@ def _solve(
     data = ops.data_term(ext)
     x = ext
     masked = border == "masked" and size != (h, w)
+    # without autograd the steps write into arrays allocated once where they can (the first
+    # pass allocates them): D^T w, the gradients (shrunk in place), the blur's spectrum
+    reuse = not (torch.is_grad_enabled() and (y.requires_grad or lam.requires_grad or psf.requires_grad))
+    scratch = grads = blur_spec = None
     step = 0
     for beta in betas:
         for _ in range(inner_iterations):
-            gx, gy = _grad(x)
-            wx = _shrink(gx, beta, alpha)
-            wy = _shrink(gy, beta, alpha)
+            grads = _grad(x, grads if reuse else None)
+            wx = _shrink(grads[0], beta, alpha, out=grads[0] if reuse else None)
+            wy = _shrink(grads[1], beta, alpha, out=grads[1] if reuse else None)
+            if reuse and scratch is None:
+                scratch = torch.empty_like(ext)
             for _ in range(1 if trusted is None else MASK_REFRESHES):
-                x_hat = ops.x_step(data, wx, wy, beta)
+                x_hat = ops.x_step(data, wx, wy, beta, scratch=scratch)
                 if masked or trusted is not None:
                     # the pixels outside the image (and discarded ones) are unknown: the blur of x there
-                    blur = ops.blur(x_hat)
+                    blur_spec = torch.empty_like(x_hat) if reuse and blur_spec is None else blur_spec
+                    blur = ops.blur(x_hat, scratch=blur_spec)
                     kx = blur if masked else ext.clone()
-                    kx[..., :h, :w] = y if trusted is None else torch.lerp(blur[..., :h, :w], y, trusted)
+                    if trusted is None:
+                        kx[..., :h, :w] = y
+                    elif reuse:
+                        torch.lerp(blur[..., :h, :w], y, trusted, out=kx[..., :h, :w])
+                    else:
+                        kx[..., :h, :w] = torch.lerp(blur[..., :h, :w], y, trusted)
                     data = ops.data_term(kx)
-            x = irfft2(x_hat, s=size)
+            x = irfft2(x_hat, s=size, overwrite=True)
             if callback is not None:
                 callback(step, x[..., :h, :w])
             step += 1

@@ -144,27 +144,27 @@ def shrink(v: torch.Tensor, beta: float, alpha: float = 2.0 / 3.0, *, iterations
     return _shrink(v, beta, alpha, iterations)
 
 
-def _shrink(v: torch.Tensor, beta: float, alpha: float, iterations: int = 12) -> torch.Tensor:
-    """:func:`shrink` without the checks (the solver's inner loop)."""
-    a = v.abs()
+def _shrink(v: torch.Tensor, beta: float, alpha: float, iterations: int = 12, out=None) -> torch.Tensor:
+    """:func:`shrink` without the checks (the solver's inner loop); ``out``: a tensor like ``v``
+    (``v`` itself included) to write the result into, so that the loop reuses its memory
+    (a fresh 12 MP array costs more in page faults than the shrinkage itself)."""
     if abs(alpha - 1.0) < 1e-12:
-        return torch.sign(v) * (a - 1.0 / beta).clamp(min=0.0)
+        sign = torch.sign(v)
+        return torch.abs(v, out=out).sub_(1.0 / beta).clamp_(min=0.0).mul_(sign)
     if abs(alpha - 2.0) < 1e-12:
-        return v * (beta / (beta + 2.0))
+        return torch.mul(v, beta / (beta + 2.0), out=out)
+    beta_t = torch.tensor(beta, dtype=v.dtype, device=v.device)
+    if alpha > 1.0:
+        return torch.mul(torch.sign(v), _shrink_newton(v.abs(), beta_t, alpha, iterations), out=out)
+    t = threshold(beta, alpha)
+    keep = torch.gt(v, t).logical_or_(torch.lt(v, -t))  # |v| > t, without a full-size float |v|
+    sub = v[keep]
     if abs(alpha - 0.5) < 1e-12 or abs(alpha - 2.0 / 3.0) < 1e-12:
         # closed form on the elements above the threshold only (the rest are 0): most image
         # gradients are below it, so this is several times faster than evaluating everywhere
-        keep = a > threshold(beta, alpha)
-        sub = v[keep]
-        branch = _branch_half if alpha < 0.6 else _branch_two_thirds
-        out = torch.zeros_like(v)
-        out[keep] = branch(sub.abs(), beta) * torch.sign(sub)
-        return out
-    beta_t = torch.tensor(beta, dtype=v.dtype, device=v.device)
-    if alpha > 1.0:
-        return torch.sign(v) * _shrink_newton(a, beta_t, alpha, iterations)
-    keep = a > threshold(beta, alpha)
-    sub = v[keep]
-    out = torch.zeros_like(v)
-    out[keep] = _shrink_newton(sub.abs(), beta_t, alpha, iterations) * torch.sign(sub)
+        values = (_branch_half if alpha < 0.6 else _branch_two_thirds)(sub.abs(), beta) * torch.sign(sub)
+    else:
+        values = _shrink_newton(sub.abs(), beta_t, alpha, iterations) * torch.sign(sub)
+    out = torch.zeros_like(v) if out is None else out.zero_()
+    out[keep] = values
     return out
