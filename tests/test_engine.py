@@ -6,7 +6,16 @@ import pytest
 import torch
 
 from torchdeblur.blur import BORDER_TYPES, spatially_variant_blur, spatially_variant_blur_adjoint
-from torchdeblur.engine import FieldOperator, deconvolve_regions, kernel_support, support_radius
+from torchdeblur.engine import (
+    REGION_WORK_LIMIT,
+    FieldOperator,
+    deconvolve_regions,
+    filter_regions,
+    kernel_support,
+    region_grid,
+    support_radius,
+)
+from torchdeblur.errors import TorchDeblurWarning
 from torchdeblur.field import PSFField
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -297,3 +306,47 @@ def test_filtered_blocks_keep_an_unblurred_image():
     delta[..., 4, 4] = 1.0
     y = torch.rand(1, 3, 40, 50, dtype=torch.float64)
     torch.testing.assert_close(wiener_field(y, PSFField(delta, (40, 50)), blocks=True), y, rtol=0, atol=1e-12)
+
+
+def test_a_dense_field_is_solved_per_region_on_a_coarser_grid_within_the_work_limit():
+    # 5 px cells against 24 px of context (k = 25): each tile is most of the image. Rows:
+    # 12 cells cut 12 image lengths, 8 cut 8 (tiles clipped to the 60 rows); columns: 16 cells
+    # cut 16 * 58 / 80 = 11.6 image lengths, 10 cut 10 * 64 / 80 = 8.0, 11 cut 8.7
+    assert REGION_WORK_LIMIT == 8.0
+    kernels = torch.rand(12, 16, 25, 25, generator=torch.Generator().manual_seed(3))
+    field = PSFField.from_kernels(kernels / kernels.sum(dim=(-2, -1), keepdim=True), (60, 80))
+    x = torch.rand(2, 3, 60, 80, generator=torch.Generator().manual_seed(4))
+    solved = []
+
+    def identity(tiles, psfs):
+        solved.append(psfs.shape[0])
+        return tiles
+
+    with pytest.warns(TorchDeblurWarning, match="12x16 field's regions .* solved on 8x10 cells"):
+        out = deconvolve_regions(x, field, identity)
+    assert sum(solved) == 2 * 8 * 10
+    assert torch.allclose(out, x, atol=1e-6)  # the coarse windows still sum to one
+    # the blocks' driver too (its tiles are blocks plus 8 r of context)
+    ones = lambda k, size: torch.ones(k.shape[0], size[1] // 2 + 1, size[0], dtype=torch.complex64)  # noqa: E731
+    with pytest.warns(TorchDeblurWarning, match="12x16 field's regions .* solved on"):
+        out = filter_regions(x, field, ones, lambda t, size: t, padded=False)
+    assert torch.allclose(out, x, atol=1e-5)
+
+
+def test_a_coarse_cell_takes_the_fields_blend_of_kernels_at_its_centre():
+    # 9 x 9 cells of 9 px: centres at 9 i + 4; the 3 x 3 coarse centres 27 a + 13 are the fine
+    # centres 3 a + 1, where that fine window is 1 and the others 0; between centres, a blend
+    kernels = torch.rand(2, 9, 9, 5, 5, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    with pytest.warns(TorchDeblurWarning, match="solved on 3x3"):
+        coarse = region_grid(kernels, (81, 81), lambda size, cells: cells * 8 / 3, 10, "hat", 1.0)
+    assert coarse.shape == (2, 3, 3, 5, 5)
+    assert torch.allclose(coarse, kernels[:, 1::3, 1::3], atol=1e-12)
+    with pytest.warns(TorchDeblurWarning):
+        two = region_grid(kernels, (81, 81), lambda size, cells: cells * 4, 10, "hat", 1.0)
+    # 2 cells: centres at 19.75 and 60.25, rounded to 20 (7/9 of the way from fine centre 13 to 22)
+    # and 60 (2/9 of the way from 58 to 67): bilinear blends of four kernels each
+    near = {0: {1: 2 / 9, 2: 7 / 9}, 1: {6: 7 / 9, 7: 2 / 9}}
+    for a in (0, 1):
+        for b in (0, 1):
+            blend = sum(wi * wj * kernels[:, i, j] for i, wi in near[a].items() for j, wj in near[b].items())
+            assert torch.allclose(two[:, a, b], blend, atol=1e-12)

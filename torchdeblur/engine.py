@@ -53,6 +53,7 @@ References:
 from __future__ import annotations
 
 from dataclasses import dataclass
+import warnings
 from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
@@ -63,11 +64,11 @@ from kornia.filters import filter2d
 from ._check import as_image_batch, check_choice, check_int
 from ._fft import fast_size, irfft2
 from ._image import compute_dtype
-from .errors import InputValueError, ShapeError
+from .errors import InputValueError, ShapeError, TorchDeblurWarning
 from .field import field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_margin", "support_radius", "transform_work"]
+__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "REGION_WORK_LIMIT", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_grid", "region_margin", "support_radius", "transform_work"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -659,6 +660,56 @@ def region_margin(radius: int) -> int:
     return 2 * radius
 
 
+REGION_WORK_LIMIT = 8.0
+"""The most tile pixels per image pixel along each axis (64 per pixel in all) that the per-region
+solvers (:func:`deconvolve_regions`, :func:`filter_regions`) cut. Cells much smaller than their
+tiles' context make every tile nearly the whole image, so the cost grows with the number of
+cells: the rolling-shutter field of ``torchdeblur bench --scene rolling`` (24 x 32 cells of
+50 px, 279 px kernels, 556 px of context, 1200 x 1600) had 172 image areas of tiles and its
+per-region Wiener filter took 129.6 s for 13.24 dB (input 12.45 dB). Such a field is solved on
+the densest coarser grid within the limit (:func:`region_grid`; there 8 x 8: about 12 s,
+14.1 dB; the per-region filter is no better on denser grids: 4 x 5 gave 16.0 dB, 6 x 7 13.0 dB).
+Ordinary fields are far below it: 12 MP at 3 x 4 cells and k = 65 cut 2.3 per axis, 768 x 1024
+at 12 x 16 cells and k = 51 5.2."""
+
+
+def region_grid(kernels: torch.Tensor, image_size: Tuple[int, int], work: Callable[[int, int], float], margin: int,
+                window: str, overlap: float) -> torch.Tensor:
+    """The kernels a per-region solver uses: ``kernels`` ``(B, gh, gw, k, k)`` as given where its
+    tiles stay within :data:`REGION_WORK_LIMIT`, else those of the densest coarser grid that does
+    (each axis on its own), with a :class:`~torchdeblur.errors.TorchDeblurWarning`.
+
+    ``work(size, cells)``: the tile pixels per image pixel along an axis of ``size`` pixels cut
+    into ``cells``. A coarse cell's kernel is the field's own blend at the coarse cell's centre
+    (the windows' weights there, as the forward model blends the kernels between centres).
+    """
+    (h, w), (gh, gw) = image_size, kernels.shape[1:3]
+
+    def cells_within(size: int, cells: int) -> int:
+        while cells > 1 and work(size, cells) > REGION_WORK_LIMIT:
+            cells -= 1
+        return cells
+
+    rows, cols = cells_within(h, gh), cells_within(w, gw)
+    if (rows, cols) == (gh, gw):
+        return kernels
+    warnings.warn(
+        f"the {gh}x{gw} field's regions would cut {work(h, gh) * work(w, gw):.0f} image areas of tiles "
+        f"(cells of {h // gh}x{w // gw} px with {margin} px of context each side); they are solved on {rows}x{cols} "
+        f"cells, each with the field's blend of kernels at its centre. Pass a coarser field, or use an operator "
+        f"solver (hyper_laplacian_field(solver='operator'), richardson_lucy_field, total_variation_field)",
+        TorchDeblurWarning,
+        stacklevel=4,
+    )
+
+    def weights(size: int, fine: int, coarse: int) -> torch.Tensor:  # (coarse, fine): fine windows at coarse centres
+        dense = partition_windows(size, fine, window=window, overlap=overlap, dtype=kernels.dtype, device=kernels.device).dense()
+        centres = ((torch.arange(coarse, dtype=torch.float64) + 0.5) * size / coarse - 0.5).round().long()
+        return dense[:, centres.to(kernels.device)].T
+
+    return torch.einsum("ai,bj,nijkl->nabkl", weights(h, gh, rows), weights(w, gw, cols), kernels)
+
+
 def _region_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
     """Tile starts and windows of one axis: equal-length tiles inside the image that hold each
     window's support plus ``margin`` (shifted inwards at the image's edges)."""
@@ -692,7 +743,9 @@ def deconvolve_regions(
     (:data:`CHUNK_BYTES`); the results are weighted by their windows and added:
     ``x = sum_ij w_ij . x_ij``. The kernels are cropped to their measured support
     (``k' = 2 support_radius + 1``, still centred). Since the windows sum to one, a uniform
-    field gives the single-PSF result away from tile edges.
+    field gives the single-PSF result away from tile edges. A field whose cells are small against
+    ``margin`` is solved on a coarser grid (:func:`region_grid`, :data:`REGION_WORK_LIMIT`), so
+    the cost stays within a fixed number of image areas whatever the grid.
 
     Args:
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
@@ -733,8 +786,13 @@ def deconvolve_regions(
     centre = kernels.shape[-1] // 2
     kernels = kernels[..., centre - r: centre + r + 1, centre - r: centre + r + 1]
     kernels = kernels.expand(b, *kernels.shape[1:]).to(dtype=dtype, device=x.device)
-    gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
     margin = region_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
+
+    def work(size: int, cells: int) -> float:
+        return cells * min(partition_windows(size, cells, window=window, overlap=overlap).length + 2 * margin, size) / size
+
+    kernels = region_grid(kernels, (h, w), work, margin, window, overlap)
+    gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
     rows, th, rw = _region_tiles(h, gh, margin, window, overlap, dtype, x.device)
     cols, tw, cw = _region_tiles(w, gw, margin, window, overlap, dtype, x.device)
     budget = CHUNK_BYTES if max_bytes is None else int(max_bytes)
@@ -816,7 +874,8 @@ def filter_regions(
     transform (the separable windows: one inverse along the rows per window pair, one along
     the columns per column window). The result is the per-window filter of
     :func:`deconvolve_regions` with each region's tiles cut around the blocks instead of the
-    windows: one forward transform per block instead of one per window and cell.
+    windows: one forward transform per block instead of one per window and cell. As there, a
+    field whose tiles exceed :data:`REGION_WORK_LIMIT` is filtered on a coarser grid.
 
     Args:
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
@@ -850,6 +909,11 @@ def filter_regions(
     centre = kernels.shape[-1] // 2
     kernels = kernels[..., centre - r: centre + r + 1, centre - r: centre + r + 1].to(dtype=dtype, device=x.device)
     margin = filter_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
+
+    def work(size: int, cells: int) -> float:
+        return sum(t1 - t0 for _, t0, t1 in _filter_tiles(size, cells, margin, window, overlap, dtype, x.device)) / size
+
+    kernels = region_grid(kernels, (h, w), work, margin, window, overlap)
     pad = max(2 * r + 1, 8) if padded else 0
     rows = _filter_tiles(h, kernels.shape[1], margin, window, overlap, dtype, x.device)
     cols = _filter_tiles(w, kernels.shape[2], margin, window, overlap, dtype, x.device)
