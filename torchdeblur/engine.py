@@ -667,10 +667,11 @@ tiles' context make every tile nearly the whole image, so the cost grows with th
 cells: the rolling-shutter field of ``torchdeblur bench --scene rolling`` (24 x 32 cells of
 50 px, 279 px kernels, 556 px of context, 1200 x 1600) had 172 image areas of tiles and its
 per-region Wiener filter took 129.6 s for 13.24 dB (input 12.45 dB). Such a field is solved on
-the densest coarser grid within the limit (:func:`region_grid`; there 8 x 8: about 12 s,
-14.1 dB; the per-region filter is no better on denser grids: 4 x 5 gave 16.0 dB, 6 x 7 13.0 dB).
-Ordinary fields are far below it: 12 MP at 3 x 4 cells and k = 65 cut 2.3 per axis, 768 x 1024
-at 12 x 16 cells and k = 51 5.2."""
+the densest coarser grid within the limit (:func:`region_grid`; there 8 x 8: 12.9 s, 13.62 dB;
+the per-region filter gains nothing from dense cells on such a field: on fields built for 3 x 4
+and 4 x 5 cells it gave 16.2 and 16.1 dB in 2.3 and 3.8 s). Ordinary fields are well below the
+limit: 12 MP at 3 x 4 cells and k = 65 cut 2.3 per axis, 768 x 1024 at 12 x 16 cells and
+k = 51 5.2."""
 
 
 def region_grid(kernels: torch.Tensor, image_size: Tuple[int, int], work: Callable[[int, int], float], margin: int,
