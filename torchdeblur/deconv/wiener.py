@@ -151,7 +151,7 @@ def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str
     filt = wiener_filter(otf, power)
     spec = torch.fft.rfft2(ext)
     spec = spec * filt if spec.requires_grad or filt.requires_grad else spec.mul_(filt)
-    return irfft2(spec, s=shape)[..., :h, :w]
+    return irfft2(spec, s=shape, overwrite=True)[..., :h, :w]
 
 
 def wiener(
