@@ -671,7 +671,7 @@ the densest coarser grid within the limit (:func:`region_grid`; there 8 x 8: 12.
 the per-region filter gains nothing from dense cells on such a field: on fields built for 3 x 4
 and 4 x 5 cells it gave 16.2 and 16.1 dB in 2.3 and 3.8 s). Ordinary fields are well below the
 limit: 12 MP at 3 x 4 cells and k = 65 cut 2.3 per axis, 768 x 1024 at 12 x 16 cells and
-k = 51 5.2."""
+k = 51 5.1."""
 
 
 def region_grid(kernels: torch.Tensor, image_size: Tuple[int, int], work: Callable[[int, int], float], margin: int,
