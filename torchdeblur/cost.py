@@ -33,24 +33,19 @@ from .windows import partition_windows
 
 __all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds"]
 
-OVERHEAD = {"operator": 1.0, "regions": 1.5, "hl_regions": 1.0, "blocks": 1.3}
+OVERHEAD = {"operator": 1.0, "regions": 1.5, "blocks": 1.3}
 """Measured time over modelled time of the solver families (the element-wise work the model
 does not count: forward differences, divisions by transfer functions, the Liu-Jia extension's
 sine transforms and each tile's transfer functions), 2 CPU threads, nothing else running:
 ``deblur_field`` on :func:`torchdeblur.bench`'s astronaut blurred by its "global" scene's field,
 against :func:`deconvolution_cost` divided by this factor:
 
-- per region (``"regions"``), 768 x 1024 RGB, 3 x 4 field: Wiener 1.11 (k = 19) and 1.26
-  (k = 63); 12 MP RGB: Wiener on 3 x 4 regions 1.41 (k = 65). 1.5 is the 12 MP value, high for
-  small images, where the seconds are few. Measured while edge tiles were cut to their own
-  support (since reverted): the 12 MP Wiener's stretched tiles are 1.4x the area and took
-  8.4 s against 4.6 s, about 1.8.
-- the per-region hyper-Laplacian (``"hl_regions"``), since its loop reuses its arrays: 12 MP RGB,
-  1 x 1, 2 x 2 and 3 x 4 fields (k = 49, 55, 65): 0.94, 0.63 and 0.92 (9.4, 15.7 and 40.8 s);
-  768 x 1024, the same grids and 6 x 8 (k = 13-19): 0.84, 0.66, 0.43, 0.46. 1.0 is the largest,
-  rounded up: with the speeds :func:`speeds` measured from 1.5e-8 to 2.2e-8 s a pixel, the
-  12 MP 3 x 4 field's estimate stays above the default 30 s budget. (Before, the loop's fresh
-  arrays were faulted in page by page: 1.58 on one 12 MP region, 0.70 and 0.91 at 768 x 1024.)
+- per region, 768 x 1024 RGB, 3 x 4 field: hyper-Laplacian 0.70 (k = 19) and 0.91 (k = 63),
+  Wiener 1.11 and 1.26; 12 MP RGB: hyper-Laplacian on one region 1.58 (k = 49), Wiener on
+  3 x 4 regions 1.41 (k = 65). 1.5 is the 12 MP value, high for small images, where the
+  seconds are few. Measured while edge tiles were cut to their own support (since reverted):
+  one region is the same either way; the 12 MP Wiener's stretched tiles are 1.4x the area
+  and took 8.4 s against 4.6 s, about 1.8.
 - operator, 768 x 1024 RGB, 3 x 4 field of 63 px kernels: Richardson-Lucy 0.47, hyper-Laplacian
   0.52; not measured at 12 MP, where the per-region ratio is 1.7-2x its 1 MP value: 1.0.
   Measured with window tiles, before the operator's blocks; the work is now counted in the
@@ -206,10 +201,10 @@ def deconvolution_cost(
     op_area, spectra = operator_area(image_size, grid, radius, window=window, overlap=overlap)
     op_bytes = spectra * 8 + CHUNK_BYTES  # cached complex64 spectra and one chunk in flight
 
-    def regions(margin: int, pad: int, pairs: int, shrinks: int, what: str, family: str = "regions") -> Cost:
+    def regions(margin: int, pad: int, pairs: int, shrinks: int, what: str) -> Cost:
         area, tile = region_area(image_size, grid, margin, pad, window=window, overlap=overlap)
         chunk = max(CHUNK_BYTES, images * channels * tile * 4 * REGION_WORK)
-        seconds = OVERHEAD[family] * (pairs * per_op + shrinks * per_shrink) * area * pixels
+        seconds = OVERHEAD["regions"] * (pairs * per_op + shrinks * per_shrink) * area * pixels
         return Cost(seconds, 2 * image_bytes + chunk, f"{what}: {pairs} FFT pairs over region tiles of {area:.2f}x the image")
 
     def operator(applications: int, shrinks: int, arrays: int, what: str) -> Cost:
@@ -235,8 +230,7 @@ def deconvolution_cost(
         # whenever the option asks for a mask, an upper bound for a photo without clipped pixels
         refresh = MASK_REFRESHES if opts.get("saturation", "off") not in ("off", None) else 1
         return regions(margin, 2 * radius, steps * (2 if masked or refresh > 1 else 1) * refresh, 2 * steps,
-                       f"hyper-Laplacian, regions, {levels} levels" + (f", {refresh} mask refreshes" if refresh > 1 else ""),
-                       "hl_regions")
+                       f"hyper-Laplacian, regions, {levels} levels" + (f", {refresh} mask refreshes" if refresh > 1 else ""))
     if method == "wiener":
         border = opts.get("border", "liu_jia")
         # clipped pixels would make it the masked solve: not known before the run
