@@ -45,7 +45,13 @@ against :func:`deconvolution_cost` divided by this factor:
   3 x 4 regions 1.41 (k = 65). 1.5 is the 12 MP value, high for small images, where the
   seconds are few. Measured while edge tiles were cut to their own support (since reverted):
   one region is the same either way; the 12 MP Wiener's stretched tiles are 1.4x the area
-  and took 8.4 s against 4.6 s, about 1.8.
+  and took 8.4 s against 4.6 s, about 1.8. Since the hyper-Laplacian's loop reuses its arrays
+  it measures 0.77-1.09 at 12 MP (1 x 1 to 12 x 16 fields, one process whose :func:`speeds`
+  read 1.49e-8 s a pixel) and 0.43-0.84 at 768 x 1024; it keeps 1.5 because the calibration
+  moves more than the 12 MP solves do: from 1.5e-8 to 2.2e-8 between processes, and 2x faster
+  in a process that reuses freed memory, where the 12 MP solve gains 1.37x. With 1.0 the
+  12 MP default restore took 3 x 4 for 33.1 s, and with reused memory 12 x 16 for 48.5 s,
+  against its 30 s budget (``scripts/bench_allocator.py``).
 - operator, 768 x 1024 RGB, 3 x 4 field of 63 px kernels: Richardson-Lucy 0.47, hyper-Laplacian
   0.52; not measured at 12 MP, where the per-region ratio is 1.7-2x its 1 MP value: 1.0.
   Measured with window tiles, before the operator's blocks; the work is now counted in the

@@ -664,9 +664,9 @@ REGION_WORK_LIMIT = 8.0
 """The most tile pixels per image pixel along each axis (64 per pixel in all) that the per-region
 solvers (:func:`deconvolve_regions`, :func:`filter_regions`) cut. Cells much smaller than their
 tiles' context make every tile nearly the whole image, so the cost grows with the number of
-cells: the rolling-shutter field of ``torchdeblur bench --scene rolling`` (24 x 32 cells of
-50 px, 279 px kernels, 556 px of context, 1200 x 1600) had 172 image areas of tiles and its
-per-region Wiener filter took 129.6 s for 13.24 dB (input 12.45 dB). Such a field is solved on
+cells: on the rolling-shutter field of ``torchdeblur bench --scene rolling`` (24 x 32 cells of
+50 px, 279 px kernels, 1200 x 1600) the per-region Wiener filter (558 px of context) cut 584
+image areas of tiles and took 129.6 s for 13.24 dB (input 12.45 dB). Such a field is solved on
 the densest coarser grid within the limit (:func:`region_grid`; there 8 x 8: 12.9 s, 13.62 dB;
 the per-region filter gains nothing from dense cells on such a field: on fields built for 3 x 4
 and 4 x 5 cells it gave 16.2 and 16.1 dB in 2.3 and 3.8 s). Ordinary fields are well below the
