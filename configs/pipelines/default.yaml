@@ -19,5 +19,6 @@ blur_threshold: 0.5
 time_budget: 30        # seconds of deconvolution by the plan's estimate; the plan keeps the most accurate field within it
                        # (scripts/bench_engine.py's 12 MP restore, a tensor: 1x1 at 19.9x its FFT floor on
                        # 2026-12-15 (floor 1.19 s); 2x2 at 43.4x, +3.35 dB, on a faster machine on 2026-12-18
-                       # (floor 0.55 s), where 30 s is 55 floors: a budget in seconds is not one in floors)
+                       # (floor 0.55 s), where 30 s is 55 floors: a budget in seconds is not one in floors;
+                       # since the hyper-Laplacian reuses its arrays, 1x1 at 13.5x or 2x2 at 30.2x, 2026-12-19)
 memory_budget: null     # GiB; null = half the memory available when it starts
