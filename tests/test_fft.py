@@ -17,7 +17,6 @@ def test_irfft2_inverts_rfft2_on_both_routes(shape):
     torch.testing.assert_close(irfft2(spec.conj(), shape[-2:]), torch.fft.irfft2(spec.conj(), s=shape[-2:]), rtol=0, atol=1e-10)
 
 
-
 @pytest.mark.parametrize("shape", [(2, 3, 17, 24), (1, 1, 1450, 1451)])
 def test_irfft2_that_may_overwrite_its_spectrum_gives_the_same_inverse(shape):
     x = torch.rand(*shape, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
@@ -28,6 +27,7 @@ def test_irfft2_that_may_overwrite_its_spectrum_gives_the_same_inverse(shape):
         assert not torch.equal(spec, kept)
     torch.testing.assert_close(irfft2(kept, shape[-2:]), x, rtol=0, atol=1e-12)
     assert torch.equal(kept, torch.fft.rfft2(x))  # without overwrite the spectrum is left alone
+
 
 def test_fast_size_is_at_least_n_and_smooth():
     for n in (1, 7, 1009, 4097):
