@@ -48,7 +48,7 @@ against :func:`deconvolution_cost` divided by this factor:
   and took 8.4 s against 4.6 s, about 1.8. Since the hyper-Laplacian's loop reuses its arrays
   it measures 0.77-1.09 at 12 MP (1 x 1 to 12 x 16 fields, one process whose :func:`speeds`
   read 1.49e-8 s a pixel) and 0.43-0.84 at 768 x 1024; it keeps 1.5 because the calibration
-  moves more than the 12 MP solves do: from 1.5e-8 to 2.2e-8 between processes, and 2x faster
+  moves more than the 12 MP solves do: from 1.5e-8 to 2.4e-8 between processes, and 2x faster
   in a process that reuses freed memory, where the 12 MP solve gains 1.37x. With 1.0 the
   12 MP default restore took 3 x 4 for 33.1 s, and with reused memory 12 x 16 for 48.5 s,
   against its 30 s budget (``scripts/bench_allocator.py``).
