@@ -27,9 +27,8 @@ from .deconv.boundary import UNPADDED
 from .deconv.spatial import BLOCK_BORDERS, context_margin
 from .deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink, beta_schedule
 from .engine import (CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, filter_margin, filter_work,
-                     region_margin, spectra_size, transform_work)
+                     region_length, region_margin, spectra_size, transform_work)
 from .errors import InputValueError
-from .windows import partition_windows
 
 __all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds"]
 
@@ -149,11 +148,7 @@ def region_area(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int,
     (each tile of its window's support plus ``margin``, extended by ``pad`` for the solver's
     border), and the pixels of one tile."""
     h, w = image_size
-    lengths = []
-    for size, cells in ((h, grid[0]), (w, grid[1])):
-        win = partition_windows(size, cells, window=window, overlap=overlap)
-        lengths.append(min(win.length + 2 * margin, size))
-    th, tw = lengths
+    th, tw = (region_length(size, cells, margin, window, overlap) for size, cells in ((h, grid[0]), (w, grid[1])))
     area = grid[0] * grid[1] * fast_size(th + pad) * fast_size(tw + pad)
     return area / (h * w), th * tw
 

@@ -65,10 +65,10 @@ from ._check import as_image_batch, check_choice, check_int
 from ._fft import fast_size, irfft2
 from ._image import compute_dtype
 from .errors import InputValueError, ShapeError, TorchDeblurWarning
-from .field import field_kernels_for
+from .field import cell_centres, field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "REGION_WORK_LIMIT", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_grid", "region_margin", "support_radius", "transform_work"]
+__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "REGION_WORK_LIMIT", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_grid", "region_length", "region_margin", "support_radius", "transform_work"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -703,19 +703,26 @@ def region_grid(kernels: torch.Tensor, image_size: Tuple[int, int], work: Callab
         stacklevel=4,
     )
 
-    def weights(size: int, fine: int, coarse: int) -> torch.Tensor:  # (coarse, fine): fine windows at coarse centres
-        dense = partition_windows(size, fine, window=window, overlap=overlap, dtype=kernels.dtype, device=kernels.device).dense()
-        centres = ((torch.arange(coarse, dtype=torch.float64) + 0.5) * size / coarse - 0.5).round().long()
-        return dense[:, centres.to(kernels.device)].T
+    centres = cell_centres((h, w), (rows, cols), device=kernels.device).round().long()  # (rows, cols, (u, v))
 
-    return torch.einsum("ai,bj,nijkl->nabkl", weights(h, gh, rows), weights(w, gw, cols), kernels)
+    def weights(size: int, fine: int, at: torch.Tensor) -> torch.Tensor:  # (coarse, fine): fine windows at coarse centres
+        dense = partition_windows(size, fine, window=window, overlap=overlap, dtype=kernels.dtype, device=kernels.device).dense()
+        return dense[:, at].T
+
+    return torch.einsum("ai,bj,nijkl->nabkl", weights(h, gh, centres[:, 0, 1]), weights(w, gw, centres[0, :, 0]), kernels)
+
+
+def region_length(size: int, cells: int, margin: int, window: str = "hat", overlap: float = 1.0) -> int:
+    """The length of :func:`deconvolve_regions`' tiles along an axis of ``size`` pixels cut into
+    ``cells``: a window's support plus ``margin`` on each side, at most the axis."""
+    return min(partition_windows(size, cells, window=window, overlap=overlap).length + 2 * margin, size)
 
 
 def _region_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
     """Tile starts and windows of one axis: equal-length tiles inside the image that hold each
     window's support plus ``margin`` (shifted inwards at the image's edges)."""
     win = partition_windows(size, cells, window=window, overlap=overlap, dtype=dtype, device=device)
-    length = min(win.length + 2 * margin, size)
+    length = region_length(size, cells, margin, window, overlap)
     starts = [min(max(s - margin, 0), size - length) for s in win.starts.tolist()]
     idx = torch.tensor(starts, device=device)[:, None] + torch.arange(length, device=device)
     return starts, length, torch.gather(win.dense(), 1, idx)  # (cells, length): each window on its tile
@@ -790,7 +797,7 @@ def deconvolve_regions(
     margin = region_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
 
     def work(size: int, cells: int) -> float:
-        return cells * min(partition_windows(size, cells, window=window, overlap=overlap).length + 2 * margin, size) / size
+        return cells * region_length(size, cells, margin, window, overlap) / size
 
     kernels = region_grid(kernels, (h, w), work, margin, window, overlap)
     gh, gw, k = kernels.shape[1], kernels.shape[2], kernels.shape[-1]
