@@ -286,23 +286,23 @@ def _solve(
     data = ops.data_term(ext)
     x = ext
     masked = border == "masked" and size != (h, w)
-    # without autograd the steps write into arrays allocated once where they can (the first
-    # pass allocates them): D^T w, the gradients (shrunk in place), the blur's spectrum
+    # without autograd the steps write into arrays allocated once: D^T w and the blur's
+    # spectrum here, the gradients (shrunk in place) by the first pass
     reuse = not (torch.is_grad_enabled() and (y.requires_grad or lam.requires_grad or psf.requires_grad))
-    scratch = grads = blur_spec = None
+    refresh = masked or trusted is not None
+    scratch = torch.empty_like(ext) if reuse else None
+    blur_spec = torch.empty_like(data) if reuse and refresh else None
+    grads = None
     step = 0
     for beta in betas:
         for _ in range(inner_iterations):
             grads = _grad(x, grads if reuse else None)
             wx = _shrink(grads[0], beta, alpha, out=grads[0] if reuse else None)
             wy = _shrink(grads[1], beta, alpha, out=grads[1] if reuse else None)
-            if reuse and scratch is None:
-                scratch = torch.empty_like(ext)
             for _ in range(1 if trusted is None else MASK_REFRESHES):
                 x_hat = ops.x_step(data, wx, wy, beta, scratch=scratch)
-                if masked or trusted is not None:
+                if refresh:
                     # the pixels outside the image (and discarded ones) are unknown: the blur of x there
-                    blur_spec = torch.empty_like(x_hat) if reuse and blur_spec is None else blur_spec
                     blur = ops.blur(x_hat, scratch=blur_spec)
                     kx = blur if masked else ext.clone()
                     if trusted is None:
