@@ -10,13 +10,13 @@ process's heap and are reused.
 Measured by ``scripts/bench_allocator.py`` (``scripts/results/bench_allocator.md``), at 12 MP
 RGB in fresh processes:
 
-- the per-region hyper-Laplacian on a 2 x 2 field takes 1.7-1.8x less time;
-- the per-window Wiener takes 1.3-1.6x less;
-- the FFT floor takes 2.0-2.5x less, so the multiples of the floor grow;
+- the per-region hyper-Laplacian on a 2 x 2 field takes 1.3-1.5x less time (1.7-1.8x before
+  its loop reused its own arrays);
+- the per-window Wiener takes 1.6x less;
+- the FFT floor takes 1.7-2.2x less, so the multiples of the floor grow;
 - the plan's estimates, calibrated on small arrays, hold at 12 MP: the default restore spends
-  29-30 s of its 30 s budget, where without it the same plan spent 11 and 25 s (45 s in an
-  earlier run of the script);
-- the process's peak resident memory is 2.4-2.9 GB either way (freed arrays it keeps are
+  30-31 s of its 30 s budget, where without it the same plan spent 9 and 17 s;
+- the process's peak resident memory is 2.2-2.8 GB either way (freed arrays it keeps are
   also missing from the available memory that later plans in the process see).
 
 It is process-wide, so the library never calls it on its own. The ``torchdeblur`` command calls

@@ -406,7 +406,7 @@ def main(argv: Optional[List[str]] = None, *, reuse_memory: bool = False) -> int
 
 def entry() -> int:
     """The ``torchdeblur`` command: :func:`main` in a process that keeps its freed memory for reuse
-    (:func:`~torchdeblur.allocator.reuse_freed_memory`: 1.3-1.8x less time at 12 MP), except
+    (:func:`~torchdeblur.allocator.reuse_freed_memory`: 1.3-1.6x less time at 12 MP), except
     ``bench``, which times the library as a program that does not call it gets it."""
     return main(reuse_memory=True)
 
