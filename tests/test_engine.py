@@ -309,6 +309,8 @@ def test_filtered_blocks_keep_an_unblurred_image():
 
 
 def test_a_dense_field_is_solved_per_region_on_a_coarser_grid_within_the_work_limit():
+    from torchdeblur.deconv import deblur_field
+
     # 5 px cells against 24 px of context (k = 25): each tile is most of the image. Rows:
     # 12 cells cut 12 image lengths, 8 cut 8 (tiles clipped to the 60 rows); columns: 16 cells
     # cut 16 * 58 / 80 = 11.6 image lengths, 10 cut 10 * 64 / 80 = 8.0, 11 cut 8.7
@@ -322,14 +324,19 @@ def test_a_dense_field_is_solved_per_region_on_a_coarser_grid_within_the_work_li
         solved.append(psfs.shape[0])
         return tiles
 
-    with pytest.warns(TorchDeblurWarning, match="12x16 field's regions .* solved on 8x10 cells"):
+    with pytest.warns(TorchDeblurWarning, match="12x16 field's regions .* solved on 8x10 cells") as caught:
         out = deconvolve_regions(x, field, identity)
+    assert caught[0].filename == __file__  # the warning points at the caller's line, not inside the library
     assert sum(solved) == 2 * 8 * 10
     assert torch.allclose(out, x, atol=1e-6)  # the coarse windows still sum to one
     # the blocks' driver too (its tiles are blocks plus 8 r of context)
     ones = lambda k, size: torch.ones(k.shape[0], size[1] // 2 + 1, size[0], dtype=torch.complex64)  # noqa: E731
-    with pytest.warns(TorchDeblurWarning, match="12x16 field's regions .* solved on"):
+    with pytest.warns(TorchDeblurWarning, match="12x16 field's regions .* solved on") as caught:
         out = filter_regions(x, field, ones, lambda t, size: t, padded=False)
+    assert caught[0].filename == __file__
+    with pytest.warns(TorchDeblurWarning, match="solved on") as caught:  # four frames deeper: deblur_field,
+        deblur_field(x, field, "wiener")  # wiener_field, the per-region driver, region_grid
+    assert caught[0].filename == __file__
     assert torch.allclose(out, x, atol=1e-5)
 
 

@@ -64,7 +64,7 @@ from kornia.filters import filter2d
 from ._check import as_image_batch, check_choice, check_int
 from ._fft import fast_size, irfft2
 from ._image import compute_dtype
-from .errors import InputValueError, ShapeError, TorchDeblurWarning
+from .errors import InputValueError, ShapeError, TorchDeblurWarning, user_stacklevel
 from .field import cell_centres, field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
@@ -700,7 +700,7 @@ def region_grid(kernels: torch.Tensor, image_size: Tuple[int, int], work: Callab
         f"cells, each with the field's blend of kernels at its centre. Pass a coarser field, or use an operator "
         f"solver (hyper_laplacian_field(solver='operator'), richardson_lucy_field, total_variation_field)",
         TorchDeblurWarning,
-        stacklevel=4,
+        stacklevel=user_stacklevel(),
     )
 
     centres = cell_centres((h, w), (rows, cols), device=kernels.device).round().long()  # (rows, cols, (u, v))

@@ -5,6 +5,9 @@ the built-in ``ValueError`` or ``TypeError``, so callers may catch either. Messa
 argument, what was expected and what came.
 """
 
+import os
+import sys
+
 
 class TorchDeblurError(Exception):
     """Base class of every error raised by torchdeblur."""
@@ -49,3 +52,24 @@ class CalibrationError(InputValueError):
 
 class TorchDeblurWarning(UserWarning):
     """Questionable but usable input (e.g. gyro values that look like deg/s)."""
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` that makes a warning raised by the caller of this function point at the
+    first frame outside torchdeblur (the user's line), however deep inside the library it is raised.
+
+    Example:
+        >>> import warnings
+        >>> def outside_the_package():   # a doctest's frames are not torchdeblur's files
+        ...     warnings.warn("careful", TorchDeblurWarning, stacklevel=user_stacklevel())
+        >>> with warnings.catch_warnings(record=True) as caught:
+        ...     warnings.simplefilter("always")
+        ...     outside_the_package()
+        >>> caught[0].lineno   # the line that warns, the first frame outside torchdeblur
+        2
+    """
+    package = os.path.dirname(os.path.abspath(__file__))
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package + os.sep):
+        frame, level = frame.f_back, level + 1
+    return level
