@@ -85,3 +85,17 @@ def test_error_vs_runtime_large_parts_rows(tmp_path):
     assert g[-1].label.endswith("estimated") and g[-1].seconds == 8.0 and g[-1].psnr is None and g[-1].runs == 0
     g = E.timed_12mp("short", log, exposure, (96, 128), 2.0, (48, 64), 10.0, True)
     assert g[-1].label == "td.restore seed (the thesis as printed)" and g[-1].runs == 1 and g[-1].psnr is not None
+
+
+def test_wiener_tilings_quick_run_scores_every_tiling_against_the_default(tmp_path):
+    """``scripts/wiener_tilings.py --quick``: a row per scene and size, and the default's own difference zero."""
+    import wiener_tilings as W
+
+    out = tmp_path / "tilings.md"
+    assert W.main(["--quick", "--out", str(out)]) == 0
+    text = out.read_text()
+    rows = [line for line in text.splitlines() if line.startswith(("| short |", "| long |"))]
+    assert len(rows) == 2 * len(W.QUICK_SCALES) + 2  # the sweep's rows and the two means
+    assert all(line.count(" dB, ") == len(W.TILINGS) for line in rows[:-2])
+    assert all(line.split(" | ")[1].startswith("+0.00 (+0.00 to +0.00)") for line in rows[-2:])
+    assert "## 12 MP" not in text

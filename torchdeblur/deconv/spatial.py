@@ -206,11 +206,11 @@ def wiener_field(
             steps); an image without clipped pixels keeps the one-FFT filter.
         blocks: filter on the engine's blocks: one transform per block instead of one per
             window (12 MP RGB, 3 x 4 field: 1.9 s against 3.5 s, ``scripts/bench_engine.py``),
-            +0.2 to +2.2 dB on ``scripts/deblur_quality.py``'s scenes and the 12 MP bench, but
-            1.0 to 1.3 dB worse on ``scripts/error_vs_runtime.py``'s long scene at 12 MP (cells
-            of 1008 px, k = 73 to 85) and as much as 6 dB worse at 1 MP, where long PSFs under
-            a weak prior ring from a block's cut (measured in
-            :func:`~torchdeblur.engine.filter_margin`).
+            +0.2 to +2.2 dB on ``scripts/deblur_quality.py``'s scenes and the 12 MP bench, the
+            same PSNR on short PSFs, but 2.1 to 5.9 dB worse on long ones (k = 51 to 185 on 3 x
+            4 cells of 153 to 576 px) and 1.5 dB worse at 12 MP (k = 85), where long PSFs under
+            a weak prior ring from a block's cut (``scripts/wiener_tilings.py``, which also
+            measures narrower ``overlap``: faster, and 0.2 to 5.5 dB worse on average).
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
