@@ -111,8 +111,10 @@ def main(argv=None) -> int:
     lines = ["# The per-region Wiener filter's tilings", "",
              f"`python scripts/wiener_tilings.py{' --quick' if args.quick else ''}` on {platform.machine()}, "
              f"{torch.get_num_threads()} threads, torch {torch.__version__}, {time.strftime('%Y-%m-%d')}. "
-             "Each cell: PSNR, seconds of one run and its multiple of the FFT floor measured before it. "
-             "The tilings and scenes are in the script's docstring; `windows` is the default.", "",
+             "Each cell: PSNR, seconds of one run and its multiple of the FFT floor measured before it, on a "
+             "machine shared with other jobs (PSNR is deterministic; times and the floor itself vary between "
+             "runs and machines, by about 2x). The tilings and scenes are in the script's docstring; `windows` is the "
+             "default.", "",
              "## The sweep: the blur grows with the photo", "", header]
     diffs: Dict[str, Dict[str, List[float]]] = {}
     for name in ("short", "long"):
