@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -226,6 +227,28 @@ def test_harmonic_fill_solves_laplace():
     u = harmonic_fill(f)
     lap = 4 * u[1:-1, 1:-1] - u[2:, 1:-1] - u[:-2, 1:-1] - u[1:-1, 2:] - u[1:-1, :-2]
     assert float(lap.abs().max()) < 1e-12
+
+
+@pytest.mark.parametrize("shape", [(3, 3), (3, 8), (7, 4), (2, 3, 10, 13), (1, 2, 16, 9)])
+def test_harmonic_fill_matches_a_direct_solve_of_the_five_point_laplacian(shape):
+    frame = torch.rand(*shape, dtype=torch.float64, generator=torch.Generator().manual_seed(7))
+    m, n = shape[-2:]
+    p, q = m - 2, n - 2
+
+    def second_difference(k):
+        return 2 * np.eye(k) - np.eye(k, k=1) - np.eye(k, k=-1)
+
+    lap = np.kron(second_difference(p), np.eye(q)) + np.kron(np.eye(p), second_difference(q))
+    out = harmonic_fill(frame)
+    for f, u in zip(frame.reshape(-1, m, n).numpy(), out.reshape(-1, m, n).numpy()):
+        rhs = np.zeros((p, q))
+        rhs[0] += f[0, 1:-1]
+        rhs[-1] += f[-1, 1:-1]
+        rhs[:, 0] += f[1:-1, 0]
+        rhs[:, -1] += f[1:-1, -1]
+        np.testing.assert_allclose(u[1:-1, 1:-1], np.linalg.solve(lap, rhs.ravel()).reshape(p, q), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(u[[0, -1]], f[[0, -1]])
+        np.testing.assert_array_equal(u[:, [0, -1]], f[:, [0, -1]])
 
 
 # ----------------------------------------------------------------------------------------------

@@ -91,6 +91,11 @@ def harmonic_fill(frame: torch.Tensor) -> torch.Tensor:
     of Laplace's equation, by a sine-transform Poisson solve (``O(m n log(m n))``). This is the
     membrane of least squared gradient spanning the frame.
 
+    The right-hand side (the frame's neighbours of the inside) lies on the inside's rim, so its
+    2-D sine transform is a sum of four outer products: each edge's 1-D transform times the
+    transform of a unit impulse at the first or last row or column. Only the inverse transform
+    runs over the whole inside.
+
     Example:
         >>> f = torch.zeros(5, 6, dtype=torch.float64); f[:, -1] = 1.0   # right edge hot
         >>> u = harmonic_fill(f)
@@ -100,17 +105,19 @@ def harmonic_fill(frame: torch.Tensor) -> torch.Tensor:
     m, n = frame.shape[-2:]
     if m <= 2 or n <= 2:
         return frame
-    inner = frame[..., 1:-1, 1:-1]
-    # -Laplacian of the frame-only array at inner points: the sum of the frame neighbours
-    rhs = torch.zeros_like(inner)
-    rhs[..., 0, :] += frame[..., 0, 1:-1]
-    rhs[..., -1, :] += frame[..., -1, 1:-1]
-    rhs[..., :, 0] += frame[..., 1:-1, 0]
-    rhs[..., :, -1] += frame[..., 1:-1, -1]
     p, q = m - 2, n - 2
-    lp = 2 - 2 * torch.cos(math.pi * torch.arange(1, p + 1, dtype=frame.dtype, device=frame.device) / (p + 1))
-    lq = 2 - 2 * torch.cos(math.pi * torch.arange(1, q + 1, dtype=frame.dtype, device=frame.device) / (q + 1))
-    spec = _dst1(_dst1(rhs, -2), -1) / (lp[:, None] + lq[None, :])
+    kw = dict(dtype=frame.dtype, device=frame.device)
+    kp = math.pi * torch.arange(1, p + 1, **kw) / (p + 1)
+    kq = math.pi * torch.arange(1, q + 1, **kw) / (q + 1)
+    batch = frame.shape[:-2]
+    # (..., p, 4) @ (..., 4, q): [impulse at the first row, at the last row, left edge, right edge]
+    # times [top edge, bottom edge, impulse at the first column, at the last column], transformed
+    impulses_p = torch.stack([torch.sin(kp), torch.sin(kp * p)], dim=-1).expand(*batch, p, 2)
+    impulses_q = torch.stack([torch.sin(kq), torch.sin(kq * q)], dim=-2).expand(*batch, 2, q)
+    sides = _dst1(torch.stack([frame[..., 1:-1, 0], frame[..., 1:-1, -1]], dim=-1), -2)  # (..., p, 2)
+    ends = _dst1(torch.stack([frame[..., 0, 1:-1], frame[..., -1, 1:-1]], dim=-2), -1)  # (..., 2, q)
+    rhs = torch.cat([impulses_p, sides], dim=-1) @ torch.cat([ends, impulses_q], dim=-2)
+    spec = rhs.div_((2 - 2 * torch.cos(kp))[:, None] + (2 - 2 * torch.cos(kq))[None, :])
     sol = _dst1(_dst1(spec, -2), -1) * (4.0 / ((p + 1) * (q + 1)))
     out = frame.clone()
     out[..., 1:-1, 1:-1] = sol
