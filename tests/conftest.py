@@ -1,11 +1,28 @@
-"""Shared fixtures: the real inputs under ../shared/data (skipped where a clone has none), one torch thread."""
+"""Shared fixtures: the real inputs under ../shared/data (skipped where a clone has none), one
+torch thread; a cache folder of the test run's own for the plan's measured speeds."""
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 import torch
 
+from torchdeblur.cost import CACHE_ENV
+
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def pytest_configure(config):
+    """The run (and the commands it starts) measures this machine's speeds afresh, in a folder
+    of its own, instead of reading or writing the user's cache."""
+    config._speeds_cache = tempfile.mkdtemp(prefix="torchdeblur-test-cache-")
+    os.environ[CACHE_ENV] = config._speeds_cache
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(getattr(config, "_speeds_cache", ""), ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

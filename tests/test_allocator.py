@@ -51,3 +51,11 @@ def test_the_command_reuses_freed_memory_except_to_bench(monkeypatch, command, r
     assert cli.main(command, reuse_memory=True) == 0
     assert calls == ([True] if reused else [])
     assert cli.main(command) == 0 and len(calls) == reused  # main alone, as tests call it: never
+
+
+def test_the_process_knows_whether_it_keeps_freed_memory():
+    # the plan's cached speeds are keyed by it (torchdeblur.cost.speeds)
+    probe = ("import torchdeblur as td; from torchdeblur.allocator import freed_memory_kept; "
+             "before = freed_memory_kept(); applied = td.reuse_freed_memory(); print(before, applied, freed_memory_kept())")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
+    assert out[0] == "False" and out[2] == out[1]

@@ -30,13 +30,22 @@ import ctypes
 import ctypes.util
 import sys
 
-__all__ = ["reuse_freed_memory"]
+__all__ = ["freed_memory_kept", "reuse_freed_memory"]
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
 _LIMIT = 2**31 - 1
 """Both thresholds, bytes (the largest ``int`` mallopt takes): arrays up to 2 GiB come from the
 heap, and free memory at its top is returned to the system once it exceeds 2 GiB."""
+
+
+_kept = False
+
+
+def freed_memory_kept() -> bool:
+    """Whether :func:`reuse_freed_memory` took effect in this process (the plan's measured
+    speeds depend on it, :func:`~torchdeblur.cost.speeds`)."""
+    return _kept
 
 
 def reuse_freed_memory() -> bool:
@@ -50,6 +59,7 @@ def reuse_freed_memory() -> bool:
         >>> td.reuse_freed_memory()  # doctest: +SKIP
         True
     """
+    global _kept
     if not sys.platform.startswith("linux"):
         return False
     try:
@@ -59,4 +69,6 @@ def reuse_freed_memory() -> bool:
         return False
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int
-    return bool(mallopt(_M_MMAP_THRESHOLD, _LIMIT)) and bool(mallopt(_M_TRIM_THRESHOLD, _LIMIT))
+    set_now = bool(mallopt(_M_MMAP_THRESHOLD, _LIMIT)) and bool(mallopt(_M_TRIM_THRESHOLD, _LIMIT))
+    _kept = _kept or set_now
+    return set_now

@@ -7,7 +7,8 @@ geometry of :class:`~torchdeblur.engine.FieldOperator` and
 :func:`~torchdeblur.engine.deconvolve_regions` (the windows and the kernels' predicted
 support): operator applications or per-region FFT pairs, in pixels of tile transform, and
 gradient shrinkages, in elements. It turns both into seconds with this machine's speed for
-each, measured once per process (:func:`speeds`). Memory counts the full-size arrays a solver
+each, measured once per machine and kept in a cache file (:func:`speeds`), so that the same
+inputs get the same plan in every process. Memory counts the full-size arrays a solver
 holds, the cached kernel spectra and one chunk of tiles. These are estimates (calibrated by
 :data:`OVERHEAD`, within a factor of about 1.5 where measured); their use is to tell a 5-second choice from
 a 5-minute one before either runs.
@@ -15,13 +16,20 @@ a 5-minute one before either runs.
 
 from __future__ import annotations
 
+import functools
+import json
+import os
+import platform
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Dict, Optional, Tuple
 
 import torch
 
 from ._fft import fast_size
+from .allocator import freed_memory_kept
 from .deconv import METHODS
 from .deconv.boundary import UNPADDED
 from .deconv.spatial import BLOCK_BORDERS, context_margin
@@ -30,7 +38,7 @@ from .engine import (CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, fil
                      region_length, region_margin, spectra_size, transform_work)
 from .errors import InputValueError
 
-__all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds"]
+__all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds", "speeds_cache"]
 
 OVERHEAD = {"operator": 1.0, "regions": 1.5, "blocks": 1.3}
 """Measured time over modelled time of the solver families (the element-wise work the model
@@ -69,19 +77,102 @@ estimate is about 2.3x the measured time)."""
 
 _SPEEDS: Dict[str, Tuple[float, float]] = {}
 
+CACHE_ENV = "TORCHDEBLUR_CACHE_DIR"
+"""The environment variable naming the folder of :func:`speeds`' cache file; empty: no file."""
 
-def speeds(device: str = "cpu") -> Tuple[float, float]:
+
+def speeds_cache() -> Optional[Path]:
+    """The file in which :func:`speeds` keeps its measurements between processes, or ``None``.
+
+    ``$TORCHDEBLUR_CACHE_DIR/speeds.json`` where that variable is set (set it empty for no
+    file), else ``$XDG_CACHE_HOME/torchdeblur/speeds.json``, else ``~/.cache/torchdeblur/speeds.json``.
+    """
+    folder = os.environ.get(CACHE_ENV)
+    if folder is None:
+        folder = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "torchdeblur")
+    return Path(folder) / "speeds.json" if folder else None
+
+
+@functools.lru_cache(maxsize=None)
+def _processor() -> str:
+    """The CPU's model name (Linux), else what :mod:`platform` knows of it."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            names = [line.split(":", 1)[1].strip() for line in f if line.startswith("model name")]
+    except OSError:
+        names = []
+    return names[0] if names else platform.processor() or platform.machine()
+
+
+def _machine_key(dev: torch.device) -> str:
+    """What a measured speed holds for: this library and torch, the host and its processor, the
+    torch threads, the device and whether the process keeps its freed memory (2x faster
+    transforms, :mod:`~torchdeblur.allocator`)."""
+    from . import __version__  # the package's __init__ imports this module
+
+    unit = torch.cuda.get_device_name(dev) if dev.type == "cuda" else _processor()
+    memory = "kept" if freed_memory_kept() else "returned"
+    return (f"torchdeblur {__version__}, torch {torch.__version__}, {platform.node()}, {unit}, {os.cpu_count()} cpus, "
+            f"{torch.get_num_threads()} threads, {dev}, freed memory {memory}")
+
+
+def _read_cache(path: Optional[Path]) -> Dict[str, list]:
+    """The cache file's entries; empty where there is none or it cannot be read."""
+    if path is None:
+        return {}
+    try:
+        entries = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return entries if isinstance(entries, dict) else {}
+
+
+def _write_cache(path: Optional[Path], key: str, value: Tuple[float, float]) -> None:
+    """Add one entry to the cache file, atomically (a file written beside it, then renamed);
+    where the folder cannot be written the speeds stay in this process only."""
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".speeds-", suffix=".json")
+    except OSError:
+        return
+    entries = _read_cache(path)
+    entries[key] = list(value)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(entries, f, indent=1, sort_keys=True)
+        os.replace(tmp, path)
+    except OSError:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def speeds(device: str = "cpu", *, refresh: bool = False) -> Tuple[float, float]:
     """``(seconds per pixel of tile transform, seconds per shrunk element)`` on this machine.
 
-    Measured once per process and device (about 0.5 s): the median of 3 forward applications
-    of a :class:`~torchdeblur.engine.FieldOperator` (a 2 x 2 field of 31 px kernels on a
+    Measured once per machine (about 0.5 s): the median of 3 forward applications of a
+    :class:`~torchdeblur.engine.FieldOperator` (a 2 x 2 field of 31 px kernels on a
     ``(1, 3, 1024, 1024)`` image, tiled by windows: FFTs, cutting and overlap-adding together)
     divided by its :func:`~torchdeblur.engine.transform_work` (the unit in which both the
     operator's blocks or tiles and the per-region tiles are counted), and the hyper-Laplacian's
-    shrinkage of ``2^20`` gradients.
+    shrinkage of ``2^20`` gradients. The measurement is kept in the process and in the cache
+    file (:func:`speeds_cache`) under a key naming the library, torch, host, processor, threads,
+    device and allocator mode, and read back from there by later processes:
+    two measurements in fresh processes differ by up to 1.6x on a busy machine, which is
+    enough to move the plan's pick between grids (and the result by 3 dB) at a time budget.
+
+    Args:
+        device: where the deconvolution runs.
+        refresh: measure again, and replace what the process and the file kept.
     """
     dev = torch.device(device)
-    key = str(dev)
+    key = _machine_key(dev)
+    if refresh:
+        _SPEEDS.pop(key, None)
+    if key not in _SPEEDS and not refresh:
+        kept = _read_cache(speeds_cache()).get(key)
+        if isinstance(kept, list) and len(kept) == 2 and all(isinstance(v, float) and v > 0 for v in kept):
+            _SPEEDS[key] = (kept[0], kept[1])
     if key not in _SPEEDS:
         g = torch.Generator().manual_seed(0)
         kern = torch.rand(1, 2, 2, 31, 31, generator=g).to(dev)
@@ -104,6 +195,7 @@ def speeds(device: str = "cpu") -> Tuple[float, float]:
 
         area = transform_work(op.rows, op.cols, "windows")
         _SPEEDS[key] = (median(lambda: op.forward(x)) / (area * 3), median(lambda: _shrink(v, 8.0, 2.0 / 3.0)) / v.numel())
+        _write_cache(speeds_cache(), key, _SPEEDS[key])
     return _SPEEDS[key]
 
 
