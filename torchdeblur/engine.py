@@ -80,14 +80,15 @@ SPECTRA_BYTES = 2**30
 """Kernel spectra up to this size are cached by :class:`FieldOperator` for every later call
 (a 3 x 4 field at 12 MP holds about 200 MB); larger ones are recomputed per chunk and call."""
 
-FFT_FROM_KERNEL_SIZE = {torch.float32: 11, torch.float64: 5}
+FFT_FROM_KERNEL_SIZE = {torch.float32: 11, torch.float64: 3}
 """Kernel extent from which ``method="auto"`` convolves tiles by FFT instead of directly (kornia
 ``filter2d``), by compute dtype. Measured on 2 CPU threads (``scripts/bench_blur.py``, "method
 crossover", 768 x 1024 RGB, 3 x 4 grid, the block tiling): in float32 direct is faster up to
 k = 9 (0.035 s against 0.041 s), FFT from k = 11 (0.041 s against 0.043 s; at k = 13 0.042 s
 against 0.054 s); PyTorch's
-CPU float64 convolution has no fast kernel, so there FFT wins from k = 5 on. GPUs convolve
-float64 fast too: there the float32 rule is used."""
+CPU float64 convolution has no fast kernel, so there FFT wins from k = 3 on (0.067 s against
+0.076 s, 0.060 against 0.121 s in an earlier run; 1.50 s against 5.98 s at 12 MP; only on tiny
+images is direct faster, 4.4 ms against 5.7 ms at 96 x 128). GPUs convolve float64 fast too: there the float32 rule is used."""
 
 METHODS = ("auto", "fft", "direct")
 """How tiles are convolved: by FFT, directly, or chosen by :data:`FFT_FROM_KERNEL_SIZE`."""
