@@ -13,8 +13,8 @@ Scenes (:data:`SCENES`):
   (RMS 3 rad/s about x and y, 1 about z), a 24 x 32 field (k = 279 at 1200 x 1600).
 - ``"quick"``: the CI-sized scene of ``torchdeblur bench --quick`` (:data:`QUICK`): 96 x 128,
   50 ms of shake at RMS 1 rad/s about x and y, 0.3 about z, a 2 x 2 field (k = 15), Wiener and
-  the main job only; about 10 s on 2 cores (2-3 s of it, the first time on a machine, the plan measuring its speeds:
-  :func:`~torchdeblur.cost.speeds`).
+  the main job only; 3.4 s on 2 cores the first time on a machine (0.7 s of it the plan measuring its speeds,
+  :func:`~torchdeblur.cost.speeds`), 2.8 s once they are cached (2026-12-23).
 
 The image is scikit-image's astronaut resized to ``size`` (RGB); the deconvolvers and the main
 job restore it from its blur by the scene's field (the forward model,

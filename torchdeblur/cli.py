@@ -343,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default="global", choices=("global", "rolling", "quick"),
                    help="global: 0.1 s hand shake, 3x4 field; rolling: 25 ms readout, 0.02 s fast shake, 24x32 field; "
                         "quick: 50 ms of shake, 2x2 field (CI size)")
-    p.add_argument("--quick", action="store_true", help="the CI-sized run: 96x128, scene quick, 3 repeats (about 10 s on 2 cores)")
+    p.add_argument("--quick", action="store_true", help="the CI-sized run: 96x128, scene quick, 3 repeats (3-4 s on 2 cores)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--methods", nargs="*", default=None, help="deconvolvers, name or name:key=value,... "
                    "(default: wiener richardson_lucy; --quick: wiener)")
