@@ -1,5 +1,6 @@
 """Tests of the plan's measured speeds: measured once, kept in the cache file, read back."""
 
+import ast
 import json
 import subprocess
 import sys
@@ -37,7 +38,7 @@ def test_speeds_are_measured_once_and_read_back_by_a_fresh_process(cache):
     # a fresh process reads the file instead of measuring: the same numbers to the last bit
     probe = "import torchdeblur.cost as c; print(repr(c.speeds()))"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
-    assert eval(out) == measured
+    assert ast.literal_eval(out.strip()) == measured
 
 
 def test_kept_speeds_are_used_and_refresh_measures_again(cache):
