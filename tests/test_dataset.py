@@ -257,3 +257,13 @@ def test_ray_engine_writes_the_bytes_of_the_local_engine(src, tmp_path):
         ray.shutdown()
     assert summary["written"] == 6
     assert tree(tmp_path / "ray") == tree(tmp_path / "local")
+
+
+def test_an_atomic_write_that_fails_leaves_no_temporary_file(tmp_path):
+    from torchdeblur.io import _atomic_write
+
+    assert _atomic_write(tmp_path / "a.json", b"{}").read_bytes() == b"{}"
+    (tmp_path / "dir").mkdir()
+    with pytest.raises(OSError):
+        _atomic_write(tmp_path / "dir", b"data")  # the rename onto a folder fails
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "dir"]

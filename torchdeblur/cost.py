@@ -20,7 +20,6 @@ import functools
 import json
 import os
 import platform
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,7 @@ from .deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink
 from .engine import (CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, filter_margin, filter_work,
                      region_length, region_margin, spectra_size, transform_work)
 from .errors import InputValueError
+from .io import _atomic_write
 
 __all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds", "speeds_cache"]
 
@@ -128,23 +128,17 @@ def _read_cache(path: Optional[Path]) -> Dict[str, list]:
 
 
 def _write_cache(path: Optional[Path], key: str, value: Tuple[float, float]) -> None:
-    """Add one entry to the cache file, atomically (a file written beside it, then renamed);
+    """Add one entry to the cache file, atomically (:func:`~torchdeblur.io._atomic_write`);
     where the folder cannot be written the speeds stay in this process only."""
     if path is None:
-        return
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".speeds-", suffix=".json")
-    except OSError:
         return
     entries = _read_cache(path)
     entries[key] = list(value)
     try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(entries, f, indent=1, sort_keys=True)
-        os.replace(tmp, path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write(path, json.dumps(entries, indent=1, sort_keys=True).encode())
     except OSError:
-        Path(tmp).unlink(missing_ok=True)
+        pass
 
 
 def speeds(device: str = "cpu", *, refresh: bool = False) -> Tuple[float, float]:
@@ -169,7 +163,7 @@ def speeds(device: str = "cpu", *, refresh: bool = False) -> Tuple[float, float]
     key = _machine_key(dev)
     if refresh:
         _SPEEDS.pop(key, None)
-    if key not in _SPEEDS and not refresh:
+    elif key not in _SPEEDS:
         kept = _read_cache(speeds_cache()).get(key)
         if isinstance(kept, list) and len(kept) == 2 and all(isinstance(v, float) and v > 0 for v in kept):
             _SPEEDS[key] = (kept[0], kept[1])

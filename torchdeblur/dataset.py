@@ -71,7 +71,7 @@ from .data import hand_shake
 from .errors import InputValueError
 from .field import PSFField
 from .imu import STANDARD_GRAVITY, ImuLog, read_imu
-from .io import encode_png
+from .io import _atomic_write, encode_png
 from .noise import add_noise, per_axis_time_shift, quantize
 
 __all__ = [
@@ -487,14 +487,6 @@ def encode_npz(arrays: Dict[str, np.ndarray]) -> bytes:
             np.lib.format.write_array(member, np.ascontiguousarray(arr), allow_pickle=False)
             zf.writestr(zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0)), member.getvalue())
     return buf.getvalue()
-
-
-def _atomic_write(path: Path, data: bytes) -> Path:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-    os.replace(tmp, path)
-    return path
 
 
 def _json_bytes(obj) -> bytes:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import struct
 import warnings
 import zlib
@@ -257,4 +258,19 @@ def write_image(path: Union[str, Path], image: torch.Tensor, *, force: bool = Fa
     arr = (img.clamp(0, 1) * 255.0).round().to(torch.uint8).numpy()
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(arr).save(path)
+    return path
+
+
+def _atomic_write(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically: into a temporary file beside it, then renamed into
+    place (:func:`os.replace`), so a reader sees the old file or the new one, never a part; the
+    temporary file is removed where the write fails (the error is raised)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
