@@ -4,10 +4,14 @@
 image and blends the results with the forward model's windows. This script measures what the
 choices of :data:`TILINGS` give and cost on the same blurred photos:
 
-- ``windows`` (the default): one tile per window, its support (two cells wide for the hat
-  windows, ``overlap = 1``) plus ``2 k`` pixels of context;
-- ``overlap 0.5`` / ``overlap 0.25``: narrower ramps between the windows, so shorter tiles
-  (``(1 + overlap)`` cells wide);
+- ``auto`` (the default, ``blocks="auto"``): :func:`~torchdeblur.deconv.spatial.wiener_tiling`
+  picks ``blocks`` where they do less work and every probed filter keeps
+  :data:`~torchdeblur.deconv.spatial.BLOCKS_CONTAINED` of its response's energy within their
+  context (the ``share`` column, the least over the probed cells), else ``windows``;
+- ``windows``: one tile per window, its support (two cells wide for the hat windows,
+  ``overlap = 1``) plus ``2 k`` pixels of context (``blocks=False``);
+- ``overlap 0.5`` / ``overlap 0.25``: window tiles with narrower ramps between the windows, so
+  shorter tiles (``(1 + overlap)`` cells wide);
 - ``blocks``: :func:`~torchdeblur.engine.filter_regions`, one transform per block between
   window centres with ``8 radius`` pixels of context (``blocks=True``).
 
@@ -16,8 +20,9 @@ Scenes: ``scripts/error_vs_runtime.py``'s ``short`` and ``long`` hand shake on t
 :data:`SCALES` times its 576 x 768 size with the focal length scaled alike (the blur grows with
 the photo, 9 to 185 px); then 12 MP (3024 x 4032): the ``long`` scene with the focal length
 unchanged (k = 85) and ``torchdeblur bench``'s RGB scene (k = 65). PSNR over the photo less
-``k`` pixels at each border; one run of each filter, its time beside the FFT floor (one
-``rfft2`` + ``irfft2`` of the photo, median of 3) measured before it.
+``k`` pixels at each border; each filter's time is the median of :data:`REPEATS` runs after an
+untimed first one, beside the FFT floor (one ``rfft2`` + ``irfft2`` of the photo, median of 3)
+measured before it.
 
     flock /tmp/torchdeblur-bench.lock python scripts/wiener_tilings.py [--quick]
 
@@ -42,22 +47,27 @@ sys.path.insert(0, str(ROOT))
 
 import torchdeblur as td  # noqa: E402
 from torchdeblur.bench import scene_inputs  # noqa: E402
-from torchdeblur.deconv.spatial import wiener_field  # noqa: E402
+from torchdeblur.deconv.spatial import (BLOCKS_CONTAINED, WIENER_WEIGHT, filter_containment, wiener_field,  # noqa: E402
+                                        wiener_tiling)
+from torchdeblur.engine import filter_margin, support_radius  # noqa: E402
 from torchdeblur.errors import TorchDeblurWarning  # noqa: E402
 
 import error_vs_runtime as E  # noqa: E402
 from _scenes import median_time, write_results  # noqa: E402
 
 TILINGS: Dict[str, dict] = {
-    "windows": {},
-    "overlap 0.5": {"overlap": 0.5},
-    "overlap 0.25": {"overlap": 0.25},
+    "auto": {},
+    "windows": {"blocks": False},
+    "overlap 0.5": {"overlap": 0.5, "blocks": False},
+    "overlap 0.25": {"overlap": 0.25, "blocks": False},
     "blocks": {"blocks": True},
 }
 """The tilings compared, as options of :func:`~torchdeblur.deconv.wiener_field` (the first is its default)."""
 SCALES = (0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0)
 """Sizes of the sweep, times ``error_vs_runtime.SIZE`` (576 x 768), the focal length scaled alike."""
 QUICK_SCALES = (0.5, 0.75)
+REPEATS = 3
+"""Timed runs of each filter after its untimed first one (the median is reported)."""
 
 
 def sweep_scene(name: str, scale: float):
@@ -87,16 +97,28 @@ def score(sharp, noisy, field) -> Tuple[float, Dict[str, Tuple[float, float]]]:
     for label, options in TILINGS.items():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", TorchDeblurWarning)
-            t0 = time.perf_counter()
-            restored = wiener_field(noisy, field, **options)
-            seconds = time.perf_counter() - t0
+            restored = wiener_field(noisy, field, **options)  # also the warm-up of the timed runs
+            seconds = median_time(lambda: wiener_field(noisy, field, **options), REPEATS, warmup=False)
         out[label] = (float(td.psnr(restored.clamp(0, 1), sharp, crop=k)[0]), seconds)
     return floor, out
 
 
-def row(title: str, size, k: int, floor: float, result: Dict[str, Tuple[float, float]]) -> str:
+def share(field) -> float:
+    """The least share of its response's energy that a probed cell's filter keeps within the blocks'
+    context (the probes of :func:`~torchdeblur.deconv.spatial.wiener_tiling`)."""
+    kernels = field.kernels
+    (gh, gw), r = kernels.shape[-4:-2], support_radius(kernels)
+    c = kernels.shape[-1] // 2
+    probes = {(0, 0), (0, gw - 1), (gh - 1, 0), (gh - 1, gw - 1), (gh // 2, gw // 2)}
+    psfs = torch.stack([kernels[..., i, j, c - r: c + r + 1, c - r: c + r + 1].reshape(-1, 2 * r + 1, 2 * r + 1)
+                        for i, j in probes]).flatten(0, 1).float()
+    return float(filter_containment(psfs, WIENER_WEIGHT, "laplacian", filter_margin(r)).min())
+
+
+def row(title: str, size, field, floor: float, result: Dict[str, Tuple[float, float]]) -> str:
     cells = [f"{p:.2f} dB, {t:.2f} s ({t / floor:.1f}x)" for p, t in result.values()]
-    return f"| {title} | {size[0]} x {size[1]} | {k} | {floor * 1e3:.1f} | " + " | ".join(cells) + " |"
+    return (f"| {title} | {size[0]} x {size[1]} | {field.kernel_size} | {share(field):.4f} | "
+            f"{wiener_tiling(field, tuple(size))} | {floor * 1e3:.1f} | " + " | ".join(cells) + " |")
 
 
 def main(argv=None) -> int:
@@ -106,27 +128,28 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.manual_seed(0)
     start = time.perf_counter()
-    header = ("| scene | size | k | floor ms | " + " | ".join(TILINGS) + " |\n|---|---|---:|---:|"
-              + "---:|" * len(TILINGS))
+    header = ("| scene | size | k | share | auto picks | floor ms | " + " | ".join(TILINGS)
+              + " |\n|---|---|---:|---:|---|---:|" + "---:|" * len(TILINGS))
     lines = ["# The per-region Wiener filter's tilings", "",
              f"`python scripts/wiener_tilings.py{' --quick' if args.quick else ''}` on {platform.machine()}, "
              f"{torch.get_num_threads()} threads, torch {torch.__version__}, {time.strftime('%Y-%m-%d')}. "
-             "Each cell: PSNR, seconds of one run and its multiple of the FFT floor measured before it, on a "
-             "machine shared with other jobs (PSNR is deterministic; times and the floor itself vary between "
-             "runs and machines, by about 2x). The tilings and scenes are in the script's docstring; `windows` is the "
-             "default.", "",
+             f"Each cell: PSNR, the median seconds of {REPEATS} runs (after an untimed one) and its multiple of the "
+             "FFT floor measured before it, on a machine shared with other jobs (PSNR is deterministic; times and the floor itself vary between "
+             "runs and machines, by about 2x). The tilings and scenes are in the script's docstring; `auto` is the "
+             f"default; `share`: the least share of its response's energy a probed cell's filter keeps within the "
+             f"blocks' context (`auto` takes blocks from {BLOCKS_CONTAINED}, where they also do less work).", "",
              "## The sweep: the blur grows with the photo", "", header]
     diffs: Dict[str, Dict[str, List[float]]] = {}
     for name in ("short", "long"):
         for scale in QUICK_SCALES if args.quick else SCALES:
             sharp, noisy, field = sweep_scene(name, scale)
             floor, result = score(sharp, noisy, field)
-            lines.append(row(name, sharp.shape[-2:], field.kernel_size, floor, result))
+            lines.append(row(name, sharp.shape[-2:], field, floor, result))
             print(lines[-1], flush=True)
             base = result["windows"][0]
             for label, (p, _) in result.items():
                 diffs.setdefault(name, {}).setdefault(label, []).append(p - base)
-    lines += ["", "Mean and range of each tiling's PSNR less the default's over the sweep's sizes:", "",
+    lines += ["", "Mean and range of each tiling's PSNR less the window tiles' over the sweep's sizes:", "",
               "| scene | " + " | ".join(TILINGS) + " |", "|---|" + "---:|" * len(TILINGS)]
     for name, by in diffs.items():
         lines.append(f"| {name} | " + " | ".join(
@@ -135,7 +158,7 @@ def main(argv=None) -> int:
         lines += ["", "## 12 MP", "", header]
         for title, sharp, noisy, field in large_scenes(E.SIZE_12MP):
             floor, result = score(sharp, noisy, field)
-            lines.append(row(title, sharp.shape[-2:], field.kernel_size, floor, result))
+            lines.append(row(title, sharp.shape[-2:], field, floor, result))
             print(lines[-1], flush=True)
     lines += ["", f"Whole run: {time.perf_counter() - start:.0f} s."]
     write_results(args.out, "\n".join(lines) + "\n")

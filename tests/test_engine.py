@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import pytest
 import torch
 
@@ -11,11 +14,12 @@ from torchdeblur.engine import (
     FieldOperator,
     deconvolve_regions,
     filter_regions,
+    filter_saving,
     kernel_support,
     region_grid,
     support_radius,
 )
-from torchdeblur.errors import TorchDeblurWarning
+from torchdeblur.errors import InputValueError, TorchDeblurWarning
 from torchdeblur.field import PSFField
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -297,6 +301,94 @@ def test_wiener_field_filters_on_blocks_when_asked():
     windows = deconvolve_regions(y, field, lambda t, p: wiener(t, p, 1e-2, border="liu_jia"),
                                  margin=context_margin(support_radius(kern)))
     torch.testing.assert_close(wiener_field(y, field, 1e-2), windows, rtol=0, atol=0)
+
+
+def _gaussians(gh: int, gw: int, k: int, sigma: float) -> torch.Tensor:
+    """``(gh, gw, k, k)`` Gaussian blobs, their width growing across the cells (no zeros in their OTFs)."""
+    x = torch.arange(k, dtype=torch.float64) - k // 2
+    widths = sigma * (1 + 0.1 * torch.arange(gh * gw, dtype=torch.float64)).reshape(gh, gw, 1, 1)
+    blobs = torch.exp(-(x[:, None] ** 2 + x[None, :] ** 2) / (2 * widths**2))
+    return blobs / blobs.sum((-2, -1), keepdim=True)
+
+
+def _numpy_containment(psf: np.ndarray, weight: float, margin: int, n: int) -> float:
+    # the Wiener-Hunt filter's impulse response on an n x n torus, from NumPy's FFT and the
+    # Laplacian's stencil (not the library's transfer functions)
+    k = psf.shape[0]
+    pad = np.zeros((n, n))
+    pad[:k, :k] = psf
+    otf = np.fft.fft2(np.roll(pad, (-(k // 2), -(k // 2)), (0, 1)))
+    lap = np.zeros((n, n))
+    lap[0, 0], lap[0, 1], lap[1, 0], lap[0, -1], lap[-1, 0] = 4, -1, -1, -1, -1
+    g = np.fft.ifft2(np.conj(otf) / (np.abs(otf) ** 2 + weight * np.abs(np.fft.fft2(lap)) ** 2)).real
+    d = np.minimum(np.arange(n), n - np.arange(n)) <= margin
+    return float((g[d][:, d] ** 2).sum() / (g**2).sum())
+
+
+def test_filter_containment_is_the_share_of_the_filters_energy_near_its_centre():
+    from torchdeblur._fft import fast_size
+    from torchdeblur.deconv.spatial import filter_containment
+
+    g = torch.Generator().manual_seed(21)
+    streak = torch.zeros(31, 31, dtype=torch.float64)
+    streak[15, :] = 1 / 31  # a 31 px horizontal streak: its OTF has zeros the weak prior barely fills
+    psfs = torch.stack([streak, torch.rand(31, 31, generator=g, dtype=torch.float64) ** 8])
+    psfs = psfs / psfs.sum((-2, -1), keepdim=True)
+    for weight in (1e-4, 1e-2):
+        got = filter_containment(psfs, weight, "laplacian", 40)
+        for i in range(2):
+            assert got[i].item() == pytest.approx(_numpy_containment(psfs[i].numpy(), weight, 40, fast_size(161)), abs=1e-10)
+    # a smooth blob's filter stays close; a uniform streak's OTF has zeros and its filter rings far
+    assert filter_containment(_gaussians(1, 1, 15, 1.5)[0], 1e-3, "laplacian", 16)[0] > 0.9999
+    assert filter_containment(streak[None], 1e-3, "laplacian", 40)[0] < 0.75
+
+
+def test_filter_saving_on_large_images_only_and_never_past_the_work_limit():
+    assert filter_saving((460, 614), (3, 4), 18, 32, 9) < 0
+    assert filter_saving((3024, 4032), (3, 4), 130, 256, 65) > 0
+    # 24 x 32 cells of 63 px against 1000 px of context: the blocks would be solved on a coarser grid
+    assert filter_saving((1512, 2016), (24, 32), 500, 1000, 251) == -math.inf
+
+
+def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits():
+    from torchdeblur._fft import fast_size
+    from torchdeblur.deconv.spatial import BLOCKS_CONTAINED, context_margin, filter_containment, wiener_tiling
+    from torchdeblur.engine import filter_margin
+
+    short = _gaussians(3, 4, 15, 1.5).float()
+    long = torch.zeros(3, 4, 41, 41)
+    long[..., 20, :] = 1 / 41
+    big = (3024, 4032)
+    assert wiener_tiling(PSFField.from_kernels(short, (300, 400)), (300, 400)) == "windows"  # small: blocks cost more
+    assert wiener_tiling(PSFField.from_kernels(short, big), big) == "blocks"
+    # blocks would save more than twice the probes' work: the long streak's field is probed, and
+    # its filter reaches past the blocks' context
+    assert filter_saving(big, (3, 4), context_margin(20), filter_margin(20), 41) > 2 * 5 * fast_size(4 * 160 + 1) ** 2
+    assert filter_containment(long[0, :1], 1e-3, "laplacian", 160)[0] < BLOCKS_CONTAINED
+    assert wiener_tiling(PSFField.from_kernels(long, big), big) == "windows"
+    # any probed cell decides: one long streak in a corner keeps the window tiles
+    mixed = torch.zeros(3, 4, 41, 41)
+    mixed[..., 13:28, 13:28] = short
+    mixed[2, 3] = long[0, 0]
+    assert wiener_tiling(PSFField.from_kernels(mixed, big), big) == "windows"
+    mixed[2, 3] = mixed[2, 2]
+    assert wiener_tiling(PSFField.from_kernels(mixed, big), big) == "blocks"
+
+
+def test_wiener_field_auto_runs_the_tiling_wiener_tiling_names():
+    from torchdeblur.deconv import wiener_field
+    from torchdeblur.deconv.spatial import wiener_tiling
+
+    kern = _gaussians(3, 4, 9, 1.0).float()
+    for size, tiling in (((90, 120), "windows"), ((1008, 1344), "blocks")):
+        field = PSFField.from_kernels(kern, size)
+        y = torch.rand(1, 1, *size, generator=torch.Generator().manual_seed(22))
+        assert wiener_tiling(field, size) == tiling
+        named = wiener_field(y, field, blocks=tiling == "blocks")
+        assert torch.equal(wiener_field(y, field), named)
+        assert not torch.equal(wiener_field(y, field, blocks=tiling != "blocks"), named)
+    with pytest.raises(InputValueError, match="blocks"):
+        wiener_field(y, field, blocks="yes")
 
 
 def test_filtered_blocks_keep_an_unblurred_image():

@@ -320,8 +320,9 @@ def deconvolution_cost(
                        f"hyper-Laplacian, regions, {levels} levels" + (f", {refresh} mask refreshes" if refresh > 1 else ""))
     if method == "wiener":
         border = opts.get("border", "liu_jia")
-        # clipped pixels would make it the masked solve: not known before the run
-        if opts.get("blocks") and border in BLOCK_BORDERS:
+        # clipped pixels would make it the masked solve: not known before the run. blocks="auto"
+        # (the default) is counted as window tiles: it takes blocks only where they do less work
+        if opts.get("blocks") is True and border in BLOCK_BORDERS:
             context = opts.get("margin") if opts.get("margin") is not None else filter_margin(radius)
             pad = max(2 * radius + 1, 8) if border not in UNPADDED else 0
             area = filter_work(image_size, grid, context, pad, window=window, overlap=overlap) / (h * w)

@@ -53,6 +53,7 @@ References:
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 import warnings
 from typing import Callable, Dict, Optional, Tuple
 
@@ -68,7 +69,7 @@ from .errors import InputValueError, ShapeError, TorchDeblurWarning, user_stackl
 from .field import cell_centres, field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "REGION_WORK_LIMIT", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_work", "kernel_support", "region_grid", "region_length", "region_margin", "support_radius", "transform_work"]
+__all__ = ["BLOCK_OPERATIONS", "CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "REGION_WORK_LIMIT", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_saving", "filter_work", "kernel_support", "region_grid", "region_length", "region_margin", "support_radius", "transform_work"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -947,6 +948,39 @@ def filter_regions(
         for key in [key for key in filters if key[0] not in later]:
             del filters[key]
     return restore(out.to(blurred.dtype))
+
+
+BLOCK_OPERATIONS = 160
+"""Tensor operations per block of :func:`filter_regions` beyond those :func:`filter_work` counts
+(the block's periodic extension, its windows' transfer functions, the Python around them), as
+:func:`filter_saving` counts them. Fitted to the per-region Wiener filter on the 3 x 4 fields of
+``scripts/wiener_tilings.py`` (2 CPU threads): there the work model orders blocks and window
+tiles as measured on 15 of its 18 scenes (``scripts/results/wiener_tilings.md``), the three
+misses within 0.03 s (at 0.6 to 1.4 MP); blocks took 0.08 against 0.04 s at 460 x 614 (k = 9)
+and 1.53 against 2.89 s at 12 MP RGB (k = 65)."""
+
+
+def filter_saving(image_size: Tuple[int, int], grid: Tuple[int, int], tile_margin: int, block_margin: int, pad: int, *,
+                  window: str = "hat", overlap: float = 1.0) -> float:
+    """The work :func:`filter_regions` (blocks with ``block_margin`` of context) saves against
+    :func:`deconvolve_regions` with a one-FFT-pair solver (window tiles with ``tile_margin``),
+    both extended by ``pad`` for the border, in pixels of FFT pairs (negative where the blocks do
+    more): one pair per tile pixel less :func:`filter_work` and :data:`BLOCK_OPERATIONS` per
+    block. ``-inf`` where the blocks would exceed :data:`REGION_WORK_LIMIT` (a coarser grid).
+
+    Example:
+        >>> filter_saving((460, 614), (3, 4), 10, 16, 9) < 0 < filter_saving((3024, 4032), (3, 4), 130, 256, 65)
+        True
+    """
+    h, w = image_size
+    rows = _filter_tiles(h, grid[0], block_margin, window, overlap, torch.float32, None)
+    cols = _filter_tiles(w, grid[1], block_margin, window, overlap, torch.float32, None)
+    if max(sum(t1 - t0 for _, t0, t1 in rows) / h, sum(s1 - s0 for _, s0, s1 in cols) / w) > REGION_WORK_LIMIT:
+        return -math.inf
+    th, tw = region_length(h, grid[0], tile_margin, window, overlap), region_length(w, grid[1], tile_margin, window, overlap)
+    tiles = grid[0] * grid[1] * fast_size(th + pad) * fast_size(tw + pad)
+    blocks = filter_work(image_size, grid, block_margin, pad, window=window, overlap=overlap)
+    return tiles - blocks - BLOCK_OPERATIONS * len(rows) * len(cols) * CALL_PIXELS
 
 
 def filter_work(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int, pad: int, *, window: str = "hat",

@@ -39,9 +39,10 @@ import numpy as np
 import torch
 
 from .._check import as_image_batch, check_choice, check_int, check_positive, choose
+from .._fft import fast_size
 from .._image import compute_dtype, finite_or_raise
-from ..engine import FieldOperator, deconvolve_regions, filter_margin, filter_regions, support_radius
-from ..errors import InputTypeError
+from ..engine import FieldOperator, deconvolve_regions, filter_margin, filter_regions, filter_saving, support_radius
+from ..errors import InputTypeError, InputValueError
 from ..field import PSFField, field_kernels_for
 from .boundary import PERIODIC_EXTENSIONS, UNPADDED, check_border
 from .hyper_laplacian import hyper_laplacian, hyper_laplacian_field
@@ -49,7 +50,7 @@ from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, uns
 from .saturation import saturation_mask
 from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
-from ._fourier import psf_to_otf_transposed, regulariser_power
+from ._fourier import psf_to_otf, psf_to_otf_transposed, regulariser_power
 from .wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
 from .wiener import WIENER_BORDERS, Callback, is_identity_psf, masked_wiener, wiener, wiener_filter
 
@@ -57,15 +58,18 @@ OPERATOR_BORDERS = ("masked",)
 """The border of the field-operator solvers: their domain reaches ``k // 2`` beyond the photo."""
 
 __all__ = [
+    "BLOCKS_CONTAINED",
     "FieldOperator",
     "METHODS",
     "SPATIAL",
     "deblur_field",
+    "filter_containment",
     "richardson_lucy_field",
     "total_variation_field",
     "unsupervised_wiener_field",
     "unsupervised_wiener_skimage_field",
     "wiener_field",
+    "wiener_tiling",
     "seed_stitch",
 ]
 
@@ -173,7 +177,7 @@ def wiener_field(
     window: str = "hat",
     overlap: float = 1.0,
     saturation: Union[str, float, None] = "off",
-    blocks: bool = False,
+    blocks: Union[bool, str] = "auto",
 ) -> torch.Tensor:
     """Wiener-Hunt deconvolution per region, blended with the forward model's windows.
 
@@ -183,8 +187,10 @@ def wiener_field(
     batched call). With ``blocks`` and a one-FFT border (:data:`BLOCK_BORDERS`) it runs on the
     engine's blocks instead (:func:`~torchdeblur.engine.filter_regions`): each block between
     window centres, with ``margin`` pixels of context, is extended by ``border``, transformed
-    once and filtered by each of its windows' PSFs. A tile's edges inside the photo have real image beyond them and are handled like
-    the photo's border, far enough away (``margin``) that their error falls off.
+    once and filtered by each of its windows' PSFs; by default (``"auto"``) where that is
+    cheaper and as accurate (:func:`wiener_tiling`). A tile's edges inside the photo have real
+    image beyond them and are handled like the photo's border, far enough away (``margin``)
+    that their error falls off.
 
     Args:
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
@@ -211,6 +217,8 @@ def wiener_field(
             4 cells of 153 to 576 px) and 1.5 dB worse at 12 MP (k = 85), where long PSFs under
             a weak prior ring from a block's cut (``scripts/wiener_tilings.py``, which also
             measures narrower ``overlap``: faster, and 0.2 to 5.5 dB worse on average).
+            ``"auto"`` (default): :func:`wiener_tiling`, blocks where they do less work and
+            every probed filter's reach fits their context, else the window tiles.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
@@ -225,6 +233,8 @@ def wiener_field(
     """
 
     check_border(border, WIENER_BORDERS, "wiener_field")
+    if blocks not in (True, False, "auto"):
+        raise InputValueError(f"`blocks` of wiener_field must be True, False or 'auto', got {blocks!r}")
     x, restore = as_image_batch(blurred, "blurred")
     trusted = saturation_mask(x.to(compute_dtype(x.dtype)), saturation)
     if trusted is not None:
@@ -236,7 +246,9 @@ def wiener_field(
         out = _regions(x.to(trusted.dtype), field, masked, margin, window, overlap, callback, trusted)
         return restore(out.to(x.dtype))
 
-    if blocks and border in BLOCK_BORDERS:
+    if blocks == "auto" and border in BLOCK_BORDERS:
+        blocks = wiener_tiling(field, x.shape[-2:], weight, reg, margin, window=window, overlap=overlap) == "blocks"
+    if blocks is True and border in BLOCK_BORDERS:
         context = filter_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
         weight = check_positive(weight, "weight")
         out = filter_regions(blurred, field, partial(_wiener_transfer, weight=weight, reg=reg),
@@ -250,6 +262,82 @@ def wiener_field(
         return wiener(tiles, psfs, weight, reg=reg, border=border, num_iter=num_iter)
 
     return _regions(blurred, field, solve, margin, window, overlap, callback)
+
+
+BLOCKS_CONTAINED = 0.975
+"""The share of its impulse response's energy that every probed cell's Wiener-Hunt filter must
+keep within the blocks' context for :func:`wiener_tiling` to take blocks: where a filter's
+response reaches farther, a block's cut rings into the block. Measured on the 18 scenes of
+``scripts/wiener_tilings.py`` (``weight = 1e-3``, the Laplacian, ``8 radius`` of context, the
+``share`` column of ``scripts/results/wiener_tilings.md``): the long hand shakes' filters keep
+0.942 to 0.959 (blocks 1.5 to 5.9 dB worse than window tiles there), the short ones 0.998 to
+1.0 (the same PSNR either way) and the 12 MP bench scene's 0.993 (+1.6 dB on blocks). On
+``scripts/deblur_quality.py``'s three scenes (all cells, not committed) 0.941, 0.947 and 0.982,
+with blocks +1.5, +0.2 and +2.1 dB: the rule gives up the first two gains."""
+
+
+def filter_containment(psfs: torch.Tensor, weight: float, reg, margin: int) -> torch.Tensor:
+    """How much of each Wiener-Hunt filter's impulse response lies within ``margin`` pixels of its
+    centre: ``(N,)``, the share of its energy in the ``(2 margin + 1)^2`` square, computed on a
+    torus of ``4 margin + 1`` (fast size) in the PSFs' dtype.
+
+    The filter ``conj(K) / (|K|^2 + weight |D|^2)`` of a long motion PSF under a weak prior
+    (``|D|^2`` small at low frequencies) has a response that decays slowly: whatever cuts the
+    image within its reach rings through the result.
+
+    Args:
+        psfs: ``(N, k, k)``; weight, reg: as :func:`~torchdeblur.deconv.wiener.wiener`.
+        margin: pixels, ``>= 0``.
+
+    Example:
+        >>> delta = torch.zeros(1, 3, 3, dtype=torch.float64); delta[0, 1, 1] = 1.0
+        >>> float(filter_containment(delta, 1e-3, "laplacian", 8)[0]) > 0.9999
+        True
+    """
+    n = fast_size(4 * margin + 1)
+    power = weight * regulariser_power(reg, (n, n), psfs.dtype, psfs.device)
+    energy = torch.fft.irfft2(wiener_filter(psf_to_otf(psfs, (n, n)), power), s=(n, n)).square_()
+    d = torch.arange(n, device=psfs.device)
+    near = torch.minimum(d, n - d) <= margin
+    return energy[:, near][:, :, near].sum((-2, -1)) / energy.sum((-2, -1))
+
+
+def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, reg: Union[str, torch.Tensor] = "laplacian",
+                  margin: Optional[int] = None, *, window: str = "hat", overlap: float = 1.0) -> str:
+    """How :func:`wiener_field` cuts its regions with ``blocks="auto"``: ``"blocks"`` or ``"windows"``.
+
+    Blocks where they do less work (:func:`~torchdeblur.engine.filter_saving`: large images;
+    small ones pay for each block's operations) and every probed filter keeps
+    :data:`BLOCKS_CONTAINED` of its response within the blocks' context
+    (:func:`filter_containment`; probed: the field's corner cells and its centre cell, of every
+    image, in float32); else the window tiles. The probes cost one FFT pair of ``(4 margin +
+    1)^2`` each; where that is more than half the work the blocks would save (long kernels,
+    whose context is wide), the window tiles are kept unprobed.
+
+    Args:
+        field: :class:`~torchdeblur.field.PSFField`; image_size: ``(H, W)``.
+        weight, reg, margin, window, overlap: as :func:`wiener_field`.
+
+    Example:
+        >>> kernels = torch.zeros(3, 4, 9, 9); kernels[..., 4, 3:6] = 1 / 3
+        >>> wiener_tiling(PSFField.from_kernels(kernels, (200, 300)), (200, 300))   # small: blocks cost more
+        'windows'
+    """
+    kernels = field.kernels if field.kernels.ndim == 5 else field.kernels[None]
+    h, w = int(image_size[0]), int(image_size[1])
+    gh, gw = kernels.shape[1:3]
+    r = support_radius(kernels)
+    tile_margin = context_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
+    block_margin = filter_margin(r) if margin is None else tile_margin
+    saving = filter_saving((h, w), (gh, gw), tile_margin, block_margin, max(2 * r + 1, 8), window=window, overlap=overlap)
+    probes = sorted({(0, 0), (0, gw - 1), (gh - 1, 0), (gh - 1, gw - 1), (gh // 2, gw // 2)})
+    if saving <= 2 * kernels.shape[0] * len(probes) * fast_size(4 * block_margin + 1) ** 2:
+        return "windows"
+    c = kernels.shape[-1] // 2
+    psfs = torch.stack([kernels[:, i, j, c - r: c + r + 1, c - r: c + r + 1] for i, j in probes], dim=1)
+    share = filter_containment(psfs.reshape(-1, 2 * r + 1, 2 * r + 1).float(), check_positive(weight, "weight"), reg,
+                               block_margin)
+    return "blocks" if float(share.min()) >= BLOCKS_CONTAINED else "windows"
 
 
 BLOCK_BORDERS = ("liu_jia", "reflect", "circular")
