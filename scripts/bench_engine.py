@@ -4,7 +4,8 @@ Runs :func:`torchdeblur.bench.bench` (what ``torchdeblur bench`` prints) on thre
 writes the tables, with peak memory, to ``scripts/results/bench_engine.md``:
 
 - 12 MP RGB (3024 x 4032), 0.1 s of the synthetic hand shake, a 3 x 4 field (k = 65): the
-  forward blur and its adjoint, Wiener and the per-region hyper-Laplacian on that field, and
+  forward blur and its adjoint, Wiener (its default tiling, window tiles and blocks) and the
+  per-region hyper-Laplacian on that field, and
   ``td.restore`` with the default pipeline and the plan's own grid (its 60 s time budget);
 - 768 x 1024 RGB, the same scene: every deconvolver's default on the 3 x 4 field;
 - 1200 x 1600 RGB, a 25 ms rolling-shutter readout and 0.02 s of fast shake: the dense 24 x 32
@@ -33,7 +34,7 @@ from _scenes import write_results  # noqa: E402
 from torchdeblur.bench import bench, format_table  # noqa: E402
 
 RUNS = [  # (title, size, scene, methods, restore)
-    ("12 MP RGB, 3 x 4 field", (3024, 4032), "global", ["wiener", "wiener:blocks=true", "hyper_laplacian:solver=regions"], True),
+    ("12 MP RGB, 3 x 4 field", (3024, 4032), "global", ["wiener", "wiener:blocks=false", "wiener:blocks=true", "hyper_laplacian:solver=regions"], True),
     ("768 x 1024 RGB, 3 x 4 field", (768, 1024), "global",
      ["wiener", "richardson_lucy", "total_variation", "hyper_laplacian"], True),
     ("1200 x 1600 RGB, rolling shutter, dense 24 x 32 field", (1200, 1600), "rolling", [], True),
