@@ -30,6 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.deconv import FieldOperator, deblur_field, richardson_lucy, unsupervised_wiener, wiener  # noqa: E402
+from torchdeblur.deconv.spatial import wiener_tiling  # noqa: E402
 from torchdeblur._fft import fast_size, irfft2  # noqa: E402
 from torchdeblur.field import PSFField  # noqa: E402
 
@@ -54,7 +55,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     f64 = field()
     k = f64.kernel_size
-    lines = [f"# Deconvolution speed, 12 MP ({H} x {W}), 3 x 4 field, k = {k}, {torch.get_num_threads()} threads", ""]
+    lines = [f"# Deconvolution speed, 12 MP ({H} x {W}), 3 x 4 field, k = {k}, {torch.get_num_threads()} threads", "",
+             f"`python scripts/bench_deblur.py {' '.join(argv if argv is not None else sys.argv[1:])}`, "
+             f"torch {torch.__version__}, {time.strftime('%Y-%m-%d')}; medians of {args.repeat} runs (scikit-image's "
+             "slow calls and the Richardson-Lucy iterations: one); the Wiener rows name the tiling "
+             "`wiener_field`'s default took.", ""]
     print(lines[0], flush=True)
     gen = torch.Generator().manual_seed(0)
     overlaps = [float(o) for o in args.overlaps.split(",")]
@@ -78,7 +83,7 @@ def main(argv=None) -> int:
             print(f"  {label:45s} overlap {overlap}: {seconds:.3f} s = {seconds / floor:.2f} x floor", flush=True)
 
         for overlap in overlaps:
-            row("wiener (per region, liu_jia)", overlap,
+            row(f"wiener (per region, liu_jia, {wiener_tiling(fl, (H, W), overlap=overlap)})", overlap,
                 median_time(lambda: deblur_field(x, fl, "wiener", overlap=overlap), args.repeat, warmup=False))
             op = FieldOperator(fl.kernels[None], (H, W), overlap=overlap, dtype=dtype)
             xd = op.pad(x)
