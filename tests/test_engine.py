@@ -387,8 +387,11 @@ def test_wiener_field_auto_runs_the_tiling_wiener_tiling_names():
         named = wiener_field(y, field, blocks=tiling == "blocks")
         assert torch.equal(wiener_field(y, field), named)
         assert not torch.equal(wiener_field(y, field, blocks=tiling != "blocks"), named)
-    with pytest.raises(InputValueError, match="blocks"):
-        wiener_field(y, field, blocks="yes")
+    # the rule was measured with the default border: the others keep their window tiles
+    assert torch.equal(wiener_field(y, field, border="reflect"), wiener_field(y, field, border="reflect", blocks=False))
+    for bad in ("yes", 1):
+        with pytest.raises(InputValueError, match="blocks"):
+            wiener_field(y, field, blocks=bad)
 
 
 def test_filtered_blocks_keep_an_unblurred_image():

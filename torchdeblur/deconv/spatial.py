@@ -217,8 +217,9 @@ def wiener_field(
             4 cells of 153 to 576 px) and 1.5 dB worse at 12 MP (k = 85), where long PSFs under
             a weak prior ring from a block's cut (``scripts/wiener_tilings.py``, which also
             measures narrower ``overlap``: faster, and 0.2 to 5.5 dB worse on average).
-            ``"auto"`` (default): :func:`wiener_tiling`, blocks where they do less work and
-            every probed filter's reach fits their context, else the window tiles.
+            ``"auto"`` (default): with ``border="liu_jia"``, :func:`wiener_tiling`: blocks
+            where they do less work and every probed filter's reach fits their context, else
+            the window tiles (which the other borders keep).
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
@@ -233,7 +234,7 @@ def wiener_field(
     """
 
     check_border(border, WIENER_BORDERS, "wiener_field")
-    if blocks not in (True, False, "auto"):
+    if not (blocks is True or blocks is False or blocks == "auto"):
         raise InputValueError(f"`blocks` of wiener_field must be True, False or 'auto', got {blocks!r}")
     x, restore = as_image_batch(blurred, "blurred")
     trusted = saturation_mask(x.to(compute_dtype(x.dtype)), saturation)
@@ -246,8 +247,9 @@ def wiener_field(
         out = _regions(x.to(trusted.dtype), field, masked, margin, window, overlap, callback, trusted)
         return restore(out.to(x.dtype))
 
-    if blocks == "auto" and border in BLOCK_BORDERS:
-        blocks = wiener_tiling(field, x.shape[-2:], weight, reg, margin, window=window, overlap=overlap) == "blocks"
+    if blocks == "auto":  # measured with the default border only; the others keep their window tiles
+        blocks = border == "liu_jia" and wiener_tiling(field, x.shape[-2:], weight, reg, margin, window=window,
+                                                       overlap=overlap) == "blocks"
     if blocks is True and border in BLOCK_BORDERS:
         context = filter_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
         weight = check_positive(weight, "weight")
