@@ -373,6 +373,11 @@ def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits():
     assert wiener_tiling(PSFField.from_kernels(mixed, big), big) == "windows"
     mixed[2, 3] = mixed[2, 2]
     assert wiener_tiling(PSFField.from_kernels(mixed, big), big) == "blocks"
+    # a batch of fields: every image's probes count
+    batch = torch.stack([mixed, mixed.clone()])
+    assert wiener_tiling(PSFField(batch, big), big) == "blocks"
+    batch[1, 0, 0] = long[0, 0]
+    assert wiener_tiling(PSFField(batch, big), big) == "windows"
 
 
 def test_wiener_field_auto_runs_the_tiling_wiener_tiling_names():
