@@ -956,7 +956,7 @@ BLOCK_OPERATIONS = 160
 :func:`filter_saving` counts them. Fitted to the per-region Wiener filter on the 3 x 4 fields of
 ``scripts/wiener_tilings.py`` (2 CPU threads): there the work model orders blocks and window
 tiles as measured on 15 of its 18 scenes (``scripts/results/wiener_tilings.md``), the three
-misses within 0.03 s (at 0.6 to 1.4 MP); blocks took 0.08 against 0.04 s at 460 x 614 (k = 9)
+misses within 0.03 s (at 0.4 to 1.4 MP); blocks took 0.08 against 0.04 s at 460 x 614 (k = 9)
 and 1.53 against 2.89 s at 12 MP RGB (k = 65)."""
 
 
