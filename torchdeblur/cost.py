@@ -27,14 +27,13 @@ from typing import Dict, Optional, Tuple
 
 import torch
 
-from ._fft import fast_size
 from .allocator import freed_memory_kept
 from .deconv import METHODS
 from .deconv.boundary import UNPADDED
 from .deconv.spatial import BLOCK_BORDERS, context_margin
 from .deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink, beta_schedule
 from .engine import (CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, filter_margin, filter_work,
-                     region_length, region_margin, spectra_size, transform_work)
+                     region_length, region_margin, region_work, spectra_size, transform_work)
 from .errors import InputValueError
 from .io import _atomic_write
 
@@ -235,8 +234,7 @@ def region_area(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int,
     border), and the pixels of one tile."""
     h, w = image_size
     th, tw = (region_length(size, cells, margin, window, overlap) for size, cells in ((h, grid[0]), (w, grid[1])))
-    area = grid[0] * grid[1] * fast_size(th + pad) * fast_size(tw + pad)
-    return area / (h * w), th * tw
+    return region_work(image_size, grid, margin, pad, window=window, overlap=overlap) / (h * w), th * tw
 
 
 @dataclass(frozen=True)

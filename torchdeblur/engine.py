@@ -69,7 +69,7 @@ from .errors import InputValueError, ShapeError, TorchDeblurWarning, user_stackl
 from .field import cell_centres, field_kernels_for
 from .windows import border_index, gather_padded, partition_windows
 
-__all__ = ["BLOCK_OPERATIONS", "CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "REGION_WORK_LIMIT", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_saving", "filter_work", "kernel_support", "region_grid", "region_length", "region_margin", "support_radius", "transform_work"]
+__all__ = ["BLOCK_OPERATIONS", "CALL_PIXELS", "CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "REGION_WORK_LIMIT", "TILINGS", "BlurOperator", "FieldOperator", "deconvolve_regions", "filter_margin", "filter_regions", "filter_saving", "filter_work", "kernel_support", "region_grid", "region_length", "region_margin", "region_work", "support_radius", "transform_work"]
 
 CHUNK_BYTES = 128 * 2**20
 """Default bound on the transforms of one chunk of tiles in flight (bytes): the engine's working
@@ -720,6 +720,21 @@ def region_length(size: int, cells: int, margin: int, window: str = "hat", overl
     return min(partition_windows(size, cells, window=window, overlap=overlap).length + 2 * margin, size)
 
 
+def region_work(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int, pad: int, *, window: str = "hat",
+                overlap: float = 1.0) -> float:
+    """Work of :func:`deconvolve_regions` with a one-FFT-pair solver, in pixels of FFT pairs: one
+    pair per tile, each tile its window's support plus ``margin`` (:func:`region_length`),
+    extended by ``pad`` for the solver's border to fast sizes.
+
+    Example:
+        >>> region_work((100, 100), (1, 1), 0, 8)   # one 100 x 100 tile extended to 108 x 108
+        11664.0
+    """
+    (h, w), (gh, gw) = image_size, grid
+    th, tw = region_length(h, gh, margin, window, overlap), region_length(w, gw, margin, window, overlap)
+    return float(gh * gw * fast_size(th + pad) * fast_size(tw + pad))
+
+
 def _region_tiles(size: int, cells: int, margin: int, window: str, overlap: float, dtype, device):
     """Tile starts and windows of one axis: equal-length tiles inside the image that hold each
     window's support plus ``margin`` (shifted inwards at the image's edges)."""
@@ -862,6 +877,11 @@ def _filter_tiles(size: int, cells: int, margin: int, window: str, overlap: floa
     return [(b, max(0, b.start - margin), min(size, b.stop + margin)) for b in blocks]
 
 
+def _filter_axis_work(tiles, size: int) -> float:
+    """The tile pixels per image pixel of one axis's :func:`_filter_tiles` (:data:`REGION_WORK_LIMIT`)."""
+    return sum(t1 - t0 for _, t0, t1 in tiles) / size
+
+
 def filter_regions(
     blurred: torch.Tensor,
     field,
@@ -921,7 +941,7 @@ def filter_regions(
     margin = filter_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
 
     def work(size: int, cells: int) -> float:
-        return sum(t1 - t0 for _, t0, t1 in _filter_tiles(size, cells, margin, window, overlap, dtype, x.device)) / size
+        return _filter_axis_work(_filter_tiles(size, cells, margin, window, overlap, dtype, x.device), size)
 
     kernels = region_grid(kernels, (h, w), work, margin, window, overlap)
     pad = max(2 * r + 1, 8) if padded else 0
@@ -975,11 +995,10 @@ def filter_saving(image_size: Tuple[int, int], grid: Tuple[int, int], tile_margi
     h, w = image_size
     rows = _filter_tiles(h, grid[0], block_margin, window, overlap, torch.float32, None)
     cols = _filter_tiles(w, grid[1], block_margin, window, overlap, torch.float32, None)
-    if max(sum(t1 - t0 for _, t0, t1 in rows) / h, sum(s1 - s0 for _, s0, s1 in cols) / w) > REGION_WORK_LIMIT:
+    if max(_filter_axis_work(rows, h), _filter_axis_work(cols, w)) > REGION_WORK_LIMIT:
         return -math.inf
-    th, tw = region_length(h, grid[0], tile_margin, window, overlap), region_length(w, grid[1], tile_margin, window, overlap)
-    tiles = grid[0] * grid[1] * fast_size(th + pad) * fast_size(tw + pad)
     blocks = filter_work(image_size, grid, block_margin, pad, window=window, overlap=overlap)
+    tiles = region_work(image_size, grid, tile_margin, pad, window=window, overlap=overlap)
     return tiles - blocks - BLOCK_OPERATIONS * len(rows) * len(cols) * CALL_PIXELS
 
 
