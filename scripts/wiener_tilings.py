@@ -47,9 +47,7 @@ sys.path.insert(0, str(ROOT))
 
 import torchdeblur as td  # noqa: E402
 from torchdeblur.bench import scene_inputs  # noqa: E402
-from torchdeblur.deconv.spatial import (BLOCKS_CONTAINED, WIENER_WEIGHT, filter_containment, wiener_field,  # noqa: E402
-                                        wiener_tiling)
-from torchdeblur.engine import filter_margin, support_radius  # noqa: E402
+from torchdeblur.deconv.spatial import BLOCKS_CONTAINED, probe_containment, wiener_field, wiener_tiling  # noqa: E402
 from torchdeblur.errors import TorchDeblurWarning  # noqa: E402
 
 import error_vs_runtime as E  # noqa: E402
@@ -103,21 +101,9 @@ def score(sharp, noisy, field) -> Tuple[float, Dict[str, Tuple[float, float]]]:
     return floor, out
 
 
-def share(field) -> float:
-    """The least share of its response's energy that a probed cell's filter keeps within the blocks'
-    context (the probes of :func:`~torchdeblur.deconv.spatial.wiener_tiling`)."""
-    kernels = field.kernels
-    (gh, gw), r = kernels.shape[-4:-2], support_radius(kernels)
-    c = kernels.shape[-1] // 2
-    probes = {(0, 0), (0, gw - 1), (gh - 1, 0), (gh - 1, gw - 1), (gh // 2, gw // 2)}
-    psfs = torch.stack([kernels[..., i, j, c - r: c + r + 1, c - r: c + r + 1].reshape(-1, 2 * r + 1, 2 * r + 1)
-                        for i, j in probes]).flatten(0, 1).float()
-    return float(filter_containment(psfs, WIENER_WEIGHT, "laplacian", filter_margin(r)).min())
-
-
 def row(title: str, size, field, floor: float, result: Dict[str, Tuple[float, float]]) -> str:
     cells = [f"{p:.2f} dB, {t:.2f} s ({t / floor:.1f}x)" for p, t in result.values()]
-    return (f"| {title} | {size[0]} x {size[1]} | {field.kernel_size} | {share(field):.4f} | "
+    return (f"| {title} | {size[0]} x {size[1]} | {field.kernel_size} | {probe_containment(field):.4f} | "
             f"{wiener_tiling(field, tuple(size))} | {floor * 1e3:.1f} | " + " | ".join(cells) + " |")
 
 

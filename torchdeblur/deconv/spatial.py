@@ -64,6 +64,7 @@ __all__ = [
     "SPATIAL",
     "deblur_field",
     "filter_containment",
+    "probe_containment",
     "richardson_lucy_field",
     "total_variation_field",
     "unsupervised_wiener_field",
@@ -304,6 +305,33 @@ def filter_containment(psfs: torch.Tensor, weight: float, reg, margin: int) -> t
     return energy[:, near][:, :, near].sum((-2, -1)) / energy.sum((-2, -1))
 
 
+def _probe_cells(gh: int, gw: int):
+    """The cells :func:`wiener_tiling` probes: the corners and the centre."""
+    return sorted({(0, 0), (0, gw - 1), (gh - 1, 0), (gh - 1, gw - 1), (gh // 2, gw // 2)})
+
+
+def probe_containment(field: PSFField, weight: float = WIENER_WEIGHT, reg: Union[str, torch.Tensor] = "laplacian",
+                      margin: Optional[int] = None) -> float:
+    """The least :func:`filter_containment` of the probed cells' filters (the field's corner
+    cells and its centre cell, of every image, in float32) within ``margin`` pixels (``None`` =
+    :func:`~torchdeblur.engine.filter_margin` of the kernels' support radius): what
+    :func:`wiener_tiling` compares with :data:`BLOCKS_CONTAINED`.
+
+    Example:
+        >>> kernels = torch.zeros(3, 4, 9, 9); kernels[..., 4, 4] = 1.0   # no blur
+        >>> probe_containment(PSFField.from_kernels(kernels, (200, 300))) > 0.9999
+        True
+    """
+    kernels = field.kernels if field.kernels.ndim == 5 else field.kernels[None]
+    r = support_radius(kernels)
+    c = kernels.shape[-1] // 2
+    psfs = torch.stack([kernels[:, i, j, c - r: c + r + 1, c - r: c + r + 1] for i, j in _probe_cells(*kernels.shape[1:3])],
+                       dim=1)
+    margin = filter_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
+    share = filter_containment(psfs.reshape(-1, 2 * r + 1, 2 * r + 1).float(), check_positive(weight, "weight"), reg, margin)
+    return float(share.min())
+
+
 def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, reg: Union[str, torch.Tensor] = "laplacian",
                   margin: Optional[int] = None, *, window: str = "hat", overlap: float = 1.0) -> str:
     """How :func:`wiener_field` cuts its regions with ``blocks="auto"``: ``"blocks"`` or ``"windows"``.
@@ -332,14 +360,9 @@ def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, re
     tile_margin = context_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
     block_margin = filter_margin(r) if margin is None else tile_margin
     saving = filter_saving((h, w), (gh, gw), tile_margin, block_margin, max(2 * r + 1, 8), window=window, overlap=overlap)
-    probes = sorted({(0, 0), (0, gw - 1), (gh - 1, 0), (gh - 1, gw - 1), (gh // 2, gw // 2)})
-    if saving <= 2 * kernels.shape[0] * len(probes) * fast_size(4 * block_margin + 1) ** 2:
+    if saving <= 2 * kernels.shape[0] * len(_probe_cells(gh, gw)) * fast_size(4 * block_margin + 1) ** 2:
         return "windows"
-    c = kernels.shape[-1] // 2
-    psfs = torch.stack([kernels[:, i, j, c - r: c + r + 1, c - r: c + r + 1] for i, j in probes], dim=1)
-    share = filter_containment(psfs.reshape(-1, 2 * r + 1, 2 * r + 1).float(), check_positive(weight, "weight"), reg,
-                               block_margin)
-    return "blocks" if float(share.min()) >= BLOCKS_CONTAINED else "windows"
+    return "blocks" if probe_containment(field, weight, reg, block_margin) >= BLOCKS_CONTAINED else "windows"
 
 
 BLOCK_BORDERS = ("liu_jia", "reflect", "circular")
