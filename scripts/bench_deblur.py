@@ -83,7 +83,7 @@ def main(argv=None) -> int:
             print(f"  {label:45s} overlap {overlap}: {seconds:.3f} s = {seconds / floor:.2f} x floor", flush=True)
 
         for overlap in overlaps:
-            row(f"wiener (per region, liu_jia, {wiener_tiling(fl, (H, W), overlap=overlap)})", overlap,
+            row(f"wiener (per region, liu_jia, {wiener_tiling(fl, (H, W), overlap=overlap)[0]})", overlap,
                 median_time(lambda: deblur_field(x, fl, "wiener", overlap=overlap), args.repeat, warmup=False))
             op = FieldOperator(fl.kernels[None], (H, W), overlap=overlap, dtype=dtype)
             xd = op.pad(x)

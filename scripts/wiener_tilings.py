@@ -5,9 +5,11 @@ image and blends the results with the forward model's windows. This script measu
 choices of :data:`TILINGS` give and cost on the same blurred photos:
 
 - ``auto`` (the default, ``blocks="auto"``): :func:`~torchdeblur.deconv.spatial.wiener_tiling`
-  picks ``blocks`` where they do less work and every probed filter keeps
+  picks ``blocks`` where every probed filter keeps
   :data:`~torchdeblur.deconv.spatial.BLOCKS_CONTAINED` of its response's energy within their
-  context (the ``share`` column, the least over the probed cells), else ``windows``;
+  context and they do less work there, with the least such context from ``2 radius`` (the
+  ``auto picks`` column, in radii; the ``share`` column is the least share over the probed
+  cells within ``8 radius``), else ``windows``;
 - ``windows``: one tile per window, its support (two cells wide for the hat windows,
   ``overlap = 1``) plus ``2 k`` pixels of context (``blocks=False``);
 - ``overlap 0.5`` / ``overlap 0.25``: window tiles with narrower ramps between the windows, so
@@ -48,6 +50,7 @@ sys.path.insert(0, str(ROOT))
 import torchdeblur as td  # noqa: E402
 from torchdeblur.bench import scene_inputs  # noqa: E402
 from torchdeblur.deconv.spatial import BLOCKS_CONTAINED, probe_containment, wiener_field, wiener_tiling  # noqa: E402
+from torchdeblur.engine import support_radius  # noqa: E402
 from torchdeblur.errors import TorchDeblurWarning  # noqa: E402
 
 import error_vs_runtime as E  # noqa: E402
@@ -103,8 +106,10 @@ def score(sharp, noisy, field) -> Tuple[float, Dict[str, Tuple[float, float]]]:
 
 def row(title: str, size, field, floor: float, result: Dict[str, Tuple[float, float]]) -> str:
     cells = [f"{p:.2f} dB, {t:.2f} s ({t / floor:.1f}x)" for p, t in result.values()]
-    return (f"| {title} | {size[0]} x {size[1]} | {field.kernel_size} | {probe_containment(field):.4f} | "
-            f"{wiener_tiling(field, tuple(size))} | {floor * 1e3:.1f} | " + " | ".join(cells) + " |")
+    tiling, context = wiener_tiling(field, tuple(size))
+    picks = f"blocks, {context / support_radius(field.kernels):.1f} r" if tiling == "blocks" else tiling
+    return (f"| {title} | {size[0]} x {size[1]} | {field.kernel_size} | {float(probe_containment(field)[-1]):.4f} | "
+            f"{picks} | {floor * 1e3:.1f} | " + " | ".join(cells) + " |")
 
 
 def main(argv=None) -> int:
@@ -123,7 +128,8 @@ def main(argv=None) -> int:
              "FFT floor measured before it, on a machine shared with other jobs (PSNR is deterministic; times and the floor itself vary between "
              "runs and machines, by about 2x). The tilings and scenes are in the script's docstring; `auto` is the "
              f"default; `share`: the least share of its response's energy a probed cell's filter keeps within the "
-             f"blocks' context (`auto` takes blocks from {BLOCKS_CONTAINED}, where they also do less work).", "",
+             f"blocks' widest context, `8 r` (`auto` takes blocks from {BLOCKS_CONTAINED}, with the least context from "
+             "`2 r` that keeps it, where they also do less work; `r`: the kernels' support radius).", "",
              "## The sweep: the blur grows with the photo", "", header]
     diffs: Dict[str, Dict[str, List[float]]] = {}
     for name in ("short", "long"):

@@ -336,11 +336,15 @@ def test_filter_containment_is_the_share_of_the_filters_energy_near_its_centre()
     psfs = psfs / psfs.sum((-2, -1), keepdim=True)
     for weight in (1e-4, 1e-2):
         got = filter_containment(psfs, weight, "laplacian", 40)
+        assert got.shape == (2, 41)
         for i in range(2):
-            assert got[i].item() == pytest.approx(_numpy_containment(psfs[i].numpy(), weight, 40, fast_size(161)), abs=1e-10)
+            for m in (0, 7, 25, 40):  # every radius on the same torus
+                want = _numpy_containment(psfs[i].numpy(), weight, m, fast_size(161))
+                assert got[i, m].item() == pytest.approx(want, abs=1e-10)
+    assert bool((got.diff(dim=1) >= 0).all())
     # a smooth blob's filter stays close; a uniform streak's OTF has zeros and its filter rings far
-    assert filter_containment(_gaussians(1, 1, 15, 1.5)[0], 1e-3, "laplacian", 16)[0] > 0.9999
-    assert filter_containment(streak[None], 1e-3, "laplacian", 40)[0] < 0.75
+    assert filter_containment(_gaussians(1, 1, 15, 1.5)[0], 1e-3, "laplacian", 16)[0, -1] > 0.9999
+    assert filter_containment(streak[None], 1e-3, "laplacian", 40)[0, -1] < 0.75
 
 
 def test_filter_saving_on_large_images_only_and_never_past_the_work_limit():
@@ -352,32 +356,45 @@ def test_filter_saving_on_large_images_only_and_never_past_the_work_limit():
 
 def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits():
     from torchdeblur._fft import fast_size
-    from torchdeblur.deconv.spatial import BLOCKS_CONTAINED, context_margin, filter_containment, wiener_tiling
+    from torchdeblur.deconv.spatial import (BLOCK_CONTEXT, BLOCKS_CONTAINED, context_margin, filter_containment,
+                                            probe_containment, wiener_tiling)
     from torchdeblur.engine import filter_margin
 
     short = _gaussians(3, 4, 15, 1.5).float()
     long = torch.zeros(3, 4, 41, 41)
     long[..., 20, :] = 1 / 41
     big = (3024, 4032)
-    assert wiener_tiling(PSFField.from_kernels(short, (300, 400)), (300, 400)) == "windows"  # small: blocks cost more
-    assert wiener_tiling(PSFField.from_kernels(short, big), big) == "blocks"
+    assert wiener_tiling(PSFField.from_kernels(short, (300, 400)), (300, 400)) == ("windows", context_margin(7))  # small: blocks cost more
+    # a blob's filter keeps its share within a radius or two: the blocks get their least context
+    assert wiener_tiling(PSFField.from_kernels(short, big), big) == ("blocks", BLOCK_CONTEXT * 7)
+    # a 5 px box blurred across by a Gaussian reaches farther: the least radius that keeps the share
+    x = torch.arange(41.0) - 20
+    box = torch.exp(-x[:, None] ** 2 / 12.5) * ((x[:, None].abs() <= 6) & (x[None, :].abs() <= 2))
+    box = PSFField.from_kernels((box / box.sum()).expand(3, 4, 41, 41), big)
+    tiling, context = wiener_tiling(box, big)
+    shares = probe_containment(box)
+    assert tiling == "blocks" and BLOCK_CONTEXT * 6 < context < filter_margin(6)
+    assert shares[context] >= BLOCKS_CONTAINED > shares[context - 1]
+    # a given margin is the context of either tiling
+    assert wiener_tiling(box, big, margin=40) == ("blocks", 40)
+    assert wiener_tiling(box, big, margin=10) == ("windows", 10)
     # blocks would save more than twice the probes' work: the long streak's field is probed, and
-    # its filter reaches past the blocks' context
+    # its filter reaches past the blocks' widest context
     assert filter_saving(big, (3, 4), context_margin(20), filter_margin(20), 41) > 2 * 5 * fast_size(4 * 160 + 1) ** 2
-    assert filter_containment(long[0, :1], 1e-3, "laplacian", 160)[0] < BLOCKS_CONTAINED
-    assert wiener_tiling(PSFField.from_kernels(long, big), big) == "windows"
+    assert filter_containment(long[0, :1], 1e-3, "laplacian", 160)[0, -1] < BLOCKS_CONTAINED
+    assert wiener_tiling(PSFField.from_kernels(long, big), big) == ("windows", context_margin(20))
     # any probed cell decides: one long streak in a corner keeps the window tiles
     mixed = torch.zeros(3, 4, 41, 41)
     mixed[..., 13:28, 13:28] = short
     mixed[2, 3] = long[0, 0]
-    assert wiener_tiling(PSFField.from_kernels(mixed, big), big) == "windows"
+    assert wiener_tiling(PSFField.from_kernels(mixed, big), big)[0] == "windows"
     mixed[2, 3] = mixed[2, 2]
-    assert wiener_tiling(PSFField.from_kernels(mixed, big), big) == "blocks"
+    assert wiener_tiling(PSFField.from_kernels(mixed, big), big)[0] == "blocks"
     # a batch of fields: every image's probes count
     batch = torch.stack([mixed, mixed.clone()])
-    assert wiener_tiling(PSFField(batch, big), big) == "blocks"
+    assert wiener_tiling(PSFField(batch, big), big)[0] == "blocks"
     batch[1, 0, 0] = long[0, 0]
-    assert wiener_tiling(PSFField(batch, big), big) == "windows"
+    assert wiener_tiling(PSFField(batch, big), big)[0] == "windows"
 
 
 def test_wiener_field_auto_runs_the_tiling_wiener_tiling_names():
@@ -388,10 +405,13 @@ def test_wiener_field_auto_runs_the_tiling_wiener_tiling_names():
     for size, tiling in (((90, 120), "windows"), ((1008, 1344), "blocks")):
         field = PSFField.from_kernels(kern, size)
         y = torch.rand(1, 1, *size, generator=torch.Generator().manual_seed(22))
-        assert wiener_tiling(field, size) == tiling
-        named = wiener_field(y, field, blocks=tiling == "blocks")
+        named, context = wiener_tiling(field, size)
+        assert named == tiling
+        named = wiener_field(y, field, blocks=True, margin=context) if tiling == "blocks" else wiener_field(y, field, blocks=False)
         assert torch.equal(wiener_field(y, field), named)
         assert not torch.equal(wiener_field(y, field, blocks=tiling != "blocks"), named)
+    # the blocks' own default context (filter_margin) is not the one auto found
+    assert not torch.equal(wiener_field(y, field, blocks=True), named)
     # the rule was measured with the default border: the others keep their window tiles
     assert torch.equal(wiener_field(y, field, border="reflect"), wiener_field(y, field, border="reflect", blocks=False))
     for bad in ("yes", 1):

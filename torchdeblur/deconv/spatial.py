@@ -33,7 +33,7 @@ from __future__ import annotations
 import inspect
 import math
 from functools import partial
-from typing import Callable, Dict, Optional, Union
+from typing import Callable, Dict, Optional, Tuple, Union
 
 import numpy as np
 import torch
@@ -59,6 +59,7 @@ OPERATOR_BORDERS = ("masked",)
 
 __all__ = [
     "BLOCKS_CONTAINED",
+    "BLOCK_CONTEXT",
     "FieldOperator",
     "METHODS",
     "SPATIAL",
@@ -219,8 +220,10 @@ def wiener_field(
             a weak prior ring from a block's cut (``scripts/wiener_tilings.py``, which also
             measures narrower ``overlap``: faster, and 0.2 to 5.5 dB worse on average).
             ``"auto"`` (default): with ``border="liu_jia"``, :func:`wiener_tiling`: blocks
-            where they do less work and every probed filter's reach fits their context, else
-            the window tiles (which the other borders keep).
+            where every probed filter's reach fits their context and they do less work there,
+            with the least such context from ``2 radius`` (the 12 MP bench: ``2.7 radius``,
+            1.2 to 1.7 s against 1.8 to 2.2 s, 40.68 against 40.84 dB), else the window tiles
+            (which the other borders keep).
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred`` (not clipped).
@@ -248,11 +251,12 @@ def wiener_field(
         out = _regions(x.to(trusted.dtype), field, masked, margin, window, overlap, callback, trusted)
         return restore(out.to(x.dtype))
 
+    context = filter_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
     if blocks == "auto":  # measured with the default border only; the others keep their window tiles
-        blocks = border == "liu_jia" and wiener_tiling(field, x.shape[-2:], weight, reg, margin, window=window,
-                                                       overlap=overlap) == "blocks"
+        tiling, context = wiener_tiling(field, x.shape[-2:], weight, reg, margin, window=window,
+                                        overlap=overlap) if border == "liu_jia" else ("windows", context)
+        blocks = tiling == "blocks"
     if blocks is True and border in BLOCK_BORDERS:
-        context = filter_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
         weight = check_positive(weight, "weight")
         out = filter_regions(blurred, field, partial(_wiener_transfer, weight=weight, reg=reg),
                              partial(PERIODIC_EXTENSIONS[border], psf=None), border not in UNPADDED,
@@ -276,13 +280,15 @@ response reaches farther, a block's cut rings into the block. Measured on the 18
 0.942 to 0.959 (blocks 1.5 to 5.9 dB worse than window tiles there), the short ones 0.998 to
 1.0 (the same PSNR either way) and the 12 MP bench scene's 0.993 (+1.6 dB on blocks). On
 ``scripts/deblur_quality.py``'s three scenes (all cells, not committed) 0.941, 0.947 and 0.982,
-with blocks +1.5, +0.2 and +2.1 dB: the rule gives up the first two gains."""
+with blocks +1.5, +0.2 and +2.1 dB: the rule gives up the first two gains. The least context
+where the bench scene's probes keep it, ``2.7 radius``, gave 40.68 dB (``8 radius``: 40.84,
+window tiles 39.24)."""
 
 
 def filter_containment(psfs: torch.Tensor, weight: float, reg, margin: int) -> torch.Tensor:
-    """How much of each Wiener-Hunt filter's impulse response lies within ``margin`` pixels of its
-    centre: ``(N,)``, the share of its energy in the ``(2 margin + 1)^2`` square, computed on a
-    torus of ``4 margin + 1`` (fast size) in the PSFs' dtype.
+    """How much of each Wiener-Hunt filter's impulse response lies near its centre: ``(N, margin
+    + 1)``, column ``m`` the share of its energy in the ``(2 m + 1)^2`` square, computed on a
+    torus of ``4 margin + 1`` (fast size) in the PSFs' dtype (so non-decreasing along a row).
 
     The filter ``conj(K) / (|K|^2 + weight |D|^2)`` of a long motion PSF under a weak prior
     (``|D|^2`` small at low frequencies) has a response that decays slowly: whatever cuts the
@@ -294,15 +300,18 @@ def filter_containment(psfs: torch.Tensor, weight: float, reg, margin: int) -> t
 
     Example:
         >>> delta = torch.zeros(1, 3, 3, dtype=torch.float64); delta[0, 1, 1] = 1.0
-        >>> float(filter_containment(delta, 1e-3, "laplacian", 8)[0]) > 0.9999
+        >>> float(filter_containment(delta, 1e-3, "laplacian", 8)[0, -1]) > 0.9999
         True
     """
     n = fast_size(4 * margin + 1)
     power = weight * regulariser_power(reg, (n, n), psfs.dtype, psfs.device)
     energy = torch.fft.irfft2(wiener_filter(psf_to_otf(psfs, (n, n)), power), s=(n, n)).square_()
     d = torch.arange(n, device=psfs.device)
-    near = torch.minimum(d, n - d) <= margin
-    return energy[:, near][:, :, near].sum((-2, -1)) / energy.sum((-2, -1))
+    d = torch.minimum(d, n - d)
+    ring = torch.maximum(d[:, None], d[None, :]).clamp_(max=margin + 1).flatten()  # beyond margin: margin + 1
+    rings = torch.zeros(energy.shape[0], margin + 2, dtype=energy.dtype, device=energy.device)
+    rings.index_add_(1, ring, energy.flatten(1))
+    return rings.cumsum(1)[:, :-1] / energy.sum((-2, -1))[:, None]
 
 
 def _probe_cells(gh: int, gw: int):
@@ -311,15 +320,15 @@ def _probe_cells(gh: int, gw: int):
 
 
 def probe_containment(field: PSFField, weight: float = WIENER_WEIGHT, reg: Union[str, torch.Tensor] = "laplacian",
-                      margin: Optional[int] = None) -> float:
+                      margin: Optional[int] = None) -> torch.Tensor:
     """The least :func:`filter_containment` of the probed cells' filters (the field's corner
-    cells and its centre cell, of every image, in float32) within ``margin`` pixels (``None`` =
-    :func:`~torchdeblur.engine.filter_margin` of the kernels' support radius): what
-    :func:`wiener_tiling` compares with :data:`BLOCKS_CONTAINED`.
+    cells and its centre cell, of every image, in float32) within each radius up to ``margin``
+    pixels (``None`` = :func:`~torchdeblur.engine.filter_margin` of the kernels' support radius):
+    ``(margin + 1,)``, what :func:`wiener_tiling` compares with :data:`BLOCKS_CONTAINED`.
 
     Example:
         >>> kernels = torch.zeros(3, 4, 9, 9); kernels[..., 4, 4] = 1.0   # no blur
-        >>> probe_containment(PSFField.from_kernels(kernels, (200, 300))) > 0.9999
+        >>> float(probe_containment(PSFField.from_kernels(kernels, (200, 300)))[-1]) > 0.9999
         True
     """
     kernels = field.kernels if field.kernels.ndim == 5 else field.kernels[None]
@@ -329,20 +338,32 @@ def probe_containment(field: PSFField, weight: float = WIENER_WEIGHT, reg: Union
                        dim=1)
     margin = filter_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
     share = filter_containment(psfs.reshape(-1, 2 * r + 1, 2 * r + 1).float(), check_positive(weight, "weight"), reg, margin)
-    return float(share.min())
+    return share.amin(0)
+
+
+BLOCK_CONTEXT = 2
+"""The least context :func:`wiener_tiling` gives the blocks, in kernel support radii. On the short
+hand shakes of ``scripts/wiener_tilings.py`` (k = 9 to 29) every probed filter keeps
+:data:`BLOCKS_CONTAINED` of its response within 1.1 to 1.8 radii, and blocks with that context
+were up to 0.11 dB worse than with ``8 radius`` (1728 x 2304: 36.99 against 37.11 dB); with
+``2 radius`` at least, 0.00 to 0.03 dB."""
 
 
 def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, reg: Union[str, torch.Tensor] = "laplacian",
-                  margin: Optional[int] = None, *, window: str = "hat", overlap: float = 1.0) -> str:
-    """How :func:`wiener_field` cuts its regions with ``blocks="auto"``: ``"blocks"`` or ``"windows"``.
+                  margin: Optional[int] = None, *, window: str = "hat", overlap: float = 1.0) -> Tuple[str, int]:
+    """How :func:`wiener_field` cuts its regions with ``blocks="auto"``: ``("blocks", context)``
+    or ``("windows", margin)``, the tiling and its context in pixels.
 
-    Blocks where they do less work (:func:`~torchdeblur.engine.filter_saving`: large images;
-    small ones pay for each block's operations) and every probed filter keeps
-    :data:`BLOCKS_CONTAINED` of its response within the blocks' context
-    (:func:`filter_containment`; probed: the field's corner cells and its centre cell, of every
-    image, in float32); else the window tiles. The probes cost one FFT pair of ``(4 margin +
-    1)^2`` each; where that is more than half the work the blocks would save (long kernels,
-    whose context is wide), the window tiles are kept unprobed.
+    Blocks where every probed filter keeps :data:`BLOCKS_CONTAINED` of its response within the
+    blocks' context (:func:`probe_containment`: the field's corner cells and its centre cell, of
+    every image, in float32) and they do less work there
+    (:func:`~torchdeblur.engine.filter_saving`: large images; small ones pay for each block's
+    operations); else the window tiles. The context is the least radius within which the probed
+    filters keep that share, from :data:`BLOCK_CONTEXT` radii of the kernels' support up to
+    :func:`~torchdeblur.engine.filter_margin` (a given ``margin`` is the context of either
+    tiling). The probes cost one FFT pair of ``(4 filter_margin + 1)^2`` each; where that is more
+    than half the work the blocks would save at their least context (long kernels, whose
+    context is wide), the window tiles are kept unprobed.
 
     Args:
         field: :class:`~torchdeblur.field.PSFField`; image_size: ``(H, W)``.
@@ -351,18 +372,24 @@ def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, re
     Example:
         >>> kernels = torch.zeros(3, 4, 9, 9); kernels[..., 4, 3:6] = 1 / 3
         >>> wiener_tiling(PSFField.from_kernels(kernels, (200, 300)), (200, 300))   # small: blocks cost more
-        'windows'
+        ('windows', 6)
     """
     kernels = field.kernels if field.kernels.ndim == 5 else field.kernels[None]
     h, w = int(image_size[0]), int(image_size[1])
     gh, gw = kernels.shape[1:3]
     r = support_radius(kernels)
     tile_margin = context_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
-    block_margin = filter_margin(r) if margin is None else tile_margin
-    saving = filter_saving((h, w), (gh, gw), tile_margin, block_margin, max(2 * r + 1, 8), window=window, overlap=overlap)
-    if saving <= 2 * kernels.shape[0] * len(_probe_cells(gh, gw)) * fast_size(4 * block_margin + 1) ** 2:
-        return "windows"
-    return "blocks" if probe_containment(field, weight, reg, block_margin) >= BLOCKS_CONTAINED else "windows"
+    widest = filter_margin(r) if margin is None else tile_margin
+    least = min(BLOCK_CONTEXT * r, widest) if margin is None else tile_margin
+
+    def saving(context: int) -> float:
+        return filter_saving((h, w), (gh, gw), tile_margin, context, max(2 * r + 1, 8), window=window, overlap=overlap)
+
+    if saving(least) <= 2 * kernels.shape[0] * len(_probe_cells(gh, gw)) * fast_size(4 * widest + 1) ** 2:
+        return "windows", tile_margin
+    kept = torch.nonzero(probe_containment(field, weight, reg, widest)[least:] >= BLOCKS_CONTAINED)
+    context = least + int(kept[0]) if len(kept) else None
+    return ("blocks", context) if context is not None and saving(context) > 0 else ("windows", tile_margin)
 
 
 BLOCK_BORDERS = ("liu_jia", "reflect", "circular")
