@@ -976,10 +976,11 @@ BLOCK_OPERATIONS = 160
 """Tensor operations per block of :func:`filter_regions` beyond those :func:`filter_work` counts
 (the block's periodic extension, its windows' transfer functions, the Python around them), as
 :func:`filter_saving` counts them. Fitted to the per-region Wiener filter on the 3 x 4 fields of
-``scripts/wiener_tilings.py`` (2 CPU threads): there the work model orders blocks and window
-tiles as measured on 15 of its 18 scenes (``scripts/results/wiener_tilings.md``), the three
-misses within 0.03 s (at 0.4 to 1.4 MP); blocks took 0.08 against 0.04 s at 460 x 614 (k = 9)
-and 1.53 against 2.89 s at 12 MP RGB (k = 65)."""
+``scripts/wiener_tilings.py`` (2 CPU threads, blocks with ``8 radius`` of context): there the
+work model ordered blocks and window tiles as measured on 15 of its 18 scenes, the three misses
+within 0.03 s (at 0.4 to 1.4 MP); blocks took 0.08 against 0.04 s at 460 x 614 (k = 9) and
+1.53 against 2.89 s at 12 MP RGB (k = 65). In the rerun of ``scripts/results/wiener_tilings.md``
+it orders 17 of 18, the miss at 864 x 1152 (0.12 against 0.15 s)."""
 
 
 def filter_saving(image_size: Tuple[int, int], grid: Tuple[int, int], tile_margin: int, block_margin: int, pad: int, *,
