@@ -354,8 +354,9 @@ def test_filter_saving_on_large_images_only_and_never_past_the_work_limit():
     assert filter_saving((1512, 2016), (24, 32), 500, 1000, 251) == -math.inf
 
 
-def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits():
+def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits(monkeypatch):
     from torchdeblur._fft import fast_size
+    from torchdeblur.deconv import spatial
     from torchdeblur.deconv.spatial import (BLOCK_CONTEXT, BLOCKS_CONTAINED, context_margin, filter_containment,
                                             probe_containment, wiener_tiling)
     from torchdeblur.engine import filter_margin
@@ -388,6 +389,14 @@ def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits():
     mixed[..., 13:28, 13:28] = short
     mixed[2, 3] = long[0, 0]
     assert wiener_tiling(PSFField.from_kernels(mixed, big), big)[0] == "windows"
+    # the least concentrated kernel is probed first, and a probe below the share ends the probing
+    probed = []
+    monkeypatch.setattr(spatial, "filter_containment", lambda psfs, *a: probed.append(psfs) or filter_containment(psfs, *a))
+    stopped = probe_containment(PSFField.from_kernels(mixed, big), stop_below=BLOCKS_CONTAINED)
+    assert len(probed) == 1 and torch.equal(probed[0][0], long[0, 0])
+    torch.testing.assert_close(stopped, filter_containment(long[0, :1], 1e-3, "laplacian", filter_margin(20))[0])
+    assert torch.equal(probe_containment(box, stop_below=BLOCKS_CONTAINED), shares) and len(probed) == 6
+    monkeypatch.undo()
     mixed[2, 3] = mixed[2, 2]
     assert wiener_tiling(PSFField.from_kernels(mixed, big), big)[0] == "blocks"
     # a batch of fields: every image's probes count

@@ -320,11 +320,16 @@ def _probe_cells(gh: int, gw: int):
 
 
 def probe_containment(field: PSFField, weight: float = WIENER_WEIGHT, reg: Union[str, torch.Tensor] = "laplacian",
-                      margin: Optional[int] = None) -> torch.Tensor:
+                      margin: Optional[int] = None, *, stop_below: Optional[float] = None) -> torch.Tensor:
     """The least :func:`filter_containment` of the probed cells' filters (the field's corner
     cells and its centre cell, of every image, in float32) within each radius up to ``margin``
     pixels (``None`` = :func:`~torchdeblur.engine.filter_margin` of the kernels' support radius):
     ``(margin + 1,)``, what :func:`wiener_tiling` compares with :data:`BLOCKS_CONTAINED`.
+
+    The filters are probed one at a time, the most spread kernels (largest second moment about
+    their centroid: the longest paths) first; with ``stop_below``, the probing stops at the
+    first filter that keeps less than that within ``margin`` (the result's last entry is then
+    below it).
 
     Example:
         >>> kernels = torch.zeros(3, 4, 9, 9); kernels[..., 4, 4] = 1.0   # no blur
@@ -335,10 +340,23 @@ def probe_containment(field: PSFField, weight: float = WIENER_WEIGHT, reg: Union
     r = support_radius(kernels)
     c = kernels.shape[-1] // 2
     psfs = torch.stack([kernels[:, i, j, c - r: c + r + 1, c - r: c + r + 1] for i, j in _probe_cells(*kernels.shape[1:3])],
-                       dim=1)
+                       dim=1).reshape(-1, 2 * r + 1, 2 * r + 1).float()
     margin = filter_margin(r) if margin is None else check_int(margin, "margin", minimum=0)
-    share = filter_containment(psfs.reshape(-1, 2 * r + 1, 2 * r + 1).float(), check_positive(weight, "weight"), reg, margin)
-    return share.amin(0)
+    weight = check_positive(weight, "weight")
+    d = torch.arange(2 * r + 1, dtype=psfs.dtype, device=psfs.device)
+    mass = psfs.sum((-2, -1))[:, None].clamp_min(torch.finfo(psfs.dtype).tiny)
+
+    def variance(marginal: torch.Tensor) -> torch.Tensor:  # (N, 2r + 1) -> (N,)
+        return (marginal * d**2).sum(-1) - (marginal * d).sum(-1) ** 2
+
+    spread = variance(psfs.sum(-1) / mass) + variance(psfs.sum(-2) / mass)
+    least = None
+    for n in spread.argsort(descending=True).tolist():
+        share = filter_containment(psfs[n: n + 1], weight, reg, margin)[0]
+        least = share if least is None else torch.minimum(least, share)
+        if stop_below is not None and share[-1] < stop_below:
+            break
+    return least
 
 
 BLOCK_CONTEXT = 2
@@ -361,7 +379,8 @@ def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, re
     operations); else the window tiles. The context is the least radius within which the probed
     filters keep that share, from :data:`BLOCK_CONTEXT` radii of the kernels' support up to
     :func:`~torchdeblur.engine.filter_margin` (a given ``margin`` is the context of either
-    tiling). The probes cost one FFT pair of ``(4 filter_margin + 1)^2`` each; where that is more
+    tiling). The probes cost one FFT pair of ``(4 filter_margin + 1)^2`` each and stop at the
+    first filter that fails, the most spread kernels first; where all of them would cost more
     than half the work the blocks would save at their least context (long kernels, whose
     context is wide), the window tiles are kept unprobed.
 
@@ -387,7 +406,7 @@ def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, re
 
     if saving(least) <= 2 * kernels.shape[0] * len(_probe_cells(gh, gw)) * fast_size(4 * widest + 1) ** 2:
         return "windows", tile_margin
-    kept = torch.nonzero(probe_containment(field, weight, reg, widest)[least:] >= BLOCKS_CONTAINED)
+    kept = torch.nonzero(probe_containment(field, weight, reg, widest, stop_below=BLOCKS_CONTAINED)[least:] >= BLOCKS_CONTAINED)
     context = least + int(kept[0]) if len(kept) else None
     return ("blocks", context) if context is not None and saving(context) > 0 else ("windows", tile_margin)
 
