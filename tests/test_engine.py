@@ -389,7 +389,7 @@ def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits(mo
     mixed[..., 13:28, 13:28] = short
     mixed[2, 3] = long[0, 0]
     assert wiener_tiling(PSFField.from_kernels(mixed, big), big)[0] == "windows"
-    # the least concentrated kernel is probed first, and a probe below the share ends the probing
+    # the most spread kernel (the streak) is probed first, and a probe below the share ends the probing
     probed = []
     monkeypatch.setattr(spatial, "filter_containment", lambda psfs, *a: probed.append(psfs) or filter_containment(psfs, *a))
     stopped = probe_containment(PSFField.from_kernels(mixed, big), stop_below=BLOCKS_CONTAINED)

@@ -364,7 +364,7 @@ BLOCK_CONTEXT = 2
 hand shakes of ``scripts/wiener_tilings.py`` (k = 9 to 29) every probed filter keeps
 :data:`BLOCKS_CONTAINED` of its response within 1.1 to 1.8 radii, and blocks with that context
 were up to 0.11 dB worse than with ``8 radius`` (1728 x 2304: 36.99 against 37.11 dB); with
-``2 radius`` at least, 0.00 to 0.03 dB."""
+``2 radius`` at least, 0.01 to 0.03 dB."""
 
 
 def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, reg: Union[str, torch.Tensor] = "laplacian",
