@@ -140,10 +140,7 @@ def test_blocks_merge_the_pieces_at_window_centres():
     # hat windows at overlap 1: a window is alone only at its centre sample; that sample joins a block
     op = FieldOperator(sparse_kernels(1, 3, 4, 9), (300, 400), dtype=torch.float64, tiling="blocks")
     assert [b.cells for b in op.rows] == [(0,), (0, 1), (1, 2), (2,)]
-    # along the columns the first edge piece also joins its neighbour: 3 transforms of 160 cost
-    # less than 2 of 64 and 3 of 120
-    assert [b.cells for b in op.cols] == [(0, 1), (1, 2), (2, 3), (3,)]
-    assert all(b.stop - b.start > 1 for b in op.rows + op.cols)
+    assert [b.cells for b in op.cols] == [(0,), (0, 1), (1, 2), (2, 3), (3,)]
 
 
 def test_auto_tiling_takes_the_lesser_work():

@@ -50,26 +50,11 @@ def irfft2(
     return torch.from_numpy(scipy.fft.irfft(rows, n=n1, axis=-1, norm=norm, workers=workers, overwrite_x=True))
 
 
-FAST_MULTIPLE = 8
-"""Lengths above ``8 FAST_MULTIPLE`` that :func:`fast_size` gives are multiples of this. Torch's
-real transforms (MKL here) take 2.5 to 3 times as long per element at odd lengths and about 1.3
-times at twice an odd one: 3 x 1215^2 float32 took 65 ms for ``rfft2`` + :func:`irfft2`, 3 x
-1280^2 34 ms (625^2: 8.8 against 640^2: 4.8 ms). Over the lengths 500 to 4000, the smallest
-multiple of 8 with no prime factor above 5 costs 1.14 times the fastest length up to 1.5 n on
-average (at most 1.54), the smallest such length of any parity (:func:`scipy.fft.next_fast_len`)
-1.46 (at most 5.9): one ``rfft`` along 3 x 600 rows, 2 CPU threads."""
-
-
 def fast_size(n: int) -> int:
-    """The smallest length ``>= n`` for which real FFTs are fast: no prime factor above 5
-    (:func:`scipy.fft.next_fast_len`) and, from ``8 FAST_MULTIPLE``, a multiple of
-    :data:`FAST_MULTIPLE` (below that the call's overhead dominates).
+    """The smallest length ``>= n`` for which real FFTs are fast (:func:`scipy.fft.next_fast_len`).
 
     Example:
-        >>> fast_size(1009), fast_size(1024), fast_size(1211), fast_size(45)
-        (1024, 1024, 1280, 45)
+        >>> fast_size(1009), fast_size(1024)
+        (1024, 1024)
     """
-    n = max(int(n), 1)
-    if n <= 8 * FAST_MULTIPLE:
-        return int(scipy.fft.next_fast_len(n, real=True))
-    return FAST_MULTIPLE * int(scipy.fft.next_fast_len(-(-n // FAST_MULTIPLE), real=True))
+    return int(scipy.fft.next_fast_len(max(int(n), 1), real=True))

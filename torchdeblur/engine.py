@@ -727,8 +727,8 @@ def region_work(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int,
     extended by ``pad`` for the solver's border to fast sizes.
 
     Example:
-        >>> region_work((100, 100), (1, 1), 0, 8)   # one 100 x 100 tile extended by 8, at a fast size: 120 x 120
-        14400.0
+        >>> region_work((100, 100), (1, 1), 0, 8)   # one 100 x 100 tile extended to 108 x 108
+        11664.0
     """
     (h, w), (gh, gw) = image_size, grid
     th, tw = region_length(h, gh, margin, window, overlap), region_length(w, gw, margin, window, overlap)
