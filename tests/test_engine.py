@@ -366,23 +366,16 @@ def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits(mo
     long[..., 20, :] = 1 / 41
     big = (3024, 4032)
     assert wiener_tiling(PSFField.from_kernels(short, (300, 400)), (300, 400)) == ("windows", context_margin(7))  # small: blocks cost more
-    def saving(r: int, context: int) -> float:
-        return filter_saving(big, (3, 4), context_margin(r), context, 2 * r + 1)
-
-    # a blob's filter keeps its share within a radius or two: the blocks get their least context,
-    # widened as far as their transforms keep their sizes
-    tiling, context = wiener_tiling(PSFField.from_kernels(short, big), big)
-    assert tiling == "blocks" and BLOCK_CONTEXT * 7 < context < filter_margin(7)
-    assert saving(7, context) == saving(7, BLOCK_CONTEXT * 7) > saving(7, context + 1)
+    # a blob's filter keeps its share within a radius or two: the blocks get their least context
+    assert wiener_tiling(PSFField.from_kernels(short, big), big) == ("blocks", BLOCK_CONTEXT * 7)
     # a 5 px box blurred across by a Gaussian reaches farther: the least radius that keeps the share
     x = torch.arange(41.0) - 20
     box = torch.exp(-x[:, None] ** 2 / 12.5) * ((x[:, None].abs() <= 6) & (x[None, :].abs() <= 2))
     box = PSFField.from_kernels((box / box.sum()).expand(3, 4, 41, 41), big)
     tiling, context = wiener_tiling(box, big)
     shares = probe_containment(box)
-    reach = int(torch.nonzero(shares >= BLOCKS_CONTAINED)[0])
-    assert tiling == "blocks" and BLOCK_CONTEXT * 6 < reach <= context < filter_margin(6)
-    assert saving(6, context) == saving(6, reach) > saving(6, context + 1)
+    assert tiling == "blocks" and BLOCK_CONTEXT * 6 < context < filter_margin(6)
+    assert shares[context] >= BLOCKS_CONTAINED > shares[context - 1]
     # a given margin is the context of either tiling
     assert wiener_tiling(box, big, margin=40) == ("blocks", 40)
     assert wiener_tiling(box, big, margin=10) == ("windows", 10)

@@ -378,9 +378,8 @@ def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, re
     (:func:`~torchdeblur.engine.filter_saving`: large images; small ones pay for each block's
     operations); else the window tiles. The context is the least radius within which the probed
     filters keep that share, from :data:`BLOCK_CONTEXT` radii of the kernels' support up to
-    :func:`~torchdeblur.engine.filter_margin`, then widened as far as the blocks' transforms
-    keep their fast sizes (that context costs nothing; a given ``margin`` is the context of
-    either tiling). The probes cost one FFT pair of ``(4 filter_margin + 1)^2`` each and stop at the
+    :func:`~torchdeblur.engine.filter_margin` (a given ``margin`` is the context of either
+    tiling). The probes cost one FFT pair of ``(4 filter_margin + 1)^2`` each and stop at the
     first filter that fails, the most spread kernels first; where all of them would cost more
     than half the work the blocks would save at their least context (long kernels, whose
     context is wide), the window tiles are kept unprobed.
@@ -408,13 +407,8 @@ def wiener_tiling(field: PSFField, image_size, weight: float = WIENER_WEIGHT, re
     if saving(least) <= 2 * kernels.shape[0] * len(_probe_cells(gh, gw)) * fast_size(4 * widest + 1) ** 2:
         return "windows", tile_margin
     kept = torch.nonzero(probe_containment(field, weight, reg, widest, stop_below=BLOCKS_CONTAINED)[least:] >= BLOCKS_CONTAINED)
-    if not len(kept) or saving(least + int(kept[0])) <= 0:
-        return "windows", tile_margin
-    context, most, saved = least + int(kept[0]), widest, saving(least + int(kept[0]))
-    while context < most:  # the widest context whose blocks keep the same transform sizes (less work is more)
-        mid = (context + most + 1) // 2
-        context, most = (mid, most) if saving(mid) == saved else (context, mid - 1)
-    return "blocks", context
+    context = least + int(kept[0]) if len(kept) else None
+    return ("blocks", context) if context is not None and saving(context) > 0 else ("windows", tile_margin)
 
 
 BLOCK_BORDERS = ("liu_jia", "reflect", "circular")
