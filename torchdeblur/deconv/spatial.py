@@ -213,7 +213,7 @@ def wiener_field(
             (:func:`~torchdeblur.deconv.wiener.masked_wiener`, ``num_iter`` conjugate-gradient
             steps); an image without clipped pixels keeps the one-FFT filter.
         blocks: filter on the engine's blocks: one transform per block instead of one per
-            window (12 MP RGB, 3 x 4 field: 1.85 s against 2.91 s, ``scripts/bench_engine.py``),
+            window (12 MP RGB, 3 x 4 field: 1.94 s against 3.29 s, ``scripts/bench_engine.py``),
             +0.2 to +2.2 dB on ``scripts/deblur_quality.py``'s scenes and the 12 MP bench, the
             same PSNR on short PSFs, but 2.1 to 5.9 dB worse on long ones (k = 51 to 185 on 3 x
             4 cells of 153 to 576 px) and 1.5 dB worse at 12 MP (k = 85), where long PSFs under
@@ -222,7 +222,7 @@ def wiener_field(
             ``"auto"`` (default): with ``border="liu_jia"``, :func:`wiener_tiling`: blocks
             where every probed filter's reach fits their context and they do less work there,
             with the least such context from ``2 radius`` (the 12 MP bench: ``2.7 radius``,
-            1.34 s and 40.68 dB against 1.85 s and 40.84 dB with ``8 radius``), else the window
+            1.29 s and 40.68 dB against 1.94 s and 40.84 dB with ``8 radius``), else the window
             tiles (which the other borders keep).
 
     Returns:
