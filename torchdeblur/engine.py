@@ -980,8 +980,8 @@ BLOCK_OPERATIONS = 160
 work model ordered blocks and window tiles as measured on 15 of its 18 scenes, the three misses
 within 0.03 s (at 0.4 to 1.4 MP); blocks took 0.08 against 0.04 s at 460 x 614 (k = 9) and
 1.53 against 2.89 s at 12 MP RGB (k = 65). In the rerun of ``scripts/results/wiener_tilings.md``
-it orders 16 of 18, the misses at 864 x 1152 (0.10 against 0.15 s) and 1008 x 1344 (0.12
-against 0.11 s); blocks 0.09 against 0.04 s at 460 x 614, 1.54 against 2.60 s at 12 MP RGB."""
+it orders 16 of 18, the misses at 864 x 1152 (blocks 0.09 against 0.13 s) and 1008 x 1344
+(0.11 s either way); blocks 0.07 against 0.04 s at 460 x 614, 1.51 against 2.60 s at 12 MP RGB."""
 
 
 def filter_saving(image_size: Tuple[int, int], grid: Tuple[int, int], tile_margin: int, block_margin: int, pad: int, *,
