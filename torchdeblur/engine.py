@@ -1001,9 +1001,8 @@ def filter_saving(image_size: Tuple[int, int], grid: Tuple[int, int], tile_margi
     cols = _filter_tiles(w, grid[1], block_margin, window, overlap, torch.float32, None)
     if max(_filter_axis_work(rows, h), _filter_axis_work(cols, w)) > REGION_WORK_LIMIT:
         return -math.inf
-    blocks = filter_work(image_size, grid, block_margin, pad, window=window, overlap=overlap)
     tiles = region_work(image_size, grid, tile_margin, pad, window=window, overlap=overlap)
-    return tiles - blocks - BLOCK_OPERATIONS * len(rows) * len(cols) * CALL_PIXELS
+    return tiles - _blocks_work(rows, cols, pad) - BLOCK_OPERATIONS * len(rows) * len(cols) * CALL_PIXELS
 
 
 def filter_work(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int, pad: int, *, window: str = "hat",
@@ -1013,8 +1012,12 @@ def filter_work(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int,
     each) and ``nc`` along the columns of its rows (``Lr / N0`` of a quarter), in
     ``2 + 4 nr nc + 3 nc`` operations of :data:`CALL_PIXELS`."""
     h, w = image_size
-    rows = _filter_tiles(h, grid[0], margin, window, overlap, torch.float32, None)
-    cols = _filter_tiles(w, grid[1], margin, window, overlap, torch.float32, None)
+    return _blocks_work(_filter_tiles(h, grid[0], margin, window, overlap, torch.float32, None),
+                        _filter_tiles(w, grid[1], margin, window, overlap, torch.float32, None), pad)
+
+
+def _blocks_work(rows, cols, pad: int) -> float:
+    """:func:`filter_work` of the blocks of both axes (:func:`_filter_tiles`)."""
     work = 0.0
     for rb, t0, t1 in rows:
         n0 = fast_size(t1 - t0 + pad) if pad else t1 - t0
