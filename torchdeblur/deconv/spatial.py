@@ -251,12 +251,14 @@ def wiener_field(
         out = _regions(x.to(trusted.dtype), field, masked, margin, window, overlap, callback, trusted)
         return restore(out.to(x.dtype))
 
-    context = filter_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
+    context = None
     if blocks == "auto":  # measured with the default border only; the others keep their window tiles
         tiling, context = wiener_tiling(field, x.shape[-2:], weight, reg, margin, window=window,
-                                        overlap=overlap) if border == "liu_jia" else ("windows", context)
+                                        overlap=overlap) if border == "liu_jia" else ("windows", None)
         blocks = tiling == "blocks"
     if blocks is True and border in BLOCK_BORDERS:
+        if context is None:
+            context = filter_margin(support_radius(field.kernels)) if margin is None else check_int(margin, "margin", minimum=0)
         weight = check_positive(weight, "weight")
         out = filter_regions(blurred, field, partial(_wiener_transfer, weight=weight, reg=reg),
                              partial(PERIODIC_EXTENSIONS[border], psf=None), border not in UNPADDED,
