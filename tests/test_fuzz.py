@@ -400,7 +400,7 @@ def test_read_imu_on_mutated_files(scratch, case):
     log = outcome(lambda: read_or_raise(target, fmt, repair))
     if log is not None:
         check_log(log)
-        assert log.time[0] == 0.0
+        assert log.time[0] == log.meta["time_origin"]  # the file's clock, never re-based
 
 
 @fuzz("read_imu_junk")

@@ -237,10 +237,13 @@ def test_require_span_refuses(start, end, match):
         make_log(**GAP_LOG).require_span(start, end)
 
 
-def test_require_span_names_the_window_and_the_origin():
-    log = dataclasses.replace(make_log(), meta={"time_origin": 1234.5})
-    with pytest.raises(ExposureError, match=r"`frame 7` \[5, 6\] s .*t = 0 is 1234.5 s on the source clock"):
+def test_require_span_names_the_window_and_the_clock():
+    log = dataclasses.replace(make_log(), meta={"clock": "device clock, nanoseconds (as logged)"})
+    with pytest.raises(ExposureError, match=r"`frame 7` \[5, 6\] s .*on its clock \(device clock, nanoseconds"):
         log.require_span(5.0, 6.0, name="frame 7")
+    far = make_log().shifted(658938.984858)  # a clock far from zero keeps its milliseconds in the message
+    with pytest.raises(ExposureError, match=r"\[658944.984858, 658945.984858\] s is not covered"):
+        far.require_span(far.time[0] + 6.0, far.time[0] + 7.0)
     with pytest.raises(InputValueError, match="`frame 7 start` must be a finite number"):
         log.require_span(np.nan, 6.0, name="frame 7")
     with pytest.raises(InputTypeError, match="`exposure end` must be a real number"):
@@ -393,12 +396,13 @@ def test_csv_round_trip_is_exact(tmp_path, accel, gravity):
     assert back.meta["format"] == "csv" and back.meta["time_origin"] == 0.0
 
 
-def test_csv_time_is_rebased_and_columns_matched_by_name(tmp_path):
+def test_csv_time_stays_on_the_files_clock_and_columns_matched_by_name(tmp_path):
     path = tmp_path / "any.txt"
     path.write_text(" Gyro_Z ,note,TIME,gyro_y,gyro_x\n0.3,a,1000.5,0.2,0.1\n0.6,b,1000.52,0.5,0.4\n\n")
     log = read_imu(path, format="csv")
     np.testing.assert_array_equal(log.gyro, [[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]])
-    assert log.time[0] == 0.0 and log.time[1] == 1000.52 - 1000.5
+    assert log.time.tolist() == [1000.5, 1000.52]
+    assert log.time_base == 1000.5 and log.elapsed.tolist() == [0.0, 1000.52 - 1000.5]
     assert log.meta["time_origin"] == 1000.5 and log.meta["ignored_columns"] == ["note"]
     assert read_imu(path).meta["format"] == "csv"  # detected from the header
 
@@ -502,7 +506,7 @@ def test_gcsv_detected_by_content_and_gyro_only(tmp_path):
                     "t,gx,gy,gz\n1000,1,2,3\n3000,2,4,6\n")
     log = read_imu(path)
     assert log.meta["format"] == "gcsv" and log.accel is None
-    np.testing.assert_allclose(log.time, [0.0, 0.002])
+    np.testing.assert_allclose(log.time, [0.001, 0.003])
     np.testing.assert_allclose(log.gyro, [[0.5, 1.0, 1.5], [1.0, 2.0, 3.0]])
     assert log.meta["time_origin"] == pytest.approx(0.001)
 
@@ -568,7 +572,8 @@ def test_android_folder_with_streams_on_different_timestamps(tmp_path):
     log = read_imu(tmp_path)
     assert log.meta["format"] == "android" and log.meta["time_origin_ns"] == int(tg[4])
     assert log.meta["raw_samples"] == {"gyro": 50, "accel": 37}
-    np.testing.assert_allclose(log.time, (tg[4:40] - tg[4]) * 1e-9)
+    np.testing.assert_allclose(log.time, tg[4:40] * 1e-9, rtol=0, atol=1e-15)
+    assert log.elapsed.tolist() == ((tg[4:40] - tg[0]) * 1e-9).tolist()  # exact from the integers, from the earliest sample
     np.testing.assert_allclose(log.gyro[0], [0.1, -0.025, 0.003])
     np.testing.assert_allclose(log.accel[:, 0], tg[4:40] * 1e-9, atol=1e-9)  # x = t, interpolated
 
@@ -659,7 +664,7 @@ def test_real_sensorlogger_iphone(shared_data):
     # the file's columns are z, y, x; ImuLog's are x, y, z
     np.testing.assert_array_equal(log.gyro, np.stack([gyro["x"], gyro["y"], gyro["z"]], axis=1))
     assert log.gyro[0].tolist() == [-0.10128974169492722, -0.060414720326662064, -0.017933044582605362]
-    np.testing.assert_allclose(log.time, gyro["seconds_elapsed"] - gyro["seconds_elapsed"][0], atol=1e-12)
+    np.testing.assert_array_equal(log.time, gyro["seconds_elapsed"])  # the app's own clock, as written
     # iOS reports minus the specific force: the reader flips accel and gravity, so that
     # accel - g0 * gravity is the user acceleration with the device's true sign
     total = np.stack([user[a] + grav[a] for a in "xyz"], axis=1)
@@ -670,7 +675,7 @@ def test_real_sensorlogger_iphone(shared_data):
     assert np.median(log.accel[:, 2]) > 0  # lying roughly face-up: the specific force points up (+z)
     norms = np.linalg.norm(log.gravity, axis=1)  # iOS gravity is 1 g in norm
     assert np.median(norms) == pytest.approx(1.0, abs=1e-3) and np.all(np.abs(norms - 1) < 0.01)
-    assert log.meta["time_origin"] == pytest.approx(1662982563.1867617, abs=1e-6)
+    assert log.meta["unix_origin"] + log.time[0] == pytest.approx(1662982563.1867617, abs=1e-6)
     assert log.meta["device"]["device name"] == "iPhone 12 mini"
 
 
@@ -820,5 +825,59 @@ def test_mutated_files_read_or_raise_a_library_error(scratch, case):
             log = read_imu(path, format=fmt, repair=repair)
         except TorchDeblurError:
             return
-    assert log.time[0] == 0.0 and np.all(np.diff(log.time) > 0)
+    assert np.all(np.diff(log.time) > 0) and np.all(np.diff(log.elapsed) > 0)
+    assert log.time[0] == log.meta["time_origin"]
     assert np.all(np.isfinite(log.gyro)) and log.gyro.shape == (len(log), 3)
+
+
+# ----- a CSV of the user's own: columns and time unit -----
+
+EXPORT = "timestamp, a_x, a_y, a_z, alpha_x, alpha_y, alpha_z\n"
+EXPORT_COLUMNS = {"time": "timestamp", "gyro": ["alpha_x", "alpha_y", "alpha_z"], "accel": ["a_x", "a_y", "a_z"]}
+
+
+def test_a_renamed_column_csv_reads_through_columns_on_its_own_clock(tmp_path):
+    """The iPhone export's header, times on the camera clock (658938.98 s): nothing renamed, nothing re-based."""
+    path = tmp_path / "imu.csv"
+    path.write_text(EXPORT + "658938.984858125, -8.2, 0.1, -4.5, -0.07, -0.12, 0.01\n"
+                             "658938.994837125, -8.3, 0.2, -4.8, -0.06, -0.21, 0.05\n")
+    log = read_imu(path, columns=EXPORT_COLUMNS)
+    assert log.time.tolist() == [658938.984858125, 658938.994837125] and log.meta["time_origin"] == 658938.984858125
+    np.testing.assert_array_equal(log.gyro, [[-0.07, -0.12, 0.01], [-0.06, -0.21, 0.05]])
+    np.testing.assert_array_equal(log.accel, [[-8.2, 0.1, -4.5], [-8.3, 0.2, -4.8]])
+    assert log.elapsed[1] == pytest.approx(0.009979, abs=1e-9) and log.meta["columns"]["gyro"] == ["alpha_x", "alpha_y", "alpha_z"]
+    with pytest.raises(ImuFormatError, match=r"missing column\(s\) 'time'.*found 'timestamp', 'a_x'.*columns=.*--columns"):
+        read_imu(path)
+    ms = tmp_path / "ms.csv"
+    ms.write_text("t_ms,wx,wy,wz\n1000,0.1,0.2,0.3\n1010,0.4,0.5,0.6\n")
+    log = read_imu(ms, columns={"time": "T_MS", "gyro": ["WX", "wy", "wz"]}, time_unit="ms")  # any case
+    assert log.time.tolist() == [1.0, 1.01]
+    ns = tmp_path / "ns.csv"
+    ns.write_text("t,wx,wy,wz\n1700000000000000000,0.1,0.2,0.3\n1700000000010000001,0.4,0.5,0.6\n")
+    log = read_imu(ns, columns={"time": "t", "gyro": ["wx", "wy", "wz"]}, time_unit="ns")
+    assert log.elapsed.tolist() == [0.0, 10000001 * 1e-9] and log.meta["time_origin_ns"] == 1700000000000000000  # to the ns
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    (dict(columns={"time": "timestamp", "gyro": ["alpha_x", "alpha_y", "alpha_q"]}), ImuFormatError,
+     r"`columns\['gyro'\]` names 'alpha_q', not in the header; found 'timestamp', 'a_x'"),
+    (dict(columns={"time": "stamp", "gyro": ["alpha_x", "alpha_y", "alpha_z"]}), ImuFormatError, r"`columns\['time'\]` names 'stamp'"),
+    (dict(columns={"gyro": "alpha_x"}), InputValueError, r"`columns\['gyro'\]` must be three column names"),
+    (dict(columns={"rotation": ["a", "b", "c"]}), InputValueError, r"`columns` has unknown key\(s\) \['rotation'\]"),
+    (dict(columns=["timestamp"]), InputTypeError, "`columns` must be a mapping"),
+    (dict(columns=EXPORT_COLUMNS, time_unit="m/s"), InputValueError, r"`time_unit` must be one of 's', 'ms', 'us', 'ns'"),
+    (dict(columns=EXPORT_COLUMNS, time_unit="minutes"), InputValueError, "`time_unit`"),
+])
+def test_bad_columns_and_units_name_the_argument(tmp_path, kwargs, error, match):
+    path = tmp_path / "imu.csv"
+    path.write_text(EXPORT + "1.0, 0, 0, 9.8, 0.1, 0.2, 0.3\n1.01, 0, 0, 9.8, 0.1, 0.2, 0.3\n")
+    with pytest.raises(error, match=match):
+        read_imu(path, **kwargs)
+
+
+def test_columns_are_for_the_generic_csv_only(tmp_path):
+    (tmp_path / "gyroscope.txt").write_text("1000000000 0.1 0.2 0.3\n1010000000 0.1 0.2 0.3\n")
+    with pytest.raises(InputValueError, match="`columns` applies to the generic CSV"):
+        read_imu(tmp_path, columns=EXPORT_COLUMNS)
+    with pytest.raises(InputValueError, match="`time_unit` applies to the generic CSV"):
+        read_imu(tmp_path, time_unit="ns")

@@ -272,3 +272,23 @@ def test_psf_field_is_a_psf_field_with_consistent_metadata():
     assert (gh, gw) == (3, 4) and field.weights.shape == (3, 4, s) and field.times.shape == (3, 4, s)
     np.testing.assert_allclose(field.kernels.double().sum((-2, -1)), 1.0, rtol=1e-6)
     assert field.exposure == (0.2, 0.25) and field.meta["samples"] == s
+
+
+@pytest.mark.parametrize("clock, tolerance", [(658938.984858125, 1e-6), (1.7e9, 2e-3)])
+def test_the_same_log_on_another_clock_gives_the_same_psfs(clock, tolerance):
+    """Times stay on the log's own clock: the log and the exposure shifted alike give the same field.
+
+    On the real iPhone clock (658938.98 s) the kernels agree to 1.7e-8 (paths to 1e-6 px); Unix
+    seconds (1.7e9) hold the samples' times only to 0.24 us in float64, which moves the kernels by
+    2e-3 of their mass in all (the count of path samples may differ by a few).
+    """
+    rng = np.random.default_rng(0)
+    t = np.arange(100) * 0.01
+    w = rng.normal(0.0, 2.0, (100, 3))  # up to 170 px of blur at f = 1441 px
+    cam = Camera(focal_length_px=1441.35, image_size=(1440, 1920), readout_time=0.02)
+    base = psf_field(ImuLog(time=t, gyro=w), cam, (0.4, 0.45), grid=(3, 4))
+    moved = psf_field(ImuLog(time=t + clock, gyro=w), cam, (0.4 + clock, 0.45 + clock), grid=(3, 4))
+    assert moved.kernel_size == base.kernel_size and base.meta["max_displacement_px"] > 150
+    mass = float((moved.kernels - base.kernels).abs().sum() / base.kernels.sum())
+    assert mass < tolerance, mass
+    assert moved.exposure == (0.4 + clock, 0.45 + clock)

@@ -194,6 +194,13 @@ def as_real_array(x: Any, name: str) -> np.ndarray:
     raise InputTypeError(f"`{name}` must be a real numeric array, got {what.get(kind, f'dtype {arr.dtype}')}")
 
 
+def format_time(t: float) -> str:
+    """A time on a log's clock for a message, to the microsecond whatever its size (``0.45``,
+    ``658938.984858``): a clock far from zero keeps its milliseconds, which ``:.6g`` would drop."""
+    t = float(t)
+    return f"{t:.6f}".rstrip("0").rstrip(".") if math.isfinite(t) else repr(t)
+
+
 def format_row(row: np.ndarray) -> str:
     """One sample for a message: ``(D,)`` as ``[a, b, c]``, a scalar or ``(1,)`` as ``a`` (6 digits)."""
     row = np.atleast_1d(row)

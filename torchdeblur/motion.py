@@ -22,7 +22,7 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 from scipy.interpolate import UnivariateSpline
 
-from ._check import as_float64_array, check_choice
+from ._check import as_float64_array, check_choice, format_time
 from .errors import ExposureError, InputValueError, TorchDeblurWarning
 from .imu import STANDARD_GRAVITY
 from .rotation import cumulative_product, hat, rotvec_to_matrix
@@ -64,7 +64,7 @@ class _Spline3:
         self._splines = self._fit(t, values, s)
         if self._splines is None and s > 0:
             warnings.warn(
-                f"the {name} smoothing spline (s = {s:g}) broke down over [{t[0]:.6g}, {t[-1]:.6g}] s (it overshoots the "
+                f"the {name} smoothing spline (s = {s:g}) broke down over {t[-1] - t[0]:.6g} s of the log (it overshoots the "
                 f"samples {SPLINE_BREAKDOWN:g}-fold); the interpolating spline (s = 0) is used there instead",
                 TorchDeblurWarning,
                 stacklevel=4,
@@ -75,8 +75,8 @@ class _Spline3:
             i = int(np.argmin(dt))
             raise InputValueError(
                 f"the {name} spline could not be fitted through the log's samples (NaN, missing its own samples "
-                f"or overshooting them {SPLINE_BREAKDOWN:g}-fold): samples at {float(t[i])!r} s and "
-                f"{float(t[i + 1])!r} s are {dt[i]:.3g} s apart against a median interval of {np.median(dt):.3g} s; "
+                f"or overshooting them {SPLINE_BREAKDOWN:g}-fold): two samples {float(t[i] - t[0])!r} s into the fitted "
+                f"stretch are {dt[i]:.3g} s apart against a median interval of {np.median(dt):.3g} s; "
                 "drop or merge near-duplicate timestamps"
             )
 
@@ -142,7 +142,7 @@ def _finite(traj: Trajectory) -> Trajectory:
     """``traj`` if its poses are finite, else an :class:`InputValueError` (never NaN passed on)."""
     if not np.isfinite(traj.rotations).all() or (traj.positions is not None and not np.isfinite(traj.positions).all()):
         raise InputValueError(
-            f"the camera motion over [{traj.times[0]:.6g}, {traj.times[-1]:.6g}] s is not finite (NaN/Inf pose): the "
+            f"the camera motion over [{format_time(traj.times[0])}, {format_time(traj.times[-1])}] s is not finite (NaN/Inf pose): the "
             "log's values or sample times make the integration overflow"
         )
     return traj
@@ -187,9 +187,12 @@ class Motion:
         t_a, t_b = float(span[0]), float(span[1])
         log.require_span(t_a, t_b, name="exposure")
         self.span = (t_a, t_b)
-        t = log.time
-        lo = max(int(np.searchsorted(t, t_a, side="right")) - SPLINE_MARGIN, 0)
-        hi = min(int(np.searchsorted(t, t_b, side="left")) + SPLINE_MARGIN, len(t))
+        # the splines run on the log's elapsed seconds (full precision on a clock far from zero)
+        self._base = log.time_base
+        t = log.elapsed
+        e_a, e_b = log.elapsed_at([t_a, t_b])
+        lo = max(int(np.searchsorted(t, e_a, side="right")) - SPLINE_MARGIN, 0)
+        hi = min(int(np.searchsorted(t, e_b, side="left")) + SPLINE_MARGIN, len(t))
         sl = slice(lo, hi)
         self.sample_dt = float(np.median(np.diff(t))) if len(t) > 1 else math.inf
         rot = camera.cam_R_imu
@@ -214,8 +217,8 @@ class Motion:
             self._accel = _Spline3(t[sl], lin @ rot.T, s_acc, "accelerometer")
 
     def angular_velocity(self, t: np.ndarray) -> np.ndarray:
-        """Camera-frame angular velocity ``(N, 3)`` rad/s at times ``t`` (spline)."""
-        return self._gyro(t, self._shift)
+        """Camera-frame angular velocity ``(N, 3)`` rad/s at times ``t`` (the log's clock; spline)."""
+        return self._gyro(np.asarray(t, dtype=np.float64) - self._base, self._shift)
 
     def _check_times(self, times) -> np.ndarray:
         times = as_float64_array(times, "times", ndim=1)
@@ -227,12 +230,13 @@ class Motion:
         slack = TIME_SLACK * max(1.0, abs(a), abs(b))
         if times[0] < a - slack or times[-1] > b + slack:
             raise ExposureError(
-                f"`times` [{times[0]:.6g}, {times[-1]:.6g}] s must lie inside the motion's span [{a:.6g}, {b:.6g}] s"
+                f"`times` [{format_time(times[0])}, {format_time(times[-1])}] s must lie inside the motion's span "
+                f"[{format_time(a)}, {format_time(b)}] s"
             )
         return times
 
     def _fine_grid(self, times: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Substeps between consecutive ``times``: starts, lengths, and the index of each time."""
+        """Substeps between consecutive ``times`` (elapsed seconds): starts, lengths, and the index of each time."""
         gaps = np.diff(times)
         h_max = min(self.sample_dt * SUBSTEP_INTERVAL_FRACTION, SUBSTEP_ANGLE / max(self.max_rate, _TINY),
                     max(gaps.max(initial=0.0), _TINY))
@@ -241,7 +245,7 @@ class Motion:
         total = float(wanted.sum())
         if not total <= MAX_SUBSTEPS:
             raise InputValueError(
-                f"integrating the motion over [{times[0]:.6g}, {times[-1]:.6g}] s needs {total:.3g} substeps (limit "
+                f"integrating the motion over {times[-1] - times[0]:.6g} s needs {total:.3g} substeps (limit "
                 f"MAX_SUBSTEPS = {MAX_SUBSTEPS:.3g}; each at most a quarter IMU interval and {SUBSTEP_ANGLE} rad): the camera turns "
                 f"at up to {self.max_rate:.3g} rad/s over {times[-1] - times[0]:.3g} s; shorten the exposure"
             )
@@ -293,8 +297,9 @@ class Motion:
         if len(times) == 1:
             pos = np.zeros((1, 3)) if translation else None
             return Trajectory(times, np.eye(3)[None].copy(), pos)
+        elapsed = times - self._base
         if integrator == "seed":
-            theta = self._gyro.antiderivative(times, times[0]) if self._shift is None else self._seed_angles(times)
+            theta = self._gyro.antiderivative(elapsed, elapsed[0]) if self._shift is None else self._seed_angles(elapsed)
             z, o = np.zeros(len(times)), np.ones(len(times))
             c, s = np.cos(theta), np.sin(theta)
             rx = np.stack([np.stack([o, z, z], -1), np.stack([z, c[:, 0], -s[:, 0]], -1), np.stack([z, s[:, 0], c[:, 0]], -1)], -2)
@@ -303,10 +308,10 @@ class Motion:
             rotations = rx @ ry @ rz
             if not translation:
                 return _finite(Trajectory(times, rotations))
-        starts, lengths, index = self._fine_grid(times)
+        starts, lengths, index = self._fine_grid(elapsed)
         h = lengths[:, None]
-        w1 = self.angular_velocity(starts + lengths * (0.5 - _SQRT3 / 6.0))
-        w2 = self.angular_velocity(starts + lengths * (0.5 + _SQRT3 / 6.0))
+        w1 = self._gyro(starts + lengths * (0.5 - _SQRT3 / 6.0), self._shift)
+        w2 = self._gyro(starts + lengths * (0.5 + _SQRT3 / 6.0), self._shift)
         phi = 0.5 * h * (w1 + w2) + (_SQRT3 / 12.0) * h * h * np.cross(w1, w2)
         fine_r = np.concatenate([np.eye(3)[None], cumulative_product(rotvec_to_matrix(phi))])
         if integrator == "so3":
@@ -315,10 +320,10 @@ class Motion:
             return _finite(Trajectory(times, rotations))
         return _finite(Trajectory(times, rotations, self._positions(starts, lengths, fine_r, index, initial_velocity)))
 
-    def _seed_angles(self, times: np.ndarray) -> np.ndarray:
-        """Per-axis integrated angles with each axis read late by its own time shift."""
-        starts, lengths, index = self._fine_grid(times)
-        w = self.angular_velocity(starts + 0.5 * lengths)
+    def _seed_angles(self, elapsed: np.ndarray) -> np.ndarray:
+        """Per-axis integrated angles with each axis read late by its own time shift (elapsed seconds)."""
+        starts, lengths, index = self._fine_grid(elapsed)
+        w = self._gyro(starts + 0.5 * lengths, self._shift)
         return np.concatenate([np.zeros((1, 3)), np.cumsum(w * lengths[:, None], axis=0)])[index]
 
     def _positions(self, starts, lengths, fine_r, index, initial_velocity) -> np.ndarray:

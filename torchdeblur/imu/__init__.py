@@ -9,9 +9,9 @@ Convention:
     ``time`` is in seconds, ``gyro`` in rad/s, ``accel`` in m/s² *total* (gravity included, as an
     accelerometer measures it), ``gravity`` in g (1 g = :data:`STANDARD_GRAVITY` = 9.80665 m/s²).
     All channels share one timeline (``time``); sensors logged on their own clocks or rates are
-    put on the gyroscope's timeline by :meth:`ImuLog.from_streams`. :func:`read_imu` re-bases time
-    so that the first sample is ``t = 0``; ``meta["time_origin"]`` says what that instant was on
-    the source's clock.
+    put on the gyroscope's timeline by :meth:`ImuLog.from_streams`. :func:`read_imu` keeps the
+    file's own clock (never re-based), so exposures and frame times are read on that clock;
+    ``meta["time_origin"]`` says when the first sample was on it.
 
     Signs: ``accel`` and ``gravity`` follow the *specific force* convention (at rest the
     accelerometer and the gravity channel point away from the earth), as Android, MATLAB Mobile

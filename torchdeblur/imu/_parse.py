@@ -204,8 +204,15 @@ def checked(s: Stream, name: str, repair: bool) -> Stream:
     return s
 
 
-def build_log(streams: Dict[str, Stream], meta: Dict[str, Any], origin_s: float, origin_ns: Optional[int]) -> ImuLog:
-    """Align the streams on the gyro timeline, re-base time to the first sample, record the origin."""
+def build_log(streams: Dict[str, Stream], meta: Dict[str, Any], origin_s: float = 0.0,
+              origin_ns: Optional[int] = None) -> ImuLog:
+    """Align the streams on the gyro timeline and keep the file's clock: ``time = origin_s + t``.
+
+    The streams' times ``t`` are seconds from ``origin_s`` (``origin_ns`` for nanosecond clocks,
+    whose differences stay exact in :attr:`ImuLog.elapsed`); nothing is re-based.
+    ``meta["time_origin"]`` records the first sample's time on that clock (``time_origin_ns``
+    too for nanosecond clocks).
+    """
     gyro = streams["gyro"]
     others = {k: (s.time, s.values) for k, s in streams.items() if k != "gyro" and s is not None}
     try:
@@ -221,10 +228,11 @@ def build_log(streams: Dict[str, Stream], meta: Dict[str, Any], origin_s: float,
     if "accel" not in streams and "gravity" not in streams:
         meta["accel_convention"] = None
     meta["alignment"] = {"cropped": info["cropped"], "dropped_in_gaps": info["dropped_in_gaps"]}
-    with np.errstate(over="ignore", invalid="ignore"):
-        t = t - t0
-    try:  # re-basing extreme timestamps can merge samples or overflow in float64
-        return ImuLog(t, w, accel=values.get("accel"), gravity=values.get("gravity"), meta=meta)
+    arrays = dict(gyro=w, accel=values.get("accel"), gravity=values.get("gravity"), meta=meta)
+    try:  # a clock far from zero can merge samples in float64
+        if origin_ns is None:  # the times as written (ImuLog counts its elapsed seconds from the first)
+            return ImuLog(origin_s + t if origin_s else t, **arrays)
+        return ImuLog.from_elapsed(origin_s, t, **arrays)
     except InputValueError as exc:
         raise ImuFormatError(f"{meta.get('source', 'IMU log')}: {exc}") from None
 

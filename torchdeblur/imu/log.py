@@ -16,7 +16,7 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
-from .._check import as_real_array, check_finite_rows, check_increasing, check_real
+from .._check import as_real_array, check_finite_rows, check_increasing, check_real, format_time
 from ..errors import ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 
 __all__ = ["ImuLog", "STANDARD_GRAVITY", "DEFAULT_GAP_FACTOR"]
@@ -81,6 +81,14 @@ def _validated(time: Any, gyro: Any, accel: Any, gravity: Any, names: Tuple[str,
         if a is not None:
             a.flags.writeable = False
     return tuple(out)
+
+
+def _set_clock(log: "ImuLog", time_base: float, elapsed: np.ndarray) -> None:
+    """Store ``time_base`` and a read-only copy of ``elapsed`` on a (frozen) log."""
+    e = np.array(elapsed, dtype=np.float64)
+    e.flags.writeable = False
+    object.__setattr__(log, "time_base", float(time_base))
+    object.__setattr__(log, "elapsed", e)
 
 
 def warn_input(msg: str, stacklevel: int = 3) -> None:
@@ -184,7 +192,7 @@ def align_streams(t_g: np.ndarray, w: np.ndarray, others: Dict[str, Tuple[np.nda
     spans.update({k: (t[0], t[-1]) for k, (t, _) in others.items()})
     lo = max(a for a, _ in spans.values())
     hi = min(b for _, b in spans.values())
-    listing = ", ".join(f"`{k}` spans [{a:.6g}, {b:.6g}] s" for k, (a, b) in spans.items())
+    listing = ", ".join(f"`{k}` spans [{format_time(a)}, {format_time(b)}] s" for k, (a, b) in spans.items())
     if lo > hi:
         raise InputValueError(f"the streams do not overlap in time: {listing}; are they on one clock?")
     keep = (t_g >= lo) & (t_g <= hi)
@@ -197,7 +205,7 @@ def align_streams(t_g: np.ndarray, w: np.ndarray, others: Dict[str, Tuple[np.nda
     keep &= ~in_gaps
     if not keep.any():
         raise InputValueError(
-            f"no `gyro` sample lies in the span [{lo:.6g}, {hi:.6g}] s that all streams cover ({listing})")
+            f"no `gyro` sample lies in the span [{format_time(lo)}, {format_time(hi)}] s that all streams cover ({listing})")
     t = t_g[keep]
     values = {k: _interp_rows(t, tk, vk) for k, (tk, vk) in others.items()}
     sizes = {"gyro": t_g.size, **{k: tk.size for k, (tk, _) in others.items()}}
@@ -220,7 +228,8 @@ class ImuLog:
     copied to read-only float64; a single sample (``N = 1``) is allowed.
 
     Args:
-        time: ``(N,)`` seconds, strictly increasing.
+        time: ``(N,)`` seconds, strictly increasing, on the log's own clock (as written in its
+            file: never re-based, so exposures and frame times are read on that clock).
         gyro: ``(N, 3)`` angular velocity, rad/s.
         accel: ``(N, 3)`` total acceleration (gravity included), m/s², or ``None``.
         gravity: ``(N, 3)`` gravity vector, g, or ``None``.
@@ -236,6 +245,13 @@ class ImuLog:
         TorchDeblurWarning: ``gyro`` above 35 rad/s (looks like deg/s), ``gravity`` with median
             norm near 9.8 (looks like m/s²), ``accel`` with median norm near 1 (looks like g) or
             near 0 (gravity removed).
+
+    Attributes:
+        time_base, elapsed: ``time`` as ``time_base + elapsed`` (seconds; ``time_base`` is a time
+            at or near the first sample, ``elapsed`` ``(N,)`` seconds from it). Everything that computes
+            with the times (rates, gaps, splines) uses ``elapsed``, which keeps the sample
+            spacing to full float64 precision on a clock far from zero (Unix nanoseconds: the
+            readers fill it from the integers); ``time`` rounds it to the nearest float64.
 
     Convention:
         IMU (device) frame as the device reports it; seconds, rad/s, m/s² (total), g. All arrays
@@ -266,7 +282,33 @@ class ImuLog:
             raise InputTypeError(f"`meta` must be a mapping (dict) or None, got {type(self.meta).__name__}")
         for key, value in (("time", t), ("gyro", w), ("accel", a), ("gravity", g), ("meta", dict(self.meta or {}))):
             object.__setattr__(self, key, value)
+        if not hasattr(self, "elapsed"):  # set by from_elapsed, which knows the spacing better than `time`
+            e = t - t[0]
+            if t.size > 1 and not np.all(np.diff(e) > 0):  # times near 0 that the subtraction would merge
+                _set_clock(self, 0.0, t)
+            else:
+                _set_clock(self, float(t[0]), e)
         _warn_units(w, a, g, stacklevel=4)
+
+    @classmethod
+    def from_elapsed(cls, time_base: float, elapsed: Any, gyro: Any, accel: Any = None, gravity: Any = None,
+                     meta: Optional[Mapping[str, Any]] = None) -> "ImuLog":
+        """A log whose times are ``time_base + elapsed``, with ``elapsed`` kept at its own precision.
+
+        For readers of clocks far from zero (Unix nanoseconds): ``elapsed`` ``(N,)`` seconds from
+        ``time_base`` (from the file's integers, exact to the nanosecond), ``time`` its float64
+        rounding. Checked as the constructor.
+        """
+        base = check_real(time_base, "time_base")
+        e = _validated(elapsed, gyro, None, None, ("elapsed", "gyro", "", ""))[0]
+        with np.errstate(over="ignore", invalid="ignore"):
+            t = base + e
+        new = object.__new__(cls)
+        _set_clock(new, base, e)
+        for key, value in (("time", t), ("gyro", gyro), ("accel", accel), ("gravity", gravity), ("meta", meta)):
+            object.__setattr__(new, key, value)
+        new.__post_init__()
+        return new
 
     def _derive(self, **changes: Any) -> "ImuLog":
         """A new log from already-validated arrays (no unit warnings a second time)."""
@@ -279,7 +321,12 @@ class ImuLog:
             elif key == "meta":
                 value = dict(value)
             object.__setattr__(new, key, value)
+        _set_clock(new, changes.get("time_base", self.time_base), changes.get("elapsed", self.elapsed))
         return new
+
+    def elapsed_at(self, times: Any) -> np.ndarray:
+        """``times`` (seconds on the log's clock) as seconds since :attr:`time_base`, float64."""
+        return np.asarray(times, dtype=np.float64) - self.time_base
 
     # ----- size and rate -----
 
@@ -290,12 +337,12 @@ class ImuLog:
         chans = ", ".join(k for k in ("gyro", "accel", "gravity") if getattr(self, k) is not None)
         rate = f", {self.rate:.4g} Hz" if len(self) > 1 else ""
         fmt = f", format={self.meta['format']!r}" if "format" in self.meta else ""
-        return f"ImuLog({len(self)} samples, [{self.time[0]:.6g}, {self.time[-1]:.6g}] s{rate}, {chans}{fmt})"
+        return f"ImuLog({len(self)} samples, [{format_time(self.time[0])}, {format_time(self.time[-1])}] s{rate}, {chans}{fmt})"
 
     @property
     def duration(self) -> float:
         """``time[-1] - time[0]``, seconds (0 for a single sample)."""
-        return float(self.time[-1] - self.time[0])
+        return float(self.elapsed[-1] - self.elapsed[0])
 
     @property
     def rate(self) -> float:
@@ -306,7 +353,7 @@ class ImuLog:
         """
         if len(self) < 2:
             raise InputValueError("`rate` needs at least 2 samples, the log has 1")
-        return float(1.0 / np.median(np.diff(self.time)))
+        return float(1.0 / np.median(np.diff(self.elapsed)))
 
     def gaps(self, factor: float = DEFAULT_GAP_FACTOR) -> np.ndarray:
         """Intervals between consecutive samples longer than ``factor`` median intervals.
@@ -323,7 +370,7 @@ class ImuLog:
             >>> log.gaps().tolist()
             [[0.02, 0.1]]
         """
-        return gap_intervals(self.time, _check_factor(factor))
+        return gap_intervals(self.elapsed, _check_factor(factor)) + self.time_base
 
     def require_span(
         self, start: float, end: float, name: str = "exposure", *, gap_factor: float = DEFAULT_GAP_FACTOR
@@ -349,7 +396,7 @@ class ImuLog:
         """
         start, end = check_real(start, f"{name} start"), check_real(end, f"{name} end")
         factor = _check_factor(gap_factor, "gap_factor")
-        window = f"`{name}` [{start:.6g}, {end:.6g}] s"
+        window = f"`{name}` [{format_time(start)}, {format_time(end)}] s"
         if end < start:
             raise ExposureError(f"{window} is empty: its end is before its start")
         t0, t1 = float(self.time[0]), float(self.time[-1])
@@ -359,21 +406,18 @@ class ImuLog:
                 side.append(f"starts {t0 - start:.6g} s before the first sample")
             if end > t1:
                 side.append(f"ends {end - t1:.6g} s after the last sample")
-            origin = ""
-            if "time_origin" in self.meta:
-                origin = (f" (time is re-based: t = 0 is {self.meta['time_origin']!r} s on the source clock, "
-                          "meta['time_origin'])")
+            clock = f" on its clock ({self.meta['clock']})" if "clock" in self.meta else ""
             raise ExposureError(
-                f"{window} is not covered by the IMU log, which spans [{t0:.6g}, {t1:.6g}] s{origin}: it "
+                f"{window} is not covered by the IMU log, which spans [{format_time(t0)}, {format_time(t1)}] s{clock}: it "
                 + " and ".join(side)
             )
-        gaps = gap_intervals(self.time, factor)
+        gaps = self.gaps(factor)
         hit = gaps[(gaps[:, 0] < end) & (gaps[:, 1] > start)] if gaps.size else gaps
         if hit.size:
             a, b = hit[0]
-            dt = float(np.median(np.diff(self.time)))
+            dt = 1.0 / self.rate
             raise ExposureError(
-                f"{window} crosses a gap in the IMU log from {a:.6g} s to {b:.6g} s ({b - a:.4g} s, "
+                f"{window} crosses a gap in the IMU log from {format_time(a)} s to {format_time(b)} s ({b - a:.4g} s, "
                 f"{(b - a) / dt:.3g}x the median sample interval); the motion there is unknown"
                 + (f" ({len(hit)} gaps in the window)" if len(hit) > 1 else "")
             )
@@ -407,19 +451,19 @@ class ImuLog:
         if margin < 0:
             raise InputValueError(f"`margin` must be >= 0, got {margin}")
         if end < start:
-            raise ExposureError(f"the window [{start:.6g}, {end:.6g}] s is empty: `end` is before `start`")
+            raise ExposureError(f"the window [{format_time(start)}, {format_time(end)}] s is empty: `end` is before `start`")
         lo, hi = start - margin, end + margin
         t = self.time
         if hi < t[0] or lo > t[-1]:
             raise ExposureError(
-                f"the window [{lo:.6g}, {hi:.6g}] s (margin included) does not overlap the IMU log, which spans "
-                f"[{t[0]:.6g}, {t[-1]:.6g}] s"
+                f"the window [{format_time(lo)}, {format_time(hi)}] s (margin included) does not overlap the IMU "
+                f"log, which spans [{format_time(t[0])}, {format_time(t[-1])}] s"
             )
         i0 = max(int(np.searchsorted(t, lo, side="right")) - 1, 0)
         i1 = min(int(np.searchsorted(t, hi, side="left")) + 1, t.size)
         part = np.s_[i0:i1]
         return self._derive(
-            time=t[part], gyro=self.gyro[part],
+            time=t[part], elapsed=self.elapsed[part], gyro=self.gyro[part],
             accel=None if self.accel is None else self.accel[part],
             gravity=None if self.gravity is None else self.gravity[part],
         )
@@ -427,8 +471,8 @@ class ImuLog:
     def shifted(self, dt: float) -> "ImuLog":
         """The same log with ``time + dt`` (e.g. a measured IMU-to-camera clock offset).
 
-        ``meta["time_shift"]`` accumulates the shifts, so a sample's time on the source clock
-        stays ``meta["time_origin"] + time - meta["time_shift"]``.
+        ``meta["time_shift"]`` accumulates the shifts, so a sample's time on the file's clock
+        stays ``time - meta["time_shift"]``; :attr:`elapsed` is kept and :attr:`time_base` moves.
 
         Example:
             >>> ImuLog(time=[0.0, 0.01], gyro=np.zeros((2, 3))).shifted(0.5).time.tolist()
@@ -441,7 +485,7 @@ class ImuLog:
         check_increasing(t, "time + dt", " (the shift is too large for float64 to keep the samples apart)")
         meta = dict(self.meta)
         meta["time_shift"] = float(meta.get("time_shift", 0.0)) + dt
-        return self._derive(time=t, meta=meta)
+        return self._derive(time=t, meta=meta, time_base=self.time_base + dt)
 
     def to_csv(self, path: PathLike) -> Path:
         """Write the generic CSV of DESIGN section 5 (the timeline as is); :func:`read_imu` reads it back.

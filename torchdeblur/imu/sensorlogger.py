@@ -35,8 +35,8 @@ def _read_file(path: Path, repair: bool, name: str) -> Tuple[Stream, Optional[fl
     start_unix = None
     if "time" in head:
         ns = nanoseconds(table, head.index("time"), "time")
-        if t is None:
-            t = (ns - ns[0]).astype(np.float64) * 1e-9
+        if t is None:  # the Unix clock itself
+            t, start_unix = ns.astype(np.float64) * 1e-9, 0.0
         else:  # Unix time of seconds_elapsed = 0
             start_unix = (int(ns[0]) - int(round(t[0] * 1e9))) * 1e-9 if np.isfinite(t[0]) else None
     v = vectors(table, cols["xyz"], list(AXES))  # columns found by name: z, y, x in the file -> x, y, z
@@ -89,8 +89,13 @@ def read(path: Path, repair: bool) -> ImuLog:
         for key in ("accel", "gravity"):
             if key in streams:
                 streams[key] = streams[key]._replace(values=-streams[key].values)
-    meta = {"format": "sensorlogger", "source": str(folder),
-            "clock": "Unix time, seconds" if start_unix is not None else "seconds since the recording started",
+    if start_unix == 0.0:
+        clock = "Unix time, seconds (the files' `time` column)"
+    elif start_unix is not None:
+        clock = "seconds since the recording started (`seconds_elapsed`); Unix time = time + meta['unix_origin']"
+    else:
+        clock = "seconds since the recording started (`seconds_elapsed`)"
+    meta = {"format": "sensorlogger", "source": str(folder), "clock": clock, "unix_origin": start_unix,
             "accel_convention": "specific_force (iOS signs flipped)" if platform == "ios" else "unknown",
             "accel_source": source_accel, "device": info}
-    return build_log(streams, meta, start_unix or 0.0, None)
+    return build_log(streams, meta)
