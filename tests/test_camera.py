@@ -93,3 +93,40 @@ def test_profile_overrides_and_paths(tmp_path):
 def test_row_delay_spans_the_readout():
     cam = Camera(5.1, 0.0017, (37, 53), readout_time=0.036)
     np.testing.assert_allclose(cam.row_delay([0, 18, 36]), [0.0, 0.018, 0.036])
+
+
+def test_focal_length_in_pixels_as_an_opencv_k_gives():
+    cam = Camera(focal_length_px=1441.3475, principal_point=(954.8396, 726.3511), image_size=(1440, 1920))
+    np.testing.assert_allclose(cam.K, [[1441.3475, 0, 954.8396], [0, 1441.3475, 726.3511], [0, 0, 1]])
+    assert cam.focal_length_mm is None and cam.pixel_size_mm is None
+    half = cam.resized((720, 960))  # the field of view is kept: pixels halve
+    assert half.focal_px == pytest.approx(1441.3475 / 2) and half.K[0, 2] == pytest.approx((954.8396 + 0.5) / 2 - 0.5)
+    both = Camera(focal_length_px=3000.0, focal_length_mm=5.1, pixel_size_mm=0.0017, image_size=(37, 53))
+    assert both.focal_px == 3000.0 and both.resized((74, 106)).focal_px == pytest.approx(6000.0)
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    (dict(focal_length_px=2950.0, focal_length_mm=1.5587, pixel_size_mm=0.001), InputValueError,
+     r"`focal_length_px` = 2950 px and `focal_length_mm` / `pixel_size_mm` = 1.5587 mm / 0.001 mm = 1558.7 px disagree"),
+    (dict(focal_length_px=-1441.0), InputValueError, "focal_length_px"),
+    (dict(focal_length_px=float("nan")), InputValueError, "focal_length_px"),
+    (dict(focal_length_mm=float("nan"), pixel_size_mm=0.001), InputValueError, "focal_length_mm"),
+    (dict(focal_length_mm=5.1), InputValueError, "`focal_length_mm` .* needs `pixel_size_mm`"),
+    (dict(), InputValueError, "needs its focal length: `focal_length_px`"),
+])
+def test_bad_focal_lengths_name_the_argument(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        Camera(image_size=(37, 53), **kwargs)
+
+
+def test_a_profile_in_pixels_round_trips_and_a_disagreeing_one_is_refused(tmp_path):
+    p = tmp_path / "opencv.yaml"
+    p.write_text("focal_length_px: 1441.3475\nprincipal_point: [954.8396, 726.3511]\nsensor_size: [1440, 1920]\n")
+    cam = Camera.from_profile(p)
+    assert cam.focal_px == 1441.3475 and cam.K[1, 2] == 726.3511
+    back = Camera.from_profile(cam.to_profile(tmp_path / "back.yaml"))
+    np.testing.assert_array_equal(back.K, cam.K)
+    assert back.focal_length_px == 1441.3475 and back.focal_length_mm is None and back.pixel_size_mm is None
+    p.write_text("focal_length_px: 2950\nfocal_length_mm: 1.5587\npixel_size_mm: 0.001\nsensor_size: [1080, 1920]\n")
+    with pytest.raises(ConfigError, match="disagree by 47.2%"):
+        Camera.from_profile(p)

@@ -27,8 +27,10 @@ CONTRACT = {
     "ImuLog": (td.ImuLog, [("time", REQUIRED, "keyword"), ("gyro", REQUIRED, "keyword"),
                            ("accel", None, "keyword"), ("gravity", None, "keyword")]),
     "read_imu": (td.read_imu, [("path", REQUIRED, "position")]),
-    "Camera": (td.Camera, [("focal_length_mm", REQUIRED, "keyword"), ("pixel_size_mm", REQUIRED, "keyword"),
-                           ("image_size", REQUIRED, "keyword"), ("cam_R_imu", None, "keyword"),
+    # the focal length may come as focal_length_px instead (section 5, "Where a value comes from"): the
+    # millimetres are optional, and image_size is checked in the constructor (a dataclass field after them)
+    "Camera": (td.Camera, [("focal_length_mm", ANY, "keyword"), ("pixel_size_mm", ANY, "keyword"),
+                           ("image_size", ANY, "keyword"), ("cam_R_imu", None, "keyword"),
                            ("principal_point", None, "keyword"), ("readout_time", 0.0, "keyword")]),
     "Camera.from_profile": (td.Camera.from_profile, [("profile", REQUIRED, "position"),
                                                      ("image_size", ANY, "keyword")]),

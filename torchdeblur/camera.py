@@ -4,8 +4,9 @@ Convention:
     Camera frame as OpenCV: x right, y down, z forward along the optical axis. Pixels: ``u`` is
     the column, ``v`` the row, pixel centres at integers, so the default principal point is
     ``((W - 1) / 2, (H - 1) / 2)``. ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with
-    ``fx = focal_length_mm / pixel_size_mm``: the *physical* focal length (about 5.1 mm on an
-    iPhone 13 main camera), never the 35 mm-equivalent one. ``cam_R_imu`` maps IMU vectors into
+    ``fx = focal_length_px`` (as an OpenCV calibration gives it) or ``focal_length_mm /
+    pixel_size_mm``: the *physical* focal length (about 5.1 mm on an iPhone 13 main camera), never
+    the 35 mm-equivalent one. ``cam_R_imu`` maps IMU vectors into
     the camera frame (``w_cam = cam_R_imu @ w_imu``) and must be a proper rotation;
     ``gyro_scale`` multiplies the rates (``w_cam = gyro_scale * cam_R_imu @ w_imu``).
 """
@@ -21,9 +22,13 @@ import numpy as np
 import yaml
 
 from ._check import as_float64_array, check_pair, check_positive
-from .errors import ConfigError, InputValueError, TorchDeblurWarning
+from .errors import ConfigError, InputTypeError, InputValueError, TorchDeblurWarning
 
 PROFILE_DIR = Path(__file__).resolve().parent / "configs" / "cameras"
+FOCAL_AGREEMENT = 0.02
+"""Relative difference within which two statements of one focal length agree: ``focal_length_px``
+against ``focal_length_mm / pixel_size_mm`` in a camera (beyond it: an error), a profile's against
+a photo's EXIF (beyond it: a warning, :func:`~torchdeblur.exif.camera_for_photo`)."""
 
 
 def check_rotation(matrix, name: str = "cam_R_imu", tol: float = 1e-6) -> np.ndarray:
@@ -50,14 +55,30 @@ def check_rotation(matrix, name: str = "cam_R_imu", tol: float = 1e-6) -> np.nda
     return r
 
 
+def _profile_path(profile: Union[str, Path]) -> Path:
+    """The ``.yaml`` file of a profile name (in ``configs/cameras/``) or path."""
+    path = Path(profile)
+    if path.suffix not in (".yaml", ".yml"):
+        path = PROFILE_DIR / f"{profile}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml"))
+        raise ConfigError(f"`profile` {str(profile)!r} not found; known profiles: {', '.join(known)} (or a path to a .yaml file)")
+    return path
+
+
 @dataclass(frozen=True)
 class Camera:
     """A pinhole camera with an IMU attached.
 
+    The focal length is given either in pixels (``focal_length_px``, the ``fx`` of an OpenCV
+    ``K``) or as ``focal_length_mm`` with ``pixel_size_mm``; all three may be given if they agree
+    (within :data:`FOCAL_AGREEMENT`; then ``focal_length_px`` is the one used). A pixel pitch
+    beside ``focal_length_px`` lets a photo's EXIF focal length (mm) be compared with it.
+
     Args:
-        focal_length_mm: physical focal length, mm.
+        focal_length_mm: physical focal length, mm (with ``pixel_size_mm``).
         pixel_size_mm: pixel pitch, mm (square pixels).
-        image_size: ``(H, W)`` of the images, pixels.
+        image_size: ``(H, W)`` of the images, pixels (required).
         cam_R_imu: ``(3, 3)`` proper rotation from IMU to camera axes; ``None`` = identity.
         principal_point: ``(cx, cy)`` pixels; ``None`` = ``((W - 1) / 2, (H - 1) / 2)``.
         readout_time: rolling-shutter readout, seconds from the first row's exposure start to
@@ -71,17 +92,27 @@ class Camera:
         gyro_smoothing: smoothing factor ``s`` of the gyro splines (scipy ``UnivariateSpline``;
             ``0`` interpolates).
         accel_smoothing: the same for the accelerometer.
+        focal_length_px: focal length in pixels (``K[0, 0] = K[1, 1]``), instead of or beside the
+            millimetres.
         name: profile name, for reports.
+
+    Raises:
+        InputValueError: no focal length, ``focal_length_mm`` without ``pixel_size_mm``, a focal
+            length that is not a positive finite number, or millimetres and pixels that disagree
+            (each message names the argument).
+        InputTypeError: no ``image_size``.
 
     Example:
         >>> cam = Camera(focal_length_mm=5.1, pixel_size_mm=0.0017, image_size=(37, 53))
         >>> cam.K[0].tolist(), cam.K[1].tolist()
         ([3000.0, 0.0, 26.0], [0.0, 3000.0, 18.0])
+        >>> Camera(focal_length_px=1441.35, principal_point=(954.84, 726.35), image_size=(1440, 1920)).K[0].tolist()
+        [1441.35, 0.0, 954.84]
     """
 
-    focal_length_mm: float
-    pixel_size_mm: float
-    image_size: Tuple[int, int]
+    focal_length_mm: Optional[float] = None
+    pixel_size_mm: Optional[float] = None
+    image_size: Optional[Tuple[int, int]] = None
     cam_R_imu: Optional[np.ndarray] = None
     principal_point: Optional[Tuple[float, float]] = None
     readout_time: float = 0.0
@@ -90,12 +121,29 @@ class Camera:
     skew: float = 0.0
     gyro_smoothing: float = 0.0
     accel_smoothing: float = 0.0
+    focal_length_px: Optional[float] = None
     name: Optional[str] = field(default=None, compare=False)
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        set_("focal_length_mm", check_positive(self.focal_length_mm, "focal_length_mm"))
-        set_("pixel_size_mm", check_positive(self.pixel_size_mm, "pixel_size_mm"))
+        for key in ("focal_length_mm", "pixel_size_mm", "focal_length_px"):
+            if getattr(self, key) is not None:
+                set_(key, check_positive(getattr(self, key), key))
+        if self.focal_length_px is None and self.focal_length_mm is None:
+            raise InputValueError("a Camera needs its focal length: `focal_length_px` (the fx of an OpenCV K), or "
+                                  "`focal_length_mm` with `pixel_size_mm`")
+        if self.focal_length_mm is not None and self.pixel_size_mm is None:
+            raise InputValueError(f"`focal_length_mm` ({self.focal_length_mm:g} mm) needs `pixel_size_mm` to give a focal "
+                                  "length in pixels; or give `focal_length_px`")
+        if self.focal_length_px is not None and self.focal_length_mm is not None:
+            from_mm = self.focal_length_mm / self.pixel_size_mm
+            if abs(from_mm / self.focal_length_px - 1) > FOCAL_AGREEMENT:
+                raise InputValueError(
+                    f"`focal_length_px` = {self.focal_length_px:g} px and `focal_length_mm` / `pixel_size_mm` = "
+                    f"{self.focal_length_mm:g} mm / {self.pixel_size_mm:g} mm = {from_mm:g} px disagree by "
+                    f"{100 * abs(from_mm / self.focal_length_px - 1):.1f}% (more than {100 * FOCAL_AGREEMENT:g}%): give one")
+        if self.image_size is None:
+            raise InputTypeError("a Camera needs `image_size` (H, W), pixels")
         set_("image_size", check_pair(self.image_size, "image_size"))
         r = np.eye(3) if self.cam_R_imu is None else check_rotation(self.cam_R_imu)
         r.setflags(write=False)
@@ -111,18 +159,20 @@ class Camera:
         set_("skew", float(as_float64_array([self.skew], "skew", ndim=1)[0]))
         set_("gyro_smoothing", check_positive(self.gyro_smoothing, "gyro_smoothing", strict=False))
         set_("accel_smoothing", check_positive(self.accel_smoothing, "accel_smoothing", strict=False))
-        fx = self.focal_length_mm / self.pixel_size_mm
+        fx = self.focal_px
         if fx < 10:
             warnings.warn(
                 f"focal length of {fx:.3g} px is implausibly short: check that focal_length_mm and "
-                "pixel_size_mm are both in millimetres",
+                "pixel_size_mm are both in millimetres (or give focal_length_px)",
                 TorchDeblurWarning,
                 stacklevel=3,
             )
 
     @property
     def focal_px(self) -> float:
-        """Focal length in pixels, ``focal_length_mm / pixel_size_mm``."""
+        """Focal length in pixels: ``focal_length_px``, else ``focal_length_mm / pixel_size_mm``."""
+        if self.focal_length_px is not None:
+            return self.focal_length_px
         return self.focal_length_mm / self.pixel_size_mm
 
     @property
@@ -159,7 +209,9 @@ class Camera:
         if self.principal_point is not None:
             cx, cy = self.principal_point
             pp = ((cx + 0.5) * scale - 0.5, (cy + 0.5) * scale - 0.5)
-        return replace(self, image_size=(h, w), pixel_size_mm=self.pixel_size_mm / scale, principal_point=pp)
+        scaled = {key: getattr(self, key) * factor for key, factor in
+                  (("pixel_size_mm", 1 / scale), ("focal_length_px", scale)) if getattr(self, key) is not None}
+        return replace(self, image_size=(h, w), principal_point=pp, **scaled)
 
     def to_profile(self, path: Union[str, Path], comment: Optional[str] = None) -> Path:
         """Write this camera as a profile YAML that :meth:`from_profile` reads back (every field).
@@ -180,10 +232,11 @@ class Camera:
             (0.012, 1.19, (37, 53), True)
         """
         path = Path(path)
+        focal = {key: float(getattr(self, key)) for key in ("focal_length_px", "focal_length_mm", "pixel_size_mm")
+                 if getattr(self, key) is not None}
         data = {
             "name": self.name or path.stem,
-            "focal_length_mm": float(self.focal_length_mm),
-            "pixel_size_mm": float(self.pixel_size_mm),
+            **focal,
             "sensor_size": [int(v) for v in self.image_size],
             "cam_R_imu": [[float(v) for v in row] for row in np.asarray(self.cam_R_imu)],
             "principal_point": None if self.principal_point is None else [float(v) for v in self.principal_point],
@@ -200,13 +253,40 @@ class Camera:
         return path
 
     @classmethod
+    def profile_values(cls, profile: Union[str, Path]) -> dict:
+        """A profile's entries as written (no camera built): for deciding what it leaves out.
+
+        Raises:
+            ConfigError: unknown profile name, unreadable or malformed file, unknown keys.
+
+        Example:
+            >>> Camera.profile_values("iphone13-wide")["focal_length_mm"]
+            5.1
+        """
+        path = _profile_path(profile)
+        try:
+            data = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(f"camera profile {str(path)!r} could not be read: {exc}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"camera profile {str(path)!r} must be a YAML mapping, got {type(data).__name__}")
+        allowed = {f for f in cls.__dataclass_fields__} | {"sensor_size"}
+        unknown = set(data) - allowed
+        if unknown:
+            raise ConfigError(f"camera profile {str(path)!r} has unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+        return data
+
+    @classmethod
     def from_profile(cls, profile: Union[str, Path], image_size: Optional[Tuple[int, int]] = None, **overrides) -> "Camera":
         """Load a camera profile (YAML) by name from ``configs/cameras/`` or from a path.
 
         Args:
-            profile: a name such as ``"iphone13-wide"`` or a path to a ``.yaml`` file.
+            profile: a name such as ``"iphone13-wide"`` or a path to a ``.yaml`` file. The focal
+                length is its ``focal_length_px`` (and ``principal_point`` in pixels: the OpenCV
+                ``K`` of a calibration at ``sensor_size``), or ``focal_length_mm`` with
+                ``pixel_size_mm``.
             image_size: ``(H, W)`` of the images; a resampled photo (same aspect) scales the pixel
-                pitch. ``None`` = the profile's ``sensor_size``. A portrait photo of a landscape
+                pitch (and a focal length in pixels). ``None`` = the profile's ``sensor_size``. A portrait photo of a landscape
                 sensor (H and W exchanged) is refused: rotate the image or pass a profile whose
                 ``cam_R_imu`` is for portrait.
             **overrides: any :class:`Camera` field, replacing the profile's value.
@@ -219,22 +299,8 @@ class Camera:
             >>> round(cam.focal_px, 1)
             750.0
         """
-        path = Path(profile)
-        if path.suffix not in (".yaml", ".yml"):
-            path = PROFILE_DIR / f"{profile}.yaml"
-        if not path.is_file():
-            known = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml"))
-            raise ConfigError(f"`profile` {str(profile)!r} not found; known profiles: {', '.join(known)} (or a path to a .yaml file)")
-        try:
-            data = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise ConfigError(f"camera profile {str(path)!r} could not be read: {exc}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"camera profile {str(path)!r} must be a YAML mapping, got {type(data).__name__}")
-        allowed = {f for f in cls.__dataclass_fields__} | {"sensor_size"}
-        unknown = set(data) - allowed
-        if unknown:
-            raise ConfigError(f"camera profile {str(path)!r} has unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+        path = _profile_path(profile)
+        data = cls.profile_values(path)
         sensor = data.pop("sensor_size", None)
         data.setdefault("name", path.stem)
         data.update(overrides)

@@ -16,7 +16,7 @@ from typing import List, Optional
 import torch
 
 from .allocator import reuse_freed_memory
-from .errors import TorchDeblurError
+from .errors import InputValueError, TorchDeblurError
 
 DEMO_SIZE = (384, 512)
 DEMO_EXPOSURE = (0.45, 0.55)
@@ -34,6 +34,37 @@ def _start_or_exif(text: str):
     return "exif" if text == "exif" else float(text)
 
 
+def _mm_or_exif(text: str):
+    """``--focal-length``: millimetres, or ``exif`` (the photo's EXIF FocalLength over the profile's)."""
+    return "exif" if text == "exif" else float(text)
+
+
+def parse_columns(text: Optional[str]) -> Optional[dict]:
+    """``--columns time=timestamp,gyro=alpha_x:alpha_y:alpha_z,...`` as :func:`~torchdeblur.imu.read_imu`'s ``columns``.
+
+    Example:
+        >>> parse_columns("time=timestamp,gyro=alpha_x:alpha_y:alpha_z")
+        {'time': 'timestamp', 'gyro': ['alpha_x', 'alpha_y', 'alpha_z']}
+    """
+    if text is None:
+        return None
+    out = {}
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        if not sep or not value.strip():
+            raise InputValueError(f"--columns entries are GROUP=NAME or GROUP=X:Y:Z separated by commas, got {item!r} in {text!r}")
+        key = key.strip()
+        out[key] = value.strip() if key == "time" else [v.strip() for v in value.split(":")]
+    return out
+
+
+def _read_log(args):
+    """The IMU log of ``--imu``, with ``--columns`` and ``--time-unit`` for a CSV of the user's own."""
+    from .imu import read_imu
+
+    return read_imu(args.imu, columns=parse_columns(args.columns), time_unit=args.time_unit)
+
+
 def _exposure(args, info, log=None) -> tuple:
     """The exposure window from --exposure S E, or --exposure-start S (or exif) plus the EXIF time."""
     if args.exposure is not None:
@@ -44,21 +75,20 @@ def _exposure(args, info, log=None) -> tuple:
             raise TorchDeblurError("the photo has no EXIF exposure time: pass --exposure S E or --exposure-time")
         start = args.exposure_start
         if start == "exif":
-            from .calibration import exif_frame_times
+            from .exif import exif_frame_times
 
             start = float(exif_frame_times([args.image], log)[0])
         return (start, start + duration)
     raise TorchDeblurError("the exposure window is needed: pass --exposure S E (seconds on the IMU log's clock)")
 
 
-def _camera(args, image_size, info):
-    from .camera import Camera
+def _setup(args, image_size, info, log=None, exposure=None):
+    """The photo's :class:`~torchdeblur.exif.CameraSetup`: the profile, then the flags, EXIF only
+    where they leave the focal length out (or ``--focal-length exif``)."""
+    from .exif import camera_for_photo
 
-    overrides = {}
-    focal = args.focal_length if args.focal_length is not None else info.focal_length_mm
-    if focal is not None:
-        overrides["focal_length_mm"] = focal
-    return Camera.from_profile(args.camera, image_size=image_size, **overrides)
+    return camera_for_photo(args.camera, image_size, info, focal_length=args.focal_length,
+                            focal_length_px=args.focal_length_px, pixel_size=args.pixel_size, log=log, exposure=exposure)
 
 
 def _check_output(path: Path, force: bool) -> None:
@@ -68,26 +98,33 @@ def _check_output(path: Path, force: bool) -> None:
 
 def _photo_and_motion(args) -> tuple:
     """What ``deblur`` and ``degrade`` read: the output path (refused if it exists without
-    ``--force``), the photo ``(C, H, W)``, the IMU log, the camera sized to the photo, the exposure
-    and the photo's :class:`~torchdeblur.io.PhotoInfo`."""
-    from .imu import read_imu
+    ``--force``), the photo ``(C, H, W)``, the IMU log, the photo's camera set-up
+    (:class:`~torchdeblur.exif.CameraSetup`), the exposure and the photo's
+    :class:`~torchdeblur.io.PhotoInfo`."""
     from .io import read_image
 
     out = Path(args.output)
-    _check_output(out, args.force)
+    if not getattr(args, "explain", False):
+        _check_output(out, args.force)
     image, info = read_image(args.image)
-    log = read_imu(args.imu)
-    cam = _camera(args, tuple(image.shape[-2:]), info)
-    return out, image, log, cam, _exposure(args, info, log), info
+    log = _read_log(args)
+    exposure = _exposure(args, info, log)
+    setup = _setup(args, tuple(image.shape[-2:]), info, log, exposure)
+    return out, image, log, setup, exposure, info
 
 
 def cmd_deblur(args) -> int:
     from .io import write_image
     from .pipeline import restore
 
-    out, image, log, cam, exposure, info = _photo_and_motion(args)
+    from .exif import setup_lines
+
+    out, image, log, setup, exposure, info = _photo_and_motion(args)
+    print("\n".join(setup_lines(setup, log, exposure)), flush=True)
+    if args.explain:
+        return 0
     linear = {"auto": "auto", "on": True, "off": False}[args.linear]
-    result = restore(image.to(args.device), log, cam, exposure, distance=args.distance, config=args.config,
+    result = restore(image.to(args.device), log, setup.camera, exposure, distance=args.distance, config=args.config,
                      linear=linear, info=info)
     print(result.plan)
     write_image(out, result.image[0] if result.image.ndim == 4 else result.image, force=args.force)
@@ -99,9 +136,9 @@ def cmd_degrade(args) -> int:
     from .data import degrade
     from .io import write_image
 
-    out, image, log, cam, exposure, _ = _photo_and_motion(args)
+    out, image, log, setup, exposure, _ = _photo_and_motion(args)
     noise = None if args.noise == "none" else args.noise
-    result = degrade(image, log, cam, exposure, distance=args.distance, noise=noise, generator=args.seed)
+    result = degrade(image, log, setup.camera, exposure, distance=args.distance, noise=noise, generator=args.seed)
     write_image(out, result.blurred, force=args.force)
     print(f"wrote {out}: exact projective blur over {exposure[1] - exposure[0]:.4g} s, largest path "
           f"{result.field.meta['max_displacement_px']:.1f} px, noise {args.noise!r} (seed {args.seed})")
@@ -127,19 +164,25 @@ def cmd_dataset(args) -> int:
 
 
 def cmd_psf(args) -> int:
-    from .imu import read_imu
+    from .camera import Camera
     from .io import PhotoInfo, read_image
     from .psf import psf_field
 
     out = Path(args.output)
     _check_output(out, args.force)
     image, info = (read_image(args.image) if args.image else (None, PhotoInfo()))
-    size = tuple(image.shape[-2:]) if image is not None else None
-    cam = _camera(args, size, info)
-    log = read_imu(args.imu)
+    log = _read_log(args)
     if args.exposure_start == "exif" and not args.image:
         raise TorchDeblurError("--exposure-start exif needs --image (the photo whose EXIF time is read)")
     exposure = _exposure(args, info, log)
+    if image is not None:
+        size = tuple(image.shape[-2:])
+    else:
+        sensor = Camera.profile_values(args.camera).get("sensor_size")
+        if sensor is None:
+            raise TorchDeblurError(f"the profile {args.camera!r} has no sensor_size: pass --image (its size is the camera's)")
+        size = tuple(sensor)
+    cam = _setup(args, size, info, log, exposure).camera
     field = psf_field(log, cam, exposure, grid=tuple(args.grid), distance=args.distance)
     field.plot(image=image, path=str(out), title=f"{cam.name} {cam.image_size}, exposure {exposure}")
     print(f"wrote {out}: {field.grid[0]}x{field.grid[1]} kernels of {field.kernel_size} px, {field.meta['samples']} path samples")
@@ -238,7 +281,6 @@ def cmd_calibrate(args) -> int:
     import numpy as np
 
     from .calibration import calibrate
-    from .imu import read_imu
     from .io import read_image
 
     out = Path(args.output)
@@ -246,12 +288,12 @@ def cmd_calibrate(args) -> int:
     if args.plot:
         _check_output(Path(args.plot), args.force)
     first, info = read_image(args.frames[0])
-    log = read_imu(args.imu)
-    cam = _camera(args, tuple(first.shape[-2:]), info)  # the focal length `deblur` will use (EXIF or --focal-length)
+    log = _read_log(args)
+    cam = _setup(args, tuple(first.shape[-2:]), info).camera  # the focal length `deblur` will use
     if args.frame_times is not None:
         times = np.atleast_1d(np.loadtxt(args.frame_times, comments="#", dtype=np.float64))
     else:
-        from .calibration import exif_frame_times
+        from .exif import exif_frame_times
 
         times = exif_frame_times(args.frames, log)
     exposure = args.exposure_time if args.exposure_time is not None else info.exposure_time
@@ -270,15 +312,29 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def _log_and_focal(p: argparse.ArgumentParser) -> None:
+    """The flags for reading the IMU log and for the focal length, shared by every command that reads both."""
+    p.add_argument("--imu", required=True, help="IMU log: generic CSV, Sensor Logger folder, MATLAB Mobile .mat, Android "
+                   "text, Gyroflow .gcsv; times are read on its own clock, as written")
+    p.add_argument("--columns", metavar="SPEC", help="a CSV's own column names: time=NAME,gyro=X:Y:Z[,accel=X:Y:Z]"
+                   "[,gravity=X:Y:Z] (gyro rad/s, accel m/s², gravity g)")
+    p.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="unit of a CSV's time column (default: s)")
+    p.add_argument("--focal-length", type=_mm_or_exif, metavar="MM|exif", help="physical focal length, mm (with the "
+                   "profile's pixel pitch or --pixel-size), or `exif` for the photo's EXIF FocalLength; default: the "
+                   "profile's, EXIF only where the profile gives none (a disagreement beyond 2%% warns)")
+    p.add_argument("--focal-length-px", type=float, metavar="PX", help="focal length in pixels for the photo as it is "
+                   "(the fx of an OpenCV K); wins over the profile and EXIF")
+    p.add_argument("--pixel-size", type=float, metavar="MM", help="pixel pitch, mm, for a profile without pixel_size_mm")
+
+
 def _common(p: argparse.ArgumentParser, image: bool = True) -> None:
-    p.add_argument("--imu", required=True, help="IMU log: generic CSV, Sensor Logger folder, MATLAB Mobile .mat, Android text, Gyroflow .gcsv")
+    _log_and_focal(p)
     p.add_argument("--camera", default="iphone13-wide", help="camera profile name or .yaml path (default: iphone13-wide)")
     p.add_argument("--exposure", nargs=2, type=float, metavar=("S", "E"), help="exposure window, seconds on the log's clock")
     p.add_argument("--exposure-start", type=_start_or_exif, metavar="S", help="exposure start, seconds, or `exif` (EXIF "
                    "DateTimeOriginal + SubSecTimeOriginal + OffsetTimeOriginal on a log with an absolute clock); the duration "
                    "comes from EXIF or --exposure-time")
     p.add_argument("--exposure-time", type=float, metavar="T", help="exposure duration, seconds (overrides EXIF)")
-    p.add_argument("--focal-length", type=float, metavar="MM", help="physical focal length, mm (overrides EXIF and the profile)")
     p.add_argument("--distance", type=float, metavar="M", help="scene distance, metres (default: far, rotation only)")
     p.add_argument("--force", action="store_true", help="overwrite existing output")
 
@@ -297,6 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--linear", default="auto", choices=("auto", "on", "off"),
                    help="deblur in linear light: auto (default) = linearise sRGB-encoded files (JPEG, PNG, TIFF without "
                    "a linear tag) and re-encode; on = always; off = deblur the file's values as they are")
+    p.add_argument("--explain", action="store_true", help="print the set-up (focal length and where it came from, the "
+                   "log's span against the exposure, the blur length, the calibration in use) and stop")
     p.set_defaults(run=cmd_deblur)
 
     p = sub.add_parser("degrade", help="blur a sharp image exactly as the logged motion would, and add noise")
@@ -364,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="fit time offset, readout and gyro scale to a burst; write a camera profile")
     p.add_argument("frames", nargs="+", metavar="FRAME", help="two or more frames of a burst, in order")
-    p.add_argument("--imu", required=True, help="IMU log covering the burst (any format `deblur` reads)")
+    _log_and_focal(p)
     p.add_argument("--camera", default="iphone13-wide", help="camera profile to start from (name or .yaml path)")
     when = p.add_mutually_exclusive_group(required=True)
     when.add_argument("--frame-times", metavar="FILE", help="text file: each frame's exposure start (first row), "
@@ -372,7 +430,6 @@ def build_parser() -> argparse.ArgumentParser:
     when.add_argument("--exif", action="store_true", help="exposure starts from EXIF DateTimeOriginal + SubSecTimeOriginal "
                       "(+ OffsetTimeOriginal) against a log with an absolute clock")
     p.add_argument("--exposure-time", type=float, metavar="T", help="exposure duration, seconds (default: EXIF)")
-    p.add_argument("--focal-length", type=float, metavar="MM", help="physical focal length, mm (default: EXIF, else the profile's)")
     p.add_argument("--fit", nargs="+", default=None, metavar="NAME",
                    help="parameters: time_offset readout_time gyro_scale cam_R_imu (default: the first three)")
     p.add_argument("--search", type=float, default=0.1, metavar="S", help="half-width of the time-offset scan, seconds")

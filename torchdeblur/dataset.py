@@ -628,7 +628,8 @@ class DegradationDataset(torch.utils.data.Dataset):
             "forward": self.forward,
             "grid": list(self.grid),
             "camera": {"profile": self.camera, "focal_length_mm": p.focal_length_mm, "pixel_size_mm": p.pixel_size_mm,
-                       "sensor_size": list(p.image_size)},
+                       "sensor_size": list(p.image_size),
+                       **({} if p.focal_length_px is None else {"focal_length_px": p.focal_length_px})},
             "motion": self.motion.settings(),
             "noise": self.noise.to_dict(),
             "sources": {"count": len(self.sources), "sha256": listing.hexdigest()},
@@ -656,6 +657,9 @@ class DegradationDataset(torch.utils.data.Dataset):
 
     def _camera_for(self, size: Tuple[int, int], readout: float) -> Camera:
         p = self._profile
+        if p.focal_length_px is not None:  # a profile in pixels (an OpenCV K): the pixels scale with the image
+            return Camera(focal_length_px=p.focal_length_px * max(size) / max(p.image_size), image_size=size,
+                          readout_time=readout, name=p.name)
         pitch = p.pixel_size_mm * max(p.image_size) / max(size)
         return Camera(focal_length_mm=p.focal_length_mm, pixel_size_mm=pitch, image_size=size, readout_time=readout,
                       name=p.name)
