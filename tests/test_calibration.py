@@ -188,7 +188,8 @@ def test_android_poses_give_the_oracles_time_shift_and_axis_mapping(shared_data)
     g, p = np.loadtxt(root / "gyroscope.txt"), np.loadtxt(root / "poses.txt")
     log = td.ImuLog(time=g[:, 0] * 1e-9, gyro=g[:, 1:4])
     world_R_cam = np.swapaxes(Rotation.from_quat(p[:, [5, 6, 7, 4]]).as_matrix(), 1, 2)  # the file: world-to-camera
-    cal = td.calibrate(log, camera((480, 640), 500.0), poses=world_R_cam, pose_times=p[:, 0] * 1e-9, search=0.3)
+    with pytest.warns(TorchDeblurWarning, match=r"pose\(s\) 0, 1 of 1800 lie outside the IMU log .* left out of the fit"):
+        cal = td.calibrate(log, camera((480, 640), 500.0), poses=world_R_cam, pose_times=p[:, 0] * 1e-9, search=0.3)
     assert abs(cal.camera.time_offset - 0.0671) < 0.002, cal.summary()  # measured 67.8 +- 0.13 ms
     assert 0 < cal.uncertainty["time_offset"] < 1e-3
     perm = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -255,12 +256,12 @@ def _jpeg_with_exif(path, wall: str, subsec: str, offset):
 def test_exif_capture_time_on_a_unix_time_log(tmp_path):
     from datetime import datetime, timezone
 
-    from torchdeblur.calibration import exif_frame_times
+    from torchdeblur.exif import exif_frame_times
     from torchdeblur.io import read_image
 
-    origin = datetime(2024, 5, 1, 8, 0, 0, tzinfo=timezone.utc).timestamp()  # t = 0 of the log
-    log = td.ImuLog(time=np.linspace(0, 10, 101), gyro=np.zeros((101, 3)), meta={"clock": "Unix time, seconds",
-                                                                                  "time_origin": origin})
+    origin = datetime(2024, 5, 1, 8, 0, 0, tzinfo=timezone.utc).timestamp()  # t = 0 of the log (Sensor Logger's)
+    log = td.ImuLog(time=np.linspace(0, 10, 101), gyro=np.zeros((101, 3)), meta={"clock": "seconds_elapsed",
+                                                                                  "unix_origin": origin})
     p = _jpeg_with_exif(tmp_path / "a.jpg", "2024:05:01 10:00:03", "250", "+02:00")  # 08:00:03.25 UTC
     info = read_image(p)[1]
     assert info.utc_offset == 7200 and info.exposure_time == 0.01
@@ -269,9 +270,9 @@ def test_exif_capture_time_on_a_unix_time_log(tmp_path):
     zoneless = _jpeg_with_exif(tmp_path / "b.jpg", "2024:05:01 10:00:03", "25", None)
     with pytest.raises(td.errors.InputValueError, match="OffsetTimeOriginal"):
         exif_frame_times([zoneless], log)
-    wall_log = td.ImuLog(time=log.time, gyro=log.gyro, meta={"clock": "MATLAB datetime without time zone, seconds since "
-                                                                      "1970-01-01 (as logged)", "time_origin": origin + 7200})
-    np.testing.assert_allclose(exif_frame_times([zoneless], wall_log), [3.25], atol=1e-6)
+    wall_log = td.ImuLog(time=origin + 7200 + log.time, gyro=log.gyro, meta={
+        "clock": "MATLAB datetime without time zone, seconds since 1970-01-01 (as logged)"})  # the wall clock itself
+    np.testing.assert_allclose(exif_frame_times([zoneless], wall_log), [origin + 7200 + 3.25], rtol=0, atol=1e-6)
     with pytest.raises(td.errors.InputValueError, match="not absolute"):
         exif_frame_times([p], td.ImuLog(time=log.time, gyro=log.gyro))
 
@@ -284,9 +285,29 @@ def test_deblur_exposure_start_exif_reads_the_window(tmp_path):
     from torchdeblur.io import read_image
 
     origin = datetime(2024, 5, 1, 8, 0, 0, tzinfo=timezone.utc).timestamp()
-    log = td.ImuLog(time=np.linspace(0, 10, 101), gyro=np.zeros((101, 3)), meta={"clock": "Unix time, seconds",
-                                                                                  "time_origin": origin})
+    log = td.ImuLog(time=np.linspace(0, 10, 101), gyro=np.zeros((101, 3)), meta={"clock": "seconds_elapsed",
+                                                                                  "unix_origin": origin})
     p = _jpeg_with_exif(tmp_path / "a.jpg", "2024:05:01 08:00:04", "5", "+00:00")
     args = argparse.Namespace(exposure=None, exposure_start="exif", exposure_time=None, image=str(p))
     start, end = _exposure(args, read_image(p)[1], log)
     assert start == pytest.approx(4.5) and end == pytest.approx(4.51)
+
+
+def test_frames_the_log_does_not_cover_are_left_out_with_a_warning():
+    """Real logs start after the first frame and stop before the last: the others still calibrate."""
+    log, cam, search = shake(), camera(SIZE, focal_px=300.0), 0.05
+    times = 0.3 + np.arange(6) / 30.0
+    scene = photo((SIZE[0] + 2 * MARGIN, SIZE[1] + 2 * MARGIN), "astronaut").float()
+    frames = render_burst(scene, log, replace(cam, **TRUE), times, EXPOSURE, margin=MARGIN, noise_sigma=0.005, seed=1)
+    # the log covers frames 1-4 at every offset the fit tries (+-search, readout up to 50 ms), not 0 and 5
+    inner = log.slice(times[1] - search - 0.004, times[4] + search + EXPOSURE + 0.05 + 0.004)
+    assert inner.time[0] > times[0] - search and inner.time[-1] < times[5] + search + EXPOSURE + 0.05
+    with pytest.warns(TorchDeblurWarning, match=r"frame\(s\) 0, 5 of 6 are left out of the calibration"):
+        cal = td.calibrate(inner, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, search=search)
+    assert cal.meta["frames_used"] == [1, 2, 3, 4] and [(p["i"], p["j"]) for p in cal.pairs] == [(1, 2), (2, 3), (3, 4)]
+    assert cal.improved and abs(cal.camera.time_offset - TRUE["time_offset"]) < 2e-3  # measured 12.58 ms
+    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 2e-3  # measured 19.10 ms
+    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.02  # measured 1.1522
+    with pytest.raises(ExposureError, match=r"5 of the 6 frames lie outside the log"):
+        td.calibrate(log.slice(times[1] - search, times[1] + search + 0.07), cam, frames=frames, frame_times=times,
+                     exposure_time=EXPOSURE, search=search)

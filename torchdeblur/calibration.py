@@ -49,8 +49,9 @@ import numpy as np
 import torch
 from scipy.optimize import least_squares
 
-from ._check import as_float64_array, check_increasing, check_positive
+from ._check import as_float64_array, check_increasing, check_positive, format_time
 from .camera import Camera
+from .exif import exif_frame_times
 from .errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from .motion import Motion
 from .rotation import matrix_to_rotvec, rotation_angle, rotvec_to_matrix
@@ -89,6 +90,9 @@ CENTROID_ITERATIONS = 2
 """Fixed-point steps from a blur centroid back to its scene direction."""
 SCAN_STEP = 0.002
 """Step of the coarse time-offset scan, seconds."""
+READOUT_ALLOWANCE = 0.05
+"""Readout, seconds, up to which a frame's rows must lie inside the log for the frame to be used
+(a phone's is 10-35 ms; a fit that goes beyond the log's cover raises)."""
 READOUT_STARTS = (0.015, 0.035)
 """Readouts, seconds above the input's, the frame fit is also started from (the best is kept)."""
 SOFT_L1_SCALE_PX = 1.0
@@ -583,6 +587,41 @@ def _check_determined(fun, params: _Params, x: np.ndarray, what: str, motion_not
             k += 1
 
 
+def _covered_frames(log, camera: Camera, t: np.ndarray, exposure_time: float, search: float) -> np.ndarray:
+    """The indices of the frames whose exposure the log covers at every time offset the fit tries.
+
+    A frame is kept where ``[t + offset - search, t + offset + search + exposure_time +
+    readout]`` lies inside the log without a gap, with the readout up to
+    :data:`READOUT_ALLOWANCE`; the others are left out with a warning naming them.
+
+    Raises:
+        ExposureError: fewer than two frames are covered (each frame's window and the log's span
+            are named).
+    """
+    readout = max(camera.readout_time, READOUT_ALLOWANCE)
+    windows = [(ti + camera.time_offset - search, ti + camera.time_offset + search + exposure_time + readout) for ti in t]
+    reasons = {}
+    for k, (a, b) in enumerate(windows):
+        try:
+            log.require_span(a, b, name=f"frame {k}")
+        except ExposureError as exc:
+            reasons[k] = str(exc)
+    kept = np.array([k for k in range(len(t)) if k not in reasons], dtype=int)
+    span = f"[{format_time(log.time[0])}, {format_time(log.time[-1])}] s"
+    if len(kept) < 2:
+        raise ExposureError(
+            f"{len(t) - len(kept)} of the {len(t)} frames lie outside the log (the IMU log spans {span}) at some time offset "
+            f"within +-{search:g} s of {camera.time_offset:g} s (readout up to {readout * 1e3:.3g} ms); at least two must lie "
+            "inside: "
+            + "; ".join(reasons.values()) + ". Check both clocks (frame_times and the log's are read as written)")
+    if reasons:
+        warnings.warn(
+            f"frame(s) {', '.join(map(str, reasons))} of {len(t)} are left out of the calibration: their exposures "
+            f"(+-{search:g} s of time-offset search, readout up to {readout * 1e3:.3g} ms) reach outside the IMU log {span} "
+            f"(first: {next(iter(reasons.values()))})", TorchDeblurWarning, stacklevel=4)
+    return kept
+
+
 def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine, cross_blur) -> Calibration:
     grey = _grey_frames(frames, camera)
     n = len(grey)
@@ -595,13 +634,9 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
         raise ShapeError(f"`frame_times` must have shape (N,) = ({n},), one per frame, got {t.shape}")
     check_increasing(t, "frame_times")
     exposure_time = check_positive(exposure_time, "exposure_time", strict=False)
-    probe = _FrameModel(log, camera, t, exposure_time, [])
-    if not probe.covered(camera):
-        a, b = probe.span(camera)
-        raise ExposureError(
-            f"`frame_times` with time_offset {camera.time_offset:.6g} s put the frames' exposures at [{a:.6g}, {b:.6g}] s on "
-            f"the log's clock, outside the log [{log.time[0]:.6g}, {log.time[-1]:.6g}] s (or across a gap): check both clocks"
-        )
+    index = _covered_frames(log, camera, t, exposure_time, search)
+    grey, t = grey[index], t[index]
+    n = len(grey)
     feats = [_features(g, feature_scale) for g in grey]
     pairs, skipped = [], []  # skipped: (i, j, matches kept, counts, reason)
     for i in range(n - 1):
@@ -615,7 +650,7 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
         if counts is None:
             pairs.append((i, i + 1, src, dst))
         else:
-            skipped.append((i, i + 1, len(src), counts, _too_few(i, i + 1, counts, refined)))
+            skipped.append((i, i + 1, len(src), counts, _too_few(index[i], index[i + 1], counts, refined)))
     if not pairs:
         reasons = "; ".join(reason for (*_, reason) in skipped)
         raise CalibrationError(reasons if n == 2 else f"none of the {n - 1} frame pairs can be used: {reasons}")
@@ -667,7 +702,7 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
     table = []
     for (i, j, s, d), p0, p1 in zip(pairs, pred0, pred1):
         table.append({
-            "i": i, "j": j, "matches": len(s),
+            "i": int(index[i]), "j": int(index[j]), "matches": len(s),
             "measured_px": float(np.median(np.linalg.norm(d - s, axis=1))),
             "predicted_before_px": float(np.median(np.linalg.norm(p0 - s, axis=1))),
             "predicted_after_px": float(np.median(np.linalg.norm(p1 - s, axis=1))),
@@ -677,12 +712,13 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
         })
     nan = float("nan")
     for (i, j, count, counts, _) in skipped:
-        table.append({"i": i, "j": j, "matches": count, "measured_px": nan, "predicted_before_px": nan,
+        table.append({"i": int(index[i]), "j": int(index[j]), "matches": count, "measured_px": nan, "predicted_before_px": nan,
                       "predicted_after_px": nan, "residual_before_px": nan, "residual_after_px": nan, "skipped": counts})
     table.sort(key=lambda p: p["i"])
     return _result(camera, fitted_cam, params, res, cov, before, _point_rms(after_r), improved, table,
                    (offsets, scan), "frames", {"matches": int(sum(len(s) for (_, _, s, _) in pairs)),
-                                                "skipped_pairs": [(i, j) for (i, j, *_) in skipped]})
+                                                "skipped_pairs": [(int(index[i]), int(index[j])) for (i, j, *_) in skipped],
+                                                "frames_used": [int(k) for k in index]})
 
 
 def _solve(fun, params: _Params, x_start: np.ndarray, f_scale: float):
@@ -818,6 +854,12 @@ def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
     start = replace(camera, time_offset=coarse, cam_R_imu=base_R)
     params = _Params(start, fit, base_R)
     keep = model.keep(coarse) & model.keep(coarse - 0.05) & model.keep(coarse + 0.05)
+    if not keep.all():
+        out = np.flatnonzero(~keep)
+        listed = ", ".join(map(str, out[:10])) + (f" ... ({len(out)} in all)" if len(out) > 10 else "")
+        warnings.warn(f"pose(s) {listed} of {len(t)} lie outside the IMU log [{format_time(log.time[0])}, "
+                      f"{format_time(log.time[-1])}] s within +-50 ms of the offset found ({coarse * 1e3:.1f} ms) and are "
+                      "left out of the fit", TorchDeblurWarning, stacklevel=3)
 
     def fun(x):
         return model.residuals(params.camera_at(x), keep) * f
@@ -855,44 +897,6 @@ def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
                   scan, "poses", {"speed_correlation": float(np.nanmax(corr)), "coarse_offset": coarse,
                                   "windows": int(len(i))})
     return cal
-
-
-def exif_frame_times(paths: Sequence, log) -> np.ndarray:
-    """Exposure starts ``(N,)`` of photos on the log's clock from their EXIF capture times.
-
-    ``DateTimeOriginal`` + ``SubSecTimeOriginal`` (+ ``OffsetTimeOriginal``), taken as the first
-    row's exposure start, against a log whose clock is absolute: Unix time (Sensor Logger with its
-    start time; needs the EXIF zone offset) or a wall clock without a zone (MATLAB Mobile; compared
-    with the EXIF wall clock). EXIF stamps come to the centisecond or millisecond and phones differ
-    in which instant they stamp, so fit ``time_offset`` (:func:`calibrate`) with a ``search``
-    wide enough for the difference.
-
-    Raises:
-        InputValueError: a photo without ``DateTimeOriginal``; a zone-less photo against a Unix-time
-            log; a log whose clock is not absolute (its ``meta["clock"]`` is named).
-    """
-    from .io import read_image
-
-    clock = str(log.meta.get("clock", ""))
-    origin = log.meta.get("time_origin")
-    unix, wall = clock.startswith("Unix time"), clock.startswith("MATLAB datetime without time zone")
-    if origin is None or not (unix or wall):
-        raise InputValueError(
-            f"the IMU log's clock is not absolute (meta['clock'] = {clock!r}): EXIF capture times cannot be placed on it; "
-            "pass the frame times (--frame-times)"
-        )
-    shift = float(log.meta.get("time_shift", 0.0))
-    out = []
-    for p in paths:
-        info = read_image(p)[1]
-        if info.capture_wall_time is None:
-            raise InputValueError(f"{p} has no EXIF DateTimeOriginal: pass the frame times (--frame-times)")
-        if unix and info.utc_offset is None:
-            raise InputValueError(
-                f"{p} has no EXIF OffsetTimeOriginal (time zone) and the log is on Unix time: pass the frame times")
-        absolute = info.capture_wall_time - (info.utc_offset if unix else 0.0)
-        out.append(absolute - float(origin) + shift)
-    return np.array(out)
 
 
 def calibrate(
