@@ -7,7 +7,7 @@ import torch
 from torchdeblur.camera import Camera
 from torchdeblur.errors import ExposureError, InputValueError, ProjectionError
 from torchdeblur.field import PSFField, cell_centres
-from torchdeblur.imu import STANDARD_GRAVITY, ImuLog
+from torchdeblur.imu import STANDARD_GRAVITY, ImuLog, read_imu
 from torchdeblur.psf import displacements, homographies, psf_field, rasterize
 
 F_MM, PIX_MM = 5.1, 0.0017  # f = 3000 px
@@ -275,7 +275,7 @@ def test_psf_field_is_a_psf_field_with_consistent_metadata():
 
 
 @pytest.mark.parametrize("clock, tolerance", [(658938.984858125, 1e-6), (1.7e9, 2e-3)])
-def test_the_same_log_on_another_clock_gives_the_same_psfs(clock, tolerance):
+def test_the_same_log_on_another_clock_gives_the_same_psfs(tmp_path, clock, tolerance):
     """Times stay on the log's own clock: the log and the exposure shifted alike give the same field.
 
     On the real iPhone clock (658938.98 s) the kernels agree to 1.7e-8 (paths to 1e-6 px); Unix
@@ -287,7 +287,8 @@ def test_the_same_log_on_another_clock_gives_the_same_psfs(clock, tolerance):
     w = rng.normal(0.0, 2.0, (100, 3))  # up to 170 px of blur at f = 1441 px
     cam = Camera(focal_length_px=1441.35, image_size=(1440, 1920), readout_time=0.02)
     base = psf_field(ImuLog(time=t, gyro=w), cam, (0.4, 0.45), grid=(3, 4))
-    moved = psf_field(ImuLog(time=t + clock, gyro=w), cam, (0.4 + clock, 0.45 + clock), grid=(3, 4))
+    path = ImuLog(time=t + clock, gyro=w).to_csv(tmp_path / "imu.csv")  # the file as the logger wrote it
+    moved = psf_field(read_imu(path), cam, (0.4 + clock, 0.45 + clock), grid=(3, 4))
     assert moved.kernel_size == base.kernel_size and base.meta["max_displacement_px"] > 150
     mass = float((moved.kernels - base.kernels).abs().sum() / base.kernels.sum())
     assert mass < tolerance, mass
