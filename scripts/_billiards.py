@@ -1,0 +1,67 @@
+"""The real iPhone video in ``../shared/data/realshake_iphone_billiards``, read as its owner would.
+
+``imu.csv`` is ``timestamp, a_x, a_y, a_z, alpha_x, alpha_y, alpha_z`` (seconds on the frames'
+clock, m/s², gyro in rad/s): read with ``columns``, on its own clock. ``camera_matrix.csv`` is K
+at 1920 x 1440 in pixels: written as a profile with ``focal_length_px`` and ``principal_point``.
+``odometry.csv`` gives one timestamp and an exposure time (10 ms) per frame; which instant of the
+exposure a stamp marks is not given (:data:`STAMP`: taken as the middle, as the data's README
+does, until a calibration says otherwise). ``opencv_poses.csv`` holds ARKit's orientations in
+the OpenCV camera frame relative to the first frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data" / "realshake_iphone_billiards"
+COLUMNS = {"time": "timestamp", "gyro": ["alpha_x", "alpha_y", "alpha_z"], "accel": ["a_x", "a_y", "a_z"]}
+COLUMNS_FLAG = "time=timestamp,gyro=alpha_x:alpha_y:alpha_z,accel=a_x:a_y:a_z"
+CAM_R_IMU = [[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
+"""The publishing code's map from OpenCV camera axes to the gyro's (a proper rotation, its own inverse)."""
+FRAMES = 60
+STAMP = "middle"
+
+
+def read_log(data: Path = DATA):
+    import torchdeblur as td
+
+    return td.read_imu(data / "imu.csv", columns=COLUMNS)
+
+
+def frame_paths(data: Path = DATA) -> list:
+    return [data / "rgb" / f"{k:06d}.jpg" for k in range(FRAMES)]
+
+
+def frame_stamps(data: Path = DATA) -> tuple:
+    """``(stamps (60,), exposure)``: the frames' timestamps on the log's clock and their exposure, seconds."""
+    rows = np.genfromtxt(data / "odometry.csv", delimiter=",", skip_header=1)[:FRAMES]
+    exposure = float(np.unique(rows[:, 9])[0])
+    return rows[:, 0], exposure
+
+
+def exposure_starts(stamps: np.ndarray, exposure: float, stamp: str = STAMP) -> np.ndarray:
+    """The first row's exposure start for each stamp, if it marks the exposure's ``"start"`` or ``"middle"``."""
+    return stamps - (0.5 * exposure if stamp == "middle" else 0.0)
+
+
+def write_profile(path: Path, data: Path = DATA, **values) -> Path:
+    """The profile of the published K, in pixels (no EXIF, no physical focal length needed)."""
+    import torchdeblur as td
+
+    k = np.loadtxt(data / "camera_matrix.csv", delimiter=",")
+    cam = td.Camera(focal_length_px=float(k[0, 0]), principal_point=(float(k[0, 2]), float(k[1, 2])),
+                    image_size=(1440, 1920), cam_R_imu=CAM_R_IMU, **values)
+    if abs(k[0, 0] - k[1, 1]) > 1e-6 * k[0, 0]:
+        raise ValueError(f"fx = {k[0, 0]} and fy = {k[1, 1]} differ: a Camera has one focal length")
+    return cam.to_profile(path, comment=f"from {data / 'camera_matrix.csv'} (OpenCV K at 1920 x 1440, pixels)")
+
+
+def poses(data: Path = DATA) -> tuple:
+    """``(times (M,), world_R_cam (M, 3, 3))`` from ``opencv_poses.csv`` (OpenCV camera frame)."""
+    from scipy.spatial.transform import Rotation
+
+    rows = np.genfromtxt(data / "opencv_poses.csv", delimiter=",", skip_header=1)
+    return rows[:, 0], Rotation.from_quat(rows[:, 4:8]).as_matrix()
