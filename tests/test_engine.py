@@ -99,7 +99,7 @@ def test_adjoint_with_asymmetric_margins(border_type):
 
 
 def test_chunks_and_cache_do_not_change_the_result(monkeypatch):
-    import torchdeblur.engine as engine
+    import torchdeblur.forward.engine as engine
 
     kern = sparse_kernels(1, 4, 5, 15, seed=4)
     g = torch.Generator().manual_seed(5)
@@ -201,7 +201,7 @@ def test_regions_in_chunks_equal_regions_at_once():
 ])
 def test_region_solvers_leave_the_image_alone_when_its_tiles_are_views(monkeypatch, method, options):
     # a chunk of one cell hands the solver views of the image, not copies
-    import torchdeblur.engine as engine
+    import torchdeblur.forward.engine as engine
     from torchdeblur.deconv import deblur_field
 
     monkeypatch.setattr(engine, "CHUNK_BYTES", 1)
@@ -263,7 +263,7 @@ def test_filtered_blocks_are_each_blocks_tile_filtered(size, grid, k, margin):
     from torchdeblur.deconv.boundary import liu_jia_extension
     from torchdeblur.deconv.spatial import _wiener_transfer
     from torchdeblur.deconv.wiener import wiener
-    from torchdeblur.engine import _filter_tiles, filter_regions
+    from torchdeblur.forward.regions import _filter_tiles, filter_regions
 
     kern = torch.rand(*grid, k, k, generator=torch.Generator().manual_seed(k), dtype=torch.float64)
     kern /= kern.sum((-2, -1), keepdim=True)

@@ -98,9 +98,13 @@ def test_a_field_that_fits_no_budget_is_a_clear_error():
         for g in [(1, 1), (2, 2), (3, 4), (6, 8), (12, 16), (24, 32)])
 
 
-def test_the_cost_counts_the_saturation_masks_refreshes():
-    from torchdeblur.cost import deconvolution_cost
+def test_the_cost_counts_the_saturation_masks_refreshes(monkeypatch):
+    import torchdeblur.pipeline.cost as cost
     from torchdeblur.deconv.hyper_laplacian import MASK_REFRESHES
+
+    # this machine's speeds measured quietly: the counts are under test, not a measurement under load
+    monkeypatch.setattr(cost, "speeds", lambda device="cpu", refresh=False: (1.57e-8, 1.13e-9))
+    deconvolution_cost = cost.deconvolution_cost
 
     opts = {"solver": "regions"}
     plain = deconvolution_cost("hyper_laplacian", opts, (512, 512), (2, 2), 10)

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import torchdeblur as td
-import torchdeblur.pipeline as pipeline
+import torchdeblur.pipeline.restoration as pipeline
 from torchdeblur.deconv.weights import noise_level
 from torchdeblur.errors import TorchDeblurWarning
 from torchdeblur.io import PhotoInfo

@@ -9,21 +9,25 @@ The public API (DESIGN section 5)::
     restored = td.deblur(blurred, field, method="wiener")
 """
 
-from . import color, data, dataset, deconv, errors, io
+from . import _paths, data, deconv, errors
+from .photo import color, io
+from .data import dataset
 from .calibration import Calibration, calibrate
-from .blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
-from .camera import Camera
-from .color import linear_to_srgb, srgb_to_linear
-from .dataset import DegradationDataset
-from .field import PSFField
+from .forward.blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
+from .motion.camera import Camera
+from .photo.color import linear_to_srgb, srgb_to_linear
+from .data.dataset import DegradationDataset
+from .psf.field import PSFField
 from .imu import ImuLog, read_imu
-from .io import read_image
-from .metrics import psnr, ssim
+from .photo.io import read_image
+from .evaluation.metrics import psnr, ssim
 from .motion import Motion, estimate_gyro_bias
 from .pipeline import Deblur, PipelineConfig, Restoration, deblur, restore
-from .plan import Plan, make_plan
+from .pipeline.plan import Plan, make_plan
 from .psf import homographies, psf_field, rasterize
 from .allocator import reuse_freed_memory
+
+_paths.install()  # the flat layout's module paths (torchdeblur.blur, torchdeblur.camera, ...) keep importing
 
 __all__ = [
     "color",

@@ -75,7 +75,7 @@ def _exposure(args, info, log=None) -> tuple:
             raise TorchDeblurError("the photo has no EXIF exposure time: pass --exposure S E or --exposure-time")
         start = args.exposure_start
         if start == "exif":
-            from .exif import exif_frame_times
+            from .calibration.exif import exif_frame_times
 
             start = float(exif_frame_times([args.image], log)[0])
         return (start, start + duration)
@@ -85,7 +85,7 @@ def _exposure(args, info, log=None) -> tuple:
 def _setup(args, image_size, info, log=None, exposure=None):
     """The photo's :class:`~torchdeblur.exif.CameraSetup`: the profile, then the flags, EXIF only
     where they leave the focal length out (or ``--focal-length exif``)."""
-    from .exif import camera_for_photo
+    from .calibration.exif import camera_for_photo
 
     return camera_for_photo(args.camera, image_size, info, focal_length=args.focal_length,
                             focal_length_px=args.focal_length_px, pixel_size=args.pixel_size, log=log, exposure=exposure)
@@ -101,7 +101,7 @@ def _photo_and_motion(args) -> tuple:
     ``--force``), the photo ``(C, H, W)``, the IMU log, the photo's camera set-up
     (:class:`~torchdeblur.exif.CameraSetup`), the exposure and the photo's
     :class:`~torchdeblur.io.PhotoInfo`."""
-    from .io import read_image
+    from .photo.io import read_image
 
     out = Path(args.output)
     if not getattr(args, "explain", False):
@@ -114,10 +114,10 @@ def _photo_and_motion(args) -> tuple:
 
 
 def cmd_deblur(args) -> int:
-    from .io import write_image
-    from .pipeline import restore
+    from .photo.io import write_image
+    from .pipeline.restoration import restore
 
-    from .exif import setup_lines
+    from .calibration.exif import setup_lines
 
     out, image, log, setup, exposure, info = _photo_and_motion(args)
     print("\n".join(setup_lines(setup, log, exposure)), flush=True)
@@ -133,8 +133,8 @@ def cmd_deblur(args) -> int:
 
 
 def cmd_degrade(args) -> int:
-    from .data import degrade
-    from .io import write_image
+    from .data.degradation import degrade
+    from .photo.io import write_image
 
     out, image, log, setup, exposure, _ = _photo_and_motion(args)
     noise = None if args.noise == "none" else args.noise
@@ -146,7 +146,7 @@ def cmd_degrade(args) -> int:
 
 
 def cmd_dataset(args) -> int:
-    from .dataset import DegradationDataset, NoiseDistribution, generate
+    from .data.dataset import DegradationDataset, NoiseDistribution, generate
 
     motion = "synthetic" if args.motion == ["synthetic"] else args.motion
     dataset = DegradationDataset(args.src, per_image=args.per_image, seed=args.seed, motion=motion,
@@ -164,9 +164,9 @@ def cmd_dataset(args) -> int:
 
 
 def cmd_psf(args) -> int:
-    from .camera import Camera
-    from .io import PhotoInfo, read_image
-    from .psf import psf_field
+    from .motion.camera import Camera
+    from .photo.io import PhotoInfo, read_image
+    from .psf.paths import psf_field
 
     out = Path(args.output)
     _check_output(out, args.force)
@@ -190,7 +190,7 @@ def cmd_psf(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import QUICK, bench, format_table
+    from .evaluation.bench import QUICK, bench, format_table
 
     def progress(name: str) -> None:
         if not args.json:
@@ -205,7 +205,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluate import evaluate, summary
+    from .evaluation.evaluate import evaluate, summary
 
     out = Path(args.output)
     for path in (out, out.with_suffix(".md"), out.with_suffix(".png")):
@@ -225,12 +225,12 @@ def demo_sharp_image() -> torch.Tensor:
 
 
 def cmd_demo(args) -> int:
-    from .camera import Camera
-    from .data import degrade
+    from .motion.camera import Camera
+    from .data.degradation import degrade
     from .imu import read_imu
-    from .io import write_image
-    from .metrics import psnr, ssim
-    from .pipeline import restore
+    from .photo.io import write_image
+    from .evaluation.metrics import psnr, ssim
+    from .pipeline.restoration import restore
 
     out = Path(args.out)
     names = ["sharp.png", "blurred.png", "restored.png", "comparison.png", "psf_field.png", "plan.txt", "metrics.json"]
@@ -280,8 +280,8 @@ def cmd_demo(args) -> int:
 def cmd_calibrate(args) -> int:
     import numpy as np
 
-    from .calibration import calibrate
-    from .io import read_image
+    from .calibration.frames import calibrate
+    from .photo.io import read_image
 
     out = Path(args.output)
     _check_output(out, args.force)
@@ -293,7 +293,7 @@ def cmd_calibrate(args) -> int:
     if args.frame_times is not None:
         times = np.atleast_1d(np.loadtxt(args.frame_times, comments="#", dtype=np.float64))
     else:
-        from .exif import exif_frame_times
+        from .calibration.exif import exif_frame_times
 
         times = exif_frame_times(args.frames, log)
     exposure = args.exposure_time if args.exposure_time is not None else info.exposure_time

@@ -24,7 +24,7 @@ functions, or :func:`deblur_field` with a method of :data:`METHODS` (default
 default pipeline).
 """
 
-from ..engine import FieldOperator
+from ..forward.engine import FieldOperator
 from .boundary import BORDERS, PERIODIC_EXTENSIONS, edgetaper, liu_jia_extension, reflect_extension
 from .hyper_laplacian import HL_BORDERS, hyper_laplacian, hyper_laplacian_field
 from .reference import GIBBS_BORDERS, unsupervised_wiener, unsupervised_wiener_skimage

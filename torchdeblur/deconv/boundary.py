@@ -23,7 +23,7 @@ from typing import Callable, Dict, Tuple
 import torch
 
 from ..errors import InputValueError
-from ..windows import border_index
+from ..forward.windows import border_index
 from .._fft import fast_size, irfft2
 from ._fourier import psf_to_otf
 

@@ -63,13 +63,13 @@ from typing import List, Optional, Sequence, Tuple, Union
 
 import torch
 
-from torchdeblur._check import as_image_batch, check_choice, check_finite, check_int, check_positive, check_type
-from torchdeblur._image import compute_dtype
-from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
-from torchdeblur.engine import FieldOperator, deconvolve_regions
-from torchdeblur.field import SUM_TOLERANCE, PSFField, field_kernels_for
-
+from .._check import as_image_batch, check_choice, check_finite, check_int, check_positive, check_type
 from .._fft import fast_size, irfft2
+from .._image import compute_dtype
+from ..errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+from ..forward.engine import FieldOperator
+from ..forward.regions import deconvolve_regions
+from ..psf.field import SUM_TOLERANCE, PSFField, field_kernels_for
 from .boundary import check_border, liu_jia_extension
 from .richardson_lucy import forward_differences, forward_differences_adjoint
 from .shrinkage import _shrink, shrink, threshold

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from .._check import as_image_batch, check_int, check_positive
-from ..engine import BlurOperator
+from ..forward.engine import BlurOperator
 from .._image import compute_dtype
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from .._fft import fast_size, irfft2

@@ -41,9 +41,10 @@ import torch
 from .._check import as_image_batch, check_choice, check_int, check_positive, choose
 from .._fft import fast_size
 from .._image import compute_dtype, finite_or_raise
-from ..engine import FieldOperator, deconvolve_regions, filter_margin, filter_regions, filter_saving, support_radius
+from ..forward.engine import FieldOperator
+from ..forward.regions import deconvolve_regions, filter_margin, filter_regions, filter_saving, support_radius
 from ..errors import InputTypeError, InputValueError
-from ..field import PSFField, field_kernels_for
+from ..psf.field import PSFField, field_kernels_for
 from .boundary import PERIODIC_EXTENSIONS, UNPADDED, check_border
 from .hyper_laplacian import hyper_laplacian, hyper_laplacian_field
 from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, unsupervised_wiener_skimage

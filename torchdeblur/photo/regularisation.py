@@ -20,12 +20,12 @@ from typing import Callable, Dict, Optional
 
 import torch
 
-from .deconv.saturation import saturation_mask
-from .deconv.total_variation import DEFAULT_WEIGHT as TV_WEIGHT
-from .deconv.weights import NOISE_FLOOR, noise_level
-from .deconv.wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
-from .blur import spatially_variant_blur
-from .field import PSFField
+from ..deconv.saturation import saturation_mask
+from ..deconv.total_variation import DEFAULT_WEIGHT as TV_WEIGHT
+from ..deconv.weights import NOISE_FLOOR, noise_level
+from ..deconv.wiener import DEFAULT_WEIGHT as WIENER_WEIGHT
+from ..forward.blur import spatially_variant_blur
+from ..psf.field import PSFField
 
 __all__ = ["AMPLIFICATION_LIMIT", "PSF_ERROR_GAIN", "PSF_UNCERTAINTY", "REGULARISERS", "RL_TV_LIMIT", "RL_TV_SCALE",
            "WIENER_LIMITS", "WIENER_PSF_BALANCE", "WIENER_SCALE", "effective_noise", "noise_amplification"]

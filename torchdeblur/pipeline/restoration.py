@@ -17,19 +17,19 @@ from typing import Any, Dict, Optional, Tuple, Union
 import torch
 import yaml
 
-from ._check import as_image_batch, check_type
-from . import deconv
-from .color import describe_linear, linear_to_srgb, resolve_linear, srgb_to_linear
-from .deconv import DEFAULT_METHOD
-from .errors import ConfigError, InputValueError, ShapeError, TorchDeblurWarning
-from .field import PSFField
+from .._check import as_image_batch, check_type
+from .. import deconv
+from ..photo.color import describe_linear, linear_to_srgb, resolve_linear, srgb_to_linear
+from ..deconv import DEFAULT_METHOD
+from ..errors import ConfigError, InputValueError, ShapeError, TorchDeblurWarning
+from ..psf.field import PSFField
 from .plan import FIELD_TOLERANCE, Decision, Plan, make_plan
-from .psf import psf_field
-from .deconv.saturation import SATURATION_DILATION, SATURATION_LEVEL
-from .deconv.weights import NOISE_FLOOR, estimate_noise
-from .regularisation import AMPLIFICATION_LIMIT, PSF_UNCERTAINTY, REGULARISERS, effective_noise, noise_amplification
+from ..psf.paths import psf_field
+from ..deconv.saturation import SATURATION_DILATION, SATURATION_LEVEL
+from ..deconv.weights import NOISE_FLOOR, estimate_noise
+from ..photo.regularisation import AMPLIFICATION_LIMIT, PSF_UNCERTAINTY, REGULARISERS, effective_noise, noise_amplification
 
-PIPELINE_DIR = Path(__file__).resolve().parent / "configs" / "pipelines"
+PIPELINE_DIR = Path(__file__).resolve().parents[1] / "configs" / "pipelines"
 
 
 @dataclass(frozen=True)

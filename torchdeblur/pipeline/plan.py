@@ -17,14 +17,14 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import torch
 
-from ._check import as_float64_array, check_positive
+from .._check import as_float64_array, check_positive
 from .cost import Cost, available_memory, deconvolution_cost
-from .deconv import DEFAULT_METHOD
-from .errors import BudgetError, InputValueError
-from .field import cell_centres
-from .imu import STANDARD_GRAVITY
-from .motion import Motion, homography_matrices
-from .psf import _sample_times, displacements
+from ..deconv import DEFAULT_METHOD
+from ..errors import BudgetError, InputValueError
+from ..psf.field import cell_centres
+from ..imu import STANDARD_GRAVITY
+from ..motion.motion import Motion, homography_matrices
+from ..psf.paths import _sample_times, displacements
 
 DEFAULT_GRIDS: Tuple[Tuple[int, int], ...] = ((1, 1), (2, 2), (3, 4), (6, 8), (12, 16), (24, 32))
 

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ._check import check_choice, check_int, choose
-from .errors import InputTypeError, InputValueError
+from .._check import check_choice, check_int, choose
+from ..errors import InputTypeError, InputValueError
 
 __all__ = ["BORDER_TYPES", "WINDOWS", "AxisWindows", "partition_windows", "border_index"]
 

@@ -69,12 +69,12 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
-from ._check import check_int, choose
+from .._check import check_int, choose
 from .bench import parse_method, peak_memory
-from .deconv.spatial import METHODS, SINGLE_PSF, _check_options, deblur_field
-from .errors import InputValueError, TorchDeblurError
-from .field import PSFField
-from .io import read_image
+from ..deconv.spatial import METHODS, SINGLE_PSF, _check_options, deblur_field
+from ..errors import InputValueError, TorchDeblurError
+from ..psf.field import PSFField
+from ..photo.io import read_image
 from .metrics import psnr, ssim
 
 __all__ = ["COLUMNS", "Sample", "evaluate", "load_samples", "resolve_method"]

@@ -18,10 +18,10 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 import torch
 
-from ._check import as_float64_array, check_choice, check_int, check_pair, check_positive, check_shape, check_type
-from .errors import InputTypeError, InputValueError, ProjectionError, ShapeError
+from .._check import as_float64_array, check_choice, check_int, check_pair, check_positive, check_shape, check_type
+from ..errors import InputTypeError, InputValueError, ProjectionError, ShapeError
 from .field import PSFField, cell_centres
-from .motion import Motion, homography_matrices
+from ..motion.motion import Motion, homography_matrices
 
 _MAX_SAMPLES = 200_000
 PROBE_CELLS = 5

@@ -34,12 +34,12 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
 
-from .blur import spatially_variant_blur, spatially_variant_blur_adjoint
-from .camera import Camera
-from .data import hand_shake
-from .errors import InputValueError
-from .pipeline import deblur, restore as restore_fn
-from .psf import psf_field
+from ..forward.blur import spatially_variant_blur, spatially_variant_blur_adjoint
+from ..motion.camera import Camera
+from ..data.degradation import hand_shake
+from ..errors import InputValueError
+from ..pipeline.restoration import deblur, restore as restore_fn
+from ..psf.paths import psf_field
 
 __all__ = ["QUICK", "SCENES", "Stage", "bench", "format_table", "parse_method", "peak_memory", "scene_inputs"]
 

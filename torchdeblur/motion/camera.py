@@ -21,10 +21,10 @@ from typing import Optional, Tuple, Union
 import numpy as np
 import yaml
 
-from ._check import as_float64_array, check_pair, check_positive
-from .errors import ConfigError, InputTypeError, InputValueError, TorchDeblurWarning
+from .._check import as_float64_array, check_pair, check_positive
+from ..errors import ConfigError, InputTypeError, InputValueError, TorchDeblurWarning
 
-PROFILE_DIR = Path(__file__).resolve().parent / "configs" / "cameras"
+PROFILE_DIR = Path(__file__).resolve().parents[1] / "configs" / "cameras"
 FOCAL_AGREEMENT = 0.02
 """Relative difference within which two statements of one focal length agree: ``focal_length_px``
 against ``focal_length_mm / pixel_size_mm`` in a camera (beyond it: an error), a profile's against

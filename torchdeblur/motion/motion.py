@@ -22,9 +22,9 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 from scipy.interpolate import UnivariateSpline
 
-from ._check import as_float64_array, check_choice, format_time
-from .errors import ExposureError, InputValueError, TorchDeblurWarning
-from .imu import STANDARD_GRAVITY
+from .._check import as_float64_array, check_choice, format_time
+from ..errors import ExposureError, InputValueError, TorchDeblurWarning
+from ..imu import STANDARD_GRAVITY
 from .rotation import cumulative_product, hat, rotvec_to_matrix
 
 INTEGRATORS = ("so3", "seed")

@@ -22,8 +22,8 @@ from typing import Callable, Dict, Optional, Tuple, Union
 import numpy as np
 import torch
 
-from ._check import check_choice, check_float_tensor, check_int, check_positive, choose
-from .errors import InputTypeError, InputValueError, ShapeError
+from .._check import check_choice, check_float_tensor, check_int, check_positive, choose
+from ..errors import InputTypeError, InputValueError, ShapeError
 
 __all__ = [
     "as_generator",

@@ -64,15 +64,15 @@ from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple, Un
 import numpy as np
 import torch
 
-from ._check import check_choice, check_int, check_pair, check_real
-from .camera import Camera
-from .color import linear_to_srgb, srgb_to_linear
-from .data import hand_shake
-from .errors import InputValueError
-from .field import PSFField
-from .imu import STANDARD_GRAVITY, ImuLog, read_imu
-from .io import _atomic_write, encode_png
-from .noise import add_noise, per_axis_time_shift, quantize
+from .._check import check_choice, check_int, check_pair, check_real
+from ..motion.camera import Camera
+from ..photo.color import linear_to_srgb, srgb_to_linear
+from .degradation import hand_shake
+from ..errors import InputValueError
+from ..psf.field import PSFField
+from ..imu import STANDARD_GRAVITY, ImuLog, read_imu
+from ..photo.io import _atomic_write, encode_png
+from ..photo.noise import add_noise, per_axis_time_shift, quantize
 
 __all__ = [
     "FORMAT_VERSION",
@@ -397,15 +397,15 @@ def _apply_noise(image: torch.Tensor, params: dict, generator: torch.Generator) 
 
 
 def _blur_spatially_variant(image: torch.Tensor, field: PSFField, draw: MotionDraw, camera: Camera) -> torch.Tensor:
-    from .blur import spatially_variant_blur
+    from ..forward.blur import spatially_variant_blur
 
     return spatially_variant_blur(image, field)
 
 
 def _blur_projective(image: torch.Tensor, field: PSFField, draw: MotionDraw, camera: Camera) -> torch.Tensor:
     """The exact blur: each row band of cells warped by the homographies of its own window."""
-    from .projective import projective_blur
-    from .psf import homographies
+    from ..forward.projective import projective_blur
+    from ..psf.paths import homographies
 
     times = field.times[:, 0].numpy() - camera.time_offset  # (gh, S), camera time
     weights = field.weights[:, 0]
@@ -645,7 +645,7 @@ class DegradationDataset(torch.utils.data.Dataset):
 
     def _image(self, name: str) -> Tuple[torch.Tensor, bool]:
         """The quantised sharp image of source ``name`` and whether its file is tagged linear."""
-        from .io import read_image
+        from ..photo.io import read_image
 
         if self._cache[0] != name:
             try:
@@ -667,7 +667,7 @@ class DegradationDataset(torch.utils.data.Dataset):
     def __getitem__(self, index: int) -> dict:
         import time
 
-        from .psf import psf_field
+        from ..psf.paths import psf_field
 
         if not 0 <= index < len(self):
             raise IndexError(f"sample index {index} outside [0, {len(self)})")

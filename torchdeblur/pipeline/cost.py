@@ -27,15 +27,16 @@ from typing import Dict, Optional, Tuple
 
 import torch
 
-from .allocator import freed_memory_kept
-from .deconv import METHODS
-from .deconv.boundary import UNPADDED
-from .deconv.spatial import BLOCK_BORDERS, context_margin
-from .deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink, beta_schedule
-from .engine import (CHUNK_BYTES, REGION_WORK, FieldOperator, choose_tiling, filter_margin, filter_work,
-                     region_length, region_margin, region_work, spectra_size, transform_work)
-from .errors import InputValueError
-from .io import _atomic_write
+from ..allocator import freed_memory_kept
+from ..deconv import METHODS
+from ..deconv.boundary import UNPADDED
+from ..deconv.spatial import BLOCK_BORDERS, context_margin
+from ..deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink, beta_schedule
+from ..forward.engine import CHUNK_BYTES, FieldOperator
+from ..forward.regions import REGION_WORK, filter_margin, filter_work, region_length, region_margin, region_work
+from ..forward.tiles import choose_tiling, spectra_size, transform_work
+from ..errors import InputValueError
+from ..photo.io import _atomic_write
 
 __all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds", "speeds_cache"]
 
@@ -107,7 +108,7 @@ def _machine_key(dev: torch.device) -> str:
     """What a measured speed holds for: this library and torch, the host and its processor, the
     torch threads, the device and whether the process keeps its freed memory (2x faster
     transforms, :mod:`~torchdeblur.allocator`)."""
-    from . import __version__  # the package's __init__ imports this module
+    from .. import __version__  # the package's __init__ imports this module
 
     unit = torch.cuda.get_device_name(dev) if dev.type == "cuda" else _processor()
     memory = "kept" if freed_memory_kept() else "returned"

@@ -12,13 +12,13 @@ from typing import Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
-from ._check import as_image_batch, check_positive
-from .errors import ShapeError
-from .field import PSFField
-from .imu import ImuLog
-from .noise import add_noise
-from .projective import projective_blur
-from .psf import homographies, psf_field
+from .._check import as_image_batch, check_positive
+from ..errors import ShapeError
+from ..psf.field import PSFField
+from ..imu import ImuLog
+from ..photo.noise import add_noise
+from ..forward.projective import projective_blur
+from ..psf.paths import homographies, psf_field
 
 
 @dataclass(frozen=True)

@@ -46,11 +46,11 @@ from __future__ import annotations
 
 import torch
 
-from ._check import check_choice, check_finite
-from ._image import compute_dtype, finite_or_raise, image_batch
+from .._check import check_choice, check_finite
+from .._image import compute_dtype, finite_or_raise, image_batch
 from .engine import FFT_FROM_KERNEL_SIZE, METHODS, FieldOperator
-from .errors import InputTypeError, InputValueError, ShapeError
-from .field import PSFField
+from ..errors import InputTypeError, InputValueError, ShapeError
+from ..psf.field import PSFField
 from .projective import projective_blur
 from .windows import BORDER_TYPES, WINDOWS, AxisWindows, border_index, partition_windows
 

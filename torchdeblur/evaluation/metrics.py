@@ -5,8 +5,8 @@ from __future__ import annotations
 import kornia
 import torch
 
-from ._check import as_image_batch, check_int
-from .errors import ShapeError
+from .._check import as_image_batch, check_int
+from ..errors import ShapeError
 
 
 def _crop(x: torch.Tensor, crop: int) -> torch.Tensor:

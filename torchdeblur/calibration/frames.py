@@ -49,12 +49,12 @@ import numpy as np
 import torch
 from scipy.optimize import least_squares
 
-from ._check import as_float64_array, check_increasing, check_positive, format_time
-from .camera import Camera
+from .._check import as_float64_array, check_increasing, check_positive, format_time
+from ..motion.camera import Camera
 from .exif import exif_frame_times
-from .errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
-from .motion import Motion
-from .rotation import matrix_to_rotvec, rotation_angle, rotvec_to_matrix
+from ..errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+from ..motion.motion import Motion
+from ..motion.rotation import matrix_to_rotvec, rotation_angle, rotvec_to_matrix
 
 PARAMETERS = ("time_offset", "readout_time", "gyro_scale", "cam_R_imu")
 """What :func:`calibrate` can fit."""
@@ -329,7 +329,7 @@ def _covariance(res, dof: int) -> np.ndarray:
 def _grey_frames(frames, camera: Camera) -> np.ndarray:
     """``(N, H, W)`` float64 luminance in [0, 1] from a tensor/array or a list of image paths."""
     if isinstance(frames, (list, tuple)) and frames and isinstance(frames[0], (str, Path)):
-        from .io import read_image
+        from ..photo.io import read_image
 
         images = [read_image(p)[0] for p in frames]
         sizes = sorted({tuple(x.shape) for x in images})

@@ -18,8 +18,8 @@ from typing import Optional, Tuple
 
 import torch
 
-from ._check import check_finite, check_pair, check_type
-from .errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+from .._check import check_finite, check_pair, check_type
+from ..errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 
 SUM_TOLERANCE = 1e-3
 """Largest ``|sum - 1|`` of a kernel or of a set of time weights that passes without a warning.
@@ -203,7 +203,7 @@ class PSFField:
         Returns:
             matplotlib ``Figure`` with two axes: paths (left) and kernels (right).
         """
-        from .viz import plot_field
+        from ..viz import plot_field
 
         return plot_field(self, image=image, path=path, title=title)
 

@@ -17,10 +17,10 @@ from typing import List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ._check import check_positive, format_time
-from .camera import FOCAL_AGREEMENT, Camera
-from .errors import ExposureError, InputValueError
-from .imu.log import warn_input
+from .._check import check_positive, format_time
+from ..motion.camera import FOCAL_AGREEMENT, Camera
+from ..errors import ExposureError, InputValueError
+from ..imu.log import warn_input
 
 __all__ = ["CameraSetup", "camera_for_photo", "blur_extent", "exif_frame_times", "setup_lines"]
 
@@ -42,7 +42,7 @@ def blur_extent(log, camera: Camera, exposure: Tuple[float, float]) -> float:
     Raises:
         ExposureError: the exposure (plus the readout) is outside the log or crosses a gap.
     """
-    from .psf import displacements, homographies
+    from ..psf.paths import displacements, homographies
 
     import torch
 
@@ -225,7 +225,7 @@ def exif_frame_times(paths: Sequence, log) -> np.ndarray:
         InputValueError: a photo without ``DateTimeOriginal``; a zone-less photo against a Unix-time
             log; a log whose clock is not absolute (its ``meta["clock"]`` is named).
     """
-    from .io import read_image
+    from ..photo.io import read_image
 
     clock = str(log.meta.get("clock", ""))
     unix_origin = log.meta.get("unix_origin")

@@ -14,8 +14,8 @@ from typing import Optional, Union
 
 import torch
 
-from ._check import check_float_tensor
-from .errors import InputValueError
+from .._check import check_float_tensor
+from ..errors import InputValueError
 
 __all__ = ["LINEAR_CHOICES", "SRGB_THRESHOLD", "describe_linear", "linear_to_srgb", "resolve_linear", "srgb_to_linear"]
 

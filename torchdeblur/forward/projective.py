@@ -18,10 +18,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ._check import check_choice, check_finite, check_int, check_type
-from ._image import compute_dtype, finite_or_raise, image_batch
-from .errors import InputTypeError, InputValueError, ProjectionError, ShapeError, TorchDeblurWarning
-from .field import SUM_TOLERANCE
+from .._check import check_choice, check_finite, check_int, check_type
+from .._image import compute_dtype, finite_or_raise, image_batch
+from ..errors import InputTypeError, InputValueError, ProjectionError, ShapeError, TorchDeblurWarning
+from ..psf.field import SUM_TOLERANCE
 from .windows import BORDER_TYPES, border_index, gather_padded
 
 __all__ = ["projective_blur"]

@@ -14,8 +14,8 @@ from typing import Optional, Union
 import numpy as np
 import torch
 
-from ._check import check_choice, check_float_tensor
-from .errors import InputValueError, ShapeError, TorchDeblurWarning
+from .._check import check_choice, check_float_tensor
+from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 
 _EXIF_IFD = 0x8769
 _EXPOSURE_TIME = 33434
