@@ -1,6 +1,6 @@
 """How the per-region Wiener filter cuts its regions: error and time of each tiling on one field.
 
-:func:`torchdeblur.deconv.wiener_field` solves each cell of a field on a tile of the blurred
+:func:`torchdeblur.deconv.wiener_regions` solves each cell of a field on a tile of the blurred
 image and blends the results with the forward model's windows. This script measures what the
 choices of :data:`TILINGS` give and cost on the same blurred photos:
 
@@ -63,7 +63,7 @@ TILINGS: Dict[str, dict] = {
     "overlap 0.25": {"overlap": 0.25, "blocks": False},
     "blocks": {"blocks": True},
 }
-"""The tilings compared, as options of :func:`~torchdeblur.deconv.wiener_field` (the first is its default)."""
+"""The tilings compared, as options of :func:`~torchdeblur.deconv.wiener_regions` (the first is its default)."""
 SCALES = (0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0)
 """Sizes of the sweep, times ``error_vs_runtime.SIZE`` (576 x 768), the focal length scaled alike."""
 QUICK_SCALES = (0.5, 0.75)

@@ -237,7 +237,7 @@ def test_filtered_blocks_with_the_whole_image_as_context_are_the_windowed_filter
     from functools import partial
 
     from torchdeblur.deconv.boundary import liu_jia_extension
-    from torchdeblur.deconv.spatial import _wiener_transfer
+    from torchdeblur.deconv.wiener_regions import _wiener_transfer
     from torchdeblur.deconv.wiener import wiener
     from torchdeblur.engine import filter_regions
     from torchdeblur.windows import partition_windows
@@ -261,7 +261,7 @@ def test_filtered_blocks_are_each_blocks_tile_filtered(size, grid, k, margin):
     from functools import partial
 
     from torchdeblur.deconv.boundary import liu_jia_extension
-    from torchdeblur.deconv.spatial import _wiener_transfer
+    from torchdeblur.deconv.wiener_regions import _wiener_transfer
     from torchdeblur.deconv.wiener import wiener
     from torchdeblur.forward.regions import _filter_tiles, filter_regions
 
@@ -288,7 +288,7 @@ def test_wiener_field_filters_on_blocks_when_asked():
 
     from torchdeblur.deconv import wiener_field
     from torchdeblur.deconv.boundary import liu_jia_extension
-    from torchdeblur.deconv.spatial import _wiener_transfer, context_margin
+    from torchdeblur.deconv.wiener_regions import _wiener_transfer, context_margin
     from torchdeblur.deconv.wiener import wiener
     from torchdeblur.engine import filter_regions
 
@@ -356,7 +356,7 @@ def test_filter_saving_on_large_images_only_and_never_past_the_work_limit():
 
 def test_wiener_tiling_takes_blocks_where_they_pay_and_the_filters_reach_fits(monkeypatch):
     from torchdeblur._fft import fast_size
-    from torchdeblur.deconv import spatial
+    import torchdeblur.deconv.wiener_regions as spatial
     from torchdeblur.deconv.spatial import (BLOCK_CONTEXT, BLOCKS_CONTAINED, context_margin, filter_containment,
                                             probe_containment, wiener_tiling)
     from torchdeblur.engine import filter_margin

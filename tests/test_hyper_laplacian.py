@@ -10,14 +10,12 @@ import torch
 
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.field import PSFField
+from torchdeblur.deconv.half_quadratic import _Fourier, _grad, _solve
 from torchdeblur.deconv.hyper_laplacian import (
     LAMBDA_POWER,
     LAMBDA_SCALE,
     LONG_PSF,
     NOISE_FLOOR,
-    _Fourier,
-    _grad,
-    _solve,
     beta_schedule,
     default_lambda,
     deconvolve_regions,

@@ -11,7 +11,7 @@ The public API (DESIGN section 5)::
 
 from . import _paths, data, deconv, errors
 from .photo import color, io
-from .data import dataset
+from . import data as dataset  # the former module torchdeblur.dataset: the data folder serves its names
 from .calibration import Calibration, calibrate
 from .forward.blur import SpatiallyVariantBlur, projective_blur, spatially_variant_blur, spatially_variant_blur_adjoint
 from .motion.camera import Camera

@@ -7,12 +7,16 @@ what was expected and what came. Nothing here uses ``assert``.
 from __future__ import annotations
 
 import math
+import os
 from typing import Any, Iterable, Mapping, Sequence, Union
 
 import numpy as np
 import torch
 
 from .errors import InputTypeError, InputValueError, ShapeError
+
+PathLike = Union[str, "os.PathLike[str]"]
+"""A file or folder argument: a string or a path-like object."""
 
 Array = Union[torch.Tensor, np.ndarray]
 

@@ -22,7 +22,7 @@ OLD_PATHS = {
     "torchdeblur.camera": "torchdeblur.motion.camera",
     "torchdeblur.color": "torchdeblur.photo.color",
     "torchdeblur.cost": "torchdeblur.pipeline.cost",
-    "torchdeblur.dataset": "torchdeblur.data.dataset",
+    "torchdeblur.dataset": "torchdeblur.data",  # dataset, distributions and writer: the former module's names
     "torchdeblur.engine": "torchdeblur.forward",  # engine, tiles and regions: the former module's names
     "torchdeblur.evaluate": "torchdeblur.evaluation.evaluate",
     "torchdeblur.exif": "torchdeblur.calibration.exif",

@@ -146,7 +146,7 @@ def cmd_degrade(args) -> int:
 
 
 def cmd_dataset(args) -> int:
-    from .data.dataset import DegradationDataset, NoiseDistribution, generate
+    from .data import DegradationDataset, NoiseDistribution, generate
 
     motion = "synthetic" if args.motion == ["synthetic"] else args.motion
     dataset = DegradationDataset(args.src, per_image=args.per_image, seed=args.seed, motion=motion,
@@ -280,7 +280,7 @@ def cmd_demo(args) -> int:
 def cmd_calibrate(args) -> int:
     import numpy as np
 
-    from .calibration.frames import calibrate
+    from .calibration import calibrate
     from .photo.io import read_image
 
     out = Path(args.output)

@@ -1,35 +1,17 @@
-"""Camera-IMU calibration from the photos: time offset, rolling-shutter readout, gyro scale.
+"""Calibration from the frames of a burst: matches between consecutive frames, predicted by the gyro.
 
-The gyro predicts how the image moves between two frames; the frames themselves show how it
-moved. :func:`calibrate` fits the camera's ``time_offset``, ``readout_time``, ``gyro_scale``
-(and optionally a small ``cam_R_imu`` correction) so that the two agree: a coarse scan of the
-time offset, then a robust local least-squares fit (``scipy.optimize.least_squares``,
-``loss="soft_l1"``), with a 1-sigma uncertainty per fitted value from its Jacobian (of the
-match residuals, at the solution).
-
-Observations, either:
-
-* **frames** (a burst or video frames, blurred is the normal case): ORB feature matches between
-  consecutive frames (scikit-image), filtered by a RANSAC homography and refined to sub-pixel
-  accuracy by patch cross-correlation; each match is predicted through ``H_ij = K R_j^T R_i K^-1``
-  per row (rolling shutter), at the centroid of the feature's blur over each exposure. Then a
-  blur-invariant stage refines the fit: around each match, frame ``i`` blurred with frame ``j``'s
-  predicted PSF against frame ``j`` blurred with frame ``i``'s. The position of a feature in a
-  blurred frame is biased by the blur's shape: on 20 synthetic bursts with exposures up to
-  30 ms, 9 met the targets (1 ms, 1 ms, 1 %) without this stage (scale errors up to 2.8 %) and
-  19 with it, case 2 refused then for one pair with too few matches. Such a pair (fewer than
-  :data:`MIN_MATCHES`) is now left out of the fit, with a warning and ``skipped`` in its row of
-  :attr:`Calibration.pairs`, and the fit needs one usable pair: 20 of 20 met the targets,
-  case 2 from 4 of its 5 pairs (``scripts/results/calibration_study.md``);
-* **poses** (camera orientations from another source, e.g. structure-from-motion): relative
-  rotations over 0.2-0.5 s windows against the gyro's, after a time shift from the correlation of
-  the angular speeds and the IMU-to-camera rotation from Wahba's problem (Kabsch).
-
-Convention:
-    ``time_offset`` is added to camera times to find them on the log's clock, as in
-    :class:`~torchdeblur.camera.Camera`. Poses are ``world_R_cam`` (columns = the camera's axes in
-    a fixed world frame), so ``poses[i]^T poses[j]`` is the camera's rotation ``R`` from ``i`` to
-    ``j`` in DESIGN section 3's sense.
+A burst or video frames, blurred as the normal case: ORB feature matches between consecutive
+frames (scikit-image), filtered by a RANSAC homography and refined to sub-pixel accuracy by
+patch cross-correlation; each match is predicted through ``H_ij = K R_j^T R_i K^-1`` per row
+(rolling shutter), at the centroid of the feature's blur over each exposure. Then a
+blur-invariant stage refines the fit: around each match, frame ``i`` blurred with frame ``j``'s
+predicted PSF against frame ``j`` blurred with frame ``i``'s. The position of a feature in a
+blurred frame is biased by the blur's shape: on 20 synthetic bursts with exposures up to 30 ms,
+9 met the targets (1 ms, 1 ms, 1 %) without this stage (scale errors up to 2.8 %) and 19 with
+it, case 2 refused then for one pair with too few matches. Such a pair (fewer than
+:data:`MIN_MATCHES`) is left out of the fit, with a warning and ``skipped`` in its row of
+:attr:`~torchdeblur.calibration.result.Calibration.pairs`, and the fit needs one usable pair:
+20 of 20 met the targets, case 2 from 4 of its 5 pairs (``scripts/results/calibration_study.md``).
 
 References:
     Karpenko, Jacobs, Baek, Levoy, "Digital video stabilization and rolling shutter correction
@@ -39,286 +21,89 @@ References:
 
 from __future__ import annotations
 
-import math
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 import torch
-from scipy.optimize import least_squares
 
 from .._check import as_float64_array, check_increasing, check_positive, format_time
 from ..motion.camera import Camera
-from .exif import exif_frame_times
 from ..errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from ..motion.motion import Motion
-from ..motion.rotation import matrix_to_rotvec, rotation_angle, rotvec_to_matrix
+from .fit import (IMPROVEMENT, SCAN_STEP, UNIT, _check_determined, _match_covariance, _Params, _point_rms, _soft_l1,
+                  _solve)
+from .result import Calibration, _result
 
-PARAMETERS = ("time_offset", "readout_time", "gyro_scale", "cam_R_imu")
-"""What :func:`calibrate` can fit."""
-FRAME_FIT = ("time_offset", "readout_time", "gyro_scale")
-POSE_FIT = ("time_offset", "gyro_scale", "cam_R_imu")
-"""The default ``fit`` for frames and for poses (poses hold no row timing: no readout)."""
-UNIT = {"time_offset": 1e-3, "readout_time": 1e-3, "gyro_scale": 1e-2, "cam_R_imu": 1e-3}
-"""The change of each parameter the fit works in and the determinability test probes: 1 ms, 1 ms,
-1 %, 1 mrad."""
-MIN_SENSITIVITY_PX = 0.1
-"""A parameter whose unit change (:data:`UNIT`) moves the predictions by less than this (pixels,
-the norm over every residual: a few hundred matches pin down a change each moves by 0.01 px)
-cannot be determined from the observations."""
 MIN_MATCHES = 12
 """Fewest RANSAC-inlier matches (and, with ``refine``, sub-pixel refined ones) a frame pair must
 keep to be used; a pair with fewer is left out of the fit."""
+
+
+
 ORB_KEYPOINTS = 800
+
+
+
 CROSS_PATCH = 13
 """Side, pixels, of the patches the blur-invariant stage compares."""
+
+
+
 CROSS_MATCHES = 50
 """Matches per frame pair the blur-invariant stage uses (spread over the pair's matches)."""
+
+
+
 CROSS_SCALE = 0.03
 """Intensity difference beyond which its robust loss grows linearly."""
+
+
+
 PATCH = 24
 """Side, pixels, of the patches that refine each match to sub-pixel accuracy."""
+
+
+
 RANSAC_THRESHOLD_PX = 3.0
 """RANSAC inlier distance: loose, since a rolling shutter bends the single homography."""
+
+
+
 ROW_KNOTS = 9
 """Rows at which each frame's mean orientation is computed (interpolated between them)."""
+
+
+
 EXPOSURE_SAMPLES = 9
 """Orientations averaged over each exposure."""
+
+
+
 CENTROID_ITERATIONS = 2
 """Fixed-point steps from a blur centroid back to its scene direction."""
-SCAN_STEP = 0.002
-"""Step of the coarse time-offset scan, seconds."""
+
+
+
+
+
+
 READOUT_ALLOWANCE = 0.05
 """Readout, seconds, up to which a frame's rows must lie inside the log for the frame to be used
 (a phone's is 10-35 ms; a fit that goes beyond the log's cover raises)."""
+
+
+
 READOUT_STARTS = (0.015, 0.035)
 """Readouts, seconds above the input's, the frame fit is also started from (the best is kept)."""
+
+
+
 SOFT_L1_SCALE_PX = 1.0
 """Residual, pixels, beyond which the robust loss grows linearly (frames)."""
-IMPROVEMENT = 1e-3
-"""A fit must lower the robust cost by this fraction to replace the input values (a refit of a
-fitted camera moves by round-off and noise only)."""
-POSE_WINDOW = (0.2, 0.5)
-"""Durations, seconds, of the pose windows compared with the gyro (as the oracle script)."""
-SOFT_L1_SCALE_RAD = math.radians(0.5)
-"""The same for pose residuals, radians."""
 
-
-@dataclass(frozen=True)
-class Calibration:
-    """What :func:`calibrate` found.
-
-    Attributes:
-        camera: the fitted :class:`~torchdeblur.camera.Camera` (the input one, unchanged, when the
-            fit did not lower the residual: see ``improved``).
-        initial: the camera the fit started from.
-        fitted: the names of the fitted parameters.
-        values: fitted value per name (``cam_R_imu``: its ``(3, 3)`` matrix).
-        uncertainty: 1-sigma per name, from the Jacobian of the robust least squares at the
-            solution (``cam_R_imu``: ``(3,)`` radians, per axis of the correction).
-        residual_px: ``(before, after)`` rms prediction error, pixels (poses: rotation error
-            times the focal length).
-        pairs: one dict per frame pair: ``i, j, matches, measured_px, predicted_before_px,
-            predicted_after_px`` (median motion of the matches), ``residual_before_px,
-            residual_after_px`` (rms), ``skipped`` (``None``, or why the pair was left out of the
-            fit: then ``matches`` is the count it fell short with and the motions are NaN). With
-            poses, one per window length ``j`` (in poses, ``i = 0``), ``matches`` = the number of
-            windows, motions = rotation angle times the focal length, ``skipped`` = ``None``.
-        scan: ``(offsets, residual_px)`` of the coarse time-offset scan, seconds and pixels.
-        improved: whether the fit lowered the residual; if not, ``camera`` is ``initial``.
-        source: ``"frames"`` or ``"poses"``.
-    """
-
-    camera: Camera
-    initial: Camera
-    fitted: Tuple[str, ...]
-    values: Dict[str, object]
-    uncertainty: Dict[str, object]
-    residual_px: Tuple[float, float]
-    pairs: List[dict]
-    scan: Tuple[np.ndarray, np.ndarray]
-    improved: bool
-    source: str
-    meta: dict = field(default_factory=dict)
-
-    def summary(self) -> str:
-        """Before/after residual and each fitted value with its uncertainty, one per line."""
-        lines = [f"residual: {self.residual_px[0]:.3f} px -> {self.residual_px[1]:.3f} px"
-                 + ("" if self.improved else " (not lowered: the input values are kept)")]
-        for name in self.fitted:
-            v, s = self.values[name], self.uncertainty[name]
-            if name in ("time_offset", "readout_time"):
-                lines.append(f"{name}: {v * 1e3:.3f} +- {s * 1e3:.3f} ms")
-            elif name == "gyro_scale":
-                lines.append(f"{name}: {v:.4f} +- {s:.4f}")
-            else:
-                angle = math.degrees(float(rotation_angle(np.asarray(v) @ self.initial.cam_R_imu.T)))
-                lines.append(f"{name}: {np.round(np.asarray(v), 4).tolist()} ({angle:.3f} deg from the input; "
-                             f"+- {np.round(np.degrees(np.asarray(s)), 3).tolist()} deg per axis)")
-        return "\n".join(lines)
-
-    def table(self) -> str:
-        """The per-pair table, markdown."""
-        head = "| i | j | matches | measured px | predicted before px | predicted after px | residual before px | residual after px |"
-        rows = [head, "|" + "---|" * 8]
-        for p in self.pairs:
-            if p.get("skipped"):
-                rows.append(f"| {p['i']} | {p['j']} | {p['matches']} | skipped: {p['skipped']} | - | - | - | - |")
-                continue
-            rows.append(f"| {p['i']} | {p['j']} | {p['matches']} | {p['measured_px']:.2f} | {p['predicted_before_px']:.2f} | "
-                        f"{p['predicted_after_px']:.2f} | {p['residual_before_px']:.3f} | {p['residual_after_px']:.3f} |")
-        return "\n".join(rows)
-
-    def plot(self, path) -> Path:
-        """Draw the residual against the time offset, and predicted vs measured motion per pair.
-
-        Returns:
-            the written path (format from its suffix).
-        """
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-        offsets, res = self.scan
-        a.plot(offsets * 1e3, res, ".-", ms=3)
-        a.axvline(self.initial.time_offset * 1e3, color="grey", ls="--", label="input")
-        a.axvline(self.camera.time_offset * 1e3, color="k", label="fitted")
-        a.set_xlabel("time offset, ms")
-        a.set_ylabel("rms residual, px (other values at their input)")
-        a.legend()
-        idx = np.arange(len(self.pairs))
-        b.plot(idx, [p["measured_px"] for p in self.pairs], "ko", label="measured")
-        b.plot(idx, [p["predicted_before_px"] for p in self.pairs], "x", label="predicted, input camera")
-        b.plot(idx, [p["predicted_after_px"] for p in self.pairs], "+", ms=10, label="predicted, fitted camera")
-        b.set_xticks(idx, [f"{p['i']}-{p['j']}" for p in self.pairs], rotation=90 if len(idx) > 12 else 0)
-        b.set_xlabel("pair")
-        b.set_ylabel("median motion, px")
-        b.legend()
-        fig.tight_layout()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        return path
-
-
-# ----------------------------------------------------------------------------------------------
-# parameters
-# ----------------------------------------------------------------------------------------------
-
-
-def _check_fit(fit, default: Tuple[str, ...], source: str) -> Tuple[str, ...]:
-    if fit is None:
-        return default
-    if isinstance(fit, str):
-        fit = (fit,)
-    fit = tuple(fit)
-    unknown = [f for f in fit if f not in PARAMETERS]
-    if unknown or not fit or len(set(fit)) != len(fit):
-        raise InputValueError(f"`fit` must name distinct parameters among {PARAMETERS}, got {fit!r}")
-    if source == "poses" and "readout_time" in fit:
-        raise CalibrationError(
-            "`fit` asks for readout_time, which poses cannot determine (one orientation per frame, no row "
-            f"timing): fit it from frames, or pass fit without it (e.g. {POSE_FIT})"
-        )
-    return tuple(p for p in PARAMETERS if p in fit)
-
-
-def _size(name: str) -> int:
-    return 3 if name == "cam_R_imu" else 1
-
-
-class _Params:
-    """The fitted parameters as one vector in :data:`UNIT` units, and back to a camera.
-
-    With both ``time_offset`` and ``readout_time`` fitted, the vector holds the offset of the
-    *middle* row, ``time_offset + readout_time / 2``, instead of the first row's: the two are
-    otherwise strongly correlated (a later start and a shorter readout look alike at mid-frame),
-    and the fit started at readout 0 stalls against that bound.
-    """
-
-    def __init__(self, camera: Camera, fit: Tuple[str, ...], base_R: Optional[np.ndarray] = None):
-        self.camera, self.fit = camera, fit
-        self.base_R = camera.cam_R_imu if base_R is None else base_R
-        self.centred = "time_offset" in fit and "readout_time" in fit
-        # the linear map from the vector to the natural values (time_offset's row mixes in the readout)
-        n = sum(_size(f) for f in fit)
-        self.to_natural = np.eye(n)
-        if self.centred:
-            self.to_natural[0, fit.index("readout_time")] = -0.5
-
-    def x0(self) -> np.ndarray:
-        out = []
-        for name in self.fit:
-            out += [0.0] * 3 if name == "cam_R_imu" else [getattr(self.camera, name) / UNIT[name]]
-        x = np.array(out)
-        return np.linalg.solve(self.to_natural, x)
-
-    def bounds(self) -> Tuple[np.ndarray, np.ndarray]:
-        lo = []
-        for name in self.fit:
-            lo += {"readout_time": [0.0], "gyro_scale": [1e-3 / UNIT["gyro_scale"]]}.get(name, [-np.inf] * _size(name))
-        return np.array(lo), np.full(len(lo), np.inf)
-
-    def split(self, x: np.ndarray) -> Dict[str, np.ndarray]:
-        out, k = {}, 0
-        for name in self.fit:
-            out[name] = x[k:k + _size(name)]
-            k += _size(name)
-        return out
-
-    def camera_at(self, x: np.ndarray) -> Camera:
-        changes = {}
-        for name, v in self.split(self.to_natural @ x).items():
-            if name == "cam_R_imu":
-                changes[name] = rotvec_to_matrix(v * UNIT[name]) @ self.base_R
-            else:
-                changes[name] = float(v[0]) * UNIT[name]
-        return replace(self.camera, **changes)
-
-    def with_first_row_offset(self, x: np.ndarray, offset: float) -> np.ndarray:
-        """``x`` with the camera's first-row ``time_offset`` set to ``offset`` seconds."""
-        nat = self.to_natural @ x
-        nat[0] = offset / UNIT["time_offset"]
-        return np.linalg.solve(self.to_natural, nat)
-
-    def sigmas(self, cov: np.ndarray) -> Dict[str, object]:
-        cov = self.to_natural @ cov @ self.to_natural.T
-        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-        return {name: (v * UNIT[name] if name == "cam_R_imu" else float(v[0]) * UNIT[name]) for name, v in self.split(sd).items()}
-
-
-def _match_covariance(fun, x: np.ndarray, r: np.ndarray, f_scale: float, lower: np.ndarray) -> np.ndarray:
-    """``s^2 (J^T J)^-1`` of the soft-L1 fit of the residuals ``fun`` at ``x`` (``r = fun(x)``).
-
-    ``J`` by central differences (forward ones within a step of a ``lower`` bound, such as a
-    readout of 0), each row weighted by ``sqrt(rho'(z))``, ``z = (r / f_scale)^2`` (the
-    Gauss-Newton part of the robust Hessian, as ``least_squares`` forms it).
-    """
-    h = 1e-3
-    cols = []
-    for k in range(len(x)):
-        dx = np.zeros_like(x)
-        dx[k] = h
-        if x[k] - h < lower[k]:
-            cols.append((fun(x + dx) - r) / h)
-        else:
-            cols.append((fun(x + dx) - fun(x - dx)) / (2 * h))
-    weight = (1.0 + (r / f_scale) ** 2) ** -0.25
-    j = np.stack(cols, axis=1) * weight[:, None]
-    s2 = _soft_l1(r, f_scale) / max(r.size - len(x), 1)
-    return s2 * np.linalg.pinv(j.T @ j)
-
-
-def _covariance(res, dof: int) -> np.ndarray:
-    """Gauss-Newton covariance ``s^2 (J^T J)^-1`` of a robust fit (``res.jac`` carries the loss)."""
-    j = res.jac
-    s2 = 2.0 * res.cost / max(dof, 1)
-    return s2 * np.linalg.pinv(j.T @ j)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -359,6 +144,7 @@ def _grey_frames(frames, camera: Camera) -> np.ndarray:
     return x.mean(axis=1)
 
 
+
 def _features(grey: np.ndarray, feature_scale: float):
     from skimage.feature import ORB
     from skimage.transform import rescale
@@ -370,6 +156,7 @@ def _features(grey: np.ndarray, feature_scale: float):
     except RuntimeError:  # no keypoints at all (a flat frame)
         return np.zeros((0, 2)), np.zeros((0, 256), dtype=bool)
     return orb.keypoints[:, ::-1] / feature_scale, orb.descriptors  # (u, v) in full-resolution pixels
+
 
 
 def _match(fa, fb, i: int, j: int) -> Tuple[np.ndarray, np.ndarray, Optional[str]]:
@@ -399,11 +186,13 @@ def _match(fa, fb, i: int, j: int) -> Tuple[np.ndarray, np.ndarray, Optional[str
     return empty, empty, f"{len(m)} matched, 0 consistent with one homography"
 
 
+
 def _too_few(i: int, j: int, counts: str, refined: bool) -> str:
     """Why the pair of frames ``i`` and ``j`` cannot be used: ``counts`` from :func:`_match` or the refinement."""
     why = ("features near the border or without texture are dropped" if refined
            else "the frames show too little texture, too much blur, or different scenes")
     return f"frames {i} and {j} share too few feature matches: {counts} (need MIN_MATCHES = {MIN_MATCHES}): {why}"
+
 
 
 def _refine(a: np.ndarray, b: np.ndarray, src: np.ndarray, dst: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -435,6 +224,7 @@ def _refine(a: np.ndarray, b: np.ndarray, src: np.ndarray, dst: np.ndarray) -> T
         out_s.append((us, vs))
         out_d.append((ud - shift[1], vd - shift[0]))
     return np.array(out_s, dtype=np.float64).reshape(-1, 2), np.array(out_d, dtype=np.float64).reshape(-1, 2)
+
 
 
 class _FrameModel:
@@ -517,6 +307,7 @@ class _FrameModel:
         return np.concatenate([(p - d).ravel() for p, (_, _, _, d) in zip(self.predict(camera), self.pairs)])
 
 
+
 class _CrossBlurModel:
     """Blur-invariant photometric residuals: frame ``i`` blurred by frame ``j``'s PSF against frame
     ``j`` blurred by frame ``i``'s, on a patch around each match.
@@ -557,35 +348,6 @@ class _CrossBlurModel:
         return np.concatenate(out)
 
 
-def _point_rms(r: np.ndarray, dim: int = 2) -> float:
-    """Rms length of the ``dim``-vectors in a flat residual vector: the ``(du, dv)`` prediction
-    errors of frames (2), the rotation vectors of poses (3)."""
-    return float(np.sqrt(np.mean(np.sum(r.reshape(-1, dim) ** 2, axis=1))))
-
-
-def _soft_l1(r: np.ndarray, scale: float) -> float:
-    z = (r / scale) ** 2
-    return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)) * scale ** 2)
-
-
-def _check_determined(fun, params: _Params, x: np.ndarray, what: str, motion_note: str) -> None:
-    """Raise :class:`CalibrationError` for a parameter whose unit change moves nothing."""
-    r0 = fun(x)
-    k = 0
-    for name in params.fit:
-        for _ in range(_size(name)):
-            dx = np.zeros_like(x)
-            dx[k] = 1.0
-            moved = float(np.linalg.norm(fun(x + dx) - r0))
-            if not moved >= MIN_SENSITIVITY_PX:
-                unit = {"time_offset": "1 ms", "readout_time": "1 ms", "gyro_scale": "1 %", "cam_R_imu": "1 mrad"}[name]
-                raise CalibrationError(
-                    f"`{name}` cannot be determined from these {what}: a change of {unit} moves the predictions by "
-                    f"{moved:.3g} px in all (norm over {r0.size} residuals; need MIN_SENSITIVITY_PX = {MIN_SENSITIVITY_PX}); {motion_note}. "
-                    f"Leave {name} out of `fit` or record a burst with camera rotation"
-                )
-            k += 1
-
 
 def _covered_frames(log, camera: Camera, t: np.ndarray, exposure_time: float, search: float) -> np.ndarray:
     """The indices of the frames whose exposure the log covers at every time offset the fit tries.
@@ -620,6 +382,7 @@ def _covered_frames(log, camera: Camera, t: np.ndarray, exposure_time: float, se
             f"(+-{search:g} s of time-offset search, readout up to {readout * 1e3:.3g} ms) reach outside the IMU log {span} "
             f"(first: {next(iter(reasons.values()))})", TorchDeblurWarning, stacklevel=4)
     return kept
+
 
 
 def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine, cross_blur) -> Calibration:
@@ -721,251 +484,6 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
                                                 "frames_used": [int(k) for k in index]})
 
 
-def _solve(fun, params: _Params, x_start: np.ndarray, f_scale: float):
-    lo, hi = params.bounds()
-    x_start = np.clip(x_start, lo, hi)
-    try:
-        return least_squares(fun, x_start, loss="soft_l1", f_scale=f_scale, bounds=(lo, hi), x_scale=1.0,
-                             diff_step=1e-4, max_nfev=200, ftol=1e-6, xtol=1e-6)
-    except ExposureError as exc:
-        raise CalibrationError(
-            f"the fit moved the frames outside the log ({exc}); the log must cover the frames plus the time-offset search"
-        ) from None
-
-
-def _result(camera, fitted_cam, params, res, cov, before, after, improved, table, scan, source, meta) -> Calibration:
-    values = {name: (np.asarray(fitted_cam.cam_R_imu) if name == "cam_R_imu" else getattr(fitted_cam, name))
-              for name in params.fit}
-    sigmas = params.sigmas(cov)
-    if not improved:
-        warnings.warn(
-            f"the calibration did not lower the residual ({before:.3f} px -> {after:.3f} px rms, robust cost not lower): "
-            "the input camera's values are kept",
-            TorchDeblurWarning,
-            stacklevel=3,
-        )
-    return Calibration(
-        camera=fitted_cam if improved else camera, initial=camera, fitted=params.fit, values=values, uncertainty=sigmas,
-        residual_px=(before, after if improved else before), pairs=table, scan=scan, improved=improved, source=source,
-        meta=dict(meta, nfev=int(res.nfev), status=int(res.status)),
-    )
-
-
-# ----------------------------------------------------------------------------------------------
-# poses
-# ----------------------------------------------------------------------------------------------
-
-
-def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Proper rotation ``X`` minimising ``sum |b_k - X a_k|^2`` (Wahba's problem)."""
-    u, _, vt = np.linalg.svd(a.T @ b)
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-
-
-class _PoseModel:
-    """Gyro against pose relative rotations over windows of :data:`POSE_WINDOW` seconds."""
-
-    def __init__(self, log, poses: np.ndarray, pose_times: np.ndarray):
-        self.log, self.poses, self.times = log, poses, pose_times
-        dt = float(np.median(np.diff(pose_times)))
-        lo, hi = (max(1, int(round(w / dt))) for w in POSE_WINDOW)
-        self.lengths = range(lo, max(lo, hi) + 1)
-
-    def pairs(self, keep: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        idx = np.flatnonzero(keep)
-        i = np.concatenate([np.arange(len(idx) - k) for k in self.lengths if k < len(idx)] or [np.zeros(0, int)])
-        j = np.concatenate([np.arange(k, len(idx)) for k in self.lengths if k < len(idx)] or [np.zeros(0, int)])
-        return idx[i], idx[j]
-
-    def keep(self, offset: float) -> np.ndarray:
-        tq = self.times + offset
-        return (tq >= self.log.time[0]) & (tq <= self.log.time[-1])
-
-    def gyro_rotations(self, camera: Camera, keep: np.ndarray) -> np.ndarray:
-        tq = self.times[keep] + camera.time_offset
-        motion = Motion(self.log, camera, (float(tq[0]), float(tq[-1])))
-        out = np.full((len(self.times), 3, 3), np.nan)
-        out[keep] = motion.trajectory(tq).rotations
-        return out
-
-    def residuals(self, camera: Camera, keep: np.ndarray) -> np.ndarray:
-        """``(P * 3,)`` rotation vectors, radians, of ``R_pose_ij^T R_gyro_ij`` over the windows."""
-        r = self.gyro_rotations(camera, keep)
-        i, j = self.pairs(keep)
-        vis = np.swapaxes(self.poses[i], 1, 2) @ self.poses[j]
-        gyro = np.swapaxes(r[i], 1, 2) @ r[j]
-        return matrix_to_rotvec(np.swapaxes(vis, 1, 2) @ gyro).ravel()
-
-    def speed_shift(self, offsets: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """Correlation of gyro and pose angular speed at each offset (rotation- and scale-invariant)."""
-        tp, r = self.times, self.poses
-        speed_vis = rotation_angle(np.swapaxes(r[:-1], 1, 2) @ r[1:]) / np.diff(tp)
-        mid = 0.5 * (tp[1:] + tp[:-1])
-        speed = np.linalg.norm(self.log.gyro, axis=1)
-        corr = np.full(len(offsets), np.nan)
-        for k, s in enumerate(offsets):
-            inside = (mid + s >= self.log.time[0]) & (mid + s <= self.log.time[-1])
-            if inside.sum() > 3:
-                corr[k] = np.corrcoef(np.interp(mid[inside] + s, self.log.time, speed), speed_vis[inside])[0, 1]
-        return offsets, corr
-
-    def axis_fit(self, camera: Camera, offset: float) -> Tuple[np.ndarray, float]:
-        """``(X, rms rad)``: the IMU-to-camera rotation from Kabsch on the windows' rotation vectors."""
-        keep = self.keep(offset)
-        imu = replace(camera, cam_R_imu=None, time_offset=offset)
-        r = self.gyro_rotations(imu, keep)
-        i, j = self.pairs(keep)
-        a = matrix_to_rotvec(np.swapaxes(r[i], 1, 2) @ r[j])
-        b = matrix_to_rotvec(np.swapaxes(self.poses[i], 1, 2) @ self.poses[j])
-        x = _kabsch(a, b)
-        return x, float(np.sqrt(np.mean(np.sum((b - a @ x.T) ** 2, axis=1))))
-
-
-def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
-    r = as_float64_array(poses, "poses", ndim=3)
-    if r.shape[1:] != (3, 3):
-        raise ShapeError(f"`poses` must have shape (M, 3, 3) (world_R_cam rotations), got {r.shape}")
-    if len(r) < 2:
-        raise CalibrationError(f"`poses` must hold at least two orientations, got {len(r)}")
-    err = np.abs(r @ np.swapaxes(r, 1, 2) - np.eye(3)).max()
-    if err > 1e-5 or (np.linalg.det(r) < 0).any():
-        raise InputValueError(f"`poses` must be proper rotations (orthonormal, determinant +1), got a deviation of {err:.3g}")
-    if pose_times is None:
-        raise InputValueError("`pose_times` must be given with `poses`, seconds on the camera clock")
-    t = as_float64_array(pose_times, "pose_times", ndim=1)
-    if t.shape != (len(r),):
-        raise ShapeError(f"`pose_times` must have shape (M,) = ({len(r)},), got {t.shape}")
-    check_increasing(t, "pose_times")
-    model = _PoseModel(log, r, t)
-    if model.keep(camera.time_offset).sum() < max(model.lengths) + 2:
-        raise ExposureError(
-            f"`pose_times` with time_offset {camera.time_offset:.6g} s lie at [{t[0] + camera.time_offset:.6g}, "
-            f"{t[-1] + camera.time_offset:.6g}] s, not enough of them inside the log [{log.time[0]:.6g}, {log.time[-1]:.6g}] s"
-        )
-    f = camera.focal_px
-    offsets, corr = model.speed_shift(camera.time_offset + np.arange(-search, search + SCAN_STEP / 2, SCAN_STEP))
-    if not np.isfinite(corr).any():
-        raise CalibrationError("the pose angular speed does not vary: `time_offset` cannot be determined (no rotation)")
-    coarse = float(offsets[int(np.nanargmax(corr))]) if "time_offset" in fit else camera.time_offset
-    base_R = camera.cam_R_imu
-    if "cam_R_imu" in fit:
-        base_R = model.axis_fit(camera, coarse)[0]
-    start = replace(camera, time_offset=coarse, cam_R_imu=base_R)
-    params = _Params(start, fit, base_R)
-    keep = model.keep(coarse) & model.keep(coarse - 0.05) & model.keep(coarse + 0.05)
-    if not keep.all():
-        out = np.flatnonzero(~keep)
-        listed = ", ".join(map(str, out[:10])) + (f" ... ({len(out)} in all)" if len(out) > 10 else "")
-        warnings.warn(f"pose(s) {listed} of {len(t)} lie outside the IMU log [{format_time(log.time[0])}, "
-                      f"{format_time(log.time[-1])}] s within +-50 ms of the offset found ({coarse * 1e3:.1f} ms) and are "
-                      "left out of the fit", TorchDeblurWarning, stacklevel=3)
-
-    def fun(x):
-        return model.residuals(params.camera_at(x), keep) * f
-
-    r_init = model.residuals(camera, keep) * f
-    x_start = params.x0()
-    motion = np.degrees(np.median(rotation_angle(np.swapaxes(r[:-1], 1, 2) @ r[1:])))
-    _check_determined(fun, params, x_start, "poses", f"the poses turn by {motion:.3g} deg (median) from one to the next")
-    res = _solve(fun, params, x_start, SOFT_L1_SCALE_RAD * f)
-    fitted_cam = params.camera_at(res.x)
-    after_r = fun(res.x)
-    cov = _covariance(res, res.fun.size - res.x.size)
-    improved = _soft_l1(after_r, SOFT_L1_SCALE_RAD * f) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_RAD * f)
-    i, j = model.pairs(keep)
-    order = np.cumsum(keep) - 1  # index among the kept poses
-    angle = {name: rotation_angle(np.swapaxes(g[i], 1, 2) @ g[j]) * f for name, g in
-             (("measured", r), ("before", model.gyro_rotations(camera, keep)), ("after", model.gyro_rotations(fitted_cam, keep)))}
-    table = []
-    for k in model.lengths:  # one row per window length, in poses: "i" = 0, "j" = the length
-        sel = (order[j] - order[i]) == k
-        if not sel.any():
-            continue
-        e0, e1 = (np.linalg.norm(v.reshape(-1, 3)[sel], axis=1) for v in (r_init, after_r))
-        table.append({
-            "i": 0, "j": k, "matches": int(sel.sum()),
-            "measured_px": float(np.median(angle["measured"][sel])),
-            "predicted_before_px": float(np.median(angle["before"][sel])),
-            "predicted_after_px": float(np.median(angle["after"][sel])),
-            "residual_before_px": float(np.sqrt(np.mean(e0 ** 2))),
-            "residual_after_px": float(np.sqrt(np.mean(e1 ** 2))),
-            "skipped": None,
-        })
-    scan = (offsets, np.array([np.nan if not np.isfinite(c) else 1.0 - c for c in corr]))
-    cal = _result(camera, fitted_cam, params, res, cov, _point_rms(r_init, 3), _point_rms(after_r, 3), improved, table,
-                  scan, "poses", {"speed_correlation": float(np.nanmax(corr)), "coarse_offset": coarse,
-                                  "windows": int(len(i))})
-    return cal
-
-
-def calibrate(
-    log,
-    camera: Camera,
-    *,
-    frames=None,
-    frame_times=None,
-    exposure_time: Optional[float] = None,
-    poses=None,
-    pose_times=None,
-    fit: Optional[Sequence[str]] = None,
-    search: float = 0.1,
-    feature_scale: float = 1.0,
-    refine: bool = True,
-    cross_blur: bool = True,
-) -> Calibration:
-    """Fit the camera's time offset, readout and gyro scale to what the photos show.
-
-    Args:
-        log: :class:`~torchdeblur.imu.ImuLog` covering the frames (plus ``search`` either side).
-        camera: the camera to start from (its values are the nominal ones); ``image_size`` = the
-            frames'.
-        frames: ``(N, C, H, W)`` values in [0, 1] (tensor or array), or a list of image paths;
-            ``N >= 2``. Consecutive frames are matched.
-        frame_times: ``(N,)`` exposure start of each frame's first row, camera clock, seconds.
-        exposure_time: seconds, the same for every frame.
-        poses: ``(M, 3, 3)`` camera orientations ``world_R_cam`` from another source (e.g.
-            structure-from-motion), instead of frames.
-        pose_times: ``(M,)`` their times, camera clock, seconds.
-        fit: names among :data:`PARAMETERS`; ``None`` = :data:`FRAME_FIT` for frames,
-            :data:`POSE_FIT` for poses. ``"cam_R_imu"`` is a small rotation correction with
-            frames, and the whole IMU-to-camera rotation (Kabsch, then refined) with poses.
-        search: half-width, seconds, of the coarse time-offset scan around ``camera.time_offset``.
-        feature_scale: frames are resampled by this factor for feature detection (``0.5`` is
-            faster at a similar number of matches on 360 x 480 bursts).
-        refine: refine each match by patch cross-correlation at full resolution.
-        cross_blur: after the fit to the matches, refine it on blur-invariant photometric
-            residuals (:class:`_CrossBlurModel`); the uncertainties still come from the matches' robust
-            Jacobian at the final values (the photometric residuals are correlated within a patch).
-
-    Returns:
-        :class:`Calibration`; ``.camera`` is the fitted camera.
-
-    Raises:
-        CalibrationError: fewer than two frames or poses; no frame pair with enough matches
-            (:data:`MIN_MATCHES`; the message names each pair and its counts); a fitted parameter
-            that the observations cannot determine (no rotation in the burst, or too few usable
-            pairs; the message names it); ``readout_time`` asked of poses.
-        ExposureError: the frames (or poses) lie outside the log on its clock.
-        InputValueError, ShapeError, InputTypeError: malformed arguments (named).
-
-    Warns:
-        TorchDeblurWarning: the fit did not lower the residual; the input values are kept. A frame
-            pair with too few matches (named, with its counts) is left out of the fit, while
-            another pair remains.
-    """
-    if (frames is None) == (poses is None):
-        raise InputValueError("pass either `frames` (with frame_times, exposure_time) or `poses` (with pose_times), not "
-                              + ("both" if frames is not None else "neither"))
-    if not isinstance(camera, Camera):
-        raise InputTypeError(f"`camera` must be a Camera, got {type(camera).__name__}")
-    search = check_positive(search, "search")
-    if frames is not None:
-        fit = _check_fit(fit, FRAME_FIT, "frames")
-        feature_scale = check_positive(feature_scale, "feature_scale")
-        return _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine, cross_blur)
-    fit = _check_fit(fit, POSE_FIT, "poses")
-    return _fit_poses(log, camera, poses, pose_times, fit, search)
-
-
-__all__ = ["Calibration", "calibrate", "exif_frame_times", "PARAMETERS", "FRAME_FIT", "POSE_FIT"]
+__all__ = ["CENTROID_ITERATIONS", "CROSS_MATCHES", "CROSS_PATCH", "CROSS_SCALE", "EXPOSURE_SAMPLES", "MIN_MATCHES",
+           "ORB_KEYPOINTS", "PATCH", "RANSAC_THRESHOLD_PX", "READOUT_ALLOWANCE", "READOUT_STARTS", "ROW_KNOTS",
+           "SOFT_L1_SCALE_PX"]

@@ -262,7 +262,7 @@ def filter_margin(radius: int) -> int:
     pipeline's field), where the window tiles are the whole image; -0.86 and 0 dB with the
     whole image as every block's context. Long PSFs under a weak prior ring from a tile's cut
     farther than any margin that keeps blocks cheap, which is why
-    :func:`~torchdeblur.deconv.wiener_field` takes blocks by default only where its probes find
+    :func:`~torchdeblur.deconv.wiener_regions.wiener_field` takes blocks by default only where its probes find
     the filters' reach within this context (:func:`~torchdeblur.deconv.spatial.wiener_tiling`,
     which then gives the blocks the least context that holds it).
     """

@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 from typing import Callable, Dict, Mapping, Optional, Sequence, Tuple, Union
 
-from .._check import check_choice, check_type
+from .._check import PathLike, check_choice, check_type
 from ..errors import ImuFormatError, InputTypeError, InputValueError
 from . import android, gcsv, generic_csv, matlab, sensorlogger
 from .log import ImuLog
@@ -14,7 +14,6 @@ from ._parse import files_by_lower_name, first_token, looks_numeric
 
 __all__ = ["read_imu", "detect_format", "IMU_FORMATS"]
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 _READERS: Dict[str, Callable[[Path, bool], ImuLog]] = {
     "csv": generic_csv.read,

@@ -8,15 +8,14 @@ gaps) are those of :mod:`torchdeblur.imu`.
 
 from __future__ import annotations
 
-import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
-from .._check import as_real_array, check_finite_rows, check_increasing, check_real, format_time
+from .._check import PathLike, as_real_array, check_finite_rows, check_increasing, check_real, format_time
 from ..errors import ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 
 __all__ = ["ImuLog", "STANDARD_GRAVITY", "DEFAULT_GAP_FACTOR"]
@@ -33,7 +32,6 @@ GRAVITY_IN_G = (0.5, 1.5)  # a gravity channel in g: about 1
 GRAVITY_IN_MS2 = (4.0, 20.0)  # a gravity channel in m/s² by mistake: about 9.8
 ACCEL_IN_G = (0.5, 2.0)  # a total acceleration in g by mistake (below it: gravity removed)
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 
 def _check_factor(factor: Any, name: str = "factor") -> float:

@@ -30,8 +30,10 @@ import torch
 from ..allocator import freed_memory_kept
 from ..deconv import METHODS
 from ..deconv.boundary import UNPADDED
-from ..deconv.spatial import BLOCK_BORDERS, context_margin
-from ..deconv.hyper_laplacian import LONG_PSF, MASK_REFRESHES, SCHEDULES, _shrink, beta_schedule
+from ..deconv.wiener_regions import BLOCK_BORDERS, context_margin
+from ..deconv.half_quadratic import MASK_REFRESHES, beta_schedule
+from ..deconv.hyper_laplacian import LONG_PSF, SCHEDULES
+from ..deconv.shrinkage import _shrink
 from ..forward.engine import CHUNK_BYTES, FieldOperator
 from ..forward.regions import REGION_WORK, filter_margin, filter_work, region_length, region_margin, region_work
 from ..forward.tiles import choose_tiling, spectra_size, transform_work
