@@ -23,7 +23,8 @@ A sample interval counts as a *gap* when it is longer than ``gap_factor`` (defau
 :data:`DEFAULT_GAP_FACTOR` = 2.5) times the median interval: one dropped sample (2x) is not a
 gap, two are. Motion is not integrated across a gap (:meth:`ImuLog.require_span`).
 
-Modules: :mod:`~torchdeblur.imu.log` (:class:`ImuLog`, alignment, repair), one reader per format
+Modules: :mod:`~torchdeblur.imu.log` (:class:`ImuLog`), :mod:`~torchdeblur.imu.timeline` (gaps, alignment,
+repair), one reader per format
 (:mod:`~torchdeblur.imu.generic_csv`, :mod:`~torchdeblur.imu.sensorlogger`,
 :mod:`~torchdeblur.imu.matlab`, :mod:`~torchdeblur.imu.android`, :mod:`~torchdeblur.imu.gcsv`) and
 :mod:`~torchdeblur.imu.detect` (:func:`read_imu`, which tells them apart).

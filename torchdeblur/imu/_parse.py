@@ -14,7 +14,8 @@ import numpy as np
 
 from .._check import format_row
 from ..errors import ImuFormatError, InputValueError
-from .log import DEFAULT_GAP_FACTOR, ImuLog, align_streams, repair_index, repair_message, warn_input
+from .log import DEFAULT_GAP_FACTOR, ImuLog, warn_input
+from .timeline import align_streams, repair_index, repair_message
 
 _NS_LIMIT = 2**62  # nanosecond timestamps beyond this (146 years) are refused, so differences fit int64
 

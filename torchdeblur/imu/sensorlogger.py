@@ -13,7 +13,8 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 
 from ..errors import ImuFormatError, InputValueError
-from .log import DEFAULT_GAP_FACTOR, STANDARD_GRAVITY, ImuLog, align_streams, warn_input
+from .log import DEFAULT_GAP_FACTOR, STANDARD_GRAVITY, ImuLog, warn_input
+from .timeline import align_streams
 from ._parse import (
     AXES, Stream, build_log, checked, columns_by_name, files_by_lower_name, floats, nanoseconds,
     numbered_lines, parse_table, read_text, vectors
