@@ -615,3 +615,21 @@ def test_total_variation_curvature_is_the_divergence_of_the_unit_gradient():
     mag = torch.sqrt(dx * dx + dy * dy + TV_EPSILON**2)
     torch.testing.assert_close(total_variation_curvature(x), -forward_differences_adjoint(dx / mag, dy / mag),
                                rtol=0, atol=1e-12)
+
+
+def test_richardson_lucy_clamps_rounding_silently_and_warns_on_negative_data():
+    """The library's own FFT blur leaves values like -3.5e-7 in float32: rounding, not data."""
+    import warnings
+
+    from torchdeblur.deconv.richardson_lucy import ROUNDING_NEGATIVE
+
+    psf = torch.ones(5, 5) / 25
+    y = torch.rand(1, 1, 21, 23, generator=torch.Generator().manual_seed(0))
+    y[0, 0, 3, 4] = -3.5e-7
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        richardson_lucy(y, psf, num_iter=2)
+    assert 3.5e-7 < ROUNDING_NEGATIVE * torch.finfo(torch.float32).eps
+    y[0, 0, 3, 4] = -0.01
+    with pytest.warns(TorchDeblurWarning, match=r"negative values \(minimum -0.01\)"):
+        richardson_lucy(y, psf, num_iter=2)

@@ -5,6 +5,8 @@ import pytest
 import torch
 
 import torchdeblur as td
+import torchdeblur.deconv.richardson_lucy as deconv_richardson_lucy
+import torchdeblur.deconv.spatial as deconv_spatial
 import torchdeblur.pipeline.restoration as pipeline
 from torchdeblur.deconv.weights import noise_level
 from torchdeblur.errors import TorchDeblurWarning
@@ -164,3 +166,56 @@ def test_a_photo_is_costed_with_the_weights_its_regulariser_sets():
     assert f"{RL_PASSES + RL_TV_PASSES} full-size passes" in budget.reason  # the total-variation term, costed
     assert "weight" not in photo.plan.method_options  # and then set from the noise, not from the plan
     assert any(d.name == "noise" and "weight" in d.reason for d in photo.plan.decisions)
+
+
+def test_restore_measures_the_noise_and_finds_the_clipped_pixels_once(monkeypatch):
+    """Work done once: a photo's noise level of the input and its saturation mask, for the weight,
+    the deconvolver and every safeguard attempt (each was computed twice, about 1 s at 12 MP)."""
+    import torchdeblur.deconv.saturation as saturation
+    import torchdeblur.photo.regularisation as regularisation
+
+    x, log, cam = _moving_scene()
+    x = x.clone()
+    x[..., 10:14, 20:24] = 1.0  # a clipped lamp
+    masks, levels = [], []
+    made = saturation.saturation_mask
+
+    def counted_mask(y, sat, *args):
+        masks.append(isinstance(sat, torch.Tensor))
+        return made(y, sat, *args)
+
+    def counted_level(y, *args):
+        levels.append(y.data_ptr())
+        return noise_level(y, *args)
+
+    for module in (pipeline, regularisation, deconv_spatial, deconv_richardson_lucy):
+        if hasattr(module, "saturation_mask"):
+            monkeypatch.setattr(module, "saturation_mask", counted_mask)
+    for module in (pipeline, regularisation):
+        monkeypatch.setattr(module, "noise_level", counted_level)
+    result = td.restore(x, log, cam, (0.2, 0.3), config="fast", info=PhotoInfo(), linear=False)
+    assert [d.choice for d in result.plan.decisions if d.name == "safeguard"] == ["passed"]
+    assert masks.count(False) == 1  # made once from the image; the later calls were handed the mask
+    assert len(levels) == 2  # the input's noise once, the restored image's once (was 3)
+
+
+def test_the_plans_motion_is_the_fields():
+    x, log, cam = _moving_scene()
+    built = []
+
+    class Counted(td.Motion):
+        def __init__(self, *args, **kwargs):
+            built.append(args[2])
+            super().__init__(*args, **kwargs)
+
+    import torchdeblur.pipeline.plan as plan_module
+    import torchdeblur.psf.paths as paths_module
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plan_module, "Motion", Counted)
+        mp.setattr(paths_module, "Motion", Counted)
+        result = td.restore(x, log, cam, (0.2, 0.3), config="fast")
+    assert len(built) == 1 and result.plan.motion is not None  # the plan's splines, integrated once (was twice)
+    cfg = pipeline.PipelineConfig.load("fast")
+    again = td.psf_field(log, cam, (0.2, 0.3), result.plan.grid, max_step=cfg.max_step, integrator=cfg.integrator)
+    torch.testing.assert_close(result.field.kernels, again.kernels, rtol=0, atol=0)

@@ -13,7 +13,7 @@ from typing import Any, Iterable, Mapping, Sequence, Union
 import numpy as np
 import torch
 
-from .errors import InputTypeError, InputValueError, ShapeError
+from .errors import ConfigError, InputTypeError, InputValueError, ShapeError
 
 PathLike = Union[str, "os.PathLike[str]"]
 """A file or folder argument: a string or a path-like object."""
@@ -259,3 +259,35 @@ def check_real(value: Any, name: str) -> float:
         raise InputValueError(f"`{name}` must be a finite number, got {out}")
     return out
 
+
+def yaml_mapping(name, folder, argument: str, kind: str) -> tuple:
+    """``(path, mapping)``: the YAML file of a configuration given by name (``folder/NAME.yaml``)
+    or by a ``.yaml`` path, read as a mapping (an empty file is an empty one).
+
+    Args:
+        name: a name or a path.
+        folder: where the named ones live (``Path``).
+        argument: the argument's name, for the message (``"profile"``, ``"config"``).
+        kind: what the file is, for the message (``"camera profile"``, ``"pipeline config"``).
+
+    Raises:
+        ConfigError: no such name or file (the message lists the known names), unreadable YAML,
+            or not a mapping.
+    """
+    import yaml
+    from pathlib import Path
+
+    path = Path(name)
+    if path.suffix not in (".yaml", ".yml"):
+        path = Path(folder) / f"{name}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in Path(folder).glob("*.yaml"))
+        raise ConfigError(f"`{argument}` {str(name)!r} not found; known {kind}s: {', '.join(known)} (or a path to a .yaml file)")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{kind} {str(path)!r} could not be read: {exc}") from None
+    data = {} if data is None else data
+    if not isinstance(data, dict):
+        raise ConfigError(f"{kind} {str(path)!r} must be a YAML mapping, got {type(data).__name__}")
+    return path, data

@@ -287,19 +287,23 @@ def cmd_calibrate(args) -> int:
     _check_output(out, args.force)
     if args.plot:
         _check_output(Path(args.plot), args.force)
-    first, info = read_image(args.frames[0])
+    photos = [read_image(p) for p in args.frames]  # each frame decoded once: pixels and EXIF
+    sizes = sorted({tuple(x.shape) for x, _ in photos})
+    if len(sizes) > 1:
+        raise TorchDeblurError(f"the frames must all have one size and channel count, got {sizes}")
+    info = photos[0][1]
     log = _read_log(args)
-    cam = _setup(args, tuple(first.shape[-2:]), info).camera  # the focal length `deblur` will use
+    cam = _setup(args, sizes[0][-2:], info).camera  # the focal length `deblur` will use
     if args.frame_times is not None:
         times = np.atleast_1d(np.loadtxt(args.frame_times, comments="#", dtype=np.float64))
     else:
         from .calibration.exif import exif_frame_times
 
-        times = exif_frame_times(args.frames, log)
+        times = exif_frame_times([i for _, i in photos], log)
     exposure = args.exposure_time if args.exposure_time is not None else info.exposure_time
     if exposure is None:
         raise TorchDeblurError("the first frame has no EXIF exposure time: pass --exposure-time T (seconds)")
-    cal = calibrate(log, cam, frames=list(args.frames), frame_times=times, exposure_time=exposure,
+    cal = calibrate(log, cam, frames=torch.stack([x for x, _ in photos]), frame_times=times, exposure_time=exposure,
                     fit=args.fit, search=args.search)
     print(cal.summary())
     print(cal.table())

@@ -214,6 +214,9 @@ def setup_lines(setup: CameraSetup, log, exposure: Tuple[float, float]) -> List[
 def exif_frame_times(paths: Sequence, log) -> np.ndarray:
     """Exposure starts ``(N,)`` of photos on the log's clock from their EXIF capture times.
 
+    ``paths``: the photos' files, or their :class:`~torchdeblur.photo.io.PhotoInfo` where the
+    caller has read them already (each photo decoded once).
+
     ``DateTimeOriginal`` + ``SubSecTimeOriginal`` (+ ``OffsetTimeOriginal``), taken as the first
     row's exposure start, against a log whose clock is absolute: Unix time (Sensor Logger, whose
     ``meta["unix_origin"]`` is the Unix time of its zero; needs the EXIF zone offset) or a wall
@@ -225,7 +228,7 @@ def exif_frame_times(paths: Sequence, log) -> np.ndarray:
         InputValueError: a photo without ``DateTimeOriginal``; a zone-less photo against a Unix-time
             log; a log whose clock is not absolute (its ``meta["clock"]`` is named).
     """
-    from ..photo.io import read_image
+    from ..photo.io import PhotoInfo, read_image
 
     clock = str(log.meta.get("clock", ""))
     unix_origin = log.meta.get("unix_origin")
@@ -238,7 +241,7 @@ def exif_frame_times(paths: Sequence, log) -> np.ndarray:
     shift = float(log.meta.get("time_shift", 0.0))
     out = []
     for p in paths:
-        info = read_image(p)[1]
+        info = p if isinstance(p, PhotoInfo) else read_image(p)[1]
         if info.capture_wall_time is None:
             raise InputValueError(f"{p} has no EXIF DateTimeOriginal: pass the frame times (--frame-times)")
         if not wall and info.utc_offset is None:

@@ -32,7 +32,7 @@ import torch
 from .._check import as_float64_array, check_increasing, check_positive, format_time
 from ..motion.camera import Camera
 from ..errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
-from ..motion.motion import Motion
+from ..motion.motion import Motion, Trajectory, homography_matrices
 from .fit import (IMPROVEMENT, SCAN_STEP, UNIT, _check_determined, _match_covariance, _Params, _point_rms, _soft_l1,
                   _solve)
 from .result import Calibration, _result
@@ -262,8 +262,7 @@ class _FrameModel:
         motion = Motion(self.log, camera, (a, b))
         rot = np.empty((flat.size, 3, 3))
         rot[order] = motion.trajectory(np.r_[a, flat[order]]).rotations[1:]
-        k = camera.K
-        return k @ np.swapaxes(rot, -1, -2).reshape(t.shape + (3, 3)) @ np.linalg.inv(k)
+        return homography_matrices(camera.K, Trajectory(flat, rot), None).reshape(t.shape + (3, 3))
 
     def _at_rows(self, m: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``(n, ...)``: the knots' values ``m`` ``(ROW_KNOTS, ...)`` interpolated linearly to rows ``v``."""
@@ -303,8 +302,10 @@ class _FrameModel:
             out.append((pi[..., :2] / pi[..., 2:3], pj[..., :2] / pj[..., 2:3]))
         return out
 
-    def residuals(self, camera: Camera) -> np.ndarray:
-        return np.concatenate([(p - d).ravel() for p, (_, _, _, d) in zip(self.predict(camera), self.pairs)])
+    def residuals(self, camera: Camera, predicted: Optional[List[np.ndarray]] = None) -> np.ndarray:
+        """``(2 n,)`` predicted minus matched ``dst`` of every pair (``predicted``: :meth:`predict`'s, if made)."""
+        predicted = self.predict(camera) if predicted is None else predicted
+        return np.concatenate([(p - d).ravel() for p, (_, _, _, d) in zip(predicted, self.pairs)])
 
 
 
@@ -428,7 +429,8 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
     def fun(x):
         return model.residuals(params.camera_at(x))
 
-    r_init = fun(x_init)
+    pred0 = model.predict(camera)
+    r_init = model.residuals(camera, pred0)
     # coarse scan of the time offset, other values at their input
     offsets = camera.time_offset + np.arange(-search, search + SCAN_STEP / 2, SCAN_STEP)
     scan, costs = np.full(len(offsets), np.nan), np.full(len(offsets), np.inf)
@@ -455,13 +457,13 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
         cross = _CrossBlurModel(grey, model)
         res = _solve(lambda x: cross.residuals(params.camera_at(x)), params, res.x, CROSS_SCALE)
     before = _point_rms(r_init)
-    after_r = fun(res.x)
-    improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_PX)
     fitted_cam = params.camera_at(res.x)
+    pred1 = model.predict(fitted_cam)
+    after_r = model.residuals(fitted_cam, pred1)
+    improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_PX)
     # the uncertainty from the matches (about independent), also after the photometric stage: the
     # pixels of a patch are not, and their Jacobian claimed ten times less than the errors seen
     cov = _match_covariance(fun, res.x, after_r, SOFT_L1_SCALE_PX, params.bounds()[0])
-    pred0, pred1 = model.predict(camera), model.predict(fitted_cam)
     table = []
     for (i, j, s, d), p0, p1 in zip(pairs, pred0, pred1):
         table.append({

@@ -16,7 +16,7 @@ same per-sample function :func:`write_sample`).
 
 Output format (``OUT/``; file names in JSON are relative to ``OUT``)::
 
-    dataset.json          {"format": 1, "settings": {...}, "summary": {...}}: the settings that
+    dataset.json          {"format": 2, "settings": {...}, "summary": {...}}: the settings that
                           decide every byte (seed, per_image, size, bits, forward model, grid,
                           camera, motion and noise distributions, digests of the source list and
                           of the IMU logs) and the summary ("complete", "samples", "expected",
@@ -79,8 +79,13 @@ __all__ = ["FORMAT_VERSION", "FORWARD_MODELS", "DatasetMismatchError", "Degradat
 
 
 
-FORMAT_VERSION = 1
-"""Version of the output format written into ``dataset.json``."""
+FORMAT_VERSION = 2
+"""Version of the output format written into ``dataset.json``. 2: samples cut from real IMU logs
+take their windows on the log's own clock (no longer re-based to its first sample) and are blurred
+by the homographies their field was made from (no second integration per row window); their
+bytes differ from version 1's in the last bits of a float (after the Poisson draw, up to 0.1% of
+the 8-bit pixels of a sample, by up to 34 levels), synthetic-shake samples are byte-identical.
+A version-1 folder is refused as other settings (``--force`` starts over)."""
 
 
 
@@ -110,18 +115,10 @@ def _blur_spatially_variant(image: torch.Tensor, field: PSFField, draw: MotionDr
 
 
 def _blur_projective(image: torch.Tensor, field: PSFField, draw: MotionDraw, camera: Camera) -> torch.Tensor:
-    """The exact blur: each row band of cells warped by the homographies of its own window."""
-    from ..forward.projective import projective_blur
-    from ..psf.paths import homographies
+    """The exact blur: each row band of cells warped by the homographies its field was made from."""
+    from ..forward.projective import field_projective_blur
 
-    times = field.times[:, 0].numpy() - camera.time_offset  # (gh, S), camera time
-    weights = field.weights[:, 0]
-    windows, row_of = np.unique(times, axis=0, return_inverse=True)
-    sets = [homographies(draw.log, camera, t, distance=draw.distance) for t in windows]
-    if len(sets) == 1:  # global shutter: one window for every row
-        return projective_blur(image, sets[0], weights[0])
-    return projective_blur(image, torch.stack([sets[j] for j in row_of.reshape(-1)]), weights)
-
+    return field_projective_blur(image, field)
 
 
 FORWARD_MODELS: Dict[str, Callable[..., torch.Tensor]] = {

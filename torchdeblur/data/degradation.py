@@ -17,8 +17,8 @@ from ..errors import ShapeError
 from ..psf.field import PSFField
 from ..imu import ImuLog
 from ..photo.noise import add_noise
-from ..forward.projective import projective_blur
-from ..psf.paths import homographies, psf_field
+from ..forward.projective import field_projective_blur
+from ..psf.paths import psf_field
 
 
 @dataclass(frozen=True)
@@ -90,11 +90,10 @@ def degrade(
         raise ShapeError(f"`image` must have (H, W) = camera.image_size {tuple(camera.image_size)}, "
                          f"got {tuple(batch.shape[-2:])}")
     field = psf_field(log, camera, exposure, grid=(1, 1), distance=distance)
-    hs = homographies(log, camera, field.times[0, 0].numpy() - camera.time_offset, distance=distance)
-    blurred = projective_blur(image, hs, field.weights[0, 0])
+    blurred = field_projective_blur(image, field)
     if noise is not None:
         blurred = add_noise(blurred, noise, generator=generator).clamp(0, 1)
-    return Degraded(blurred, field, hs)
+    return Degraded(blurred, field, field.homographies[0])
 
 
 def hand_shake(

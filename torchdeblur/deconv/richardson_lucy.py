@@ -246,9 +246,23 @@ def check_rl_options(num_iter, weight, tol) -> tuple:
     return num_iter, weight, tol
 
 
+ROUNDING_NEGATIVE = 64
+"""Negative values down to this many ``torch.finfo(dtype).eps`` times the image's largest magnitude
+(at least 1) are rounding, such as the library's own FFT blur leaves (``-3.5e-7`` in float32):
+clamped to 0 without a word. Below it the data are negative, which is warned about."""
+
+
 def non_negative(y: torch.Tensor, name: str) -> torch.Tensor:
-    """Richardson-Lucy models counts: warn about negative values and use 0 for them."""
+    """Richardson-Lucy models counts: use 0 for negative values, warning where they are more than rounding
+    (:data:`ROUNDING_NEGATIVE`).
+
+    Example:
+        >>> non_negative(torch.tensor([[0.5, -3.5e-7]]), "image").tolist()
+        [[0.5, 0.0]]
+    """
     low = float(y.min()) if y.numel() else 0.0
+    if low < 0 and low >= -ROUNDING_NEGATIVE * torch.finfo(y.dtype).eps * max(1.0, float(y.abs().max())):
+        return y.clamp_min(0.0)
     if low < 0:
         warnings.warn(
             f"`{name}` has negative values (minimum {low:.3g}); Richardson-Lucy needs a non-negative image and "

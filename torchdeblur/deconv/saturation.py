@@ -58,7 +58,7 @@ or ``"off"`` (every pixel trusted, the plain data term)."""
 
 def saturation_mask(
     y: torch.Tensor,
-    saturation: Union[str, float, None],
+    saturation: Union[str, float, None, torch.Tensor],
     radius: int = SATURATION_DILATION,
 ) -> Optional[torch.Tensor]:
     """The observations to trust: ``(B, 1, H, W)`` of 1 and 0, or ``None`` where none is clipped.
@@ -68,8 +68,10 @@ def saturation_mask(
 
     Args:
         y: ``(B, C, H, W)`` observed image.
-        saturation: ``"auto"`` (:data:`SATURATION_LEVEL`), a level in ``(0, 1]``, or ``"off"``
-            / ``None`` (no mask).
+        saturation: ``"auto"`` (:data:`SATURATION_LEVEL`), a level in ``(0, 1]``, ``"off"``
+            / ``None`` (no mask), or a mask already made of ``y`` (``(B, 1, H, W)``, 1 =
+            trusted): returned as it is, cast to ``y``'s dtype and device (a caller that needs
+            the mask more than once makes it once).
         radius: dilation, pixels, ``>= 0`` (default :data:`SATURATION_DILATION`).
 
     Returns:
@@ -88,6 +90,12 @@ def saturation_mask(
                 [1, 1, 0, 0, 0, 1, 1],
                 [1, 1, 1, 1, 1, 1, 1]], dtype=torch.int32)
     """
+    if isinstance(saturation, torch.Tensor):
+        b, _, h, w = y.shape
+        if tuple(saturation.shape) != (b, 1, h, w):
+            raise InputValueError(f"a `saturation` mask must have shape (B, 1, H, W) = {(b, 1, h, w)}, got "
+                                  f"{tuple(saturation.shape)}")
+        return saturation.to(dtype=y.dtype, device=y.device)
     if saturation is None or saturation == "off":
         return None
     if isinstance(saturation, str):

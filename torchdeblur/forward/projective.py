@@ -24,7 +24,7 @@ from ..errors import InputTypeError, InputValueError, ProjectionError, ShapeErro
 from ..psf.field import SUM_TOLERANCE
 from .windows import BORDER_TYPES, border_index, gather_padded
 
-__all__ = ["projective_blur"]
+__all__ = ["field_projective_blur", "projective_blur"]
 
 
 def _fold(coord: torch.Tensor, n: int, border_type: str) -> torch.Tensor:
@@ -215,3 +215,32 @@ def projective_blur(
             acc = acc + torch.einsum("bcnhw,n->bchw", warped.view(b, c, n, nrow, w), wts[r, s0:s0 + chunk].to(cdtype))
         out[:, :, r0:r1] = acc
     return restore(finite_or_raise(out.to(out_dtype), "`image` values or `weights`"))
+
+
+def field_projective_blur(image: torch.Tensor, field, *, border_type: str = "reflect") -> torch.Tensor:
+    """The exact blur of the motion a :func:`~torchdeblur.psf.psf_field` field was made from.
+
+    Warps by the field's own homographies (``field.homographies``, the ones its paths came from:
+    nothing is integrated again) with its time weights: one set for the whole image with a global
+    shutter, one per row band of cells with a rolling shutter (band ``i`` = the rows of cell row
+    ``i``, each with its own window).
+
+    Args:
+        image: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor, ``(H, W) = field.image_size``.
+        field: a :class:`~torchdeblur.psf.field.PSFField` from :func:`~torchdeblur.psf_field`.
+        border_type: as :func:`projective_blur`.
+
+    Returns:
+        The blurred image in the layout, dtype and device of ``image``.
+
+    Raises:
+        InputValueError: a field without homographies (kernels from elsewhere). Otherwise as
+            :func:`projective_blur`.
+    """
+    if field.homographies is None or field.weights is None or field.times is None:
+        raise InputValueError("`field` has no homographies (kernels from elsewhere): the exact blur needs the motion; "
+                              "use psf_field's field, or projective_blur with homographies")
+    hs, weights, times = field.homographies, field.weights[:, 0], field.times[:, 0]
+    if all(torch.equal(times[i], times[0]) for i in range(1, len(times))):  # global shutter: one window for every row
+        return projective_blur(image, hs[0], weights[0], border_type=border_type)
+    return projective_blur(image, hs, weights, border_type=border_type)

@@ -21,7 +21,7 @@ from typing import Optional, Tuple, Union
 import numpy as np
 import yaml
 
-from .._check import as_float64_array, check_pair, check_positive
+from .._check import as_float64_array, check_pair, check_positive, yaml_mapping
 from ..errors import ConfigError, InputTypeError, InputValueError, TorchDeblurWarning
 
 PROFILE_DIR = Path(__file__).resolve().parents[1] / "configs" / "cameras"
@@ -53,17 +53,6 @@ def check_rotation(matrix, name: str = "cam_R_imu", tol: float = 1e-6) -> np.nda
             "an axis swap also needs one axis negated"
         )
     return r
-
-
-def _profile_path(profile: Union[str, Path]) -> Path:
-    """The ``.yaml`` file of a profile name (in ``configs/cameras/``) or path."""
-    path = Path(profile)
-    if path.suffix not in (".yaml", ".yml"):
-        path = PROFILE_DIR / f"{profile}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in PROFILE_DIR.glob("*.yaml"))
-        raise ConfigError(f"`profile` {str(profile)!r} not found; known profiles: {', '.join(known)} (or a path to a .yaml file)")
-    return path
 
 
 @dataclass(frozen=True)
@@ -263,13 +252,7 @@ class Camera:
             >>> Camera.profile_values("iphone13-wide")["focal_length_mm"]
             5.1
         """
-        path = _profile_path(profile)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise ConfigError(f"camera profile {str(path)!r} could not be read: {exc}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"camera profile {str(path)!r} must be a YAML mapping, got {type(data).__name__}")
+        path, data = yaml_mapping(profile, PROFILE_DIR, "profile", "camera profile")
         allowed = {f for f in cls.__dataclass_fields__} | {"sensor_size"}
         unknown = set(data) - allowed
         if unknown:
@@ -299,7 +282,7 @@ class Camera:
             >>> round(cam.focal_px, 1)
             750.0
         """
-        path = _profile_path(profile)
+        path, _ = yaml_mapping(profile, PROFILE_DIR, "profile", "camera profile")
         data = cls.profile_values(path)
         sensor = data.pop("sensor_size", None)
         data.setdefault("name", path.stem)

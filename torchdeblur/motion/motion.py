@@ -216,6 +216,12 @@ class Motion:
             s_acc = camera.accel_smoothing if accel_smoothing is None else accel_smoothing
             self._accel = _Spline3(t[sl], lin @ rot.T, s_acc, "accelerometer")
 
+    def covers(self, span: Tuple[float, float], translation: bool = False) -> bool:
+        """Whether this motion serves ``span`` (the log's clock) without being built again: the span
+        lies inside its own and, with ``translation``, it fitted the accelerometer."""
+        a, b = self.span
+        return a <= span[0] and span[1] <= b and (self._accel is not None or not translation)
+
     def angular_velocity(self, t: np.ndarray) -> np.ndarray:
         """Camera-frame angular velocity ``(N, 3)`` rad/s at times ``t`` (the log's clock; spline)."""
         return self._gyro(np.asarray(t, dtype=np.float64) - self._base, self._shift)

@@ -131,7 +131,8 @@ def effective_noise(y: torch.Tensor, field: PSFField, uncertainty: float = PSF_U
         y: ``(B, C, H, W)`` the image the deconvolver sees (linear light where linearised).
         field: its :class:`~torchdeblur.field.PSFField`.
         uncertainty: ``u``, ``>= 0``.
-        saturation: the clipped pixels left out of ``rms(A y - y)`` (as the deconvolvers do).
+        saturation: the clipped pixels left out of ``rms(A y - y)`` (as the deconvolvers do;
+            a mask already made, :func:`~torchdeblur.deconv.saturation.saturation_mask`).
 
     Returns:
         Three ``(B,)`` tensors in the units of ``y``.
@@ -151,9 +152,12 @@ def effective_noise(y: torch.Tensor, field: PSFField, uncertainty: float = PSF_U
     return (sigma_noise**2 + sigma_psf**2).sqrt(), sigma_noise, sigma_psf
 
 
-def noise_amplification(restored: torch.Tensor, blurred: torch.Tensor, floor: Optional[float] = None) -> torch.Tensor:
+def noise_amplification(restored: torch.Tensor, blurred: torch.Tensor, floor: Optional[float] = None, *,
+                        blurred_noise: Optional[torch.Tensor] = None) -> torch.Tensor:
     """``(B,)`` fine-band noise level of ``restored`` over ``blurred``'s (both by
     :func:`~torchdeblur.deconv.weights.noise_level`, the denominator at least ``floor``, default
-    :data:`~torchdeblur.deconv.weights.NOISE_FLOOR`): how much noise the restoration added."""
+    :data:`~torchdeblur.deconv.weights.NOISE_FLOOR`): how much noise the restoration added.
+    ``blurred_noise``: ``blurred``'s noise level ``(B,)`` where the caller measured it already."""
     floor = NOISE_FLOOR if floor is None else floor
-    return noise_level(restored) / noise_level(blurred).clamp_min(floor)
+    below = noise_level(blurred) if blurred_noise is None else blurred_noise
+    return noise_level(restored) / below.clamp_min(floor)

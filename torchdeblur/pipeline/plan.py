@@ -65,6 +65,8 @@ class Plan:
         method_options: the deconvolver's options to run with (the caller's, plus the solver
             the budget chose).
         cost: the estimated cost of the chosen deconvolution (``None`` without one).
+        motion: the :class:`~torchdeblur.motion.motion.Motion` the plan integrated (the splines
+            of the log over the exposure), for :func:`~torchdeblur.psf_field` to reuse.
     """
 
     translation: bool
@@ -78,6 +80,7 @@ class Plan:
     seconds: float = 0.0
     method_options: Dict[str, object] = field(default_factory=dict)
     cost: Optional[Cost] = None
+    motion: Optional[Motion] = field(default=None, compare=False, repr=False)
 
     def __str__(self) -> str:
         lines = [f"plan ({self.seconds * 1e3:.1f} ms): largest blur {self.blur_px:.2f} px"]
@@ -331,6 +334,7 @@ def make_plan(
         seconds=time.perf_counter() - start,
         method_options=options,
         cost=cost,
+        motion=motion,
     )
 
 

@@ -15,9 +15,8 @@ from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Union
 
 import torch
-import yaml
 
-from .._check import as_image_batch, check_type
+from .._check import as_image_batch, check_type, yaml_mapping
 from .. import deconv
 from ..photo.color import describe_linear, linear_to_srgb, resolve_linear, srgb_to_linear
 from ..deconv import DEFAULT_METHOD
@@ -25,8 +24,8 @@ from ..errors import ConfigError, InputValueError, ShapeError, TorchDeblurWarnin
 from ..psf.field import PSFField
 from .plan import FIELD_TOLERANCE, Decision, Plan, make_plan
 from ..psf.paths import psf_field
-from ..deconv.saturation import SATURATION_DILATION, SATURATION_LEVEL
-from ..deconv.weights import NOISE_FLOOR, estimate_noise
+from ..deconv.saturation import SATURATION_DILATION, SATURATION_LEVEL, saturation_mask
+from ..deconv.weights import NOISE_FLOOR, estimate_noise, noise_level
 from ..photo.regularisation import AMPLIFICATION_LIMIT, PSF_UNCERTAINTY, REGULARISERS, effective_noise, noise_amplification
 
 PIPELINE_DIR = Path(__file__).resolve().parents[1] / "configs" / "pipelines"
@@ -91,18 +90,7 @@ class PipelineConfig:
             config = "default"
         if isinstance(config, PipelineConfig):
             return config
-        path = Path(config)
-        if path.suffix not in (".yaml", ".yml"):
-            path = PIPELINE_DIR / f"{config}.yaml"
-        if not path.is_file():
-            known = sorted(p.stem for p in PIPELINE_DIR.glob("*.yaml"))
-            raise ConfigError(f"`config` {str(config)!r} not found; known pipelines: {', '.join(known)} (or a .yaml path)")
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ConfigError(f"pipeline config {str(path)!r} could not be read: {exc}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"pipeline config {str(path)!r} must be a YAML mapping")
+        path, data = yaml_mapping(config, PIPELINE_DIR, "config", "pipeline config")
         allowed = {f.name for f in fields(cls)}
         unknown = set(data) - allowed
         if unknown:
@@ -305,7 +293,7 @@ def restore(
     t0 = time.perf_counter()
     field = psf_field(
         log, camera, exposure, plan.grid, plan.distance,
-        max_step=cfg.max_step, integrator=cfg.integrator, dtype=x4.dtype, device=x4.device,
+        max_step=cfg.max_step, integrator=cfg.integrator, dtype=x4.dtype, device=x4.device, motion=plan.motion,
     )
     seconds["psf"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -345,6 +333,9 @@ def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: 
     Returns the image (the layout and encoding of ``blurred``) and the plan's decisions."""
     x4, back = as_image_batch(blurred, "blurred")
     y = srgb_to_linear(x4) if linearise else x4
+    if "saturation" in options:  # the clipped pixels found once, for the noise estimate and every attempt
+        trusted = saturation_mask(y, options["saturation"])
+        options = {**options, "saturation": "off" if trusted is None else trusted}
     if photo:
         eff, noise, psf = effective_noise(y, field, cfg.psf_uncertainty, options.get("saturation", "auto"))
         sigma = float(eff.max())
@@ -352,6 +343,7 @@ def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: 
             f"a photo: fine-band noise (JPEG-robust) {float(noise.max()) * 255:.2f}/255, PSF uncertainty "
             f"{cfg.psf_uncertainty:.0%} -> {float(psf.max()) * 255:.2f}/255; {cfg.method} with {rule(sigma, cfg.psf_uncertainty)}"))]
     else:
+        noise = None
         sigma = max(float((estimate_noise(y) ** 2).mean(dim=1).sqrt().max()), NOISE_FLOOR)
         steps = [Decision("noise", "method default", (
             f"a tensor without PhotoInfo: {cfg.method}'s own default weight (finest-band noise {sigma * 255:.2f}/255, "
@@ -361,7 +353,9 @@ def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: 
         out = deconv.deblur_field(y, field, method=cfg.method, spatial=cfg.spatial, **{**options, **weight})
         if not cfg.safeguard:
             return back(linear_to_srgb(out) if linearise else out), steps
-        amplification = float(noise_amplification(out, y).max())
+        if noise is None:  # measured once, not per attempt
+            noise = noise_level(y)
+        amplification = float(noise_amplification(out, y, blurred_noise=noise).max())
         if amplification <= AMPLIFICATION_LIMIT:
             steps.append(Decision("safeguard", "passed", (
                 f"noise amplification {amplification:.2f} <= {AMPLIFICATION_LIMIT:g}"

@@ -61,6 +61,10 @@ class PSFField:
         times: optional ``(gh, gw, S)`` time of each path point, seconds (rolling shutter shifts
             each row of cells).
         exposure: optional ``(t_start, t_end)`` in seconds.
+        homographies: optional ``(gh, S, 3, 3)`` float64: per row of cells, the homographies
+            ``H(t_s)`` its paths were made from (``t0`` = the row's window start, ``t0`` pixels
+            to pixels at each of its ``times``); what the exact projective blur of the same
+            motion warps by (:func:`~torchdeblur.forward.projective.field_projective_blur`).
 
     Convention:
         See the module docstring: odd ``k``, zero displacement on ``(k // 2, k // 2)``, true
@@ -74,6 +78,7 @@ class PSFField:
     times: Optional[torch.Tensor] = None
     exposure: Optional[Tuple[float, float]] = None
     meta: dict = dc_field(default_factory=dict, compare=False, repr=False)
+    homographies: Optional[torch.Tensor] = dc_field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         check_type(self.kernels, torch.Tensor, "kernels")

@@ -233,6 +233,7 @@ def psf_field(
     gyro_time_shift: Optional[Sequence[float]] = None,
     dtype: torch.dtype = torch.float32,
     device=None,
+    motion: Optional[Motion] = None,
 ) -> PSFField:
     """The spatially-variant PSF of a photo from the IMU log of its exposure.
 
@@ -254,10 +255,14 @@ def psf_field(
         gyro_time_shift: ``(3,)`` per-axis read delays, seconds (PSF timing noise, see
             :mod:`torchdeblur.noise`).
         dtype, device: of the returned kernels (motion and paths are computed in float64).
+        motion: a :class:`~torchdeblur.motion.motion.Motion` of the same ``log`` and ``camera``
+            already built (the plan's, :attr:`~torchdeblur.pipeline.plan.Plan.motion`), reused
+            where it covers the exposure (and the translation); ``None`` builds one.
 
     Returns:
         :class:`PSFField` with ``kernels`` ``(gh, gw, k, k)``, ``paths`` ``(gh, gw, S, 2)``,
-        ``weights`` and ``times`` ``(gh, gw, S)``. With a rolling shutter each row of cells has
+        ``weights`` and ``times`` ``(gh, gw, S)`` and ``homographies`` ``(gh, S, 3, 3)`` (float64,
+        the ones the paths came from, for the exact blur of the same motion). With a rolling shutter each row of cells has
         its own window, shifted by :meth:`Camera.row_delay` of its centre row, and its path is
         relative to that window's start.
 
@@ -294,9 +299,10 @@ def psf_field(
     offset = camera.time_offset
     span = (ts + offset, te + offset + float(row_delays.max()))
     translation = distance is not None
-    motion = Motion(
-        log, camera, span, translation=translation, gyro_bias=gyro_bias, gyro_time_shift=gyro_time_shift
-    )
+    if motion is None or gyro_bias is not None or gyro_time_shift is not None or not motion.covers(span, translation):
+        motion = Motion(
+            log, camera, span, translation=translation, gyro_bias=gyro_bias, gyro_time_shift=gyro_time_shift
+        )
     K = camera.K
 
     # Rows of cells that share a window (all of them with a global shutter) share one trajectory.
@@ -368,7 +374,9 @@ def psf_field(
         "gravity_estimated": motion.gravity_estimated,
         "max_displacement_px": float(paths.norm(dim=-1).max()),
     }
-    return PSFField(kernels=kernels, image_size=(h, w), paths=paths, weights=weights, times=times, exposure=(ts, te), meta=meta)
+    hs = torch.stack([rows[row_of[i]][2] for i in range(gh)])  # (gh, S, 3, 3): each row of cells' window
+    return PSFField(kernels=kernels, image_size=(h, w), paths=paths, weights=weights, times=times, exposure=(ts, te), meta=meta,
+                    homographies=hs)
 
 
 def homographies(
