@@ -211,3 +211,23 @@ def write_results(path, text: str, echo: bool = False) -> Path:
     out.write_text(text)
     print(f"written {out}")
     return out
+
+
+def child_json(code: str, *args: str, env=None) -> dict:
+    """Run ``code`` in a fresh Python process (with ``args``) and return the JSON object it printed last."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, check=True, env=env)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def repeats_and_out(argv, doc: str, repeats: int, name: str):
+    """The arguments of a timing script: ``--repeats`` and ``--out`` (default ``scripts/results/NAME.md``)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=repeats)
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / f"{name}.md"))
+    return ap.parse_args(argv)

@@ -22,9 +22,6 @@ Writes ``scripts/results/bench_allocator.md``.
 
 from __future__ import annotations
 
-import argparse
-import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -32,7 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _scenes import write_results  # noqa: E402
+from _scenes import child_json, repeats_and_out, write_results  # noqa: E402
 from torchdeblur.pipeline import PipelineConfig  # noqa: E402
 
 SIZE = (3024, 4032)
@@ -67,15 +64,11 @@ print(json.dumps(dict(applied=applied, floor=floors[2], hl=hl, wiener=wiener, re
                       psnr=float(td.psnr(r.image.clamp(0, 1), image, crop=field.kernel_size)[0]),
                       peak_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)))
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return child_json(code)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "bench_allocator.md"))
-    args = ap.parse_args(argv)
+    args = repeats_and_out(argv, __doc__, 2, "bench_allocator")
     start = time.perf_counter()
     rows = []
     for i in range(args.repeats):

@@ -98,6 +98,7 @@ import torchdeblur as td  # noqa: E402
 from torchdeblur.bench import peak_memory  # noqa: E402
 from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.deconv.hyper_laplacian import LONG_PSF  # noqa: E402
+from torchdeblur.forward.projective import field_projective_blur  # noqa: E402
 from torchdeblur.imu import STANDARD_GRAVITY, ImuLog  # noqa: E402
 from torchdeblur.noise import seed_noise  # noqa: E402
 from torchdeblur.pipeline import PipelineConfig  # noqa: E402
@@ -220,14 +221,10 @@ def measure(rows: List[Row], scene: str, floor: float, repeats: int, part: str, 
 
 
 def exact_blur(sharp, log, cam, exposure, distance=None, bands=1):
-    """The exact projective blur of ``sharp`` (``bands`` row bands with their own windows for a rolling shutter)."""
-    probe = td.psf_field(log, cam, exposure, grid=(12, 16), distance=distance, max_step=0.2, dtype=torch.float64)
-    times, weights = probe.times[0, 0].numpy() - cam.time_offset, probe.weights[0, 0]
-    if bands == 1:
-        return td.projective_blur(sharp, td.homographies(log, cam, times, distance=distance), weights)
-    centres = (np.arange(bands) + 0.5) * cam.image_size[0] / bands - 0.5
-    hs = torch.stack([td.homographies(log, cam, times + float(d), distance=distance) for d in cam.row_delay(centres)])
-    return td.projective_blur(sharp, hs, weights.expand(bands, -1).contiguous())
+    """The exact projective blur of ``sharp``: the library's (:func:`torchdeblur.forward.projective.field_projective_blur`),
+    ``bands`` row bands with their own windows for a rolling shutter, path samples at most 0.2 px apart."""
+    field = td.psf_field(log, cam, exposure, grid=(bands, 16), distance=distance, max_step=0.2, dtype=torch.float64)
+    return field_projective_blur(sharp, field)
 
 
 def cached_exact_blur(sharp, log, cam, exposure, path: Path):

@@ -21,10 +21,7 @@ other load on the machine hits all of them. Writes ``scripts/results/plan_repeat
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -34,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _scenes import write_results  # noqa: E402
+from _scenes import child_json, repeats_and_out, write_results  # noqa: E402
 
 SIZE = (3024, 4032)
 
@@ -62,15 +59,11 @@ print(json.dumps(dict(speed=speeds()[0], grid="x".join(map(str, plan.grid)) + ("
 def run(mode: str, cache: str) -> dict:
     """One fresh process: ``mode`` "default" or "reuse", ``cache`` the cache folder ("" = none)."""
     env = {**os.environ, "TORCHDEBLUR_CACHE_DIR": cache}
-    out = subprocess.run([sys.executable, "-c", CHILD, mode], capture_output=True, text=True, check=True, env=env)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return child_json(CHILD, mode, env=env)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "plan_repeatability.md"))
-    args = ap.parse_args(argv)
+    args = repeats_and_out(argv, __doc__, 5, "plan_repeatability")
     start = time.perf_counter()
     runs = {}
     with tempfile.TemporaryDirectory(prefix="torchdeblur-plan-cache-") as shared:

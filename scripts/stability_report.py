@@ -900,6 +900,14 @@ def _restoration(dtype, k: torch.Tensor, m: str, size=(H, W), single: bool = Fal
     return Result(y, rms(y, x) / rms(b, x))
 
 
+def _memory_layouts(run, b: torch.Tensor) -> Result:
+    """``run`` on ``b`` as it is, channels-last and non-contiguous: the largest difference from the first."""
+    ref = run(b)
+    cl = run(b.contiguous(memory_format=torch.channels_last))
+    nc = run(b.transpose(-1, -2).contiguous().transpose(-1, -2))
+    return Result(ref, max(max_abs(cl, ref), max_abs(nc, ref)))
+
+
 def _field_case(name: str, m: str, **kwargs):
     """``case`` for the field method ``m`` through :func:`torchdeblur.pipeline.deblur`."""
     return case(f"deconv/{m}/{name}", xfail=XFAIL_FIELD.get((m, name), ""), **kwargs)
@@ -916,22 +924,15 @@ for _m in METHODS:
         y = deblur(x, PSFField.from_kernels(delta_kernel(3).to(dtype).expand(3, 4, 3, 3), (H, W)), m)
         return Result(y, max_abs(y, x))
 
-    @_field_case("box-blur", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=2.0 if _mc else 1.2, dtype_bound=_dt)
-    def _(dtype, m=_m):
-        return _restoration(dtype, torch.full((7, 7), 1 / 49, dtype=torch.float64), m)
-
-    @_field_case("psf-larger-than-image", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.5, dtype_bound=_dt)
-    def _(dtype, m=_m):
-        return _restoration(dtype, asym_kernel(61), m)
-
-    @_field_case("psf-larger-than-its-region", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0,
-                 dtype_bound=_dt)
-    def _(dtype, m=_m):
-        return _restoration(dtype, asym_kernel(25, lead=(3, 4)), m)
-
-    @_field_case("noise-free", _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0, dtype_bound=_dt)
-    def _(dtype, m=_m):
-        return _restoration(dtype, asym_kernel(9), m)
+    for _name, _kernel, _bound in (
+        ("box-blur", lambda: torch.full((7, 7), 1 / 49, dtype=torch.float64), 2.0 if _mc else 1.2),
+        ("psf-larger-than-image", lambda: asym_kernel(61), 1.5),
+        ("psf-larger-than-its-region", lambda: asym_kernel(25, lead=(3, 4)), 1.0),
+        ("noise-free", lambda: asym_kernel(9), 1.0),
+    ):
+        @_field_case(_name, _m, reference="RMS vs sharp / RMS(blurred - sharp)", bound=_bound, dtype_bound=_dt)
+        def _(dtype, m=_m, kernel=_kernel):
+            return _restoration(dtype, kernel(), m)
 
     @_field_case("clipped-highlights", _m, reference="RMS vs sharp (clipped scene) / RMS(blurred - sharp)", bound=1.5,
                  dtype_bound=_dt)
@@ -982,10 +983,7 @@ for _m in METHODS:
                  bound=_same or 1e-6, dtype_bound=_dt)
     def _(dtype, m=_m):
         x, b, fld = _blurred(dtype, asym_kernel(5), channels=3, batch=2)
-        ref = deblur(b, fld, m)
-        cl = deblur(b.contiguous(memory_format=torch.channels_last), fld, m)
-        nc = deblur(b.transpose(-1, -2).contiguous().transpose(-1, -2), fld, m)
-        return Result(ref, max(max_abs(cl, ref), max_abs(nc, ref)))
+        return _memory_layouts(lambda y: deblur(y, fld, m), b)
 
     @_field_case("batch-mixing-fields", _m, reference="each image with its own field alone, max abs",
                  bound=_same or 1e-5, dtype_bound=_dt)
@@ -1120,10 +1118,7 @@ for _m in SINGLE_PSF:
              dtype_bound=_dt)
     def _(dtype, m=_m):
         x, b, k = _blurred_single(dtype, asym_kernel(5), channels=3, batch=2)
-        ref = deconvolve(b, k, m)
-        cl = deconvolve(b.contiguous(memory_format=torch.channels_last), k, m)
-        nc = deconvolve(b.transpose(-1, -2).contiguous().transpose(-1, -2), k, m)
-        return Result(ref, max(max_abs(cl, ref), max_abs(nc, ref)))
+        return _memory_layouts(lambda y: deconvolve(y, k, m), b)
 
 
 @case("deconv-psf/unsupervised_wiener/noise-free-circular", reference="RMS vs sharp / RMS(blurred - sharp)", bound=1.0)
