@@ -708,3 +708,32 @@ def test_cpu_and_cuda_agree():
                                    spatially_variant_blur_adjoint(x, field, border_type=border_type), rtol=0, atol=1e-12)
     hs = torch.stack([mild_homography(), torch.eye(3, dtype=torch.float64)])
     torch.testing.assert_close(projective_blur(x.cuda(), hs).cpu(), projective_blur(x, hs), rtol=0, atol=1e-10)
+
+
+def test_field_projective_blur_warps_by_the_fields_own_homographies():
+    """The exact blur of a psf_field field, rolling shutter included, is the one the dataset and
+    degrade used to build by integrating each row window's homographies again."""
+    import numpy as np
+
+    from torchdeblur.camera import Camera
+    from torchdeblur.data import hand_shake
+    from torchdeblur.errors import InputValueError
+    from torchdeblur.projective import field_projective_blur, projective_blur
+    from torchdeblur.psf import homographies, psf_field
+
+    log = hand_shake(duration=0.5, rms=(0.5, 0.5, 0.2), seed=3)
+    cam = Camera(focal_length_px=120.0, image_size=(37, 53), readout_time=0.02)
+    field = psf_field(log, cam, (0.2, 0.24), grid=(3, 2))
+    x = torch.rand(2, 3, 37, 53, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    rows = torch.stack([homographies(log, cam, field.times[i, 0].numpy() - cam.time_offset) for i in range(3)])
+    again = projective_blur(x, rows, field.weights[:, 0])
+    # each row's own integration fits its splines over another stretch of samples: 3.6e-6 apart
+    torch.testing.assert_close(field_projective_blur(x, field), again, rtol=0, atol=1e-5)
+    assert field.homographies.shape == (3, field.times.shape[-1], 3, 3)
+    global_cam = Camera(focal_length_px=120.0, image_size=(37, 53))
+    flat = psf_field(log, global_cam, (0.2, 0.24), grid=(2, 2))
+    one = homographies(log, global_cam, flat.times[0, 0].numpy())
+    torch.testing.assert_close(field_projective_blur(x, flat), projective_blur(x, one, flat.weights[0, 0]), rtol=0, atol=1e-5)
+    with pytest.raises(InputValueError, match="has no homographies"):
+        field_projective_blur(x, PSFField.from_kernels(flat.kernels, (37, 53)))
+    assert np.isfinite(field.homographies.numpy()).all()
