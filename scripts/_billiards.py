@@ -3,10 +3,13 @@
 ``imu.csv`` is ``timestamp, a_x, a_y, a_z, alpha_x, alpha_y, alpha_z`` (seconds on the frames'
 clock, m/s², gyro in rad/s): read with ``columns``, on its own clock. ``camera_matrix.csv`` is K
 at 1920 x 1440 in pixels: written as a profile with ``focal_length_px`` and ``principal_point``.
-``odometry.csv`` gives one timestamp and an exposure time (10 ms) per frame; which instant of the
-exposure a stamp marks is not given (:data:`STAMP`: taken as the middle, as the data's README
-does, until a calibration says otherwise). ``opencv_poses.csv`` holds ARKit's orientations in
-the OpenCV camera frame relative to the first frame.
+``opencv_poses.csv`` holds one timestamp per frame and ARKit's orientations in the OpenCV camera
+frame (relative to the first); ``odometry.csv`` the exposure time (10 ms). Frame ``rgb/k`` is
+``opencv_poses.csv`` row ``k``, which is ``odometry.csv`` row ``k + 1`` (the publishing code aligns
+"the second timestamp" with the first frame; across the 50 ms drop between odometry rows 22 and 23
+the frames agree with ``k + 1``, not ``k``: the research note of issue 29). Which instant of the
+exposure a stamp marks is not given (:data:`STAMP`: taken as the middle until a calibration says
+otherwise).
 """
 
 from __future__ import annotations
@@ -36,10 +39,11 @@ def frame_paths(data: Path = DATA) -> list:
 
 
 def frame_stamps(data: Path = DATA) -> tuple:
-    """``(stamps (60,), exposure)``: the frames' timestamps on the log's clock and their exposure, seconds."""
-    rows = np.genfromtxt(data / "odometry.csv", delimiter=",", skip_header=1)[:FRAMES]
-    exposure = float(np.unique(rows[:, 9])[0])
-    return rows[:, 0], exposure
+    """``(stamps (60,), exposure)``: the frames' timestamps on the log's clock (``opencv_poses.csv``
+    rows 0-59, the frames' own) and their exposure time, seconds."""
+    stamps = np.genfromtxt(data / "opencv_poses.csv", delimiter=",", skip_header=1)[:FRAMES, 0]
+    exposure = float(np.unique(np.genfromtxt(data / "odometry.csv", delimiter=",", skip_header=1)[:, 9])[0])
+    return stamps, exposure
 
 
 def exposure_starts(stamps: np.ndarray, exposure: float, stamp: str = STAMP) -> np.ndarray:
@@ -60,7 +64,8 @@ def write_profile(path: Path, data: Path = DATA, **values) -> Path:
 
 
 def poses(data: Path = DATA) -> tuple:
-    """``(times (M,), world_R_cam (M, 3, 3))`` from ``opencv_poses.csv`` (OpenCV camera frame)."""
+    """``(times (M,), world_R_cam (M, 3, 3))`` from ``opencv_poses.csv`` (OpenCV camera frame,
+    quaternions x, y, z, w; used with :data:`CAM_R_IMU` as they are)."""
     from scipy.spatial.transform import Rotation
 
     rows = np.genfromtxt(data / "opencv_poses.csv", delimiter=",", skip_header=1)

@@ -20,6 +20,7 @@ from .data.dataset import DegradationDataset
 from .psf.field import PSFField
 from .imu import ImuLog, read_imu
 from .photo.io import read_image
+from .evaluation.consistency import consistency
 from .evaluation.metrics import psnr, ssim
 from .motion import Motion, estimate_gyro_bias
 from .pipeline import Deblur, PipelineConfig, Restoration, deblur, restore
@@ -48,6 +49,7 @@ __all__ = [
     "Restoration",
     "SpatiallyVariantBlur",
     "calibrate",
+    "consistency",
     "deblur",
     "estimate_gyro_bias",
     "homographies",

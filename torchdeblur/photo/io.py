@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import struct
 import warnings
@@ -15,7 +16,7 @@ import numpy as np
 import torch
 
 from .._check import check_choice, check_float_tensor
-from ..errors import InputValueError, ShapeError, TorchDeblurWarning
+from ..errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 
 _EXIF_IFD = 0x8769
 _EXPOSURE_TIME = 33434
@@ -231,6 +232,44 @@ def read_image(path: Union[str, Path]) -> tuple:
     tensor = torch.from_numpy(arr.astype(np.float32))
     tensor = tensor[None] if tensor.ndim == 2 else tensor.permute(2, 0, 1).contiguous()
     return tensor, PhotoInfo(bits=bits, linear=linear, **info_fields)
+
+
+def read_burst(frames, name: str = "frames") -> tuple:
+    """The frames of a burst as one ``(N, C, H, W)`` float tensor and each one's :class:`PhotoInfo`.
+
+    Args:
+        frames: a list of image paths (each decoded once, :func:`read_image`), or an
+            ``(N, C, H, W)`` tensor or array of values in [0, 1] (their infos ``None``).
+        name: the argument's name, for messages.
+
+    Returns:
+        ``(frames (N, C, H, W), infos)``; ``infos`` a list of :class:`PhotoInfo` (paths) or ``None``.
+
+    Raises:
+        ShapeError: frames of different sizes or channel counts (all of them listed), a tensor
+            that is not ``(N, C, H, W)``.
+        InputTypeError: not a tensor, array or list of paths; not floating point.
+        InputValueError: values outside [0, 1] or not finite.
+    """
+    if isinstance(frames, (list, tuple)) and frames and all(isinstance(f, (str, Path)) for f in frames):
+        read = [read_image(f) for f in frames]
+        sizes = [tuple(x.shape) for x, _ in read]
+        if len(set(sizes)) > 1:
+            listed = ", ".join(f"{Path(f).name} {sz}" for f, sz in zip(frames, sizes))
+            raise ShapeError(f"`{name}` must all have one size and channel count (C, H, W), got {listed}")
+        return torch.stack([x for x, _ in read]), [i for _, i in read]
+    if isinstance(frames, np.ndarray):
+        frames = torch.from_numpy(frames)
+    if not isinstance(frames, torch.Tensor):
+        raise InputTypeError(f"`{name}` must be an (N, C, H, W) tensor or a list of image paths, got {type(frames).__name__}")
+    if frames.ndim != 4:
+        raise ShapeError(f"`{name}` must have shape (N, C, H, W), got {tuple(frames.shape)}")
+    if not frames.is_floating_point():
+        raise InputTypeError(f"`{name}` must be floating point in [0, 1], got dtype {frames.dtype}")
+    low, high = float(frames.min()), float(frames.max())
+    if not (math.isfinite(low) and math.isfinite(high)) or low < 0 or high > 1:
+        raise InputValueError(f"`{name}` must be finite values in [0, 1], got range [{low:.3g}, {high:.3g}]")
+    return frames, None
 
 
 def write_image(path: Union[str, Path], image: torch.Tensor, *, force: bool = False) -> Path:

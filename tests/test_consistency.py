@@ -1,0 +1,119 @@
+"""td.consistency: the restoration of one frame must predict the burst's others (no ground truth needed)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+import torchdeblur as td
+from _bursts import render_burst
+from _scenes import camera, photo
+from torchdeblur.errors import InputValueError, ShapeError, TorchDeblurWarning
+from torchdeblur.evaluation.consistency import ConsistencyScorer
+from torchdeblur.forward.views import BurstViews
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+SIZE, MARGIN, EXPOSURE = (120, 160), 40, 0.03
+TIMES = 0.5 + np.arange(4) / 30.0
+
+
+@pytest.fixture(scope="module")
+def burst():
+    """4 frames of 120 x 160 with 10-25 px of rolling-shutter blur, noise and JPEG; frame 1's truth."""
+    log = td.data.hand_shake(duration=1.5, rate=200, rms=(0.7, 0.7, 0.2), seed=2)
+    cam = replace(camera(SIZE, focal_px=300.0), readout_time=0.02)
+    scene = photo((SIZE[0] + 2 * MARGIN, SIZE[1] + 2 * MARGIN), "astronaut").float()
+    frames = render_burst(scene, log, cam, TIMES, EXPOSURE, margin=MARGIN, noise_sigma=0.005, jpeg_quality=90, seed=0)
+    truth = render_burst(scene, log, cam, [TIMES[0], TIMES[1]], 1e-6, margin=MARGIN)[1]
+    return log, cam, frames, truth
+
+
+def test_the_views_carry_the_reference_to_each_frame(burst):
+    """A point seen by frame 1 at its rows' start is where the gyro's homographies put it in frame 3."""
+    log, cam, _, _ = burst
+    views = BurstViews(log, cam, TIMES, EXPOSURE, reference=1)
+    assert views.frames == [0, 1, 2, 3] and views.view(1).motion_px < 1e-6
+    hs = views.view(3).homographies
+    mid = hs.shape[0] // 2
+    v = float((mid + 0.5) * SIZE[0] / hs.shape[0] - 0.5)  # the band's centre row in frame 3
+    p3 = torch.tensor([(SIZE[1] - 1) / 2, v, 1.0], dtype=torch.float64)
+    p1 = torch.linalg.solve(hs[mid], p3)
+    p1 = p1[:2] / p1[2]
+    t3 = TIMES[3] + cam.row_delay(v)
+    t1 = TIMES[1] + cam.row_delay(float(p1[1]))
+    expect = td.homographies(log, cam, [t1, t3])[1] @ torch.tensor([float(p1[0]), float(p1[1]), 1.0], dtype=torch.float64)
+    torch.testing.assert_close(expect[:2] / expect[2], p3[:2], rtol=0, atol=0.05)
+
+
+def test_the_views_adjoint_is_exact(burst):
+    log, cam, _, _ = burst
+    views = BurstViews(log, cam, TIMES, EXPOSURE, reference=1, grid=(2, 3))
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(1, 2, *SIZE, generator=g, dtype=torch.float64)
+    y = torch.rand(1, 2, *SIZE, generator=g, dtype=torch.float64)
+    lhs = float((views.forward(x, 3) * y).sum())
+    rhs = float((x * views.adjoint(y, 3)).sum())
+    assert abs(lhs - rhs) <= 1e-10 * abs(lhs)
+
+
+def test_it_ranks_truth_above_a_restoration_above_short_psfs_above_the_blurred_frame(burst):
+    log, cam, frames, truth = burst
+    scorer = ConsistencyScorer(frames, log, cam, TIMES, EXPOSURE, reference=1)
+    exposure = (TIMES[1], TIMES[1] + EXPOSURE)
+    true_psfs = td.psf_field(log, cam, exposure, grid=(3, 4))
+    short_psfs = td.psf_field(log, replace(cam, gyro_scale=0.8), exposure, grid=(3, 4))
+    scores = {name: scorer.score(x.clamp(0, 1)) for name, x in (
+        ("truth", truth), ("restored", td.deblur(frames[1], true_psfs, "hyper_laplacian")),
+        ("short", td.deblur(frames[1], short_psfs, "hyper_laplacian")), ("blurred", frames[1]))}
+    psnr = [scores[n].psnr_db for n in ("truth", "restored", "short", "blurred")]
+    assert psnr == sorted(psnr, reverse=True), psnr
+    corr = [scores[n].gradient_correlation for n in ("truth", "restored", "short", "blurred")]
+    assert corr[0] > corr[-1] and corr[1] > corr[3]
+    assert [r["index"] for r in scores["truth"].frames] == [0, 2, 3]
+    assert all(0.3 < r["used"] <= 1 for r in scores["truth"].frames)
+    assert "frame 1's restoration" in scores["truth"].summary() and "| 2 |" in scores["truth"].table()
+
+
+def test_every_candidate_is_scored_on_the_same_pixels(burst):
+    log, cam, frames, truth = burst
+    scorer = ConsistencyScorer(frames, log, cam, TIMES, EXPOSURE, reference=1)
+    a, b = scorer.score(truth), scorer.score(frames[1])
+    for j in (0, 2, 3):
+        assert torch.equal(a.images[j][2], b.images[j][2])
+    assert [r["used"] for r in a.frames] == [r["used"] for r in b.frames]
+
+
+def test_the_figure(burst, tmp_path):
+    log, cam, frames, truth = burst
+    score = td.consistency(truth, frames, log, cam, TIMES, EXPOSURE, reference=1)
+    assert score.plot(tmp_path / "c.png", frame=2).stat().st_size > 5000
+
+
+def test_frames_outside_the_log_are_left_out_and_named(burst):
+    log, cam, frames, truth = burst
+    inner = log.slice(TIMES[0] - 0.01, TIMES[2] + EXPOSURE + 0.03)
+    with pytest.warns(TorchDeblurWarning, match=r"frame\(s\) 3 are not scored"):
+        score = td.consistency(truth, frames, inner, cam, TIMES, EXPOSURE, reference=1)
+    assert [r["index"] for r in score.frames] == [0, 2] and 3 in score.left_out
+
+
+@pytest.mark.parametrize("change, error, match", [
+    (dict(reference=4), InputValueError, r"`reference` must be the index of one of the 4 frames, in \[0, 4\), got 4"),
+    (dict(reference=1.0), InputValueError, "`reference` must be the index of a frame"),
+    (dict(frame_times=TIMES[::-1]), InputValueError, "`frame_times`.*increasing.*time order"),
+    (dict(frame_times=TIMES[:3]), ShapeError, r"`frame_times` must have shape \(N,\) = \(4,\)"),
+    (dict(restored=torch.zeros(3, 60, 80)), ShapeError, r"`restored` must be one image of the frames' \(C, H, W\)"),
+    (dict(frames_cut=True), ShapeError, r"`frames` .* one size"),
+])
+def test_bad_input_names_the_argument(burst, tmp_path, change, error, match):
+    log, cam, frames, truth = burst
+    args = dict(restored=truth, frames=frames, frame_times=TIMES, reference=1)
+    if change.pop("frames_cut", False):
+        paths = [td.io.write_image(tmp_path / f"f{k}.png", f) for k, f in enumerate(frames)]
+        paths[2] = td.io.write_image(tmp_path / "small.png", frames[2][:, :60, :80])
+        args["frames"] = [str(p) for p in paths]
+    args.update(change)
+    with pytest.raises(error, match=match):
+        td.consistency(args["restored"], args["frames"], log, cam, args["frame_times"], EXPOSURE, args["reference"])

@@ -1,0 +1,336 @@
+"""A burst seen from one of its frames: how the reference frame's sharp image makes every other frame.
+
+The frames of a burst (a phone's burst or consecutive video frames) share one gyro log. The
+latent image of the *reference* frame ``k`` is the scene as its rows saw it at the start of their
+exposures. Frame ``j`` is that image carried to frame ``j``'s viewpoint (rotation only: the
+homography ``K R_j^T R_k K^-1`` per row band, each side at its own rows' times, a rolling shutter
+included) and blurred by frame ``j``'s own PSF field:
+
+``A_j x = blur_j(warp_j(x))``,  ``A_j^T y = warp_j^T(blur_j^T(y))``
+
+with the engine's spatially-variant blur and the exact adjoint of the bilinear warp (by autograd).
+:class:`BurstViews` holds, per frame, the row bands' homographies and the field, and optionally a
+small correction of the warp found from the frames themselves (:meth:`BurstViews.aligned`): the
+rotation model leaves out the camera's translation, whose parallax on a near scene is a few
+percent of the image motion, and a calibration's remaining error.
+
+Convention:
+    Frame times are the first row's exposure start on the camera clock (``camera.time_offset``
+    maps them onto the log's); ``warp_j`` maps reference pixels to frame ``j`` pixels
+    (``b(x) = x_ref(H^-1 x)``, :func:`~torchdeblur.forward.projective.projective_blur`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .._check import as_float64_array, check_increasing, check_int, check_positive
+from ..errors import ExposureError, InputValueError
+from ..motion.motion import Motion
+from ..psf.field import PSFField
+from ..psf.paths import psf_field
+from .blur import spatially_variant_blur, spatially_variant_blur_adjoint
+from .projective import projective_blur
+
+__all__ = ["BANDS", "FRAME_TIMES_AT", "BurstViews", "FrameView"]
+
+BANDS = 16
+"""Row bands of a frame, each with its own homography from the reference (rolling shutter)."""
+FRAME_TIMES_AT = ("start", "middle")
+"""What a frame time marks: the first row's exposure ``"start"``, or the ``"middle"`` of its exposure."""
+ALIGN_LEVELS = 4
+"""Pyramid levels (halvings) of the warp correction's Gauss-Newton, coarse to fine."""
+ALIGN_STEPS = 12
+"""Gauss-Newton steps per level."""
+ALIGN_LIMIT = 0.25
+"""Largest correction accepted, as a share of the image diagonal's worth of motion: beyond it the
+frames do not show the same scene (or the alignment diverged) and the warp is kept as the gyro gives it."""
+
+
+def _orientations(motion: Motion, times: np.ndarray) -> np.ndarray:
+    """``(n, 3, 3)`` camera orientations at ``times`` (any order), all in the frame of ``motion.span[0]``."""
+    flat = np.asarray(times, dtype=np.float64).ravel()
+    order = np.argsort(flat, kind="stable")
+    rot = np.empty((flat.size, 3, 3))
+    rot[order] = motion.trajectory(np.r_[motion.span[0], flat[order]]).rotations[1:]
+    return rot.reshape(np.shape(times) + (3, 3))
+
+
+@dataclass(frozen=True)
+class FrameView:
+    """One frame as the reference's latent image makes it.
+
+    Attributes:
+        index: the frame's index in the burst.
+        homographies: ``(R, 3, 3)`` float64, reference pixels to this frame's, per row band (band
+            ``r`` = rows ``r H / R <= v < (r + 1) H / R``), each at its rows' exposure start.
+        field: the frame's own :class:`~torchdeblur.psf.field.PSFField` on its own pixels.
+        blur_px: the longest path of that field, pixels.
+        motion_px: how far the reference's centre moves to this frame, pixels.
+        correction: ``(3, 3)`` float64 applied after the gyro's warp (``C H``), found from the
+            frames (:meth:`BurstViews.aligned`); the identity until then.
+    """
+
+    index: int
+    homographies: torch.Tensor
+    field: PSFField
+    blur_px: float
+    motion_px: float
+    correction: torch.Tensor
+
+
+class BurstViews:
+    """The frames of a burst as seen from its reference frame (see the module docstring).
+
+    Args:
+        log: :class:`~torchdeblur.imu.ImuLog` covering the frames.
+        camera: :class:`~torchdeblur.motion.camera.Camera` of the frames (their size).
+        frame_times: ``(N,)`` increasing, seconds on the camera clock.
+        exposure_time: seconds, the same for every frame.
+        reference: index ``k`` of the reference frame.
+        frame_times_at: :data:`FRAME_TIMES_AT`: a time marks the first row's exposure start
+            (default) or the exposure's middle (video timestamps often do).
+        grid: ``(gh, gw)`` of each frame's PSF field.
+        bands: row bands per frame (:data:`BANDS`).
+        frames: indices to build (default: every frame); the others are left out.
+
+    Raises:
+        InputValueError, ShapeError: malformed times, exposure, reference (named).
+        ExposureError: a frame to build lies outside the log (see :meth:`covered` to find them).
+
+    Example:
+        >>> from torchdeblur.imu import ImuLog
+        >>> from torchdeblur.motion.camera import Camera
+        >>> t = np.arange(101) * 0.01
+        >>> log = ImuLog(time=t, gyro=np.tile([0.0, 0.5, 0.0], (101, 1)))
+        >>> views = BurstViews(log, Camera(focal_length_px=100.0, image_size=(30, 40)), [0.2, 0.25, 0.3], 0.01, 1)
+        >>> round(views.view(2).motion_px, 1), round(views.view(1).motion_px, 6)
+        (2.5, 0.0)
+    """
+
+    def __init__(self, log, camera, frame_times, exposure_time: float, reference: int, *, frame_times_at: str = "start",
+                 grid: Tuple[int, int] = (4, 6), bands: int = BANDS, frames: Optional[Sequence[int]] = None):
+        t = as_float64_array(frame_times, "frame_times", ndim=1)
+        if t.size < 2:
+            raise InputValueError(f"`frame_times` must hold at least two frames (a burst), got {t.size}")
+        check_increasing(t, "frame_times", " (the frames must be given in time order)")
+        self.exposure_time = check_positive(exposure_time, "exposure_time")
+        if frame_times_at not in FRAME_TIMES_AT:
+            raise InputValueError(f"`frame_times_at` must be one of {FRAME_TIMES_AT}, got {frame_times_at!r}")
+        self.starts = t - (0.5 * self.exposure_time if frame_times_at == "middle" else 0.0)
+        self.reference = _check_reference(reference, t.size)
+        self.log, self.camera, self.grid = log, camera, grid
+        self.bands = check_int(bands, "bands", minimum=1)
+        wanted = list(range(t.size)) if frames is None else sorted(set(int(j) for j in frames) | {self.reference})
+        a = float(self.starts[wanted].min()) + camera.time_offset
+        b = float(self.starts[wanted].max()) + camera.time_offset + self.exposure_time + camera.readout_time
+        motion = Motion(log, camera, (a, b))
+        h, w = camera.image_size
+        self.rows = (np.arange(self.bands) + 0.5) * h / self.bands - 0.5
+        k_mat = torch.from_numpy(camera.K)
+        self._views = {}
+        for j in wanted:
+            hs = self._homographies(motion, j)
+            fld = psf_field(log, camera, (float(self.starts[j]), float(self.starts[j]) + self.exposure_time), grid=grid,
+                            motion=motion)
+            centre = torch.tensor([(w - 1) / 2, (h - 1) / 2, 1.0], dtype=torch.float64)
+            moved = hs[self.bands // 2] @ centre
+            self._views[j] = FrameView(j, hs, fld, fld.meta["max_displacement_px"],
+                                       float((moved[:2] / moved[2] - centre[:2]).norm()), torch.eye(3, dtype=torch.float64))
+        self._k = k_mat
+
+    def _homographies(self, motion: Motion, j: int) -> torch.Tensor:
+        """``(R, 3, 3)``: reference pixels to frame ``j``'s per row band, each side at its rows' start.
+
+        The reference row that a band sees is found by two fixed-point steps from the band's own row.
+        """
+        cam, k = self.camera, self.reference
+        off = cam.time_offset
+        kmat, kinv = cam.K, np.linalg.inv(cam.K)
+        w = cam.image_size[1]
+        r_j = _orientations(motion, self.starts[j] + off + cam.row_delay(self.rows))  # (R, 3, 3)
+        src_rows = self.rows.copy()
+        for _ in range(2):
+            r_k = _orientations(motion, self.starts[k] + off + cam.row_delay(np.clip(src_rows, 0, cam.image_size[0] - 1)))
+            hs = kmat @ np.swapaxes(r_j, -1, -2) @ r_k @ kinv
+            back = np.linalg.solve(hs, np.stack([np.full_like(self.rows, (w - 1) / 2), self.rows, np.ones_like(self.rows)],
+                                                axis=-1)[..., None])[..., 0]
+            src_rows = back[:, 1] / back[:, 2]
+        return torch.from_numpy(hs)
+
+    # ----- what it holds -----
+
+    @property
+    def frames(self) -> List[int]:
+        """The indices of the frames it built, in order (the reference among them)."""
+        return sorted(self._views)
+
+    def view(self, j: int) -> FrameView:
+        """The :class:`FrameView` of frame ``j``."""
+        if j not in self._views:
+            raise InputValueError(f"frame {j} is not one of the burst's views {self.frames}")
+        return self._views[j]
+
+    @staticmethod
+    def covered(log, camera, frame_times, exposure_time: float, frame_times_at: str = "start") -> Tuple[List[int], dict]:
+        """``(indices, reasons)``: the frames whose exposure (all rows) the log covers, and why the
+        others are not (:meth:`~torchdeblur.imu.ImuLog.require_span`'s message per index)."""
+        t = as_float64_array(frame_times, "frame_times", ndim=1)
+        starts = t - (0.5 * exposure_time if frame_times_at == "middle" else 0.0) + camera.time_offset
+        kept, reasons = [], {}
+        for j, s in enumerate(starts):
+            try:
+                log.require_span(s, s + exposure_time + camera.readout_time, name=f"frame {j}")
+                kept.append(j)
+            except ExposureError as exc:
+                reasons[j] = str(exc)
+        return kept, reasons
+
+    # ----- the operator -----
+
+    def warp(self, x: torch.Tensor, j: int) -> torch.Tensor:
+        """``(B, C, H, W)``: the reference image ``x`` carried to frame ``j``'s viewpoint (zero outside its view)."""
+        v = self.view(j)
+        hs = (v.correction @ v.homographies)[:, None]
+        return projective_blur(x, hs, torch.ones(self.bands, 1, dtype=torch.float64), border_type="constant")
+
+    def warp_adjoint(self, y: torch.Tensor, j: int) -> torch.Tensor:
+        """The exact adjoint of :meth:`warp` (the bilinear sampling's transpose, by autograd)."""
+        x = torch.zeros_like(y, requires_grad=True)
+        with torch.enable_grad():
+            out = self.warp(x, j)
+            (grad,) = torch.autograd.grad(out, x, grad_outputs=y)
+        return grad
+
+    def blur(self, x: torch.Tensor, j: int) -> torch.Tensor:
+        """Frame ``j``'s own blur of an image on its pixels."""
+        return spatially_variant_blur(x, self.view(j).field, border_type="replicate")
+
+    def blur_adjoint(self, y: torch.Tensor, j: int) -> torch.Tensor:
+        return spatially_variant_blur_adjoint(y, self.view(j).field, border_type="replicate")
+
+    def forward(self, x: torch.Tensor, j: int) -> torch.Tensor:
+        """``A_j x``: frame ``j`` as the reference image ``x`` makes it."""
+        return self.blur(self.warp(x, j), j)
+
+    def adjoint(self, y: torch.Tensor, j: int) -> torch.Tensor:
+        """``A_j^T y``."""
+        return self.warp_adjoint(self.blur_adjoint(y, j), j)
+
+    def visible(self, j: int, dtype=torch.float32) -> torch.Tensor:
+        """``(1, 1, H, W)``: 1 where all of frame ``j``'s blur at a pixel comes from inside the reference's view.
+
+        The blur of the warped ones over the blur of ones: the field's blur of a constant image is
+        not quite constant where the kernels change from cell to cell (a few percent for long blur).
+        """
+        h, w = self.camera.image_size
+        ones = torch.ones(1, 1, h, w, dtype=dtype)
+        return (self.blur(self.warp(ones, j), j) > (1 - 1e-3) * self.blur(ones, j)).to(dtype)
+
+    # ----- what the frames say -----
+
+    def aligned(self, frames: torch.Tensor, valid: Optional[torch.Tensor] = None) -> "BurstViews":
+        """A copy whose warps carry a correction found from the frames themselves.
+
+        For each frame ``j``, the *cross-blurred* images ``blur_j(warp_j(frame_k))`` and
+        ``blur_k(frame_j)`` both show the scene blurred by both frames' PSFs (the PSF of frame ``k``
+        taken on frame ``j``'s pixels, a close approximation where the fields vary slowly); an
+        affine map between them is fitted by robust Gauss-Newton on an image pyramid
+        (:data:`ALIGN_LEVELS`, :data:`ALIGN_STEPS`, Huber weights): the parallax of the camera's
+        translation and the calibration's remaining error, the same for any restoration.
+
+        Args:
+            frames: ``(N, C, H, W)`` linear-light frames (the views' size).
+            valid: ``(N, 1, H, W)`` pixels to use (e.g. not clipped), or ``None``.
+
+        Returns:
+            :class:`BurstViews` with each view's ``correction`` set (the reference's stays the identity).
+        """
+        out = object.__new__(BurstViews)
+        out.__dict__.update(self.__dict__)
+        out._views = dict(self._views)
+        k = self.reference
+        grey = frames.mean(dim=1, keepdim=True).to(torch.float32)
+        for j in self.frames:
+            if j == k:
+                continue
+            a = self.blur(self.warp(grey[k:k + 1], j), j)
+            b = self.blur(grey[j:j + 1], k)
+            use = self.visible(j)
+            if valid is not None:
+                use = use * valid[j:j + 1] * (self.warp(valid[k:k + 1].to(torch.float32), j) > 0.999)
+            t = _affine_alignment(a, b, use)
+            if t is not None:
+                out._views[j] = replace(self._views[j], correction=torch.linalg.inv(t) @ self._views[j].correction)
+        return out
+
+
+def _check_reference(reference, n: int) -> int:
+    if isinstance(reference, bool) or not isinstance(reference, (int, np.integer)):
+        raise InputValueError(f"`reference` must be the index of a frame (an int in [0, {n})), got {reference!r}")
+    if not 0 <= int(reference) < n:
+        raise InputValueError(f"`reference` must be the index of one of the {n} frames, in [0, {n}), got {reference}")
+    return int(reference)
+
+
+def _affine_alignment(a: torch.Tensor, b: torch.Tensor, use: torch.Tensor) -> Optional[torch.Tensor]:
+    """``(3, 3)`` float64 affine ``T`` with ``a(T x) = b(x)`` on the pixels ``use``, or ``None``
+    where it fails (too few pixels, or a correction past :data:`ALIGN_LIMIT`).
+
+    ``a``, ``b``, ``use``: ``(1, 1, H, W)``. Forward-additive Gauss-Newton over a pyramid, the
+    parameters in pixels of the full size (``T`` about the image centre).
+    """
+    h, w = a.shape[-2:]
+    p = torch.zeros(6, dtype=torch.float64)  # (a11 - 1, a12, a21, a22 - 1, tx, ty) about the centre
+    for level in range(ALIGN_LEVELS - 1, -1, -1):
+        s = 2 ** level
+        if min(h, w) // s < 16:
+            continue
+        al, bl, ul = (F.avg_pool2d(z, s) if s > 1 else z for z in (a, b, use))
+        ul = (ul > 0.999).to(al.dtype)
+        hl, wl = al.shape[-2:]
+        if float(ul.sum()) < 64:
+            continue
+        v, u = torch.meshgrid(torch.arange(hl, dtype=torch.float64), torch.arange(wl, dtype=torch.float64), indexing="ij")
+        cu, cv = (wl - 1) / 2, (hl - 1) / 2
+        x, y = u - cu, v - cv
+        gy, gx = torch.gradient(al[0, 0].to(torch.float64))
+        target = bl[0, 0].to(torch.float64)
+        for _ in range(ALIGN_STEPS):
+            m = p.clone()
+            m[4:] /= s
+            xs = (1 + m[0]) * x + m[1] * y + m[4] + cu
+            ys = m[2] * x + (1 + m[3]) * y + m[5] + cv
+            grid = torch.stack([xs / max(wl - 1, 1) * 2 - 1, ys / max(hl - 1, 1) * 2 - 1], dim=-1)[None].to(al.dtype)
+            warped = F.grid_sample(al, grid, mode="bilinear", padding_mode="zeros", align_corners=True)[0, 0].to(torch.float64)
+            inside = F.grid_sample(ul, grid, mode="bilinear", padding_mode="zeros", align_corners=True)[0, 0] > 0.999
+            mask = inside & (ul[0, 0] > 0.999)
+            if int(mask.sum()) < 64:
+                return None
+            gxw = F.grid_sample(gx[None, None].to(al.dtype), grid, align_corners=True)[0, 0].to(torch.float64)
+            gyw = F.grid_sample(gy[None, None].to(al.dtype), grid, align_corners=True)[0, 0].to(torch.float64)
+            r = (warped - target)[mask]
+            jac = torch.stack([gxw * x, gxw * y, gyw * x, gyw * y, gxw / s, gyw / s], dim=-1)[mask]
+            scale = 1.4826 * float((r - r.median()).abs().median()) + 1e-12
+            wgt = torch.clamp(1.345 * scale / r.abs().clamp_min(1e-12), max=1.0)
+            hess = jac.T @ (jac * wgt[:, None])
+            step = torch.linalg.lstsq(hess + 1e-9 * torch.eye(6, dtype=torch.float64) * hess.diagonal().mean(),
+                                      -(jac.T @ (wgt * r))[:, None]).solution[:, 0]
+            p = p + step
+            if float(step[4:].abs().max()) < 0.01 * s and float(step[:4].abs().max()) < 1e-5:
+                break
+    diag = math.hypot(h, w)
+    if float(p[4:].norm()) > ALIGN_LIMIT * diag or float(p[:4].abs().max()) > ALIGN_LIMIT:
+        return None
+    cu, cv = (w - 1) / 2, (h - 1) / 2
+    lin = torch.tensor([[1 + p[0], p[1]], [p[2], 1 + p[3]]], dtype=torch.float64)
+    t = torch.eye(3, dtype=torch.float64)
+    t[:2, :2] = lin
+    t[:2, 2] = p[4:] + torch.tensor([cu, cv], dtype=torch.float64) - lin @ torch.tensor([cu, cv], dtype=torch.float64)
+    return t
