@@ -31,11 +31,12 @@ import torch
 import torch.nn.functional as F
 
 from .._check import as_float64_array, check_increasing, check_int, check_positive
+from .._image import compute_dtype
 from ..errors import ExposureError, InputValueError
 from ..motion.motion import Motion
 from ..psf.field import PSFField
 from ..psf.paths import psf_field
-from .blur import spatially_variant_blur, spatially_variant_blur_adjoint
+from .engine import FieldOperator
 from .projective import projective_blur
 
 __all__ = ["BANDS", "FRAME_TIMES_AT", "BurstViews", "FrameView"]
@@ -48,6 +49,8 @@ ALIGN_LEVELS = 4
 """Pyramid levels (halvings) of the warp correction's Gauss-Newton, coarse to fine."""
 ALIGN_STEPS = 12
 """Gauss-Newton steps per level."""
+ALIGN_SIDE = 400
+"""Longest side, pixels, of the finest level the correction is fitted at."""
 ALIGN_LIMIT = 0.25
 """Largest correction accepted, as a share of the image diagonal's worth of motion: beyond it the
 frames do not show the same scene (or the alignment diverged) and the warp is kept as the gyro gives it."""
@@ -133,7 +136,6 @@ class BurstViews:
         motion = Motion(log, camera, (a, b))
         h, w = camera.image_size
         self.rows = (np.arange(self.bands) + 0.5) * h / self.bands - 0.5
-        k_mat = torch.from_numpy(camera.K)
         self._views = {}
         for j in wanted:
             hs = self._homographies(motion, j)
@@ -143,7 +145,7 @@ class BurstViews:
             moved = hs[self.bands // 2] @ centre
             self._views[j] = FrameView(j, hs, fld, fld.meta["max_displacement_px"],
                                        float((moved[:2] / moved[2] - centre[:2]).norm()), torch.eye(3, dtype=torch.float64))
-        self._k = k_mat
+        self._ops, self._visible = {}, {}
 
     def _homographies(self, motion: Motion, j: int) -> torch.Tensor:
         """``(R, 3, 3)``: reference pixels to frame ``j``'s per row band, each side at its rows' start.
@@ -208,12 +210,26 @@ class BurstViews:
             (grad,) = torch.autograd.grad(out, x, grad_outputs=y)
         return grad
 
+    def _operator(self, j: int, dtype: torch.dtype) -> FieldOperator:
+        """Frame ``j``'s field as one engine operator per compute dtype, built once (its kernel spectra cached)."""
+        key = (j, dtype)
+        if key not in self._ops:
+            fld = self.view(j).field
+            self._ops[key] = FieldOperator(fld.kernels[None].to(dtype), fld.image_size, dtype=dtype)
+        return self._ops[key]
+
     def blur(self, x: torch.Tensor, j: int) -> torch.Tensor:
-        """Frame ``j``'s own blur of an image on its pixels."""
-        return spatially_variant_blur(x, self.view(j).field, border_type="replicate")
+        """Frame ``j``'s own blur of an image ``(B, C, H, W)`` on its pixels (the edge replicated beyond them):
+        :func:`~torchdeblur.forward.blur.spatially_variant_blur` with the operator kept."""
+        cd = compute_dtype(x.dtype)
+        op = self._operator(j, cd)
+        return op.forward(op.pad(x.to(cd), "replicate")).to(x.dtype)
 
     def blur_adjoint(self, y: torch.Tensor, j: int) -> torch.Tensor:
-        return spatially_variant_blur_adjoint(y, self.view(j).field, border_type="replicate")
+        """The exact adjoint of :meth:`blur`."""
+        cd = compute_dtype(y.dtype)
+        op = self._operator(j, cd)
+        return op.pad_adjoint(op.adjoint(y.to(cd)), "replicate").to(y.dtype)
 
     def forward(self, x: torch.Tensor, j: int) -> torch.Tensor:
         """``A_j x``: frame ``j`` as the reference image ``x`` makes it."""
@@ -229,9 +245,11 @@ class BurstViews:
         The blur of the warped ones over the blur of ones: the field's blur of a constant image is
         not quite constant where the kernels change from cell to cell (a few percent for long blur).
         """
-        h, w = self.camera.image_size
-        ones = torch.ones(1, 1, h, w, dtype=dtype)
-        return (self.blur(self.warp(ones, j), j) > (1 - 1e-3) * self.blur(ones, j)).to(dtype)
+        if j not in self._visible:
+            h, w = self.camera.image_size
+            ones = torch.ones(1, 1, h, w)
+            self._visible[j] = self.blur(self.warp(ones, j), j) > (1 - 1e-3) * self.blur(ones, j)
+        return self._visible[j].to(dtype)
 
     # ----- what the frames say -----
 
@@ -254,7 +272,7 @@ class BurstViews:
         """
         out = object.__new__(BurstViews)
         out.__dict__.update(self.__dict__)
-        out._views = dict(self._views)
+        out._views, out._visible = dict(self._views), {}  # the operators (fields) are shared; the warps change
         k = self.reference
         grey = frames.mean(dim=1, keepdim=True).to(torch.float32)
         for j in self.frames:
@@ -288,7 +306,10 @@ def _affine_alignment(a: torch.Tensor, b: torch.Tensor, use: torch.Tensor) -> Op
     """
     h, w = a.shape[-2:]
     p = torch.zeros(6, dtype=torch.float64)  # (a11 - 1, a12, a21, a22 - 1, tx, ty) about the centre
-    for level in range(ALIGN_LEVELS - 1, -1, -1):
+    finest = 0
+    while max(h, w) // 2 ** finest > ALIGN_SIDE:  # the correction is smooth: fitted on a few hundred pixels a side
+        finest += 1
+    for level in range(finest + ALIGN_LEVELS - 1, finest - 1, -1):
         s = 2 ** level
         if min(h, w) // s < 16:
             continue
