@@ -24,6 +24,7 @@ from .evaluation.consistency import consistency
 from .evaluation.metrics import psnr, ssim
 from .motion import Motion, estimate_gyro_bias
 from .pipeline import Deblur, PipelineConfig, Restoration, deblur, restore
+from .pipeline.burst import BurstRestoration, restore_burst
 from .pipeline.plan import Plan, make_plan
 from .psf import homographies, psf_field, rasterize
 from .allocator import reuse_freed_memory
@@ -38,6 +39,7 @@ __all__ = [
     "errors",
     "io",
     "Calibration",
+    "BurstRestoration",
     "Camera",
     "Deblur",
     "DegradationDataset",
@@ -62,6 +64,7 @@ __all__ = [
     "read_image",
     "read_imu",
     "restore",
+    "restore_burst",
     "reuse_freed_memory",
     "spatially_variant_blur",
     "spatially_variant_blur_adjoint",

@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import List, Optional
 
@@ -119,6 +120,11 @@ def cmd_deblur(args) -> int:
 
     from .calibration.exif import setup_lines
 
+    if len(args.image) > 1:
+        return _deblur_burst(args)
+    if args.frame_times is not None or args.reference is not None or args.calibrate:
+        raise TorchDeblurError("--frame-times, --reference and --calibrate are for a burst: give two or more frames")
+    args.image = args.image[0]
     out, image, log, setup, exposure, info = _photo_and_motion(args)
     print("\n".join(setup_lines(setup, log, exposure)), flush=True)
     if args.explain:
@@ -130,6 +136,65 @@ def cmd_deblur(args) -> int:
     write_image(out, result.image[0] if result.image.ndim == 4 else result.image, force=args.force)
     print(f"wrote {out} (" + ", ".join(f"{k} {v:.2f} s" for k, v in result.seconds.items()) + ")")
     return 0
+
+
+def _deblur_burst(args) -> int:
+    """``deblur F1 F2 ... --frame-times FILE``: the reference frame restored from the whole burst."""
+    import numpy as np
+
+    from .calibration.exif import setup_lines
+    from .photo.io import read_burst, write_image
+    from .pipeline.burst import restore_burst
+
+    out = Path(args.output)
+    if not args.explain:
+        _check_output(out, args.force)
+    if args.frame_times is None:
+        raise TorchDeblurError("a burst needs each frame's time: pass --frame-times FILE (one per frame, seconds on the "
+                               "camera clock: each first row's exposure start, or its middle with --frame-times-at middle)")
+    times = np.atleast_1d(np.loadtxt(args.frame_times, comments="#", dtype=np.float64))
+    frames, infos = read_burst(list(args.image))
+    reference = _reference_index(args.reference, args.image)
+    first = infos[0 if reference is None else reference]
+    exposure_time = args.exposure_time if args.exposure_time is not None else first.exposure_time
+    if exposure_time is None:
+        raise TorchDeblurError("the frames have no EXIF exposure time: pass --exposure-time T (seconds)")
+    log = _read_log(args)
+    setup = _setup(args, tuple(frames.shape[-2:]), first)
+    if args.calibrate:
+        from .calibration import calibrate
+
+        cal = calibrate(log, setup.camera, frames=frames, frame_times=times, exposure_time=exposure_time,
+                        frame_times_at=args.frame_times_at)
+        print("calibration on the burst:\n" + cal.summary(), flush=True)
+        setup = replace(setup, camera=cal.camera)
+    k = 0 if reference is None else reference
+    start = float(times[k]) - (0.5 * exposure_time if args.frame_times_at == "middle" else 0.0)
+    print("\n".join(setup_lines(setup, log, (start, start + exposure_time))), flush=True)
+    if args.explain:
+        return 0
+    from .photo.color import resolve_linear
+
+    linear = resolve_linear({"auto": "auto", "on": True, "off": False}[args.linear], first)  # the files' encoding, decided once
+    result = restore_burst(frames, log, setup.camera, frame_times=times,
+                           exposure_time=exposure_time, reference=reference, frame_times_at=args.frame_times_at,
+                           linear=linear, **({} if args.iterations is None else {"num_iter": args.iterations}))
+    print(result)
+    write_image(out, result.image, force=args.force)
+    print(f"wrote {out} (" + ", ".join(f"{k} {v:.2f} s" for k, v in result.seconds.items()) + ")")
+    return 0
+
+
+def _reference_index(reference, images) -> Optional[int]:
+    """``--reference``: one of the frames' paths, or its index among them; ``None`` = the shortest blur."""
+    if reference is None:
+        return None
+    names = [str(p) for p in images]
+    if reference in names:
+        return names.index(reference)
+    if reference.isdigit() and int(reference) < len(names):
+        return int(reference)
+    raise TorchDeblurError(f"--reference {reference!r} is not one of the frames ({', '.join(names)}) nor an index among them")
 
 
 def cmd_degrade(args) -> int:
@@ -348,9 +413,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,dataset,psf,bench,evaluate,calibrate,demo}")
     sub.required = True
 
-    p = sub.add_parser("deblur", help="deblur a photo with its IMU log")
-    p.add_argument("image")
+    p = sub.add_parser("deblur", help="deblur a photo with its IMU log; or one frame of a burst from all of its frames")
+    p.add_argument("image", nargs="+", help="the photo; or the frames of a burst, in time order (then --frame-times)")
     _common(p)
+    p.add_argument("--frame-times", metavar="FILE", help="a burst: text file of each frame's time, one per line, seconds on "
+                   "the camera clock (the first row's exposure start, or see --frame-times-at)")
+    p.add_argument("--frame-times-at", default="start", choices=("start", "middle"),
+                   help="what a frame time marks: the first row's exposure start (default) or the exposure's middle")
+    p.add_argument("--reference", metavar="FRAME", help="a burst: the frame to restore (its path or index; default: the "
+                   "one whose blur is shortest)")
+    p.add_argument("--calibrate", action="store_true", help="a burst: fit time offset, readout and gyro scale on it first "
+                   "(td.calibrate) and restore with the fitted camera")
+    p.add_argument("--iterations", type=int, metavar="N", help="a burst: multi-frame Richardson-Lucy iterations "
+                   "(default: the library's, torchdeblur.pipeline.burst.BURST_ITERATIONS)")
     p.add_argument("-o", "--output", required=True, help="output image path")
     p.add_argument("--config", default="default", help="pipeline: default, fast, quality, seed, or a .yaml path")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")

@@ -253,6 +253,17 @@ class BurstViews:
 
     # ----- what the frames say -----
 
+    def corrected(self, j: int, t: Optional[torch.Tensor]) -> Optional["BurstViews"]:
+        """A copy whose frame ``j`` predictions are resampled by the affine ``t`` (``(3, 3)``: the
+        prediction ``p`` becomes ``p(t x)``), or ``None`` for ``t = None`` (an alignment that failed)."""
+        if t is None:
+            return None
+        out = object.__new__(BurstViews)
+        out.__dict__.update(self.__dict__)
+        out._views, out._visible = dict(self._views), {i: m for i, m in self._visible.items() if i != j}
+        out._views[j] = replace(self._views[j], correction=torch.linalg.inv(t) @ self._views[j].correction)
+        return out
+
     def aligned(self, frames: torch.Tensor, valid: Optional[torch.Tensor] = None) -> "BurstViews":
         """A copy whose warps carry a correction found from the frames themselves.
 
@@ -270,9 +281,7 @@ class BurstViews:
         Returns:
             :class:`BurstViews` with each view's ``correction`` set (the reference's stays the identity).
         """
-        out = object.__new__(BurstViews)
-        out.__dict__.update(self.__dict__)
-        out._views, out._visible = dict(self._views), {}  # the operators (fields) are shared; the warps change
+        out = self
         k = self.reference
         grey = frames.mean(dim=1, keepdim=True).to(torch.float32)
         for j in self.frames:
@@ -283,9 +292,7 @@ class BurstViews:
             use = self.visible(j)
             if valid is not None:
                 use = use * valid[j:j + 1] * (self.warp(valid[k:k + 1].to(torch.float32), j) > 0.999)
-            t = _affine_alignment(a, b, use)
-            if t is not None:
-                out._views[j] = replace(self._views[j], correction=torch.linalg.inv(t) @ self._views[j].correction)
+            out = out.corrected(j, _affine_alignment(a, b, use)) or out
         return out
 
 
