@@ -8,7 +8,8 @@ included) and blurred by frame ``j``'s own PSF field:
 
 ``A_j x = blur_j(warp_j(x))``,  ``A_j^T y = warp_j^T(blur_j^T(y))``
 
-with the engine's spatially-variant blur and the exact adjoint of the bilinear warp (by autograd).
+with the engine's spatially-variant blur and the exact adjoint of the bilinear warp (its weights
+spread back where they were read).
 :class:`BurstViews` holds, per frame, the row bands' homographies and the field, and optionally a
 small correction of the warp found from the frames themselves (:meth:`BurstViews.aligned`): the
 rotation model leaves out the camera's translation, whose parallax on a near scene is a few
@@ -37,7 +38,6 @@ from ..motion.motion import Motion
 from ..psf.field import PSFField
 from ..psf.paths import psf_field
 from .engine import FieldOperator
-from .projective import projective_blur
 
 __all__ = ["BANDS", "FRAME_TIMES_AT", "BurstViews", "FrameView"]
 
@@ -145,7 +145,7 @@ class BurstViews:
             moved = hs[self.bands // 2] @ centre
             self._views[j] = FrameView(j, hs, fld, fld.meta["max_displacement_px"],
                                        float((moved[:2] / moved[2] - centre[:2]).norm()), torch.eye(3, dtype=torch.float64))
-        self._ops, self._visible = {}, {}
+        self._ops, self._visible, self._samplers = {}, {}, {}
 
     def _homographies(self, motion: Motion, j: int) -> torch.Tensor:
         """``(R, 3, 3)``: reference pixels to frame ``j``'s per row band, each side at its rows' start.
@@ -196,19 +196,25 @@ class BurstViews:
 
     # ----- the operator -----
 
+    def _sampling(self, j: int) -> "_Bilinear":
+        """Where each pixel of frame ``j`` reads the reference (kept per frame until its warp changes)."""
+        if j not in self._samplers:
+            v = self.view(j)
+            self._samplers[j] = _Bilinear(torch.linalg.inv(v.correction @ v.homographies), self.camera.image_size)
+        return self._samplers[j]
+
     def warp(self, x: torch.Tensor, j: int) -> torch.Tensor:
-        """``(B, C, H, W)``: the reference image ``x`` carried to frame ``j``'s viewpoint (zero outside its view)."""
-        v = self.view(j)
-        hs = (v.correction @ v.homographies)[:, None]
-        return projective_blur(x, hs, torch.ones(self.bands, 1, dtype=torch.float64), border_type="constant")
+        """``(B, C, H, W)``: the reference image ``x`` carried to frame ``j``'s viewpoint (zero outside its view);
+        the reference itself is the identity."""
+        if j == self.reference:
+            return x
+        return self._sampling(j).forward(x)
 
     def warp_adjoint(self, y: torch.Tensor, j: int) -> torch.Tensor:
-        """The exact adjoint of :meth:`warp` (the bilinear sampling's transpose, by autograd)."""
-        x = torch.zeros_like(y, requires_grad=True)
-        with torch.enable_grad():
-            out = self.warp(x, j)
-            (grad,) = torch.autograd.grad(out, x, grad_outputs=y)
-        return grad
+        """The exact adjoint of :meth:`warp` (each bilinear weight spread back where it was read)."""
+        if j == self.reference:
+            return y
+        return self._sampling(j).adjoint(y)
 
     def _operator(self, j: int, dtype: torch.dtype) -> FieldOperator:
         """Frame ``j``'s field as one engine operator per compute dtype, built once (its kernel spectra cached)."""
@@ -261,6 +267,7 @@ class BurstViews:
         out = object.__new__(BurstViews)
         out.__dict__.update(self.__dict__)
         out._views, out._visible = dict(self._views), {i: m for i, m in self._visible.items() if i != j}
+        out._samplers = {i: m for i, m in self._samplers.items() if i != j}
         out._views[j] = replace(self._views[j], correction=torch.linalg.inv(t) @ self._views[j].correction)
         return out
 
@@ -294,6 +301,70 @@ class BurstViews:
                 use = use * valid[j:j + 1] * (self.warp(valid[k:k + 1].to(torch.float32), j) > 0.999)
             out = out.corrected(j, _affine_alignment(a, b, use)) or out
         return out
+
+
+class _Bilinear:
+    """Bilinear sampling of an image at fixed points, and its exact transpose.
+
+    Args:
+        inverse: ``(R, 3, 3)`` float64, each row band's map from the output's pixels to the
+            input's (band ``r`` = output rows ``r H / R <= v < (r + 1) H / R``).
+        size: ``(H, W)`` of input and output.
+
+    Sampling reads ``x`` at ``(u, v) = proj(inverse_r (col, row, 1))`` with the four neighbours'
+    bilinear weights, zero outside the input (``grid_sample``'s ``zeros`` with ``align_corners=True``,
+    on a grid computed once); :meth:`adjoint` adds each output value back onto the same four input
+    pixels with the same weights (a scatter, 5x faster than autograd's), so ``<forward(x), y> =
+    <x, adjoint(y)>`` to the rounding of the weights in the input's dtype.
+    """
+
+    def __init__(self, inverse: torch.Tensor, size: Tuple[int, int]):
+        h, w = size
+        bands = inverse.shape[0]
+        edges = [round(r * h / bands) for r in range(bands + 1)]
+        u = torch.arange(w, dtype=torch.float64)
+        coords = torch.empty(h, w, 2, dtype=torch.float64)
+        for r in range(bands):
+            r0, r1 = edges[r], edges[r + 1]
+            if r1 <= r0:
+                continue
+            vv, uu = torch.meshgrid(torch.arange(r0, r1, dtype=torch.float64), u, indexing="ij")
+            pts = torch.stack([uu, vv, torch.ones_like(uu)], dim=-1) @ inverse[r].T
+            coords[r0:r1] = pts[..., :2] / pts[..., 2:3]
+        self._grids = {}
+        flat = coords.reshape(-1, 2)
+        x0, y0 = torch.floor(flat[:, 0]), torch.floor(flat[:, 1])
+        self.size = (h, w)
+        self.fraction = (flat[:, 0] - x0, flat[:, 1] - y0)  # float64, (H W,) each
+        self.corner = (x0.clamp(-2, w + 1).to(torch.int32), y0.clamp(-2, h + 1).to(torch.int32))
+
+    def _grid(self, dtype) -> torch.Tensor:
+        """``(1, H, W, 2)`` ``grid_sample``'s normalised coordinates in ``dtype`` (kept for the dtype in use)."""
+        if dtype not in self._grids:
+            h, w = self.size
+            u = self.corner[0].to(torch.float64) + self.fraction[0]  # the sampling points again, exactly
+            v = self.corner[1].to(torch.float64) + self.fraction[1]
+            self._grids = {dtype: torch.stack([u * (2.0 / max(w - 1, 1)) - 1.0, v * (2.0 / max(h - 1, 1)) - 1.0],
+                                              dim=-1).view(1, h, w, 2).to(dtype)}
+        return self._grids[dtype]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        grid = self._grid(x.dtype).expand(x.shape[0], -1, -1, -1)
+        return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+
+    def adjoint(self, y: torch.Tensor) -> torch.Tensor:
+        b, c, h, w = y.shape
+        flat = y.reshape(b * c, h * w)
+        out = torch.zeros_like(flat)
+        fx, fy = (f.to(y.dtype) for f in self.fraction)
+        x0, y0 = (z.to(torch.int64) for z in self.corner)
+        for dy, wy in ((0, 1 - fy), (1, fy)):
+            for dx, wx in ((0, 1 - fx), (1, fx)):
+                xi, yi = x0 + dx, y0 + dy
+                inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
+                idx = torch.where(inside, yi * w + xi, 0)
+                out.scatter_add_(1, idx[None].expand(b * c, -1), flat * torch.where(inside, wx * wy, 0))
+        return out.view(b, c, h, w)
 
 
 def _check_reference(reference, n: int) -> int:

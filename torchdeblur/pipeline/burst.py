@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
 import torch
+import torch.nn.functional as F
 
 from .._check import check_int, check_positive
 from ..deconv.richardson_lucy import total_variation_curvature
@@ -50,6 +51,11 @@ BURST_ITERATIONS = 30
 """Multi-frame Richardson-Lucy iterations by default. Extrapolated as Biggs and Andrews (1997), the
 same bursts measured 0.5 dB worse at 20-30 iterations (28.11 against 28.58 dB on a 3-frame 360 x 480
 hand-shake burst): the total-variation step flips back and forth, and the extrapolation follows it."""
+LEVEL_SUPPORT = (64, 128, 256)
+"""Kernel sizes, px, from which a coarser starting level is added (0 levels below 64 px, 3 from 256 px):
+the rule the single photo's Richardson-Lucy measured on long blur."""
+COARSE_ITERATIONS = {True: 30, False: 15}
+"""Iterations at the coarsest level (``True``) and at the other coarse ones."""
 ROBUST_SCALE = 6.0
 """Residual, in multiples of a frame's own noise level, at which its Cauchy weight is one half."""
 ROBUST_FROM = 8
@@ -101,7 +107,7 @@ def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, reference: Optional[int] = None,
                   frame_times_at: str = "start", linear="auto", num_iter: int = BURST_ITERATIONS,
                   weight: Optional[float] = None, max_frames: Optional[int] = None, time_budget: Optional[float] = None,
-                  robust: bool = True, grid=(3, 4), callback=None) -> BurstRestoration:
+                  robust: bool = True, grid=(3, 4), levels="auto", callback=None) -> BurstRestoration:
     """One sharp frame (the reference's viewpoint and row times) from N blurred frames of a burst.
 
     Args:
@@ -126,6 +132,9 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         robust: Cauchy weights per pixel (a frame that disagrees loses weight where it
             disagrees); ``False``: every visible pixel weighs 1.
         grid: ``(gh, gw)`` of each frame's PSF field.
+        levels: coarser levels the solve starts from (each half the size of the next: the long
+            blur's low frequencies converge there for a fraction of the cost); ``"auto"``: from
+            the kernels' support (:data:`LEVEL_SUPPORT`), ``0``: none.
         callback: ``callback(iteration, x)`` with the linear estimate ``(1, C, H, W)``.
 
     Returns:
@@ -180,13 +189,19 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
     if not order:
         raise InputValueError("no other frame of the burst lies inside the IMU log: restore the reference with td.restore")
     linearise = resolve_linear(linear, None if infos is None else infos[reference])
+    used_frames = [reference] + order
     views = BurstViews(log, camera, frame_times, exposure_time, reference, frame_times_at=frame_times_at, grid=grid,
-                       frames=[reference] + order)
+                       frames=used_frames)
     y = stack.to(torch.float32)
     y = srgb_to_linear(y) if linearise else y
     trusted = {j: saturation_mask(y[j:j + 1], "auto") for j in range(n)}  # None where nothing is clipped
     seconds["views"] = time.perf_counter() - t0
     sigma = float(noise_level(y[reference:reference + 1]).max())
+    support = max(views.view(j).field.kernel_size for j in used_frames)
+    if levels == "auto":
+        levels = next((i for i, top in enumerate(LEVEL_SUPPORT) if support < top), len(LEVEL_SUPPORT))
+    else:
+        levels = check_int(levels, "levels", minimum=0)
     if weight is None:
         weight = REGULARISERS["richardson_lucy"](sigma)["weight"]
         decisions.append(Decision("prior", f"TV {weight:.4f}", f"the single photo's rule from the reference's noise "
@@ -195,8 +210,24 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         weight = check_positive(weight, "weight", strict=False)
         decisions.append(Decision("prior", f"TV {weight:.4f}", "given"))
     t1 = time.perf_counter()
+    init = None
+    h, w = camera.image_size
+    for level in range(levels, 0, -1):  # a coarse start: the long blur's low frequencies for a fraction of the cost
+        size = (max(1, round(h / 2 ** level)), max(1, round(w / 2 ** level)))
+        coarse = BurstViews(log, camera.resized(size), frame_times, exposure_time, reference, frame_times_at=frame_times_at,
+                            grid=grid, frames=used_frames)
+        yl = F.interpolate(y, size=size, mode="area")
+        tl = {j: saturation_mask(yl[j:j + 1], "auto") for j in range(n)}
+        start = None if init is None else F.interpolate(init, size=size, mode="bilinear", align_corners=False)
+        init = _iterate(coarse, yl, tl, reference, order, weight, COARSE_ITERATIONS[level == levels], robust, sigma, None,
+                        [], None, init=start)[0]
+    if levels:
+        decisions.append(Decision("levels", levels, (
+            f"kernels up to {support} px: started from {levels} coarser level(s) (1/{2 ** levels} to 1/2 size, "
+            f"{COARSE_ITERATIONS[True]} iterations at the coarsest, {COARSE_ITERATIONS[False]} at the others)")))
+        init = F.interpolate(init, size=(h, w), mode="bilinear", align_corners=False)
     x, used, wmeans, gains = _iterate(views, y, trusted, reference, order, weight, num_iter, robust, sigma, time_budget,
-                                      decisions, callback)
+                                      decisions, callback, init=init)
     seconds["deconvolution"] = time.perf_counter() - t1
     for j in order:
         if j not in used:
@@ -210,15 +241,17 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
 
 
 def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: List[int], weight: float, num_iter: int,
-             robust: bool, sigma: float, time_budget: Optional[float], decisions: list, callback):
-    """The multi-frame Richardson-Lucy loop; returns ``(x, frames used, mean weights, gains)``."""
+             robust: bool, sigma: float, time_budget: Optional[float], decisions: list, callback,
+             init: Optional[torch.Tensor] = None):
+    """The multi-frame Richardson-Lucy loop from ``init`` (default: the reference frame); returns
+    ``(x, frames used, mean weights, gains)``."""
     eps = torch.finfo(y.dtype).eps
     frames = [k] + list(order)
     data = {j: y[j:j + 1] for j in frames}
     see = {j: views.visible(j) for j in frames}
     w = {j: see[j].expand_as(data[j]).clone() for j in frames}
     gain = {j: torch.ones(1, y.shape[1], 1, 1, dtype=y.dtype) for j in frames}
-    x = data[k].clamp_min(eps).clone()
+    x = (data[k] if init is None else init).clamp_min(eps).clone()
     noise = {j: max(float(noise_level(data[j]).max()), 1e-4) for j in frames}
 
     def norm_of(fs):
