@@ -3,7 +3,9 @@
 Each frame is rendered with :func:`torchdeblur.projective_blur` from one sharp scene and the
 camera's true motion (the IMU log read with the *true* time offset, readout and gyro scale), one
 homography set per band of rows (rolling shutter). The scene is rendered on a canvas ``margin``
-pixels larger on every side and cropped, so the borders show scene content, not a reflection.
+pixels larger on every side and cropped, so the borders show scene content; beyond the canvas
+the warps read its reflection, which is as static a scene as the canvas (frames that turn far
+from the first see mirrored content at one side, and it matches like any other).
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ def render_burst(
     noise_sigma: float = 0.0,
     jpeg_quality: Optional[int] = None,
     seed: int = 0,
+    samples_per_pixel: float = SAMPLES_PER_PIXEL,
+    dtype: torch.dtype = torch.float64,
+    window_only: bool = False,
 ) -> torch.Tensor:
     """Blurred frames ``(N, C, H, W)`` in [0, 1] of ``scene`` seen by ``camera`` moving as ``log`` says.
 
@@ -52,6 +57,12 @@ def render_burst(
         noise_sigma: standard deviation of the Gaussian noise added before 8-bit quantisation.
         jpeg_quality: Pillow JPEG quality of a round trip; ``None`` = no compression.
         seed: of the noise.
+        samples_per_pixel: homographies per pixel of the longest blur path (bilinear splats
+            need about one; the default is generous for small frames).
+        dtype: of the warps (``torch.float32`` halves the time of 1920 x 1080 frames).
+        window_only: warp only the frame's own pixels out of the canvas (the same sum as
+            ``projective_blur``: bilinear, reflected beyond the canvas, ``1 / S`` per homography),
+            so that a wide ``margin`` costs nothing but the scene's size.
 
     Returns:
         ``(N, C, H, W)`` float32 frames; quantised to 8 bits when ``noise_sigma`` or
@@ -61,12 +72,12 @@ def render_burst(
     hc, wc = h + 2 * margin, w + 2 * margin
     canvas = replace(camera, image_size=(hc, wc), principal_point=None)
     t = np.asarray(frame_times, dtype=np.float64) + camera.time_offset
-    edges = np.unique(np.r_[np.arange(0, hc, ROWS_PER_BAND), hc])
-    centres = 0.5 * (edges[:-1] + edges[1:] - 1) - margin
+    edges = np.unique(np.r_[np.arange(0, h if window_only else hc, ROWS_PER_BAND), h if window_only else hc])
+    centres = 0.5 * (edges[:-1] + edges[1:] - 1) - (0 if window_only else margin)
     delays = camera.row_delay(np.clip(centres, 0, h - 1))
     motion = Motion(log, canvas, (t[0], t[-1] + exposure_time + camera.readout_time))
     rate = float(np.abs(motion.angular_velocity(np.linspace(t[0], t[-1] + exposure_time, 200))).max())
-    samples = max(2, int(np.ceil(SAMPLES_PER_PIXEL * rate * exposure_time * camera.focal_px * 1.5)) + 1)
+    samples = max(2, int(np.ceil(samples_per_pixel * rate * exposure_time * camera.focal_px * 1.5)) + 1)
     offsets = np.linspace(0.0, exposure_time, samples)
     k = canvas.K
     gen = np.random.default_rng(seed)
@@ -76,10 +87,12 @@ def render_burst(
         order = np.argsort(times, kind="stable")
         rot = np.empty((times.size, 3, 3))
         rot[order] = motion.trajectory(np.r_[t[0], times[order]]).rotations[1:]
-        hom = k @ np.swapaxes(rot, -1, -2) @ np.linalg.inv(k)
-        blurred = projective_blur(scene.to(torch.float64), torch.from_numpy(hom.reshape(len(delays), samples, 3, 3)),
-                                  rows=edges)
-        frame = blurred[0, :, margin:margin + h, margin:margin + w].numpy()
+        hom = (k @ np.swapaxes(rot, -1, -2) @ np.linalg.inv(k)).reshape(len(delays), samples, 3, 3)
+        if window_only:
+            frame = _window_blur(scene.to(dtype), hom, edges, margin, (h, w)).to(torch.float64)[0].numpy()
+        else:
+            blurred = projective_blur(scene.to(dtype), torch.from_numpy(hom), rows=edges).to(torch.float64)
+            frame = blurred[0, :, margin:margin + h, margin:margin + w].numpy()
         if noise_sigma > 0 or jpeg_quality is not None:
             frame = np.clip(np.round((frame + noise_sigma * gen.standard_normal(frame.shape)) * 255), 0, 255).astype(np.uint8)
             if jpeg_quality is not None:
@@ -87,6 +100,33 @@ def render_burst(
             frame = frame.astype(np.float64) / 255.0
         frames.append(torch.from_numpy(frame.astype(np.float32)))
     return torch.stack(frames)
+
+
+def _window_blur(scene: torch.Tensor, hom: np.ndarray, edges: np.ndarray, margin: int, size, chunk: int = 32) -> torch.Tensor:
+    """``(1, C, H, W)``: ``projective_blur`` of the canvas ``scene`` ``(1, C, H + 2 m, W + 2 m)`` by the
+    canvas homographies ``hom`` ``(R, S, 3, 3)`` (band ``r`` = frame rows ``edges[r] .. edges[r + 1]``),
+    computed at the frame's pixels only (canvas pixel = frame pixel + ``margin``)."""
+    import torch.nn.functional as F
+
+    h, w = size
+    _, c, hc, wc = scene.shape
+    inv = torch.from_numpy(np.linalg.inv(hom))  # canvas pixels at t -> canvas pixels at t0, float64
+    out = torch.zeros(1, c, h, w, dtype=scene.dtype)
+    u = torch.arange(w, dtype=torch.float64) + margin
+    for r, (r0, r1) in enumerate(zip(edges[:-1], edges[1:])):
+        v = torch.arange(r0, r1, dtype=torch.float64) + margin
+        pts = torch.stack(torch.broadcast_tensors(u[None, :], v[:, None], torch.ones(1, 1, dtype=torch.float64)), -1)
+        acc = torch.zeros(1, c, r1 - r0, w, dtype=scene.dtype)
+        for s0 in range(0, inv.shape[1], chunk):
+            q = torch.einsum("sij,hwj->shwi", inv[r, s0:s0 + chunk], pts)
+            xy = q[..., :2] / q[..., 2:3]
+            grid = torch.stack([2 * xy[..., 0] / (wc - 1) - 1, 2 * xy[..., 1] / (hc - 1) - 1], -1).to(scene.dtype)
+            n = grid.shape[0]
+            warped = F.grid_sample(scene, grid.reshape(1, n * (r1 - r0), w, 2), mode="bilinear", padding_mode="reflection",
+                                   align_corners=True)
+            acc += warped.reshape(1, c, n, r1 - r0, w).sum(2)
+        out[:, :, r0:r1] = acc / inv.shape[1]
+    return out
 
 
 def _jpeg(frame: np.ndarray, quality: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""td.calibrate: time offset, readout and gyro scale from a tiny rendered burst, and from real poses."""
+"""td.calibrate: time offset, readout and gyro scale from a tiny rendered burst, matches of a moving camera, and poses."""
 
 from dataclasses import replace
 
@@ -39,15 +39,22 @@ def burst():
     return log, cam, frames, times
 
 
+@pytest.fixture(scope="module")
+def offset_and_scale(burst):
+    """The burst calibrated for time offset and gyro scale only (several tests inspect it)."""
+    log, cam, frames, times = burst
+    return td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=("time_offset", "gyro_scale"))
+
+
 def test_recovers_time_offset_readout_and_gyro_scale(burst, tmp_path):
     log, cam, frames, times = burst
     cal = td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE)
     assert cal.improved and cal.fitted == ("time_offset", "readout_time", "gyro_scale")
-    assert abs(cal.camera.time_offset - TRUE["time_offset"]) < 1e-3  # measured 12.39 +- 0.34 ms
-    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 1.5e-3  # measured 19.14 +- 0.65 ms
-    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01  # measured 1.1516 +- 0.0022
+    assert abs(cal.camera.time_offset - TRUE["time_offset"]) < 1e-3  # measured 12.15 +- 0.10 ms
+    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 1.5e-3  # measured 19.68 +- 0.18 ms
+    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01  # measured 1.1499 +- 0.0008
     before, after = cal.residual_px
-    assert after < 0.2 * before and after < 1.0  # measured 3.1 -> 0.32 px
+    assert after < 0.2 * before and after < 1.0  # measured 3.00 -> 0.08 px
     for name in cal.fitted:
         assert 0 < cal.uncertainty[name] < {"gyro_scale": 0.01}.get(name, 1e-3)
     assert [(p["i"], p["j"]) for p in cal.pairs] == [(0, 1), (1, 2), (2, 3)]
@@ -58,12 +65,11 @@ def test_recovers_time_offset_readout_and_gyro_scale(burst, tmp_path):
     assert "readout_time" in cal.summary() and "| 0 | 1 |" in cal.table()
 
 
-def test_without_the_readout_the_offset_absorbs_half_of_it(burst):
+def test_without_the_readout_the_offset_absorbs_half_of_it(offset_and_scale):
     """A rolling shutter fitted as global: the mid-frame time is what the matches pin down."""
-    log, cam, frames, times = burst
-    cal = td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=("time_offset", "gyro_scale"))
+    cal = offset_and_scale
     mid = TRUE["time_offset"] + TRUE["readout_time"] / 2
-    assert abs(cal.camera.time_offset - mid) < 2e-3  # measured 21.6 ms against 22
+    assert abs(cal.camera.time_offset - mid) < 2e-3  # measured 21.2 ms against 22
     assert cal.camera.readout_time == 0.0 and "readout_time" not in cal.values
 
 
@@ -101,7 +107,7 @@ def test_a_pair_with_too_few_matches_is_left_out_with_a_warning(burst, index, ki
         assert text.startswith(f"frames {i} and {j} share too few feature matches: 0 matched, 0 consistent"), text
         assert f"left out of the fit ({3 - len(skipped)} of 3 pairs used)" in text
     assert cal.improved and cal.meta["skipped_pairs"] == skipped
-    # measured (grey / noise): 11.90 / 13.04 ms, 20.05 / 17.72 ms, 1.1526 / 1.1545
+    # measured (grey / noise): 11.84 / 12.40 ms, 20.04 / 19.56 ms, 1.1513 / 1.1496
     assert abs(cal.camera.time_offset - TRUE["time_offset"]) < 1.5e-3
     assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 3e-3
     assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.01
@@ -122,7 +128,7 @@ def test_no_pair_with_enough_matches_names_every_pair(burst):
         td.calibrate(log, cam, frames=grey, frame_times=times, exposure_time=EXPOSURE)
     assert "frames 1 and 2 share too few" in str(info.value) and "frames 2 and 3 share too few" in str(info.value)
     with pytest.raises(CalibrationError, match="^frames 0 and 1 share too few feature matches: 0 matched, 0 consistent "
-                                               "with one homography \\(need MIN_MATCHES = 12\\)"):
+                                               "with the motion \\(need MIN_MATCHES = 12\\)"):
         td.calibrate(log, cam, frames=grey[:2], frame_times=times[:2], exposure_time=EXPOSURE)
 
 
@@ -142,10 +148,10 @@ def test_frame_times_outside_the_log(burst):
         td.calibrate(log, cam, frames=frames, frame_times=times + 5.0, exposure_time=EXPOSURE)
 
 
-def test_a_fit_that_does_not_lower_the_residual_keeps_the_input(burst):
+def test_a_fit_that_does_not_lower_the_residual_keeps_the_input(burst, offset_and_scale):
     log, cam, frames, times = burst
     fit = ("time_offset", "gyro_scale")
-    first = td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=fit)
+    first = offset_and_scale
     with pytest.warns(TorchDeblurWarning, match="did not lower the residual"):
         again = td.calibrate(log, first.camera, frames=frames, frame_times=times, exposure_time=EXPOSURE, fit=fit)
     assert not again.improved and again.camera == first.camera
@@ -305,9 +311,143 @@ def test_frames_the_log_does_not_cover_are_left_out_with_a_warning():
     with pytest.warns(TorchDeblurWarning, match=r"frame\(s\) 0, 5 of 6 are left out of the calibration"):
         cal = td.calibrate(inner, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, search=search)
     assert cal.meta["frames_used"] == [1, 2, 3, 4] and [(p["i"], p["j"]) for p in cal.pairs] == [(1, 2), (2, 3), (3, 4)]
-    assert cal.improved and abs(cal.camera.time_offset - TRUE["time_offset"]) < 2e-3  # measured 12.58 ms
-    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 2e-3  # measured 19.10 ms
-    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.02  # measured 1.1522
+    assert cal.improved and abs(cal.camera.time_offset - TRUE["time_offset"]) < 2e-3  # measured 12.11 ms
+    assert abs(cal.camera.readout_time - TRUE["readout_time"]) < 2e-3  # measured 19.99 ms
+    assert abs(cal.camera.gyro_scale / TRUE["gyro_scale"] - 1) < 0.02  # measured 1.1501
     with pytest.raises(ExposureError, match=r"5 of the 6 frames lie outside the log"):
         td.calibrate(log.slice(times[1] - search, times[1] + search + 0.07), cam, frames=frames, frame_times=times,
                      exposure_time=EXPOSURE, search=search)
+
+
+# ----- issue 29: blurred frames, the parallax-free fit, video stamps, bad input -----
+
+
+def test_the_default_fit_of_a_turning_camera_is_rotation_only(offset_and_scale):
+    """``residual="auto"``: the rendered bursts only turn, so the rotation-only fit is kept (the
+    parallax-free one's median residual is lower: one component of the two)."""
+    cal = offset_and_scale
+    assert cal.meta["residual"] == "rotation" and cal.meta["residual_asked"] == "auto"
+    med = cal.meta["median_errors_px"]
+    assert med["rotation"] < 1.0 and med["epipolar"] < med["rotation"]  # measured 0.05 and 0.03 px
+    assert "(prediction error)" in cal.summary().splitlines()[0]
+
+
+def _moving_camera_matches(scale=1.1, noise=0.3, seed=0):
+    """Matches of a camera that turns about a point 30 cm behind it (a wrist, an elbow: it moves
+    about 0.3 m per radian, as the real iPhone video's 0.4 m) with the gyro read ``1 / scale``
+    short, scene 1.5-4 m away: ``(model, params, pairs)`` for the frame fit."""
+    from torchdeblur.calibration.fit import _Params
+    from torchdeblur.calibration.model import _FrameModel
+
+    rng = np.random.default_rng(seed)
+    log = shake(duration=1.5, amplitude=6.0)  # up to about 4 rad/s: 5-8 deg between frames
+    cam = camera((480, 640), focal_px=500.0)
+    times = 0.3 + np.arange(6) / 30.0
+    model = _FrameModel(log, cam, times, 0.0)
+    hs = model.homographies(replace(cam, gyro_scale=scale))[:, 0, 0]  # (N, 3, 3): no exposure, no readout
+    kinv = np.linalg.inv(cam.K)
+    rot_t = [kinv @ h @ cam.K for h in hs]  # R_k^T
+    pivot = np.array([0.0, 0.0, -0.3])
+    centres = [pivot - rt.T @ pivot for rt in rot_t]  # c_k = P - R_k P: the pivot stays put
+    pairs = []
+    for i in range(len(times) - 1):
+        src = rng.uniform([60, 60], [580, 420], (150, 2))
+        ray = (rot_t[i].T @ (kinv @ np.c_[src, np.ones(len(src))].T)).T
+        points = centres[i] + rng.uniform(1.5, 4.0, (len(src), 1)) * ray / ray[:, 2:3]
+        q = (cam.K @ rot_t[i + 1] @ (points - centres[i + 1]).T).T
+        dst = q[:, :2] / q[:, 2:3] + rng.normal(0, noise, (len(src), 2))
+        pairs.append((i, i + 1, src, dst, np.ones(len(src)), np.tile(np.eye(2), (len(src), 1, 1))))
+    return model, _Params(cam, ("time_offset", "gyro_scale")), pairs
+
+
+def test_a_moving_camera_needs_the_parallax_free_fit():
+    """The rotation-only fit reads the parallax of a moving camera as gyro scale; the epipolar one
+    recovers it, and ``"auto"`` keeps the epipolar one."""
+    from torchdeblur.calibration.frames import _Fit
+
+    model, params, pairs = _moving_camera_matches(scale=1.1)
+    fitter = _Fit(model, params, 500.0)
+    found = {}
+    for residual in ("rotation", "epipolar", "auto"):
+        res, kept, counts, used, med = fitter.choose(pairs, [params.x0()], residual)
+        found[residual] = (params.camera_at(res.x), used, med)
+    assert abs(found["epipolar"][0].gyro_scale / 1.1 - 1) < 0.01, found["epipolar"]  # measured 1.0968
+    assert abs(found["epipolar"][0].time_offset) < 1e-3
+    assert abs(found["rotation"][0].gyro_scale / 1.1 - 1) > 0.02, found["rotation"]  # measured 1.209
+    assert found["auto"][1] == "epipolar" and found["auto"][0] == found["epipolar"][0]
+
+
+def test_frame_times_at_the_middle_of_the_exposure(burst, offset_and_scale):
+    """Stamps half an exposure late, read as the middle: the same calibration as the starts."""
+    log, cam, frames, times = burst
+    fit = ("time_offset", "gyro_scale")
+    start = offset_and_scale
+    middle = td.calibrate(log, cam, frames=frames, frame_times=times + EXPOSURE / 2, exposure_time=EXPOSURE, fit=fit,
+                          frame_times_at="middle")
+    assert middle.meta["frame_times_at"] == "middle"
+    assert abs(middle.camera.time_offset - start.camera.time_offset) < 1e-6
+    assert abs(middle.camera.gyro_scale - start.camera.gyro_scale) < 1e-6
+    with pytest.raises(td.errors.InputValueError, match="`frame_times_at` must be one of 'start', 'middle', got 'end'"):
+        td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, frame_times_at="end")
+    with pytest.raises(td.errors.InputValueError, match="`residual` must be one of"):
+        td.calibrate(log, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE, residual="homography")
+
+
+def test_frames_out_of_time_order_are_refused(burst):
+    log, cam, frames, times = burst
+    order = [0, 2, 1, 3]
+    with pytest.raises(td.errors.InputValueError, match=r"`frame_times` must be strictly increasing, but frame_times\[2\] .* "
+                                                        r"\(unsorted.*the frames must be given in the order they were taken"):
+        td.calibrate(log, cam, frames=frames[order], frame_times=times[order], exposure_time=EXPOSURE)
+
+
+def test_frames_of_different_sizes_are_refused(burst, tmp_path):
+    log, cam, frames, times = burst
+    listed = [frames[0], frames[1], frames[2][:, :, :-1], frames[3]]
+    with pytest.raises(td.errors.ShapeError, match=r"`frames` must all have one size .* got \(3, 96, 128\) for frame 0 and "
+                                                   r"\(3, 96, 127\) for frame 2"):
+        td.calibrate(log, cam, frames=listed, frame_times=times, exposure_time=EXPOSURE)
+    paths = [str(write_image(tmp_path / f"s{k}.png", f)) for k, f in enumerate(listed)]
+    with pytest.raises(td.errors.ShapeError, match="`frames` must all have one size"):
+        td.calibrate(log, cam, frames=paths, frame_times=times, exposure_time=EXPOSURE)
+    cal = td.calibrate(log, cam, frames=list(frames), frame_times=times, exposure_time=EXPOSURE, fit=("time_offset",))
+    assert cal.improved  # a list of equal (C, H, W) tensors is a burst
+
+
+def test_poses_on_an_absolute_clock_recover_the_time_offset():
+    """A log on a clock at 6.6e5 s (the iPhone video's), the offset 0.4 ms: the scan lands on 0
+    exactly, where a relative finite-difference step (1.5e-11 s) is below the clock's resolution
+    and froze the offset at 0.000 +- 0.000 ms."""
+    base = 658938.98
+    rel = shake(duration=4.0, amplitude=0.8)
+    log = td.ImuLog(time=rel.time + base, gyro=rel.gyro)
+    true = replace(camera(SIZE, 300.0), time_offset=0.0004, gyro_scale=0.97)
+    pose_times = base + np.arange(0.3, 3.5, 1 / 30.0)
+    poses = td.Motion(log, true, (base, base + 4.0)).trajectory(pose_times + true.time_offset).rotations
+    noise = Rotation.from_rotvec(np.random.default_rng(0).normal(0, 2e-4, (len(poses), 3))).as_matrix()
+    cal = td.calibrate(log, camera(SIZE, 300.0), poses=poses @ noise, pose_times=pose_times, fit=("time_offset", "gyro_scale"))
+    assert abs(cal.meta["coarse_offset"]) < 1e-12
+    assert abs(cal.camera.time_offset - 0.0004) < 5e-5, cal.summary()
+    assert 0 < cal.uncertainty["time_offset"] < 1e-4
+    assert abs(cal.camera.gyro_scale - 0.97) < 1e-3
+
+
+def test_matching_helpers():
+    from torchdeblur.calibration import matching as M
+    from skimage.feature import match_template
+
+    assert M.match_levels((1440, 1920), 250.0) == (16, 8, 4)
+    assert M.match_levels((1080, 1920), 150.0) == (16, 8, 4)
+    assert M.match_levels((360, 480), 10.0) == (4, 2, 1)
+    assert M.match_levels((96, 128), 3.0) == (1, 1, None)
+    assert M.match_levels((360, 480), 300.0) == (8, 4, 2)  # a long blur makes the first level coarser
+    # a PSF's mass lies where the path goes: (du, dv) = (3, -1) at index [r - 1, r + 3], not mirrored
+    k = M.psf_kernel(np.array([[0.0, 0.0], [3.0, -1.0]]))
+    r = k.shape[0] // 2
+    assert abs(k.sum() - 1) < 1e-12 and k[r - 1, r + 3] > 0.1 and k[r + 1, r - 3] == 0
+    rng = np.random.default_rng(0)
+    window, template = rng.random((23, 23)).astype(np.float32), rng.random((9, 9)).astype(np.float32)
+    assert np.abs(M._ncc(window, template) - match_template(window, template)).max() < 1e-4
+    uv = np.array([[10.0, 20.0], [3.5, 7.25]])
+    assert np.allclose(M.to_full(M.to_level(uv, 8), 8), uv)
+    assert M.downscale(np.arange(20.0).reshape(4, 5), 2).tolist() == [[3.0, 5.0], [13.0, 15.0]]

@@ -45,6 +45,18 @@ cannot be determined from the observations."""
 
 
 
+JACOBIAN_STEP = 0.01
+"""Finite-difference step of the fits' Jacobians, in :data:`UNIT` units (10 us, 0.01 %, 10 urad)."""
+
+
+
+INLIER_MADS = 4.0
+INLIER_FLOOR_PX = 3.0
+"""A match is an inlier where its residual is below ``median + INLIER_MADS * 1.4826 * MAD`` of all
+the residuals, or below ``INLIER_FLOOR_PX`` pixels."""
+
+
+
 IMPROVEMENT = 1e-3
 """A fit must lower the robust cost by this fraction to replace the input values (a refit of a
 fitted camera moves by round-off and noise only)."""
@@ -140,29 +152,6 @@ class _Params:
 
 
 
-def _match_covariance(fun, x: np.ndarray, r: np.ndarray, f_scale: float, lower: np.ndarray) -> np.ndarray:
-    """``s^2 (J^T J)^-1`` of the soft-L1 fit of the residuals ``fun`` at ``x`` (``r = fun(x)``).
-
-    ``J`` by central differences (forward ones within a step of a ``lower`` bound, such as a
-    readout of 0), each row weighted by ``sqrt(rho'(z))``, ``z = (r / f_scale)^2`` (the
-    Gauss-Newton part of the robust Hessian, as ``least_squares`` forms it).
-    """
-    h = 1e-3
-    cols = []
-    for k in range(len(x)):
-        dx = np.zeros_like(x)
-        dx[k] = h
-        if x[k] - h < lower[k]:
-            cols.append((fun(x + dx) - r) / h)
-        else:
-            cols.append((fun(x + dx) - fun(x - dx)) / (2 * h))
-    weight = (1.0 + (r / f_scale) ** 2) ** -0.25
-    j = np.stack(cols, axis=1) * weight[:, None]
-    s2 = _soft_l1(r, f_scale) / max(r.size - len(x), 1)
-    return s2 * np.linalg.pinv(j.T @ j)
-
-
-
 def _covariance(res, dof: int) -> np.ndarray:
     """Gauss-Newton covariance ``s^2 (J^T J)^-1`` of a robust fit (``res.jac`` carries the loss)."""
     j = res.jac
@@ -204,20 +193,65 @@ def _check_determined(fun, params: _Params, x: np.ndarray, what: str, motion_not
 
 
 
+def _jacobian(fun, lower: np.ndarray, step: float = JACOBIAN_STEP):
+    """A ``jac`` for ``least_squares``: central differences with the *absolute* ``step`` in the
+    vector's units (:data:`UNIT`), forward ones within a step of a ``lower`` bound.
+
+    scipy's relative steps (``diff_step`` times ``max(1, |x|)``, 1.5e-8 by default) fall to
+    1.5e-8 ms = 1.5e-11 s for a time offset of 0: below float64's resolution of a clock at
+    6.6e5 s (1.2e-10 s), so the column is exactly zero and the offset never moves (the real iPhone
+    video's poses read 0.000 +- 0.000 ms that way).
+    """
+    def jac(x, *args):
+        r0 = None
+        cols = []
+        for k in range(len(x)):
+            dx = np.zeros_like(x)
+            dx[k] = step
+            if x[k] - step < lower[k]:
+                r0 = fun(x) if r0 is None else r0
+                cols.append((fun(x + dx) - r0) / step)
+            else:
+                cols.append((fun(x + dx) - fun(x - dx)) / (2 * step))
+        return np.stack(cols, axis=1)
+    return jac
+
+
+
 def _solve(fun, params: _Params, x_start: np.ndarray, f_scale: float):
+    """The soft-L1 fit of ``fun`` from ``x_start`` (rounded to 1e-6 units: a start of 1e-14 would
+    make the first trust region 1e-14 wide), with :func:`_jacobian`."""
     lo, hi = params.bounds()
-    x_start = np.clip(x_start, lo, hi)
+    x_start = np.clip(np.round(x_start, 6), lo, hi)
     try:
-        return least_squares(fun, x_start, loss="soft_l1", f_scale=f_scale, bounds=(lo, hi), x_scale=1.0,
-                             diff_step=1e-4, max_nfev=200, ftol=1e-6, xtol=1e-6)
+        return least_squares(fun, x_start, jac=_jacobian(fun, lo), loss="soft_l1", f_scale=f_scale, bounds=(lo, hi),
+                             x_scale=1.0, max_nfev=100, ftol=1e-6, xtol=1e-6)
     except ExposureError as exc:
         raise CalibrationError(
             f"the fit moved the frames outside the log ({exc}); the log must cover the frames plus the time-offset search"
         ) from None
 
 
+
+def _inliers(errors, k: float = INLIER_MADS, floor: float = INLIER_FLOOR_PX):
+    """Per group (pair), ``(n_g,)`` bool: ``|error| < max(floor, median + k * 1.4826 * MAD)``, the
+    median and MAD over every group's ``|error|`` (a pair whose matches are all wrong keeps none)."""
+    e = np.abs(np.concatenate(errors)) if len(errors) else np.zeros(0)
+    if e.size == 0:
+        return [np.zeros(0, dtype=bool) for _ in errors]
+    med = np.median(e)
+    limit = max(floor, med + k * 1.4826 * np.median(np.abs(e - med)))
+    return [np.abs(g) < limit for g in errors]
+
+
+
+def _spread(n: int, count: int) -> np.ndarray:
+    """At most ``count`` indices of ``range(n)``, evenly spread (matches come in grid order)."""
+    return np.unique(np.linspace(0, n - 1, min(n, count)).round().astype(int)) if n else np.zeros(0, dtype=int)
+
+
 SCAN_STEP = 0.002
 """Step of the coarse time-offset scan, seconds."""
 
 
-__all__ = ["FRAME_FIT", "IMPROVEMENT", "MIN_SENSITIVITY_PX", "PARAMETERS", "POSE_FIT", "SCAN_STEP", "UNIT"]
+__all__ = ["FRAME_FIT", "IMPROVEMENT", "INLIER_FLOOR_PX", "INLIER_MADS", "JACOBIAN_STEP", "MIN_SENSITIVITY_PX", "PARAMETERS", "POSE_FIT", "SCAN_STEP", "UNIT"]

@@ -1,22 +1,42 @@
-"""Calibration from the frames of a burst: matches between consecutive frames, predicted by the gyro.
+"""Calibration from the frames of a burst or a video: gyro-guided matches, a parallax-free fit.
 
-A burst or video frames, blurred as the normal case: ORB feature matches between consecutive
-frames (scikit-image), filtered by a RANSAC homography and refined to sub-pixel accuracy by
-patch cross-correlation; each match is predicted through ``H_ij = K R_j^T R_i K^-1`` per row
-(rolling shutter), at the centroid of the feature's blur over each exposure. Then a
-blur-invariant stage refines the fit: around each match, frame ``i`` blurred with frame ``j``'s
-predicted PSF against frame ``j`` blurred with frame ``i``'s. The position of a feature in a
-blurred frame is biased by the blur's shape: on 20 synthetic bursts with exposures up to 30 ms,
-9 met the targets (1 ms, 1 ms, 1 %) without this stage (scale errors up to 2.8 %) and 19 with
-it, case 2 refused then for one pair with too few matches. Such a pair (fewer than
-:data:`MIN_MATCHES`) is left out of the fit, with a warning and ``skipped`` in its row of
-:attr:`~torchdeblur.calibration.result.Calibration.pairs`, and the fit needs one usable pair:
-20 of 20 met the targets, case 2 from 4 of its 5 pairs (``scripts/results/calibration_study.md``).
+Blurred frames are the normal case (a phone shaken by hand blurs 100-250 px in 10-20 ms), and
+feature detectors find almost nothing in them; so the gyro guides the matching
+(:mod:`~torchdeblur.calibration.matching`) and the fit refines the gyro's calibration:
+
+0. a scan of the time offset by how well each hypothesis predicts the frames
+   (:func:`~torchdeblur.calibration.matching.alignment_score`, no matching), ``+-search``;
+1. pass 1: cross-blurred patch correlation on a grid at the coarsest level, in windows of
+   :data:`PASS_WINDOW` ``[0]`` around the prediction; a fit (below);
+2. per pair, a smooth correction of the prediction from pass 1's inliers (an affine field and a
+   parallax gain, :func:`~torchdeblur.calibration.matching.pair_correction`);
+3. pass 2 at twice the resolution, refined at twice that again, in windows of
+   :data:`PASS_WINDOW` ``[1]`` (:data:`UNCORRECTED_WINDOW` for a pair without a correction);
+4. the fit again. Each fit: the inliers at its start (median + 4 MAD of the residuals, floor
+   3 px, :func:`~torchdeblur.calibration.fit._inliers`), soft-L1 least squares
+   (:data:`SOFT_L1_SCALE_PX`) on at most :data:`FIT_MATCHES` of them per pair, the inliers at
+   that fit, and the same fit again on those.
+
+The residual: a hand-held camera also moves, 5-19 cm between the frames of the real iPhone
+video, and the parallax (10-20 % of the image motion there, nearly parallel to it) read as
+rotation gave gyro_scale 1.16 where the gyro is right within about 1 %. ``residual="epipolar"``
+is parallax-free (:class:`~torchdeblur.calibration.model._Epipolar`: each match's distance to its
+pair's epipolar plane, the translation direction solved per pair); ``"rotation"`` is the
+predicted-minus-measured position, exact for a camera that only turns and better conditioned
+there (the epipolar fit trades the gyro scale against each pair's translation). ``"auto"``, the
+default, fits both and keeps the epipolar one where the rotation-only one leaves parallax
+(:data:`PARALLAX_RATIO`). The matching is blur-invariant itself, so the former second stage
+(photometric residuals of frame ``i`` blurred with ``j``'s PSF against ``j`` blurred with
+``i``'s, at rotation-only positions) is gone: on frames 15-25 of the real video it moved
+gyro_scale from 0.991 to 1.119, the parallax again. A pair with fewer than :data:`MIN_MATCHES`
+inliers is left out of the fit, with a warning and ``skipped`` in its row of
+:attr:`~torchdeblur.calibration.result.Calibration.pairs`. Measured: synthetic 1920 x 1080
+bursts in ``scripts/results/calibration_study.md``, the real video in
+``scripts/results/real_calibration.md``.
 
 References:
     Karpenko, Jacobs, Baek, Levoy, "Digital video stabilization and rolling shutter correction
     using gyroscopes", Stanford CSTR 2011-03 (time offset and readout from feature tracks).
-    Rublee, Rabaud, Konolige, Bradski, "ORB: an efficient alternative to SIFT or SURF", ICCV 2011.
 """
 
 from __future__ import annotations
@@ -24,330 +44,131 @@ from __future__ import annotations
 import warnings
 from dataclasses import replace
 from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
 
 from .._check import as_float64_array, check_increasing, check_positive, format_time
-from ..motion.camera import Camera
 from ..errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
-from ..motion.motion import Motion, Trajectory, homography_matrices
-from .fit import (IMPROVEMENT, SCAN_STEP, UNIT, _check_determined, _match_covariance, _Params, _point_rms, _soft_l1,
-                  _solve)
+from ..motion.camera import Camera
+from . import matching as M
+from .fit import (IMPROVEMENT, SCAN_STEP, UNIT, _check_determined, _covariance, _inliers, _Params, _point_rms, _soft_l1, _solve,
+                  _spread)
+from .model import _Epipolar, _FrameModel
 from .result import Calibration, _result
 
 MIN_MATCHES = 12
-"""Fewest RANSAC-inlier matches (and, with ``refine``, sub-pixel refined ones) a frame pair must
-keep to be used; a pair with fewer is left out of the fit."""
+"""Fewest inlier matches a frame pair must keep to be used; a pair with fewer is left out of the fit."""
 
+FIT_MATCHES = 64
+FIT_TOTAL = 1536
+"""Matches per pair (evenly spread over its grid) the least squares uses, at most
+``FIT_MATCHES`` and ``FIT_TOTAL`` over all pairs (a video's 55 pairs: 27 each); the inliers are
+judged on all of them."""
 
+PASS_WINDOW = ((0.35, 2.0), (0.08, 2.0))
+"""Search half-width of each pass: ``(fraction, pixels)``, the fraction of the pair's predicted
+motion (median, full resolution) plus that many pixels of the pass's level."""
 
-ORB_KEYPOINTS = 800
+UNCORRECTED_WINDOW = (0.25, 3.0)
+"""The second pass's window for a pair with too few first-pass inliers for a correction."""
 
+MIN_CORRECTION = 20
+"""Fewest first-pass inliers a pair needs for its correction (:func:`~torchdeblur.calibration.matching.pair_correction`)."""
 
+SCAN_PAIRS = 8
+"""Frame pairs (evenly spread) the time-offset scan scores."""
 
-CROSS_PATCH = 13
-"""Side, pixels, of the patches the blur-invariant stage compares."""
+SCAN_POINTS = 48
+"""Grid points per pair (the most textured) the scan scores."""
 
-
-
-CROSS_MATCHES = 50
-"""Matches per frame pair the blur-invariant stage uses (spread over the pair's matches)."""
-
-
-
-CROSS_SCALE = 0.03
-"""Intensity difference beyond which its robust loss grows linearly."""
-
-
-
-PATCH = 24
-"""Side, pixels, of the patches that refine each match to sub-pixel accuracy."""
-
-
-
-RANSAC_THRESHOLD_PX = 3.0
-"""RANSAC inlier distance: loose, since a rolling shutter bends the single homography."""
-
-
-
-ROW_KNOTS = 9
-"""Rows at which each frame's mean orientation is computed (interpolated between them)."""
-
-
-
-EXPOSURE_SAMPLES = 9
-"""Orientations averaged over each exposure."""
-
-
-
-CENTROID_ITERATIONS = 2
-"""Fixed-point steps from a blur centroid back to its scene direction."""
-
-
-
-
-
+SCAN_COARSE_STEP = 0.008
+"""Step, seconds, of the scan over ``+-search``; then :data:`~torchdeblur.calibration.fit.SCAN_STEP`
+around its best, and a parabola through the best three."""
 
 READOUT_ALLOWANCE = 0.05
 """Readout, seconds, up to which a frame's rows must lie inside the log for the frame to be used
 (a phone's is 10-35 ms; a fit that goes beyond the log's cover raises)."""
 
-
-
 READOUT_STARTS = (0.015, 0.035)
-"""Readouts, seconds above the input's, the frame fit is also started from (the best is kept)."""
-
-
+"""Readouts, seconds above the input's, the first fit is also started from (the best is kept)."""
 
 SOFT_L1_SCALE_PX = 1.0
 """Residual, pixels, beyond which the robust loss grows linearly (frames)."""
 
+RESIDUALS = ("auto", "epipolar", "rotation")
+"""The frame fit's residuals: the parallax-free one where the data show parallax (default), the
+parallax-free one, or the rotation-only one."""
+
+PARALLAX_RATIO = 5.0
+PARALLAX_MIN_PX = 1.0
+"""``residual="auto"`` keeps the parallax-free fit where the rotation-only fit's median error
+exceeds ``PARALLAX_RATIO`` times the parallax-free fit's and ``PARALLAX_MIN_PX`` pixels, else the
+rotation-only fit, which is the better conditioned where the camera only turns (its gyro scale
+is not traded against a translation of each pair; on rendered 5-7 frame bursts the parallax-free
+fit alone missed the targets in 5 of 10, ``scripts/results/calibration_study.md``). Errors of
+equal spread in every direction give a ratio of about 1.75 (a 2-d length against one
+component); matching errors along the blur, the long axis of a PSF, raised it to 3.4 on a
+rendered burst that only turns; the parallax of the real iPhone video gives 15-20."""
+
+
+FRAME_TIMES_AT = ("start", "middle")
+"""What ``frame_times`` mark: the first row's exposure start, or the middle of its exposure."""
 
 
 # ----------------------------------------------------------------------------------------------
-# frames
+# input
 # ----------------------------------------------------------------------------------------------
 
 
-def _grey_frames(frames, camera: Camera) -> np.ndarray:
-    """``(N, H, W)`` float64 luminance in [0, 1] from a tensor/array or a list of image paths."""
-    if isinstance(frames, (list, tuple)) and frames and isinstance(frames[0], (str, Path)):
-        from ..photo.io import read_image
+def _grey(x: torch.Tensor, k: int) -> np.ndarray:
+    """``(H, W)`` float32 luminance of frame ``k``, ``(C, H, W)`` in [0, 1]."""
+    if not x.is_floating_point():
+        raise InputTypeError(f"`frames` must be floating point in [0, 1], got dtype {x.dtype} (frame {k})")
+    a = x.detach().cpu().to(torch.float32).numpy()
+    if not np.isfinite(a).all() or a.min() < 0 or a.max() > 1:
+        raise InputValueError(f"`frames` must be finite values in [0, 1], got range [{np.nanmin(a):.3g}, {np.nanmax(a):.3g}] "
+                              f"in frame {k}")
+    return a[0] * 0.2125 + a[1] * 0.7154 + a[2] * 0.0721 if a.shape[0] == 3 else a.mean(axis=0)
 
-        images = [read_image(p)[0] for p in frames]
-        sizes = sorted({tuple(x.shape) for x in images})
-        if len(sizes) > 1:
-            raise ShapeError(f"`frames` must all have one size and channel count, got {sizes}")
-        frames = torch.stack(images)
-    if isinstance(frames, np.ndarray):
-        frames = torch.from_numpy(frames)
-    if not isinstance(frames, torch.Tensor):
-        raise InputTypeError(f"`frames` must be an (N, C, H, W) tensor or a list of image paths, got {type(frames).__name__}")
-    if frames.ndim != 4:
-        raise ShapeError(f"`frames` must have shape (N, C, H, W), got {tuple(frames.shape)}")
-    if frames.shape[0] < 2:
-        raise CalibrationError(f"`frames` must hold at least two frames (motion is measured between frames), got {frames.shape[0]}")
-    if not frames.is_floating_point():
-        raise InputTypeError(f"`frames` must be floating point in [0, 1], got dtype {frames.dtype}")
-    x = frames.detach().cpu().to(torch.float64).numpy()
-    if not np.isfinite(x).all() or x.min() < 0 or x.max() > 1:
-        raise InputValueError(f"`frames` must be finite values in [0, 1], got range [{np.nanmin(x):.3g}, {np.nanmax(x):.3g}]")
-    if tuple(x.shape[-2:]) != camera.image_size:
+
+def _grey_frames(frames, camera: Camera) -> List[np.ndarray]:
+    """``N`` float32 ``(H, W)`` luminances in [0, 1] from an ``(N, C, H, W)`` tensor or array, or a
+    list of ``(C, H, W)`` tensors, arrays or image paths (all of one size and channel count)."""
+    if isinstance(frames, (list, tuple)):
+        if frames and all(isinstance(f, (str, Path)) for f in frames):
+            from ..photo.io import read_image
+
+            frames = [read_image(p)[0] for p in frames]
+        items = [torch.from_numpy(np.asarray(f)) if isinstance(f, np.ndarray) else f for f in frames]
+        bad = [type(f).__name__ for f in items if not isinstance(f, torch.Tensor)]
+        if bad:
+            raise InputTypeError(f"`frames` must be an (N, C, H, W) tensor or a list of (C, H, W) tensors or image paths, "
+                                 f"got a list holding {bad[0]}")
+        shapes = [tuple(f.shape) for f in items]
+        if any(len(s) != 3 for s in shapes):
+            raise ShapeError(f"`frames` listed must each have shape (C, H, W), got {shapes}")
+        if len(set(shapes)) > 1:
+            k = next(k for k, s in enumerate(shapes) if s != shapes[0])
+            raise ShapeError(f"`frames` must all have one size and channel count (C, H, W), got {shapes[0]} for frame 0 and "
+                             f"{shapes[k]} for frame {k} (sizes {sorted(set(shapes))})")
+    else:
+        if isinstance(frames, np.ndarray):
+            frames = torch.from_numpy(frames)
+        if not isinstance(frames, torch.Tensor):
+            raise InputTypeError(f"`frames` must be an (N, C, H, W) tensor or a list of image paths, got {type(frames).__name__}")
+        if frames.ndim != 4:
+            raise ShapeError(f"`frames` must have shape (N, C, H, W), got {tuple(frames.shape)}")
+        items = list(frames)
+    if len(items) < 2:
+        raise CalibrationError(f"`frames` must hold at least two frames (motion is measured between frames), got {len(items)}")
+    if tuple(items[0].shape[-2:]) != camera.image_size:
         raise ShapeError(
-            f"`frames` are {tuple(x.shape[-2:])} (H, W) but the camera is for {camera.image_size}: build it with "
+            f"`frames` are {tuple(items[0].shape[-2:])} (H, W) but the camera is for {camera.image_size}: build it with "
             "Camera.from_profile(..., image_size=(H, W))"
         )
-    if x.shape[1] == 3:
-        return x[:, 0] * 0.2125 + x[:, 1] * 0.7154 + x[:, 2] * 0.0721
-    return x.mean(axis=1)
-
-
-
-def _features(grey: np.ndarray, feature_scale: float):
-    from skimage.feature import ORB
-    from skimage.transform import rescale
-
-    img = grey if feature_scale == 1.0 else rescale(grey, feature_scale, anti_aliasing=True)
-    orb = ORB(n_keypoints=ORB_KEYPOINTS, fast_threshold=0.05)
-    try:
-        orb.detect_and_extract(img)
-    except RuntimeError:  # no keypoints at all (a flat frame)
-        return np.zeros((0, 2)), np.zeros((0, 256), dtype=bool)
-    return orb.keypoints[:, ::-1] / feature_scale, orb.descriptors  # (u, v) in full-resolution pixels
-
-
-
-def _match(fa, fb, i: int, j: int) -> Tuple[np.ndarray, np.ndarray, Optional[str]]:
-    """RANSAC-inlier matches ``(src (n, 2), dst (n, 2), None)`` between frames ``i`` and ``j``.
-
-    With fewer than :data:`MIN_MATCHES`: ``(src, dst, counts)``, the consistent matches found
-    (possibly none) and what was counted (``"11 matched, 0 consistent with one homography"``).
-    """
-    from skimage.feature import match_descriptors
-    from skimage.measure import ransac
-    from skimage.transform import ProjectiveTransform
-
-    (ka, da), (kb, db) = fa, fb
-    m = match_descriptors(da, db, cross_check=True, max_ratio=0.8) if len(ka) and len(kb) else np.zeros((0, 2), int)
-    empty = np.zeros((0, 2))
-    if len(m) >= MIN_MATCHES:
-        src, dst = ka[m[:, 0]], kb[m[:, 1]]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # ransac's own warning on degenerate samples: judged by the count
-            _, inliers = ransac((src, dst), ProjectiveTransform, min_samples=4, residual_threshold=RANSAC_THRESHOLD_PX,
-                                max_trials=1000, rng=0)
-        if inliers is not None:
-            src, dst = src[inliers], dst[inliers]
-            if len(src) >= MIN_MATCHES:
-                return src, dst, None
-            return src, dst, f"{len(m)} matched, {len(src)} consistent with one homography"
-    return empty, empty, f"{len(m)} matched, 0 consistent with one homography"
-
-
-
-def _too_few(i: int, j: int, counts: str, refined: bool) -> str:
-    """Why the pair of frames ``i`` and ``j`` cannot be used: ``counts`` from :func:`_match` or the refinement."""
-    why = ("features near the border or without texture are dropped" if refined
-           else "the frames show too little texture, too much blur, or different scenes")
-    return f"frames {i} and {j} share too few feature matches: {counts} (need MIN_MATCHES = {MIN_MATCHES}): {why}"
-
-
-
-def _refine(a: np.ndarray, b: np.ndarray, src: np.ndarray, dst: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel matches: ``dst`` moved to where the patch of ``a`` at ``src`` lies in ``b``.
-
-    ORB keypoints sit on whole pixels (of their pyramid level); a windowed cross-correlation
-    (not phase correlation: whitening weights the blur's phase and biased the gyro scale by 3 %)
-    of ``PATCH`` x ``PATCH`` patches, upsampled 20x, measures each match's displacement, the
-    shift that aligns the two blurred patches (rms error at the true camera, 7 frames of 360 x 480
-    blurred over 20 ms: 1.2 px from ORB alone, 0.7 px refined). Matches whose patch leaves either
-    frame, or whose correction exceeds a pixel and a half (another feature), are dropped.
-    """
-    from skimage.registration import phase_cross_correlation
-
-    r = PATCH // 2
-    h, w = a.shape
-    win = np.outer(np.hanning(PATCH), np.hanning(PATCH))
-    s0, d0 = np.round(src).astype(int), np.round(dst).astype(int)
-    ok = ((s0 >= r) & (s0 < [w - r, h - r]) & (d0 >= r) & (d0 < [w - r, h - r])).all(axis=1)
-    out_s, out_d = [], []
-    for (us, vs), (ud, vd) in zip(s0[ok], d0[ok]):
-        pa = a[vs - r:vs + r, us - r:us + r]
-        pb = b[vd - r:vd + r, ud - r:ud + r]
-        if pa.std() < 1e-3 or pb.std() < 1e-3:
-            continue
-        shift, _, _ = phase_cross_correlation((pa - pa.mean()) * win, (pb - pb.mean()) * win, upsample_factor=20, normalization=None)
-        if np.abs(shift).max() > 1.5:
-            continue
-        out_s.append((us, vs))
-        out_d.append((ud - shift[1], vd - shift[0]))
-    return np.array(out_s, dtype=np.float64).reshape(-1, 2), np.array(out_d, dtype=np.float64).reshape(-1, 2)
-
-
-
-class _FrameModel:
-    """Predicted positions of the matches for a camera: ``H_ij = K R_j^T R_i K^-1`` per row."""
-
-    def __init__(self, log, camera: Camera, frame_times: np.ndarray, exposure_time: float, pairs):
-        self.log, self.frame_times, self.exposure, self.pairs = log, frame_times, exposure_time, pairs
-        h = camera.image_size[0]
-        self.h = h
-        self.knots = np.linspace(0.0, h - 1.0, ROW_KNOTS)
-        self.offsets = np.linspace(0.0, exposure_time, EXPOSURE_SAMPLES)
-        w = np.full(EXPOSURE_SAMPLES, 1.0 / (EXPOSURE_SAMPLES - 1))
-        w[[0, -1]] *= 0.5
-        self.weights = w
-
-    def span(self, camera: Camera) -> Tuple[float, float]:
-        t = self.frame_times + camera.time_offset
-        return float(t.min()), float(t.max() + self.exposure + camera.readout_time)
-
-    def covered(self, camera: Camera) -> bool:
-        a, b = self.span(camera)
-        try:
-            self.log.require_span(a, b, name="frames")
-        except ExposureError:
-            return False
-        return True
-
-    def homographies(self, camera: Camera) -> np.ndarray:
-        """``(N, ROW_KNOTS, EXPOSURE_SAMPLES, 3, 3)``: ``K R(t_s)^T K^-1`` over each frame's exposure at each knot row."""
-        delays = camera.row_delay(self.knots)
-        t = (self.frame_times[:, None, None] + camera.time_offset + delays[None, :, None] + self.offsets[None, None, :])
-        flat = t.ravel()
-        order = np.argsort(flat, kind="stable")
-        a, b = self.span(camera)
-        motion = Motion(self.log, camera, (a, b))
-        rot = np.empty((flat.size, 3, 3))
-        rot[order] = motion.trajectory(np.r_[a, flat[order]]).rotations[1:]
-        return homography_matrices(camera.K, Trajectory(flat, rot), None).reshape(t.shape + (3, 3))
-
-    def _at_rows(self, m: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``(n, ...)``: the knots' values ``m`` ``(ROW_KNOTS, ...)`` interpolated linearly to rows ``v``."""
-        a = np.clip(v, 0, self.h - 1) / max(self.h - 1, 1) * (ROW_KNOTS - 1)
-        b0 = np.clip(np.floor(a).astype(int), 0, ROW_KNOTS - 2)
-        f = (a - b0).reshape((-1,) + (1,) * (m.ndim - 1))
-        return (1 - f) * m[b0] + f * m[b0 + 1]
-
-    def _centroid(self, hs: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """``(n, 2)``: the time-weighted mean of ``proj(H_s x)`` over ``hs`` ``(n, S, 3, 3)``, ``x`` ``(n, 3)``."""
-        q = np.einsum("nsij,nj->nsi", hs, x)
-        return np.einsum("s,nsi->ni", self.weights, q[..., :2] / q[..., 2:3])
-
-    def predict(self, camera: Camera) -> List[np.ndarray]:
-        """Predicted ``dst`` ``(n, 2)`` of every pair's matches: the centroid of each feature's blur in frame ``j``."""
-        return [np.einsum("s,nsi->ni", self.weights, pj) for _, pj in self.paths(camera)]
-
-    def paths(self, camera: Camera, pairs=None):
-        """Per pair: ``(path_i, path_j)`` ``(n, S, 2)``, where the scene point whose blur centroid
-        in frame ``i`` is ``src`` lies over each frame's exposure.
-
-        That point's direction ``x`` is found by :data:`CENTROID_ITERATIONS` fixed-point steps
-        from the inverse of the exposure's mean homography.
-        """
-        hs = self.homographies(camera)
-        out = []
-        for (i, j, src, dst) in (self.pairs if pairs is None else pairs):
-            hi = self._at_rows(hs[i], src[:, 1])
-            hj = self._at_rows(hs[j], dst[:, 1])
-            mi = np.einsum("s,nsij->nij", self.weights, hi)
-            q = src.copy()
-            for _ in range(CENTROID_ITERATIONS):
-                x = np.linalg.solve(mi, np.c_[q, np.ones(len(q))][..., None])[..., 0]
-                q = q + (src - self._centroid(hi, x))
-            x = np.linalg.solve(mi, np.c_[q, np.ones(len(q))][..., None])[..., 0]
-            pi, pj = (np.einsum("nsij,nj->nsi", h, x) for h in (hi, hj))
-            out.append((pi[..., :2] / pi[..., 2:3], pj[..., :2] / pj[..., 2:3]))
-        return out
-
-    def residuals(self, camera: Camera, predicted: Optional[List[np.ndarray]] = None) -> np.ndarray:
-        """``(2 n,)`` predicted minus matched ``dst`` of every pair (``predicted``: :meth:`predict`'s, if made)."""
-        predicted = self.predict(camera) if predicted is None else predicted
-        return np.concatenate([(p - d).ravel() for p, (_, _, _, d) in zip(predicted, self.pairs)])
-
-
-
-class _CrossBlurModel:
-    """Blur-invariant photometric residuals: frame ``i`` blurred by frame ``j``'s PSF against frame
-    ``j`` blurred by frame ``i``'s, on a patch around each match.
-
-    Locally each blurred frame is the scene convolved with its PSF, ``B_i = S * k_i``, so
-    ``B_i * k_j = B_j * k_i`` whatever the scene, and the PSFs and the relative position both come
-    from the camera being fitted. Feature positions in blurred frames are biased by the blur's
-    shape (a cross-correlation peak is not a centroid); this comparison is not.
-    """
-
-    def __init__(self, frames: np.ndarray, geometric: _FrameModel):
-        self.frames, self.model = frames, geometric
-        r = CROSS_PATCH // 2
-        o = np.arange(-r, r + 1, dtype=np.float64)
-        self.grid = np.stack(np.meshgrid(o, o, indexing="xy"), axis=-1).reshape(-1, 2)  # (P, 2) as (du, dv)
-        self.pairs = []
-        for (i, j, src, dst) in geometric.pairs:
-            keep = np.unique(np.linspace(0, len(src) - 1, min(len(src), CROSS_MATCHES)).round().astype(int))
-            self.pairs.append((i, j, src[keep], dst[keep]))
-
-    def _sample(self, image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-        from scipy.ndimage import map_coordinates
-
-        flat = uv.reshape(-1, 2)
-        return map_coordinates(image, [flat[:, 1], flat[:, 0]], order=1, mode="nearest").reshape(uv.shape[:-1])
-
-    def residuals(self, camera: Camera) -> np.ndarray:
-        w = self.model.weights
-        out = []
-        for (i, j, src, _), (pi, pj) in zip(self.pairs, self.model.paths(camera, self.pairs)):
-            ci, cj = np.einsum("s,nsi->ni", w, pi), np.einsum("s,nsi->ni", w, pj)  # the centroids (ci = src)
-            # B_i * k_j around ci and B_j * k_i around cj, on the same patch grid
-            at_i = ci[:, None, None, :] + self.grid[None, None] + (cj[:, None, :] - pj)[:, :, None, :]
-            at_j = cj[:, None, None, :] + self.grid[None, None] + (ci[:, None, :] - pi)[:, :, None, :]
-            a = np.einsum("s,nsp->np", w, self._sample(self.frames[i], at_i))
-            b = np.einsum("s,nsp->np", w, self._sample(self.frames[j], at_j))
-            out.append((a - b).ravel())
-        return np.concatenate(out)
-
+    return [_grey(x, k) for k, x in enumerate(items)]
 
 
 def _covered_frames(log, camera: Camera, t: np.ndarray, exposure_time: float, search: float) -> np.ndarray:
@@ -385,8 +206,180 @@ def _covered_frames(log, camera: Camera, t: np.ndarray, exposure_time: float, se
     return kept
 
 
+def _too_few(i: int, j: int, counts: str) -> str:
+    """Why the pair of frames ``i`` and ``j`` cannot be used (``counts``: ``"3 matched, 0 consistent ..."``)."""
+    return (f"frames {i} and {j} share too few feature matches: {counts} (need MIN_MATCHES = {MIN_MATCHES}): the frames show "
+            "too little texture, too much blur, or different scenes")
 
-def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, feature_scale, refine, cross_blur) -> Calibration:
+
+# ----------------------------------------------------------------------------------------------
+# the fit
+# ----------------------------------------------------------------------------------------------
+
+
+class _Fit:
+    """The fit of a camera to the matches of some pairs, with one of :data:`RESIDUALS`."""
+
+    def __init__(self, model: _FrameModel, params: _Params, focal_px: float):
+        self.model, self.params, self.f = model, params, focal_px
+
+    def objective(self, pairs, residual: str):
+        """``fun(x) -> residuals`` over ``pairs`` (:data:`FIT_MATCHES`, :data:`FIT_TOTAL`)."""
+        per_pair = max(MIN_MATCHES, min(FIT_MATCHES, FIT_TOTAL // max(len(pairs), 1)))
+        sub = self.model.with_pairs([(i, j, s[k], d[k], w[k], q[k]) for (i, j, s, d, w, q) in pairs
+                                     for k in [_spread(len(s), per_pair)]])
+        if residual == "epipolar":
+            ep = _Epipolar(sub, self.f)
+            return lambda x: ep.residuals(self.params.camera_at(x))
+        return lambda x: sub.residuals(self.params.camera_at(x))
+
+    def errors(self, pairs, camera: Camera, residual: str) -> List[np.ndarray]:
+        """Per pair, each match's residual length, pixels (not weighted), at ``camera``."""
+        model = self.model.with_pairs(pairs)
+        if residual == "epipolar":
+            return [np.abs(r) for r in _Epipolar(model, self.f).pair_residuals(camera)]
+        return [np.linalg.norm(p - d, axis=1) for p, (_, _, _, d, *_) in zip(model.predict(camera), pairs)]
+
+    def run(self, pairs, starts: List[np.ndarray], residual: str, check_note: Optional[str] = None):
+        """``(result, inlier pairs, inlier count per pair)``: the fit from the best of ``starts`` on
+        the inliers (:func:`~torchdeblur.calibration.fit._inliers`) at the first start, refitted on
+        the inliers at that fit; a pair keeps :data:`MIN_MATCHES` or is left out, and the inliers
+        and counts are those at the refit. (Soft-L1 grows linearly: a quarter of wrong matches
+        20-50 px off, fitted with the rest, moved the real video's gyro scale by 5 %.)"""
+        def inliers_at(x):
+            masks = _inliers(self.errors(pairs, self.params.camera_at(x), residual))
+            kept = [(i, j, s[m], d[m], w[m], q[m]) for (i, j, s, d, w, q), m in zip(pairs, masks) if m.sum() >= MIN_MATCHES]
+            return masks, kept
+
+        _, first = inliers_at(starts[0])
+        fun = self.objective(first or pairs, residual)
+        if check_note is not None:
+            _check_determined(fun, self.params, starts[0], "frames", check_note)
+        res = min((_solve(fun, self.params, x, SOFT_L1_SCALE_PX) for x in starts), key=lambda r: r.cost)
+        masks, kept = inliers_at(res.x)
+        if kept:
+            res = _solve(self.objective(kept, residual), self.params, res.x, SOFT_L1_SCALE_PX)
+            masks, kept = inliers_at(res.x)
+        return res, kept, [int(m.sum()) for m in masks]
+
+    def choose(self, pairs, starts: List[np.ndarray], residual: str, check_note: Optional[str] = None):
+        """:meth:`run` with ``residual``, or for ``"auto"`` with both, keeping the parallax-free fit
+        where the data show parallax (:data:`PARALLAX_RATIO`, :data:`PARALLAX_MIN_PX`); returns
+        ``(result, inlier pairs, counts, residual used, {residual: median error px})``."""
+        if residual != "auto":
+            res, kept, counts = self.run(pairs, starts, residual, check_note)
+            return res, kept, counts, residual, {}
+        fits = {r: self.run(pairs, starts, r, check_note if r == "rotation" else None) for r in ("rotation", "epipolar")}
+        med = {}
+        for r, (res, kept, _) in fits.items():
+            e = self.errors(kept, self.params.camera_at(res.x), r) if kept else []
+            med[r] = float(np.median(np.concatenate(e))) if e else float("inf")
+        parallax = med["rotation"] > max(PARALLAX_MIN_PX, PARALLAX_RATIO * med["epipolar"])
+        chosen = "epipolar" if parallax or not fits["rotation"][1] else "rotation"
+        return (*fits[chosen], chosen, med)
+
+
+def _blur_and_motion(model: _FrameModel, hs: np.ndarray, size: Tuple[int, int]) -> Tuple[float, np.ndarray]:
+    """``(longest blur px, (N - 1,) median predicted motion px of each consecutive pair)`` on a 3 x 3 grid."""
+    h, w = size
+    gu, gv = np.meshgrid([0.1 * w, 0.5 * w, 0.9 * w], [0.1 * h, 0.5 * h, 0.9 * h], indexing="xy")
+    uv = np.c_[gu.ravel(), gv.ravel()]
+    blur = 0.0
+    motion = []
+    for k in range(len(hs)):
+        x, p = model.direction(hs[k], uv)
+        blur = max(blur, float(np.linalg.norm(np.diff(p, axis=1), axis=-1).sum(1).max()))
+        if k + 1 < len(hs):
+            c = np.einsum("s,nsi->ni", model.weights, model.path(hs[k + 1], x, uv[:, 1]))
+            motion.append(float(np.median(np.linalg.norm(c - uv, axis=1))))
+    return blur, np.array(motion)
+
+
+def _scan(model, levels, camera: Camera, fit, search: float, factor: int) -> Tuple[Camera, np.ndarray, np.ndarray]:
+    """``(camera at the best offset, coarse offsets, 1 - their mean alignment score)``: the
+    time-offset scan (other values at the input), ``+-search`` in :data:`SCAN_COARSE_STEP` on the
+    :data:`SCAN_POINTS` / 2 most textured points of each pair, then :data:`SCAN_STEP` around the
+    best on :data:`SCAN_POINTS`, and a parabola through the best three."""
+    n = len(levels)
+    pairs = sorted({int(k) for k in np.linspace(0, n - 2, min(SCAN_PAIRS, n - 1)).round()})
+    half = M.PASS_PATCH[0]
+    points = {i: M.textured_points(levels[i][factor], half, SCAN_POINTS) for i in pairs}
+    few = {i: M.textured_points(levels[i][factor], half, SCAN_POINTS // 2) for i in pairs}
+
+    def score(off, pts):
+        cam = replace(camera, time_offset=float(off))
+        hs = model.homographies(cam)
+        vals = [np.median(v) for i in pairs if len(pts[i])
+                for v in [M.alignment_score(levels[i], levels[i + 1], model.predictor(hs, i, i + 1), pts[i], factor=factor,
+                                            half=half)] if len(v)]
+        return float(np.mean(vals)) if vals else np.nan
+
+    if "time_offset" not in fit:
+        return camera, np.array([camera.time_offset]), np.array([1.0 - score(camera.time_offset, points)])
+    coarse = camera.time_offset + np.arange(-search, search + SCAN_COARSE_STEP / 2, SCAN_COARSE_STEP)
+    coarse = coarse[np.abs(coarse - camera.time_offset) <= search + 1e-12]
+    rough = np.array([score(o, few) for o in coarse])
+    best = float(coarse[int(np.nanargmax(rough))]) if np.isfinite(rough).any() else camera.time_offset
+    fine = best + np.arange(-SCAN_COARSE_STEP, SCAN_COARSE_STEP + SCAN_STEP / 2, SCAN_STEP)
+    fine = fine[np.abs(fine - camera.time_offset) <= search + 1e-12]
+    values = np.array([score(o, points) for o in fine])
+    k = int(np.nanargmax(values)) if np.isfinite(values).any() else len(fine) // 2
+    off = fine[k]
+    if 0 < k < len(fine) - 1 and np.isfinite(values[k - 1:k + 2]).all():
+        y0, y1, y2 = values[k - 1:k + 2]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            off += float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5)) * SCAN_STEP
+    return replace(camera, time_offset=round(float(off), 6)), coarse, 1.0 - rough
+
+
+def _match_pass(model, levels, camera: Camera, n: int, factor: int, half: int, refine, cross_blur: bool,
+                corrections: Dict[int, tuple], windows, size) -> list:
+    """One pass: ``[(i, i + 1, src, dst, weight, root, stats)]`` for every consecutive pair."""
+    hs = model.homographies(camera)
+    centre = np.array([(size[1] - 1) / 2.0, (size[0] - 1) / 2.0])
+    scale = 0.5 * float(np.hypot(*size))
+    _, motion = _blur_and_motion(model, hs, size)
+    out = []
+    for i in range(n - 1):
+        corr = corrections.get(i)
+        frac, px = windows[0] if corr is not None or len(windows) == 1 else windows[1]
+        radius = int(np.ceil(frac * motion[i] / factor + px))
+        predict = model.predictor(hs, i, i + 1, corr, centre, scale)
+        m = M.match_pair(levels[i], levels[i + 1], predict, factor=factor, half=half, radius=radius, refine=refine,
+                         cross_blur=cross_blur)
+        out.append((i, i + 1, m["src"], m["dst"], m["weight"], m["root"], m))
+    return out
+
+
+def _pair_rows(fitter: _Fit, model: _FrameModel, pairs, skipped, camera: Camera, fitted: Camera, residual: str, index):
+    """``(table, (errors before, after) per pair, (rms prediction error before, after))``: the rows
+    of :attr:`Calibration.pairs` (frame indices as given), sorted by pair."""
+    final = model.with_pairs(pairs)
+    pred0, pred1 = final.predict(camera), final.predict(fitted)
+    err0, err1 = fitter.errors(pairs, camera, residual), fitter.errors(pairs, fitted, residual)
+    table = []
+    for (i, j, s, d, *_), p0, p1, e0, e1 in zip(pairs, pred0, pred1, err0, err1):
+        table.append({
+            "i": int(index[i]), "j": int(index[j]), "matches": len(s),
+            "measured_px": float(np.median(np.linalg.norm(d - s, axis=1))),
+            "predicted_before_px": float(np.median(np.linalg.norm(p0 - s, axis=1))),
+            "predicted_after_px": float(np.median(np.linalg.norm(p1 - s, axis=1))),
+            "residual_before_px": float(np.sqrt(np.mean(e0 ** 2))), "residual_after_px": float(np.sqrt(np.mean(e1 ** 2))),
+            "prediction_before_px": _point_rms(p0 - d), "prediction_after_px": _point_rms(p1 - d), "skipped": None,
+        })
+    nan = float("nan")
+    for (i, j, count, counts) in skipped:
+        table.append({"i": int(index[i]), "j": int(index[j]), "matches": count, "measured_px": nan, "predicted_before_px": nan,
+                      "predicted_after_px": nan, "residual_before_px": nan, "residual_after_px": nan,
+                      "prediction_before_px": nan, "prediction_after_px": nan, "skipped": counts})
+    table.sort(key=lambda p: p["i"])
+    prediction = tuple(_point_rms(np.concatenate([p - d for p, (_, _, _, d, *_) in zip(pred, pairs)])) for pred in (pred0, pred1))
+    return table, (err0, err1), prediction
+
+
+def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, frame_times_at, residual, refine,
+                cross_blur) -> Calibration:
     grey = _grey_frames(frames, camera)
     n = len(grey)
     if frame_times is None:
@@ -396,96 +389,95 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fe
     t = as_float64_array(frame_times, "frame_times", ndim=1)
     if t.shape != (n,):
         raise ShapeError(f"`frame_times` must have shape (N,) = ({n},), one per frame, got {t.shape}")
-    check_increasing(t, "frame_times")
+    check_increasing(t, "frame_times", " (the frames must be given in the order they were taken)")
     exposure_time = check_positive(exposure_time, "exposure_time", strict=False)
+    if frame_times_at == "middle":
+        t = t - exposure_time / 2
     index = _covered_frames(log, camera, t, exposure_time, search)
-    grey, t = grey[index], t[index]
+    grey, t = [grey[k] for k in index], t[index]
     n = len(grey)
-    feats = [_features(g, feature_scale) for g in grey]
-    pairs, skipped = [], []  # skipped: (i, j, matches kept, counts, reason)
-    for i in range(n - 1):
-        src, dst, counts = _match(feats[i], feats[i + 1], i, i + 1)
-        refined = False
-        if counts is None and refine:
-            kept = len(src)
-            src, dst = _refine(grey[i], grey[i + 1], src, dst)
-            if len(src) < MIN_MATCHES:
-                counts, refined = f"{kept} consistent with one homography, {len(src)} left after the sub-pixel refinement", True
-        if counts is None:
-            pairs.append((i, i + 1, src, dst))
-        else:
-            skipped.append((i, i + 1, len(src), counts, _too_few(index[i], index[i + 1], counts, refined)))
-    if not pairs:
-        reasons = "; ".join(reason for (*_, reason) in skipped)
-        raise CalibrationError(reasons if n == 2 else f"none of the {n - 1} frame pairs can be used: {reasons}")
-    for (*_, reason) in skipped:  # the other pairs fit: leave these out, and say so
-        warnings.warn(f"{reason}; the pair is left out of the fit ({len(pairs)} of {n - 1} pairs used)",
-                      TorchDeblurWarning, stacklevel=3)
-    model = _FrameModel(log, camera, t, exposure_time, pairs)
+    size = camera.image_size
+    model = _FrameModel(log, camera, t, exposure_time)
+    blur, _ = _blur_and_motion(model, model.homographies(camera), size)
+    first, second, fine = M.match_levels(size, blur)
+    if not refine:
+        fine = None
+    wanted = sorted({first, second} | ({fine} if fine else set()))
+    levels = [{f: M.downscale(g, f) for f in wanted} for g in grey]
+    del grey
     params = _Params(camera, fit)
-    x_init = params.x0()
-    measured = np.concatenate([(d - s).ravel() for (_, _, s, d) in pairs])
+    fitter = _Fit(model, params, camera.focal_px)
 
-    def fun(x):
-        return model.residuals(params.camera_at(x))
-
-    pred0 = model.predict(camera)
-    r_init = model.residuals(camera, pred0)
-    # coarse scan of the time offset, other values at their input
-    offsets = camera.time_offset + np.arange(-search, search + SCAN_STEP / 2, SCAN_STEP)
-    scan, costs = np.full(len(offsets), np.nan), np.full(len(offsets), np.inf)
-    for k, off in enumerate(offsets):
-        cam_k = replace(camera, time_offset=float(off))
-        if model.covered(cam_k):
-            r = model.residuals(cam_k)
-            scan[k], costs[k] = _point_rms(r), _soft_l1(r, SOFT_L1_SCALE_PX)
-    x_start = x_init.copy()
-    if "time_offset" in fit and np.isfinite(costs).any():
-        x_start = params.with_first_row_offset(x_start, float(offsets[int(np.argmin(costs))]))
-    motion_note = (f"the matched features move by {np.median(np.linalg.norm(measured.reshape(-1, 2), axis=1)):.3g} px "
-                   f"(median) between frames")
-    _check_determined(fun, params, x_start, "frames", motion_note)
+    # 0. scan, 1. pass 1 and a first fit
+    start_cam, offsets, scan = _scan(model, levels, camera, fit, search, first)
+    pass1 = _match_pass(model, levels, start_cam, n, first, M.PASS_PATCH[0], None, cross_blur, {}, PASS_WINDOW[:1], size)
+    usable = [p[:6] for p in pass1 if len(p[2]) >= MIN_MATCHES]
+    if not usable:
+        reasons = "; ".join(_too_few(index[i], index[j], f"{len(s)} matched, 0 consistent with the motion")
+                            for (i, j, s, *_) in pass1)
+        raise CalibrationError(reasons if n == 2 else f"none of the {n - 1} frame pairs can be used: {reasons}")
+    x_start = params.x0()
+    if "time_offset" in fit:
+        x_start = params.with_first_row_offset(x_start, start_cam.time_offset)
+    measured = np.concatenate([np.linalg.norm(d - s, axis=1) for (_, _, s, d, *_) in usable])
+    note = f"the matched features move by {np.median(measured):.3g} px (median) between frames"
     starts = [x_start]
     if "readout_time" in fit:  # the readout's basin is narrow when started far from it: start at a few
-        k = fit.index("readout_time")
         for extra in READOUT_STARTS:
             x = x_start.copy()
-            x[k] += extra / UNIT["readout_time"]
+            x[fit.index("readout_time")] += extra / UNIT["readout_time"]
             starts.append(x)
-    res = min((_solve(fun, params, x, SOFT_L1_SCALE_PX) for x in starts), key=lambda r: r.cost)
-    if cross_blur:
-        cross = _CrossBlurModel(grey, model)
-        res = _solve(lambda x: cross.residuals(params.camera_at(x)), params, res.x, CROSS_SCALE)
-    before = _point_rms(r_init)
+    res1, inl1, _, used1, _ = fitter.choose(usable, starts, residual, note)
+    cam1 = params.camera_at(res1.x)
+
+    # 2. corrections, 3. pass 2, 4. the final fit
+    hs1 = model.homographies(cam1)
+    centre = np.array([(size[1] - 1) / 2.0, (size[0] - 1) / 2.0])
+    scale = 0.5 * float(np.hypot(*size))
+    corrections = {}
+    for (i, j, s, d, *_) in inl1:
+        if len(s) >= MIN_CORRECTION:
+            corrections[i] = M.pair_correction(s, d, model.predictor(hs1, i, j)(s)[0], centre, scale)
+    pass2 = _match_pass(model, levels, cam1, n, second, M.PASS_PATCH[1], fine, cross_blur, corrections,
+                        (PASS_WINDOW[1], UNCORRECTED_WINDOW), size)
+    candidates = [p[:6] for p in pass2 if len(p[2]) >= MIN_MATCHES]
+    if not candidates:
+        candidates = inl1
+    res, pairs, inlier_counts, used, medians = fitter.choose(candidates, [res1.x], residual)
     fitted_cam = params.camera_at(res.x)
-    pred1 = model.predict(fitted_cam)
-    after_r = model.residuals(fitted_cam, pred1)
-    improved = _soft_l1(after_r, SOFT_L1_SCALE_PX) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_PX)
-    # the uncertainty from the matches (about independent), also after the photometric stage: the
-    # pixels of a patch are not, and their Jacobian claimed ten times less than the errors seen
-    cov = _match_covariance(fun, res.x, after_r, SOFT_L1_SCALE_PX, params.bounds()[0])
-    table = []
-    for (i, j, s, d), p0, p1 in zip(pairs, pred0, pred1):
-        table.append({
-            "i": int(index[i]), "j": int(index[j]), "matches": len(s),
-            "measured_px": float(np.median(np.linalg.norm(d - s, axis=1))),
-            "predicted_before_px": float(np.median(np.linalg.norm(p0 - s, axis=1))),
-            "predicted_after_px": float(np.median(np.linalg.norm(p1 - s, axis=1))),
-            "residual_before_px": _point_rms(p0 - d),
-            "residual_after_px": _point_rms(p1 - d),
-            "skipped": None,
-        })
-    nan = float("nan")
-    for (i, j, count, counts, _) in skipped:
-        table.append({"i": int(index[i]), "j": int(index[j]), "matches": count, "measured_px": nan, "predicted_before_px": nan,
-                      "predicted_after_px": nan, "residual_before_px": nan, "residual_after_px": nan, "skipped": counts})
-    table.sort(key=lambda p: p["i"])
-    return _result(camera, fitted_cam, params, res, cov, before, _point_rms(after_r), improved, table,
-                   (offsets, scan), "frames", {"matches": int(sum(len(s) for (_, _, s, _) in pairs)),
-                                                "skipped_pairs": [(int(index[i]), int(index[j])) for (i, j, *_) in skipped],
-                                                "frames_used": [int(k) for k in index]})
+    counts = dict(zip([p[0] for p in candidates], inlier_counts))
+    skipped = []
+    for (i, j, s, *_) in pass2:
+        if counts.get(i, 0) < MIN_MATCHES:
+            skipped.append((i, j, counts.get(i, 0), f"{len(s)} matched, {counts.get(i, 0)} consistent with the motion"))
+    if not pairs:
+        reasons = "; ".join(_too_few(index[i], index[j], c) for (i, j, _, c) in skipped)
+        raise CalibrationError(reasons if n == 2 else f"none of the {n - 1} frame pairs can be used: {reasons}")
+    for (i, j, _, c) in skipped:  # the other pairs fit: leave these out, and say so
+        warnings.warn(f"{_too_few(index[i], index[j], c)}; the pair is left out of the fit ({len(pairs)} of {n - 1} pairs used)",
+                      TorchDeblurWarning, stacklevel=3)
+
+    # what was found, on the final inliers
+    fun = fitter.objective(pairs, used)
+    r_init, r_after = fun(params.x0()), fun(res.x)
+    improved = _soft_l1(r_after, SOFT_L1_SCALE_PX) < (1 - IMPROVEMENT) * _soft_l1(r_init, SOFT_L1_SCALE_PX)
+    dof = r_after.size - res.x.size - (2 * len(pairs) if used == "epipolar" else 0)
+    cov = _covariance(res, dof)
+    table, (err0, err1), prediction = _pair_rows(fitter, model, pairs, skipped, camera, fitted_cam, used, index)
+    e0, e1 = np.concatenate(err0), np.concatenate(err1)
+    meta = {"matches": int(sum(len(p[2]) for p in pairs)), "skipped_pairs": [(int(index[i]), int(index[j])) for (i, j, *_) in skipped],
+            "frames_used": [int(k) for k in index], "residual": used, "residual_asked": residual,
+            "median_errors_px": medians, "first_residual": used1, "frame_times_at": frame_times_at,
+            "levels": (first, second, fine), "blur_px": blur, "prediction_px": prediction,
+            "median_residual_px": (float(np.median(e0)), float(np.median(e1))),
+            "pass1_matches": {(int(index[i]), int(index[j])): len(s) for (i, j, s, *_) in pass1},
+            "pass2_matches": {(int(index[i]), int(index[j])): len(s) for (i, j, s, *_) in pass2},
+            "corrected_pairs": len(corrections), "first_fit": cam1}
+    return _result(camera, fitted_cam, params, res, cov, float(np.sqrt(np.mean(e0 ** 2))), float(np.sqrt(np.mean(e1 ** 2))),
+                   improved, table, (offsets, scan), "frames", meta)
 
 
-__all__ = ["CENTROID_ITERATIONS", "CROSS_MATCHES", "CROSS_PATCH", "CROSS_SCALE", "EXPOSURE_SAMPLES", "MIN_MATCHES",
-           "ORB_KEYPOINTS", "PATCH", "RANSAC_THRESHOLD_PX", "READOUT_ALLOWANCE", "READOUT_STARTS", "ROW_KNOTS",
-           "SOFT_L1_SCALE_PX"]
+__all__ = ["FIT_MATCHES", "FIT_TOTAL", "FRAME_TIMES_AT", "MIN_CORRECTION", "MIN_MATCHES", "PARALLAX_MIN_PX", "PARALLAX_RATIO",
+           "PASS_WINDOW", "READOUT_ALLOWANCE",
+           "READOUT_STARTS", "RESIDUALS", "SCAN_COARSE_STEP", "SCAN_PAIRS", "SCAN_POINTS", "SOFT_L1_SCALE_PX",
+           "UNCORRECTED_WINDOW"]

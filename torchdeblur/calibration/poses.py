@@ -127,8 +127,10 @@ def _fit_poses(log, camera, poses, pose_times, fit, search) -> Calibration:
     model = _PoseModel(log, r, t)
     if model.keep(camera.time_offset).sum() < max(model.lengths) + 2:
         raise ExposureError(
-            f"`pose_times` with time_offset {camera.time_offset:.6g} s lie at [{t[0] + camera.time_offset:.6g}, "
-            f"{t[-1] + camera.time_offset:.6g}] s, not enough of them inside the log [{log.time[0]:.6g}, {log.time[-1]:.6g}] s"
+            f"`pose_times` with time_offset {camera.time_offset:.6g} s lie at [{format_time(t[0] + camera.time_offset)}, "
+            f"{format_time(t[-1] + camera.time_offset)}] s, not enough of them inside the log [{format_time(log.time[0])}, "
+            f"{format_time(log.time[-1])}] s: {int(model.keep(camera.time_offset).sum())} of {len(t)}, and the windows of up "
+            f"to {POSE_WINDOW[1]:g} s need {max(model.lengths) + 2}"
         )
     f = camera.focal_px
     offsets, corr = model.speed_shift(camera.time_offset + np.arange(-search, search + SCAN_STEP / 2, SCAN_STEP))

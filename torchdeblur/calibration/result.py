@@ -28,17 +28,30 @@ class Calibration:
         values: fitted value per name (``cam_R_imu``: its ``(3, 3)`` matrix).
         uncertainty: 1-sigma per name, from the Jacobian of the robust least squares at the
             solution (``cam_R_imu``: ``(3,)`` radians, per axis of the correction).
-        residual_px: ``(before, after)`` rms prediction error, pixels (poses: rotation error
-            times the focal length).
-        pairs: one dict per frame pair: ``i, j, matches, measured_px, predicted_before_px,
-            predicted_after_px`` (median motion of the matches), ``residual_before_px,
-            residual_after_px`` (rms), ``skipped`` (``None``, or why the pair was left out of the
+        residual_px: ``(before, after)`` rms residual of the fit, pixels, on the final matches:
+            frames: each match's distance to its epipolar plane (``meta["residual"] ==
+            "epipolar"``) or its prediction error (``"rotation"``; ``meta["prediction_px"]`` has
+            that in both cases); poses: rotation error times the focal length.
+        pairs: one dict per frame pair: ``i, j, matches`` (inliers), ``measured_px,
+            predicted_before_px, predicted_after_px`` (median motion of the matches, the
+            predictions rotation-only), ``residual_before_px, residual_after_px`` (rms of the
+            fit's residual), ``prediction_before_px, prediction_after_px`` (rms prediction error;
+            frames only), ``skipped`` (``None``, or why the pair was left out of the
             fit: then ``matches`` is the count it fell short with and the motions are NaN). With
             poses, one per window length ``j`` (in poses, ``i = 0``), ``matches`` = the number of
             windows, motions = rotation angle times the focal length, ``skipped`` = ``None``.
-        scan: ``(offsets, residual_px)`` of the coarse time-offset scan, seconds and pixels.
+        scan: ``(offsets, cost)`` of the coarse time-offset scan, seconds: frames: ``1 -`` the mean
+            cross-blurred correlation of the frames the gyro predicts; poses: ``1 -`` the
+            correlation of the angular speeds (other values at their input).
         improved: whether the fit lowered the residual; if not, ``camera`` is ``initial``.
         source: ``"frames"`` or ``"poses"``.
+        meta: how it was found: frames: ``residual`` (the one used) and ``residual_asked``,
+            ``median_errors_px`` (of each fit ``"auto"`` made), ``frames_used``, ``skipped_pairs``,
+            ``levels`` (block-mean factors of the two passes and the refinement), ``blur_px``,
+            ``prediction_px`` (rms prediction error before, after), ``median_residual_px``,
+            ``pass1_matches``, ``pass2_matches`` (per pair), ``first_fit`` (the camera after
+            pass 1), ``frame_times_at``; poses: ``speed_correlation``, ``coarse_offset``,
+            ``windows``; both: ``nfev``, ``status`` (of the least squares).
     """
 
     camera: Camera
@@ -55,7 +68,9 @@ class Calibration:
 
     def summary(self) -> str:
         """Before/after residual and each fitted value with its uncertainty, one per line."""
-        lines = [f"residual: {self.residual_px[0]:.3f} px -> {self.residual_px[1]:.3f} px"
+        kind = {"epipolar": " (distance to the epipolar planes)", "rotation": " (prediction error)"}.get(
+            self.meta.get("residual"), "")
+        lines = [f"residual: {self.residual_px[0]:.3f} px -> {self.residual_px[1]:.3f} px{kind}"
                  + ("" if self.improved else " (not lowered: the input values are kept)")]
         for name in self.fitted:
             v, s = self.values[name], self.uncertainty[name]
@@ -98,7 +113,7 @@ class Calibration:
         a.axvline(self.initial.time_offset * 1e3, color="grey", ls="--", label="input")
         a.axvline(self.camera.time_offset * 1e3, color="k", label="fitted")
         a.set_xlabel("time offset, ms")
-        a.set_ylabel("rms residual, px (other values at their input)")
+        a.set_ylabel("scan cost (other values at their input)")
         a.legend()
         idx = np.arange(len(self.pairs))
         b.plot(idx, [p["measured_px"] for p in self.pairs], "ko", label="measured")
