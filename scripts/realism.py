@@ -111,7 +111,7 @@ def blurred_linear(lin: torch.Tensor, seed: int, cache: Path, name: str = "astro
 def by_hand(photo_enc, log, cam):
     """Today's best by hand: linearise, Richardson-Lucy 30 it. on the 3 x 4 field, re-encode."""
     field = td.psf_field(log, cam, EXPOSURE, grid=(3, 4), dtype=photo_enc.dtype)
-    out = td.deblur(srgb_to_linear(photo_enc), field, "richardson_lucy", options={"num_iter": 30, "saturation": "off"})
+    out = td.deblur(srgb_to_linear(photo_enc), field, "richardson_lucy", options={"num_iter": 30, "saturation": "off", "weight": 0.0})
     return linear_to_srgb(out)
 
 
@@ -123,7 +123,8 @@ def _notes(result) -> str:
 def default_without(option: dict, linear):
     """The default's photo deconvolver with ``option`` added, and ``linear``."""
     cfg = td.pipeline.PipelineConfig.load("default")
-    cfg = replace(cfg, method=cfg.photo_method or cfg.method, photo_method=None, method_options=option,
+    cfg = replace(cfg, method=cfg.photo_method or cfg.method, photo_method=None,
+                  method_options={**(cfg.photo_method_options if cfg.photo_method else cfg.method_options), **option},
                   name="default-ablation")
     return lambda y, log, cam: td.restore(y, log, cam, EXPOSURE, config=cfg, info=PhotoInfo(), linear=linear)
 
@@ -207,7 +208,20 @@ def table(rows, crop: int) -> str:
     return "\n".join(lines)
 
 
-def targets(rows) -> str:
+def read_baseline(path) -> dict:
+    """``(scene, noise, JPEG q, PSF given) -> PSNR`` of the default in an earlier ``realism.md`` (its table)."""
+    out = {}
+    for line in Path(path).read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) >= 6 and cells[4] == "default":
+            try:
+                out[(cells[0], cells[1], int(cells[2]), cells[3])] = float(cells[5])
+            except ValueError:
+                continue
+    return out
+
+
+def targets(rows, baseline=None) -> str:
     """The issue's targets, each with the number measured (the worst case)."""
     def gains(method, labels=None):
         return [p - rp for _, _, _, lab, m, p, _, rp, _, _, _ in rows if m == method and (labels is None or lab in labels)]
@@ -225,6 +239,11 @@ def targets(rows) -> str:
         ("default ahead of the by-hand baseline, every condition (dB ahead)", versus(), 0.0),
         ("fast >= 1 dB above the input, every condition", gains("fast"), 1.0),
     ]
+    if baseline:
+        ahead = [p - baseline[(name, iso, q, lab)] for name, iso, q, lab, m, p, *_ in rows
+                 if m == "default" and (name, iso, q, lab) in baseline]
+        checks.append(("default never below the baseline's default (issue 32: the multiscale start), every condition "
+                       "(dB ahead)", ahead, 0.0))
     lines = ["| target | worst measured | met |", "|---|---:|---|"]
     for text, values, need in checks:
         if values:
@@ -239,6 +258,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--scene", default="astronaut", help="the scikit-image photo (a check on a second scene)")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--baseline", default=None, help="an earlier realism.md: the default compared with its default")
     args = ap.parse_args(argv)
     torch.set_num_threads(max(1, torch.get_num_threads()))
     if args.quick:
@@ -253,8 +273,10 @@ def main(argv=None) -> int:
             f"{' '.join(__doc__.split(chr(10) + chr(10))[1].split())}\n\n"
             f"Scene {args.scene}, {SIZE[0]} x {SIZE[1]}, hand-shake seed {args.seed}, interior = {crop} px in; "
             f"{'--quick; ' if args.quick else ''}torch {torch.__version__}, {torch.get_num_threads()} thread(s); "
-            f"total {time.perf_counter() - t0:.0f} s.\n\n![realism]({figure.name})\n\n## Targets (issue 13)\n\n")
-    text = head + targets(rows) + "\n\n## Every method, every condition\n\n" + table(rows, crop) + "\n"
+            f"total {time.perf_counter() - t0:.0f} s.\n\n![realism]({figure.name})\n\n## Targets (issues 13, 32)\n\n")
+    baseline = read_baseline(args.baseline) if args.baseline else None
+    note = (f"Baseline for the issue-32 row: {args.baseline} ({len(baseline)} default rows).\n\n" if baseline else "")
+    text = head + note + targets(rows, baseline) + "\n\n## Every method, every condition\n\n" + table(rows, crop) + "\n"
     write_results(out, text)
     return 0
 

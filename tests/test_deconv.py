@@ -633,3 +633,159 @@ def test_richardson_lucy_clamps_rounding_silently_and_warns_on_negative_data():
     y[0, 0, 3, 4] = -0.01
     with pytest.warns(TorchDeblurWarning, match=r"negative values \(minimum -0.01\)"):
         richardson_lucy(y, psf, num_iter=2)
+
+
+# ----------------------------------------------------------------------------------------------
+# Richardson-Lucy's multiscale start and extrapolation (issue 32)
+# ----------------------------------------------------------------------------------------------
+
+
+def _streak_field(h, w, length, grid=(2, 2), dtype=torch.float64):
+    """A field of curved streaks ``length`` px long, each cell's bent another way (asymmetric)."""
+    k = 2 * length + 1
+    kern = torch.zeros(*grid, k, k, dtype=dtype)
+    for i in range(grid[0]):
+        for j in range(grid[1]):
+            for t in range(length):
+                kern[i, j, length + round((t / length) ** 2 * length * 0.4 * (1 + i)), length + t - j * length // 3] += 1.0
+    return PSFField.from_kernels(kern / kern.sum((-2, -1), keepdim=True), (h, w))
+
+
+def _psnr(a, b, crop):
+    err = (a - b)[..., crop:-crop, crop:-crop].pow(2).mean()
+    return float(10 * torch.log10(1.0 / err))
+
+
+def test_downscale_kernels_halves_every_offset_and_keeps_the_mass():
+    from torchdeblur.deconv.richardson_lucy import downscale_kernels
+
+    k = torch.rand(2, 3, 21, 21, generator=_gen(7), dtype=torch.float64) ** 4 * 3  # asymmetric, unnormalised
+    small = downscale_kernels(k)
+    assert small.shape[-1] % 2 == 1 and small.shape[-1] == 2 * math.ceil(10 / 2) + 3
+    torch.testing.assert_close(small.sum((-2, -1)), k.sum((-2, -1)))
+    d, ds = torch.arange(21, dtype=torch.float64) - 10, torch.arange(small.shape[-1], dtype=torch.float64) - small.shape[-1] // 2
+    for axis, (dd, dds) in enumerate(((d[:, None], ds[:, None]), (d[None, :], ds[None, :]))):
+        moment = (k * dd).sum((-2, -1)) / k.sum((-2, -1))
+        torch.testing.assert_close((small * dds).sum((-2, -1)) / small.sum((-2, -1)), moment / 2)  # the centroid halves
+    delta = downscale_kernels(_delta(9)[None])
+    assert float(delta[0, delta.shape[-1] // 2, delta.shape[-1] // 2]) == 1.0  # no blur stays no blur
+
+
+def test_upsample_domain_is_exact_on_a_plane():
+    from torchdeblur.deconv.richardson_lucy import downscale_image, upsample_domain
+
+    fine_margins, coarse_margins, (h, w) = (6, 2, 3, 8), (3, 1, 2, 4), (37, 53)
+    rows = torch.arange(-fine_margins[0], h + fine_margins[1], dtype=torch.float64)[:, None]
+    cols = torch.arange(-fine_margins[2], w + fine_margins[3], dtype=torch.float64)[None, :]
+    plane = (0.3 * rows - 0.7 * cols + 50.0).expand(1, 2, -1, -1)
+    # the coarse estimate of the plane: its value at fine position 2 j + 0.5, margins included
+    ci = torch.arange(-coarse_margins[0], math.ceil(h / 2) + coarse_margins[1], dtype=torch.float64)[:, None]
+    cj = torch.arange(-coarse_margins[2], math.ceil(w / 2) + coarse_margins[3], dtype=torch.float64)[None, :]
+    coarse = (0.3 * (2 * ci + 0.5) - 0.7 * (2 * cj + 0.5) + 50.0).expand(1, 2, -1, -1)
+    up = upsample_domain(coarse, coarse_margins, fine_margins, tuple(plane.shape[-2:]))
+    assert up.shape == plane.shape
+    inner = (slice(None), slice(None), slice(2, -2), slice(2, -6))  # beyond the coarse domain it is repeated
+    torch.testing.assert_close(up[inner], plane[inner])
+    image = plane[..., fine_margins[0]: fine_margins[0] + h, fine_margins[2]: fine_margins[2] + w]
+    torch.testing.assert_close(downscale_image(image)[..., :-1, :-1], coarse[..., 3:-2, 2:-5])  # 2 x 2 means
+
+
+def test_levels_zero_and_auto_on_short_kernels_are_the_plain_update():
+    x = _scene(c=3, h=45, w=61)
+    field = PSFField.from_kernels(torch.stack([_motion_psf(9)] * 2).reshape(1, 2, 9, 9), (45, 61))
+    plain = richardson_lucy_field(x, field, 2e-3, num_iter=7, saturation="auto")
+    for options in ({"levels": 0}, {"levels": "auto"}, {"levels": "auto", "coarse_iter": 3}):
+        torch.testing.assert_close(richardson_lucy_field(x, field, 2e-3, num_iter=7, saturation="auto", **options),
+                                   plain, rtol=0, atol=0)
+    # num_iter="auto" is 30 where no coarse level runs
+    torch.testing.assert_close(richardson_lucy_field(x, field, 2e-3, num_iter="auto", levels="auto"),
+                               richardson_lucy_field(x, field, 2e-3, num_iter=30), rtol=0, atol=0)
+
+
+def test_the_multiscale_start_converges_on_long_blur_where_plain_rl_stops_short():
+    import skimage.data
+
+    sharp = 0.05 + 0.9 * torch.from_numpy(skimage.data.camera()[:384:2, :512:2] / 255.0)[None, None]
+    h, w = sharp.shape[-2:]
+    length = 70
+    kern = torch.zeros(2, 2, 2 * length + 1, 2 * length + 1, dtype=torch.float64)
+    for i in range(2):
+        for j in range(2):
+            for t in range(length):  # a streak 70 px long, bent another way in each cell: 1 coarse level
+                kern[i, j, length + round(0.15 * (1 + i) * t), length + t - 3 * j] += 1.0 / length
+    field = PSFField.from_kernels(kern, (h, w))
+    blurred = spatially_variant_blur(sharp, field, border_type="reflect")
+    plain = richardson_lucy_field(blurred, field, num_iter=30)
+    seen = []
+    multi = richardson_lucy_field(blurred, field, num_iter="auto", levels="auto", callback=lambda i, x: seen.append(i))
+    assert seen == list(range(20))  # the callback sees the full-resolution iterations only
+    # measured 19.37 against 19.06 dB (100 plain iterations: 19.90)
+    assert _psnr(multi, sharp, 16) > _psnr(plain, sharp, 16) + 0.15
+    assert bool((multi >= 0).all()) and bool(torch.isfinite(multi).all())
+
+
+def test_multiscale_options_are_checked():
+    x = _scene()
+    field = _streak_field(H, W, 8)
+    with pytest.raises(InputValueError, match="`levels`.*`init`"):
+        richardson_lucy_field(x, field, levels=1, init=x)
+    with pytest.raises(InputValueError, match="levels"):
+        richardson_lucy_field(x, field, levels=9)
+    with pytest.raises(InputValueError, match="levels"):
+        richardson_lucy_field(x, field, levels="many")
+    with pytest.raises(InputValueError, match="coarse_iter"):
+        richardson_lucy_field(x, field, levels=2, coarse_iter=(3, 4, 5))
+    with pytest.raises(InputValueError, match="num_iter"):
+        richardson_lucy_field(x, field, num_iter="lots")
+    # "auto" with a start given: the start is the caller's, no coarse level
+    torch.testing.assert_close(richardson_lucy_field(x, field, levels="auto", init=x, num_iter=3),
+                               richardson_lucy_field(x, field, init=x, num_iter=3), rtol=0, atol=0)
+
+
+def test_extrapolation_works_with_the_total_variation_term_and_never_zeroes_a_pixel():
+    """Issue 32: ``accelerate=True`` was plain RL once the total-variation term was on (its factor fell
+    to 0 from the 4th iteration), and its projection set pixels to exactly 0, where a multiplicative
+    update leaves them for good."""
+    h, w = 64, 80
+    sharp = _scene(c=1, h=h, w=w, seed=4)
+    field = _streak_field(h, w, 12)
+    g = _gen(5)
+    blurred = (spatially_variant_blur(sharp, field, border_type="reflect") + 0.01 * torch.randn(1, 1, h, w, generator=g,
+                                                                                                 dtype=torch.float64)).clamp_min(0)
+    plain = richardson_lucy_field(blurred, field, 3e-3, num_iter=10)
+    fast = richardson_lucy_field(blurred, field, 3e-3, num_iter=10, accelerate=True)
+    assert _psnr(fast, sharp, 12) > _psnr(plain, sharp, 12) + 0.3
+    assert float(fast.min()) > 0.0 and bool(torch.isfinite(fast).all())
+
+
+def test_the_in_place_loop_is_the_recorded_one():
+    """Richardson-Lucy works in place on its temporaries unless autograd records it: the same numbers."""
+    from torchdeblur.deconv.richardson_lucy import total_variation_curvature
+
+    x = _scene(c=2, h=29, w=41)
+    field = _streak_field(29, 41, 6)
+    sat = x.clone()
+    sat[..., 5:9, 10:14] = 1.0
+    for options in ({}, {"weight": 4e-3}, {"weight": 4e-3, "saturation": "auto"}, {"weight": 4e-3, "accelerate": True}):
+        quiet = richardson_lucy_field(sat, field, num_iter=5, **options)
+        recorded = richardson_lucy_field(sat.clone().requires_grad_(True), field, num_iter=5, **options)
+        torch.testing.assert_close(recorded.detach(), quiet, rtol=1e-12, atol=1e-12)
+    y = x.clone().requires_grad_(True)
+    richardson_lucy_field(y, field, 4e-3, num_iter=3).sum().backward()
+    assert bool(torch.isfinite(y.grad).all())
+    torch.testing.assert_close(total_variation_curvature(x), total_variation_curvature(x.clone().requires_grad_(True)).detach(),
+                               rtol=0, atol=0)
+
+
+def test_richardson_lucy_tv_agrees_in_float32_and_float64_on_clipped_highlights():
+    """Issue 32: in the domain's margins, which the photo sees little of, the total-variation term ran
+    the multiplicative update's denominator, and float32 and float64 drifted 0.06 apart within three
+    iterations on a clipped scene; the prior now weakens with ``A^T 1`` there."""
+    sharp = (1.6 * _scene(c=1, h=H, w=W, seed=9)).clamp(max=1.0)
+    psf = _motion_psf(9)
+    field = PSFField.from_kernels(psf[None, None], (H, W))
+    blurred = (1.3 * spatially_variant_blur(sharp, field, border_type="reflect")).clamp(max=1.0)
+    out64 = richardson_lucy_field(blurred, field, 3e-3, num_iter=30)
+    out32 = richardson_lucy_field(blurred.float(), PSFField.from_kernels(psf.float()[None, None], (H, W)), 3e-3,
+                                  num_iter=30)
+    assert float((out32.double() - out64).abs().max()) < 0.01

@@ -79,3 +79,61 @@ def test_pipeline_configs_load(name):
 def test_unknown_config_lists_the_known_ones():
     with pytest.raises(ConfigError, match="default"):
         PipelineConfig.load("no-such-pipeline")
+
+
+def test_the_command_and_python_plan_the_same_photo_alike(tmp_path):
+    """Issue 32: the ``torchdeblur`` command keeps its freed memory (faster transforms), and the plan's
+    speeds were measured and kept per allocator mode, so the same 1080p photo got 6 x 8 from the command
+    and 3 x 4 from ``td.restore``. Now both plan with the speeds of a process that returns its memory:
+    the command (run first, on an empty cache) measures them in a child process, Python reads them."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from torchdeblur.data import hand_shake
+    from torchdeblur.io import write_image
+
+    g = torch.Generator().manual_seed(0)
+    photo = write_image(tmp_path / "photo.png", torch.rand(3, 60, 80, generator=g))
+    log = hand_shake(duration=1.0, seed=1, rms=(2.0, 2.0, 0.5)).to_csv(tmp_path / "log.csv")  # about 10 px of blur
+    env = dict(os.environ, TORCHDEBLUR_CACHE_DIR=str(tmp_path / "cache"), OMP_NUM_THREADS="1")
+    args = [str(photo), "--imu", str(log), "--exposure", "0.4", "0.5", "--camera", "generic"]
+    command = ("import sys; from torchdeblur.cli import main; "
+               "sys.exit(main(['deblur', *sys.argv[1:], '-o', sys.argv[1] + '.out.png'], reuse_memory=True))")
+    out = subprocess.run([sys.executable, "-c", command, *args], capture_output=True, text=True, env=env, check=True).stdout
+    lines = {line.split()[0]: line.split()[1] for line in out.splitlines() if line.startswith("  ") and len(line.split()) > 1}
+    python = "\n".join([
+        "import json, sys",
+        "import torchdeblur as td",
+        "from torchdeblur.allocator import freed_memory_kept",
+        "from torchdeblur.calibration.exif import camera_for_photo",
+        "image, info = td.io.read_image(sys.argv[1])",
+        "setup = camera_for_photo('generic', tuple(image.shape[-2:]), info)",
+        "plan = td.restore(image, td.read_imu(sys.argv[2]), setup.camera, (0.4, 0.5), info=info).plan",
+        "print(json.dumps([freed_memory_kept(), plan.to_dict()]))",
+    ])
+    kept, plan = json.loads(subprocess.run([sys.executable, "-c", python, str(photo), str(log)], capture_output=True,
+                                           text=True, env=env, check=True).stdout.splitlines()[-1])
+    assert not kept
+    assert lines["grid"] == "x".join(map(str, plan["grid"]))
+    assert lines["budget"] == f"{plan['estimated_seconds']:.3g}"  # the same speeds: estimated alike to the digit
+    (key,) = json.loads((tmp_path / "cache" / "speeds.json").read_text())  # one measurement, shared
+    assert "freed memory" not in key
+
+
+def test_the_default_photo_method_runs_with_its_multiscale_options():
+    from torchdeblur.io import PhotoInfo
+
+    cfg = PipelineConfig.load("default")
+    assert cfg.photo_method == "richardson_lucy" and cfg.photo_method_options == {"levels": "auto", "num_iter": "auto"}
+    t = np.linspace(0, 1, 101)
+    cam = td.Camera(focal_length_mm=5.1, pixel_size_mm=0.0017 * 40, image_size=(45, 60))
+    moving = td.ImuLog(time=t, gyro=np.tile([0.0, 0.3, 0.1], (101, 1)))
+    x = torch.rand(1, 1, 45, 60, generator=torch.Generator().manual_seed(1))
+    photo = td.restore(x, moving, cam, (0.2, 0.3), info=PhotoInfo(), linear=False)
+    assert photo.plan.method_options["levels"] == "auto" and photo.plan.method_options["num_iter"] == "auto"
+    assert "Richardson-Lucy, 30 iterations" in next(d for d in photo.plan.decisions if d.name == "budget").reason
+    # a tensor gets the method, with the method's options only
+    tensor = td.restore(x, moving, cam, (0.2, 0.3))
+    assert "levels" not in tensor.plan.method_options

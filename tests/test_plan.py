@@ -73,16 +73,87 @@ def test_plan_refuses_bad_input():
         make_plan(log([0.0, 0.1, 0.0]), camera(), EXPOSURE, field_tolerance=0.0)
 
 
-def test_budget_keeps_the_most_accurate_grid_that_fits_and_says_what_it_gave_up():
+def test_budget_keeps_the_coarsest_grid_within_tolerance_that_fits_and_says_what_it_gave_up():
     roll = log([0.0, 0.0, 0.5])
     tele = camera(focal_length_mm=30.0)
     free = make_plan(roll, tele, EXPOSURE)
     assert free.grid != (1, 1) and free.cost is not None and "estimated" in decision(free, "budget").reason
-    tight = make_plan(roll, tele, EXPOSURE, time_budget=free.cost.seconds * 0.5)
-    assert tight.cost.seconds <= free.cost.seconds * 0.5
-    assert "over the budget" in decision(tight, "grid").reason
-    # the hyper-Laplacian's per-region solver (the cheaper) or a coarser grid was chosen
-    assert tight.method_options.get("solver") == "regions" or tight.grid[0] * tight.grid[1] < free.grid[0] * free.grid[1]
+    # the hyper-Laplacian's per-region solver fits a budget its operator does not, on the same grid
+    regions = make_plan(roll, tele, EXPOSURE, method_options={"solver": "regions"})
+    if regions.cost.seconds < free.cost.seconds:
+        tight = make_plan(roll, tele, EXPOSURE, time_budget=regions.cost.seconds * 1.01)
+        assert tight.grid == free.grid and tight.method_options.get("solver") == "regions"
+        assert "over the budget" in decision(tight, "grid").reason
+
+
+def _fake_costs(monkeypatch, seconds, bytes_=None):
+    """The plan's cost of a grid: ``seconds[grid]`` s and ``bytes_[grid]`` bytes (1 kB where not given)."""
+    import torchdeblur.pipeline.plan as plan_module
+    from torchdeblur.cost import Cost
+
+    def fake(method, options, image_size, grid, radius, **kwargs):
+        return Cost(seconds[tuple(grid)], (bytes_ or {}).get(tuple(grid), 1000), "fake")
+
+    monkeypatch.setattr(plan_module, "deconvolution_cost", fake)
+    return plan_module._within_budget
+
+
+MEASURED = [((1, 1), 8.0, 30.0), ((2, 2), 4.0, 15.0), ((3, 4), 2.0, 9.0), ((6, 8), 0.2, 1.0)]
+"""(grid, RMS px, worst px) coarsest first; 6 x 8 within the 0.25 px tolerance; a 100 px blur: 10 px allowed."""
+SECONDS = {(1, 1): 1.0, (2, 2): 2.0, (3, 4): 4.0, (6, 8): 8.0}
+
+
+@pytest.mark.parametrize("budget, memory, grid, words", [
+    (10.0, 1e9, (6, 8), None),  # the grid within tolerance fits
+    (5.0, 1e9, (3, 4), "the budget costs 9 px of path error at worst (2 px RMS) against 6x8"),
+    (3.0, 1e9, (3, 4), "time budget grown from 3 s to est. 4 s to keep the paths within 10 px at worst (9 px): the "
+                       "most accurate grid within it, 2x2, is 15 px off at worst"),
+    (0.5, 1e9, (3, 4), "time budget grown from 0.5 s to est. 4 s"),  # nothing fits the time: grown too
+])
+def test_accuracy_comes_before_the_time_budget(monkeypatch, budget, memory, grid, words):
+    """Issue 32: a grid whose worst path error is a sizeable fraction of the blur is not a faster
+    answer: the plan says what the budget costs in path error, and grows the budget rather than
+    return a wrong field."""
+    choose = _fake_costs(monkeypatch, SECONDS)
+    got = choose(MEASURED, 0.25, "richardson_lucy", {}, (100, 100), 4, 1, 3, budget, int(memory), "cpu", None, 10.0)
+    assert got[0] == grid
+    if words is None:
+        assert got[5] is None
+    else:
+        assert words in got[5]
+
+
+def test_memory_is_never_grown(monkeypatch):
+    from torchdeblur.errors import BudgetError
+
+    choose = _fake_costs(monkeypatch, SECONDS, {(1, 1): 1000, (2, 2): 2000, (3, 4): 4 * 10**6, (6, 8): 8 * 10**6})
+    # 3 x 4 and 6 x 8 exceed the memory: the most accurate within it, said so, however long the time budget
+    got = choose(MEASURED, 0.25, "richardson_lucy", {}, (100, 100), 4, 1, 3, 100.0, 10**5, "cpu", None, 10.0)
+    assert got[0] == (2, 2) and "no grid within the memory budget keeps the paths within 10 px" in got[5]
+    with pytest.raises(BudgetError, match="memory budget"):
+        choose(MEASURED, 0.25, "richardson_lucy", {}, (100, 100), 4, 1, 3, 100.0, 500, "cpu", None, 10.0)
+
+
+def test_the_plan_grows_the_time_budget_on_a_long_roll_and_says_so():
+    roll = log([0.0, 0.0, 2.0])  # about 31 px of blur at the corners
+    tele = camera(focal_length_mm=30.0)
+    one = make_plan(roll, tele, EXPOSURE, method="richardson_lucy", grids=[(1, 1)])
+    tight = make_plan(roll, tele, EXPOSURE, method="richardson_lucy", time_budget=one.cost.seconds * 1.01)
+    reason = decision(tight, "grid").reason
+    assert "time budget grown" in reason and "the most accurate grid within it, 1x1, is" in reason
+    assert tight.cost.seconds > one.cost.seconds * 1.01 and tight.grid[0] * tight.grid[1] > 1
+    from torchdeblur.pipeline.plan import accuracy_limit
+
+    worst = float(reason.split("at worst (")[1].split(" px")[0])
+    assert worst <= accuracy_limit(tight.blur_px, 0.25)
+
+
+def test_support_margins_follow_the_paths():
+    import torch
+    from torchdeblur.pipeline.plan import support_margins
+
+    paths = torch.tensor([[[0.0, 0.0], [3.2, -1.5], [7.9, -4.0]]], dtype=torch.float64)  # right and up
+    assert support_margins(paths) == (0, 4, 8, 0)  # (top, bottom, left, right): reads 8 px left, 4 below
 
 
 def test_a_field_that_fits_no_budget_is_a_clear_error():
@@ -90,12 +161,9 @@ def test_a_field_that_fits_no_budget_is_a_clear_error():
 
     with pytest.raises(BudgetError, match="memory budget.*GiB.*raise `memory_budget`"):
         make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, memory_budget=1000)
-    # time is an estimate and a soft limit: the fastest candidate, said so
+    # time is an estimate and a soft limit: the fastest candidate within the accuracy, said so
     hurried = make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, time_budget=1e-6)
-    assert "no candidate fits the time budget" in decision(hurried, "grid").reason
-    assert hurried.cost.seconds == min(
-        make_plan(log([0.0, 0.0, 0.5]), camera(focal_length_mm=30.0), EXPOSURE, grids=[g], time_budget=1e-6).cost.seconds
-        for g in [(1, 1), (2, 2), (3, 4), (6, 8), (12, 16), (24, 32)])
+    assert "no candidate fits it" in decision(hurried, "grid").reason
 
 
 def test_the_cost_counts_the_saturation_masks_refreshes(monkeypatch):
@@ -103,7 +171,7 @@ def test_the_cost_counts_the_saturation_masks_refreshes(monkeypatch):
     from torchdeblur.deconv.hyper_laplacian import MASK_REFRESHES
 
     # this machine's speeds measured quietly: the counts are under test, not a measurement under load
-    monkeypatch.setattr(cost, "speeds", lambda device="cpu", refresh=False: (1.57e-8, 1.13e-9))
+    monkeypatch.setattr(cost, "speeds", lambda device="cpu", refresh=False: (1.57e-8, 1.13e-9, 1e-9))
     deconvolution_cost = cost.deconvolution_cost
 
     opts = {"solver": "regions"}
@@ -113,3 +181,26 @@ def test_the_cost_counts_the_saturation_masks_refreshes(monkeypatch):
     assert 0.75 * MASK_REFRESHES < masked.seconds / plain.seconds <= MASK_REFRESHES  # the shrinkage is not repeated
     off = deconvolution_cost("hyper_laplacian", {**opts, "saturation": "off"}, (512, 512), (2, 2), 10)
     assert off.seconds == plain.seconds
+
+
+def test_the_photo_method_takes_a_cheaper_schedule_before_a_wrong_grid(monkeypatch):
+    """Richardson-Lucy's own schedule (``levels``/``num_iter`` "auto") first; where it fits on no grid
+    accurate enough, its cheaper multiscale schedules (RL_SCHEDULES), before the budget is grown."""
+    import torchdeblur.pipeline.plan as plan_module
+    from torchdeblur.cost import Cost
+
+    def fake(method, options, image_size, grid, radius, **kwargs):
+        n = 30 if options.get("num_iter") == "auto" else options["num_iter"]
+        return Cost(SECONDS[tuple(grid)] * n / 30, 1000, "fake")
+
+    monkeypatch.setattr(plan_module, "deconvolution_cost", fake)
+    auto = {"levels": "auto", "num_iter": "auto", "weight": 1e-3}
+    margins = (100, 0, 90, 0)  # 101 x 91 px of support: one coarse level of its own
+    choose = plan_module._within_budget
+    got = choose(MEASURED, 0.25, "richardson_lucy", auto, (100, 100), 100, 1, 3, 2.0, 10**9, "cpu", margins, 10.0)
+    assert got[0] == (3, 4) and got[3]["num_iter"] == 10 and got[3]["levels"] == 1
+    assert "cheaper schedule with 10 iterations after 1 coarse level" in got[5]
+    # the caller's own schedule is never changed
+    fixed = {"levels": 1, "num_iter": 20, "weight": 1e-3}
+    got = choose(MEASURED, 0.25, "richardson_lucy", fixed, (100, 100), 100, 1, 3, 2.0, 10**9, "cpu", margins, 10.0)
+    assert got[3] == fixed and "time budget grown" in got[5]

@@ -219,3 +219,33 @@ def test_the_plans_motion_is_the_fields():
     cfg = pipeline.PipelineConfig.load("fast")
     again = td.psf_field(log, cam, (0.2, 0.3), result.plan.grid, max_step=cfg.max_step, integrator=cfg.integrator)
     torch.testing.assert_close(result.field.kernels, again.kernels, rtol=0, atol=0)
+
+
+def test_a_tensors_default_weight_follows_its_noise():
+    """Issue 32: ``td.deblur``'s default weight follows the measured noise for every method (the 8-bit
+    tuned fixed weights lost up to 4 dB at 2.6 / 255); a number is still the caller's."""
+    from torchdeblur.deconv.weights import NOISE_WEIGHTS, noise_weights, tensor_noise
+    from torchdeblur.errors import InputValueError
+
+    g = torch.Generator().manual_seed(3)
+    sharp = torch.rand(1, 1, 12, 16, generator=g, dtype=torch.float64)
+    sharp = 0.2 + 0.6 * torch.nn.functional.interpolate(sharp, size=(48, 64), mode="bilinear", align_corners=False)
+    line = torch.zeros(1, 1, 7, 7, dtype=torch.float64)
+    line[..., 3, 1:6] = 0.2
+    field = td.PSFField.from_kernels(line, (48, 64))
+    blurred = td.spatially_variant_blur(sharp, field)
+    quiet = blurred + 1 / 255 * torch.randn(blurred.shape, generator=g, dtype=torch.float64)
+    loud = (blurred + 8 / 255 * torch.randn(blurred.shape, generator=g, dtype=torch.float64)).clamp(0, 1)
+    assert tensor_noise(loud) == pytest.approx(8 / 255, rel=0.15)
+    for method in ("wiener", "total_variation", "richardson_lucy"):
+        low, high = noise_weights(method, quiet)["weight"], noise_weights(method, loud)["weight"]
+        assert high > 2 * low > 0
+        rule = NOISE_WEIGHTS[method](tensor_noise(loud))
+        options = {"num_iter": 3} if method != "wiener" else {}
+        auto = td.deblur(loud, field, method, options=options)
+        torch.testing.assert_close(auto, td.deblur(loud, field, method, options={**options, **rule}), rtol=0, atol=0)
+        torch.testing.assert_close(auto, td.deblur(loud, field, method, options={**options, "weight": "auto"}), rtol=0, atol=0)
+        fixed = td.deblur(loud, field, method, options={**options, "weight": 1e-3})
+        assert not torch.allclose(fixed, auto)
+    with pytest.raises(InputValueError, match="weight"):
+        td.deblur(loud, field, "wiener", options={"weight": "loud"})

@@ -10,6 +10,14 @@ method_options: {}
 # its operator solver) and +2.5 dB at best with the 20%-short gyro; this 23.6-24.3 dB and
 # +3.7-3.8 dB (scripts/results/realism.md), in less than half the time.
 photo_method: richardson_lucy
+# Its multiscale start (issue 32): coarse levels from the kernels' support (0 below 64 px: short
+# blur gets 30 plain iterations as before; 1 for 64-127 px, 2 for 128-255, 3 from 256), 30
+# iterations at the coarsest, 15 at each finer one, then 20 at full resolution (30 without coarse
+# levels). scripts/results/long_blur_study.md: on 1080p and 12 MP photos with 130-300 px of real
+# shake it reaches 300 plain iterations' quality in the time of 30.
+photo_method_options:
+  levels: auto
+  num_iter: auto
 grid: null               # null = the plan's coarsest grid within field_tolerance
 integrator: so3
 max_step: 0.25           # px between path samples

@@ -16,6 +16,7 @@ keeps the observed pixels, and the update is normalised by ``A^T 1`` (Bertero an
 
 from __future__ import annotations
 
+import math
 import warnings
 from typing import Callable, Optional, Tuple, Union
 
@@ -32,15 +33,29 @@ from .boundary import check_border, reflect_extension
 from .wiener import batched_dot, keep_identity
 
 __all__ = [
+    "ACCELERATE_ALPHA_MAX",
+    "ACCELERATE_FLOOR",
+    "ACCELERATE_TV_DAMPING",
+    "COARSEST_ITER",
+    "COARSE_ITER",
+    "FINE_ITER",
+    "MULTISCALE_MAX_LEVELS",
+    "MULTISCALE_MIN_EXTENT",
     "RL_BORDERS",
     "TV_EPSILON",
     "BlurOperator",
+    "auto_levels",
     "convolution_operator",
+    "downscale_image",
+    "downscale_kernels",
+    "downscale_mask",
     "forward_differences",
+    "multiscale_schedule",
     "forward_differences_adjoint",
     "richardson_lucy",
     "richardson_lucy_iterations",
     "total_variation_curvature",
+    "upsample_domain",
 ]
 
 RL_BORDERS = ("masked", "zero", "circular")
@@ -94,13 +109,28 @@ def total_variation_curvature(x: torch.Tensor, epsilon: float = TV_EPSILON) -> t
         tensor([0., 6., 6., 0., 0.], dtype=torch.float64)
     """
     # -D^T (dx / |grad|, dy / |grad|) written out: the last column of px and row of py are zero
-    dx = F.pad(torch.diff(x, dim=-1), (0, 1))
-    dy = F.pad(torch.diff(x, dim=-2), (0, 0, 0, 1))
-    inv = torch.rsqrt(dx * dx + dy * dy + epsilon**2)
-    px, py = dx * inv, dy * inv
-    out = px + py
-    out[..., :, 1:] -= px[..., :, :-1]
-    out[..., 1:, :] -= py[..., :-1, :]
+    if torch.is_grad_enabled() and x.requires_grad:
+        dx = F.pad(torch.diff(x, dim=-1), (0, 1))
+        dy = F.pad(torch.diff(x, dim=-2), (0, 0, 0, 1))
+        inv = torch.rsqrt(dx * dx + dy * dy + epsilon**2)
+        px, py = dx * inv, dy * inv
+        out = px + py
+        out[..., :, 1:] -= px[..., :, :-1]
+        out[..., 1:, :] -= py[..., :-1, :]
+        return out
+    # the same operations, four full-size arrays instead of twelve (a 12 MP photo's arrays are
+    # 150 MB each: every fresh one is page-faulted in, as long as the arithmetic)
+    dx = torch.zeros_like(x)
+    torch.sub(x[..., :, 1:], x[..., :, :-1], out=dx[..., :, :-1])
+    dy = torch.zeros_like(x)
+    torch.sub(x[..., 1:, :], x[..., :-1, :], out=dy[..., :-1, :])
+    inv = dx * dx
+    inv.add_(torch.mul(dy, dy, out=torch.empty_like(x))).add_(epsilon**2).rsqrt_()
+    dx.mul_(inv)
+    dy.mul_(inv)
+    out = torch.add(dx, dy, out=inv)
+    out[..., :, 1:] -= dx[..., :, :-1]
+    out[..., 1:, :] -= dy[..., :-1, :]
     return out
 
 
@@ -116,78 +146,266 @@ def richardson_lucy_iterations(
     tol: Optional[float] = None,
     callback: Optional[Callable[[int, torch.Tensor], None]] = None,
     trusted: Optional[torch.Tensor] = None,
+    domain: bool = False,
 ) -> torch.Tensor:
     """The Richardson-Lucy loop over a :class:`BlurOperator` (the engine of every RL here).
 
-    ``x <- x . A^T(y / A x) / (A^T 1 - weight div(grad x / |grad x|))``, optionally extrapolated
-    (Biggs and Andrews 1997). See :func:`richardson_lucy` for the arguments.
+    ``x <- x . A^T(y / A x) / (A^T 1 (1 - weight div(grad x / |grad x|)))``, optionally extrapolated
+    (Biggs and Andrews 1997; see ``accelerate`` in :func:`richardson_lucy`). See
+    :func:`richardson_lucy` for the arguments.
 
     Args:
         y: ``(B, C, H, W)`` observed image, non-negative, float32/float64.
         op: the blur and its adjoint.
         num_iter: number of iterations (the regularisation of plain RL).
         init: ``None`` (the observed image extended to the domain by mirroring), a constant,
-            or a ``(B, C, H, W)`` tensor (extended the same way).
+            a ``(B, C, H, W)`` tensor (extended the same way), or a ``(B, C, *domain)`` tensor
+            (the shape of ``op.adjoint(y)``: a whole estimate, e.g. a coarser level's, used as it is).
         normalize: divide by ``A^T 1`` (``False`` is the textbook update of scikit-image).
         weight, accelerate, tol, callback: as :func:`richardson_lucy`.
         trusted: ``(B or 1, 1, H, W)`` weights of the observations (1 = trusted, 0 =
             clipped, e.g. :func:`~torchdeblur.deconv.saturation.saturation_mask`): a clipped
             observation is a lower bound, its ratio ``y / A x`` taken as ``max(y / A x, 1)``
             (the EM step for data known only to be at least ``y``).
+        domain: return the whole ``(B, C, *domain)`` estimate instead of the photo's part.
 
     Returns:
-        ``(B, C, H, W)`` restored image (the domain cropped to the photo).
+        ``(B, C, H, W)`` restored image (the domain cropped to the photo), or with ``domain`` the
+        ``(B, C, *domain)`` estimate.
+
+    Raises:
+        ShapeError: an ``init`` tensor of neither the image's nor the domain's shape.
     """
     eps = torch.finfo(y.dtype).eps
+    norm = op.adjoint(torch.ones_like(y)) if normalize or isinstance(init, torch.Tensor) else None
     if init is None:
         x = op.extend(y)
     elif isinstance(init, torch.Tensor):
-        if tuple(init.shape) != tuple(y.shape):
-            raise ShapeError(f"`init` must have the shape of the image {tuple(y.shape)}, got {tuple(init.shape)}")
-        x = op.extend(init.to(y))
+        if tuple(init.shape) == tuple(y.shape):
+            x = op.extend(init.to(y))
+        elif tuple(init.shape) == tuple(norm.shape):
+            x = init.to(y)
+        else:
+            raise ShapeError(f"`init` must have the shape of the image {tuple(y.shape)} or of the operator's domain "
+                             f"{tuple(norm.shape)}, got {tuple(init.shape)}")
     else:
         x = torch.full_like(op.extend(y), float(init))
     x = x.clamp_min(eps)
-    norm = None
     if normalize:
         # A^T 1: how much of each unknown pixel the photo sees. Pixels it sees less than
         # sqrt(eps) of (beyond the PSF's reach, or only rounding) are left at zero: nothing
         # constrains them, and dividing by their rounding noise would make them explode.
-        norm = op.adjoint(torch.ones_like(y))
         seen = norm > eps**0.5 * norm.amax(dim=(-2, -1), keepdim=True)
         norm = torch.where(seen, norm, torch.ones_like(norm))
         x = torch.where(seen, x, torch.zeros_like(x))
-        inv_norm = 1.0 / norm
-    x_prev = g1 = g2 = None
+        inv_norm = 1.0 / norm if weight == 0 else None
+        half_norm = 0.5 * norm
+    else:
+        norm = None
+    x_prev = g1 = g2 = curv_prev = None
     for it in range(num_iter):
-        if accelerate and g2 is not None:
-            alpha = (batched_dot(g1, g2) / batched_dot(g2, g2).clamp_min(torch.finfo(y.dtype).tiny)).clamp(0.0, 1.0)
-            point = (x + alpha * (x - x_prev)).clamp_min(0.0)
-        else:
-            point = x
-        # (in place only on this iteration's own temporaries)
-        ratio = y / op.forward(point).clamp_min_(eps)
+        point = _extrapolated(x, x_prev, g1, g2) if accelerate and g2 is not None else x
+        ratio = op.forward(point).clamp_min_(eps)
+        # in place on this iteration's own temporaries, unless autograd records the loop: the same
+        # operations, fewer full-size arrays (each a page-faulted 150 MB at 12 MP)
+        inplace = not (torch.is_grad_enabled() and ratio.requires_grad)
+        ratio = torch.div(y, ratio, out=ratio) if inplace else y / ratio
         if trusted is not None:
             # a clipped observation says only "at least y": it pulls up where A x falls below it
-            ratio = torch.lerp(ratio.clamp_min(1.0), ratio, trusted)
+            ratio = torch.lerp(ratio.clamp_min(1.0), ratio, trusted, **({"out": ratio} if inplace else {}))
         step = op.adjoint(ratio).clamp_min_(0.0)  # FFT rounding can dip below zero where the ratio is 0
+        del ratio
         if norm is None:
-            new = point * step
+            new = step.mul_(point) if inplace else point * step
         elif weight > 0:
-            denom = norm - weight * total_variation_curvature(point)
-            new = point * step / torch.maximum(denom, 0.5 * norm)
+            curv = total_variation_curvature(point)
+            if accelerate and curv_prev is not None:  # the explicit TV step's period-2 chatter averaged away
+                curv = torch.lerp(curv, curv_prev, ACCELERATE_TV_DAMPING)
+            curv_prev = curv.clone() if accelerate and inplace else curv
+            if inplace:
+                denom = curv.mul_(-weight).add_(1.0).mul_(norm)  # norm (1 - weight curv)
+                new = step.mul_(point).div_(torch.maximum(denom, half_norm, out=denom))
+            else:
+                new = point * step / torch.maximum(norm * (1.0 - weight * curv), half_norm)
+            del curv
         else:
             new = (point * inv_norm).mul_(step)
+        del step
         if accelerate:
             g2, g1 = g1, new - point
-        x_prev, x = x, new
+        x_prev, x = (x if accelerate or tol is not None else None), new
         if callback is not None:
             callback(it, op.crop(x))
         if tol is not None:
             change = (x - x_prev).norm(dim=(-2, -1)) / x_prev.norm(dim=(-2, -1)).clamp_min(eps)
             if bool((change < tol).all()):
                 break
-    return op.crop(x)
+    return x if domain else op.crop(x)
+
+
+ACCELERATE_FLOOR = 0.1
+"""The extrapolated point is kept at least this fraction of the current estimate (Biggs and Andrews
+project onto ``x >= 0``, as MATLAB's ``deconvlucy`` does; a multiplicative update can never lift a
+pixel set to exactly 0 again: 2% of a photo's values were stuck so after 3 iterations)."""
+
+ACCELERATE_ALPHA_MAX = 0.95
+"""Upper bound of the extrapolation factor (the paper asks ``< 1``)."""
+
+ACCELERATE_TV_DAMPING = 0.5
+"""With ``accelerate`` and the total-variation term, the curvature used is the mean of this step's
+and the previous step's (the fixed point is unchanged): the explicit step flips sign every
+iteration on flat noisy pixels, which drove the extrapolation factor to 0 from the 4th iteration
+on (measured by the issue-32 prototype: ``accelerate=True`` was then plain RL)."""
+
+
+def _extrapolated(x: torch.Tensor, x_prev: torch.Tensor, g1: torch.Tensor, g2: torch.Tensor) -> torch.Tensor:
+    """Biggs-Andrews' point ``x + a m (x - x_prev)``, measured and applied only where the last two
+    RL changes ``g1``, ``g2`` agree in sign (``m``), ``a`` in ``[0, ACCELERATE_ALPHA_MAX]`` per image
+    and channel, kept at least :data:`ACCELERATE_FLOOR` ``x``. All ``(B, C, *domain)``."""
+    m = (g1 * g2 > 0).to(x.dtype)
+    alpha = batched_dot(g1 * m, g2) / batched_dot(g2 * m, g2).clamp_min(torch.finfo(x.dtype).tiny)
+    point = x + (alpha.clamp(0.0, ACCELERATE_ALPHA_MAX) * m) * (x - x_prev)
+    return torch.maximum(point, ACCELERATE_FLOOR * x)
+
+
+# -- the multiscale start (issue 32) -------------------------------------------------------------
+
+MULTISCALE_MIN_EXTENT = 32
+"""``levels="auto"`` of :func:`~torchdeblur.deconv.spatial.richardson_lucy_field`: the image is halved
+while the kernels' support (the longer side of their union's bounding box, px) stays at least this
+long at the coarsest level: 0 levels below 64 px, 1 for 64-127, 2 for 128-255, 3 from 256 px
+(:data:`MULTISCALE_MAX_LEVELS`). The realism scenes' 45 px support gets 0 levels: the plain update
+of 30 iterations, as before."""
+
+MULTISCALE_MAX_LEVELS = 3
+"""Most levels ``levels="auto"`` takes."""
+
+COARSEST_ITER, COARSE_ITER, FINE_ITER = 30, 15, 20
+"""``coarse_iter="auto"``: the coarsest level runs :data:`COARSEST_ITER` iterations, every finer
+coarse level :data:`COARSE_ITER`; ``num_iter="auto"``: :data:`FINE_ITER` at full resolution after
+coarse levels, 30 where none ran. Measured by the issue-32 prototype on a 1080 x 1920 photo of
+real shake (156 x 138 px support, 2 levels; lamps, ISO 200, JPEG 90, exact field): 29.01 dB
+against 28.02 for 30 plain iterations, 28.96 for 100 and 27.65 for 300, in 0.91-0.97 of the time
+of 30; 10 fine iterations 28.76 dB in 0.6 of it."""
+
+
+def auto_levels(extent: Tuple[int, int]) -> int:
+    """The coarse levels for kernels whose union's support is ``extent = (rows, cols)`` px
+    (:data:`MULTISCALE_MIN_EXTENT`).
+
+    Example:
+        >>> [auto_levels((e, 20)) for e in (45, 64, 127, 156, 256, 900)]
+        [0, 1, 1, 2, 3, 3]
+    """
+    n, e = 0, max(extent)
+    while n < MULTISCALE_MAX_LEVELS and e / 2 ** (n + 1) >= MULTISCALE_MIN_EXTENT:
+        n += 1
+    return n
+
+
+def multiscale_schedule(levels, coarse_iter, num_iter, extent: Tuple[int, int]) -> Tuple[int, Tuple[int, ...]]:
+    """``(full-resolution iterations, iterations per coarse level, coarsest first)`` of the multiscale
+    start for kernels whose union's support is ``extent`` (``levels``, ``coarse_iter``, ``num_iter``
+    as :func:`~torchdeblur.deconv.spatial.richardson_lucy_field` takes them, ``"auto"`` included).
+
+    Raises:
+        InputValueError: a ``coarse_iter`` sequence whose length is not the number of levels.
+
+    Example:
+        >>> multiscale_schedule("auto", "auto", "auto", (156, 138)), multiscale_schedule("auto", "auto", "auto", (45, 40))
+        ((20, (30, 15)), (30, ()))
+    """
+    levels = auto_levels(extent) if isinstance(levels, str) else int(levels)
+    if isinstance(num_iter, str):
+        num_iter = FINE_ITER if levels else 30
+    if levels == 0:
+        return int(num_iter), ()
+    if isinstance(coarse_iter, str):
+        return int(num_iter), (COARSEST_ITER,) + (COARSE_ITER,) * (levels - 1)
+    if isinstance(coarse_iter, (tuple, list)):
+        if len(coarse_iter) != levels:
+            raise InputValueError(f"`coarse_iter` must give one count per coarse level ({levels}), got {tuple(coarse_iter)}")
+        return int(num_iter), tuple(int(n) for n in coarse_iter)
+    return int(num_iter), (int(coarse_iter),) * levels
+
+
+def _splat_matrix(k: int, factor: int) -> torch.Tensor:
+    """``(k', k)`` float64: the bilinear split of each offset ``d`` (index ``k // 2 + d``) to ``d / factor``
+    (index ``k' // 2 + d / factor``), ``k' = 2 ceil((k // 2) / factor) + 3``; its columns sum to 1."""
+    c = k // 2
+    kc = math.ceil(c / factor) + 1
+    pos = (torch.arange(k, dtype=torch.float64) - c) / factor + kc
+    j = torch.arange(2 * kc + 1, dtype=torch.float64)
+    return (1 - (j[:, None] - pos[None, :]).abs()).clamp_min(0)
+
+
+def downscale_kernels(kernels: torch.Tensor, factor: int = 2) -> torch.Tensor:
+    """The PSFs of the image downscaled ``factor`` times: every offset ``d`` moved to ``d / factor``.
+
+    Each kernel's mass at offset ``d`` is split bilinearly (Algorithm 2's splat) over the four
+    pixels around ``d / factor``; every kernel keeps its sum, and zero displacement stays on the
+    centre pixel.
+
+    Args:
+        kernels: ``(..., k, k)``, ``k`` odd, non-negative.
+        factor: ``>= 1``.
+
+    Returns:
+        ``(..., k', k')`` in the dtype and device of ``kernels``, ``k' = 2 ceil((k // 2) / factor) + 3``.
+
+    Example:
+        >>> k = torch.zeros(9, 9); k[4, 4:9] = 0.2                  # a 5 px streak to the right
+        >>> small = downscale_kernels(k)
+        >>> small.shape, round(float(small.sum()), 6), [round(v, 2) for v in small[3].tolist()]
+        (torch.Size([7, 7]), 1.0, [0.0, 0.0, 0.0, 0.3, 0.4, 0.3, 0.0])
+    """
+    factor = check_int(factor, "factor", minimum=1)
+    s = _splat_matrix(kernels.shape[-1], factor).to(kernels.device)
+    k64 = kernels.double()
+    out = s @ k64 @ s.T
+    mass = k64.sum(dim=(-2, -1), keepdim=True)
+    out = out * (mass / out.sum(dim=(-2, -1), keepdim=True).clamp_min(torch.finfo(torch.float64).tiny))
+    return out.to(kernels.dtype)
+
+
+def downscale_image(y: torch.Tensor) -> torch.Tensor:
+    """``(B, C, H, W) -> (B, C, ceil(H / 2), ceil(W / 2))``: the mean of each 2 x 2 block (an odd edge's
+    block of its own pixels); coarse pixel ``i`` is centred on fine position ``2 i + 0.5``."""
+    return F.avg_pool2d(y, 2, ceil_mode=True)
+
+
+def downscale_mask(trusted: Optional[torch.Tensor]) -> Optional[torch.Tensor]:
+    """A coarse pixel is trusted only where all of its fine pixels are: the minimum of each 2 x 2 block."""
+    return None if trusted is None else -F.max_pool2d(-trusted, 2, ceil_mode=True)
+
+
+def upsample_domain(xc: torch.Tensor, coarse_margins: Tuple[int, int, int, int], fine_margins: Tuple[int, int, int, int],
+                    fine_domain: Tuple[int, int]) -> torch.Tensor:
+    """A coarse level's estimate resampled onto the next finer level's domain (its start).
+
+    Args:
+        xc: ``(B, C, Hc', Wc')`` the coarse domain array (the image and its margins
+            ``coarse_margins = (top, bottom, left, right)``).
+        coarse_margins, fine_margins: the two domains' margins (``FieldOperator.margins``).
+        fine_domain: ``(H', W')`` of the fine domain.
+
+    Returns:
+        ``(B, C, H', W')``, non-negative: bilinear in the geometry of :func:`downscale_image`
+        (fine image row ``r`` at coarse row ``(r - 0.5) / 2``), the coarse edge repeated beyond it.
+    """
+    tc, _, lc, _ = coarse_margins
+    tf, _, lf, _ = fine_margins
+
+    def axis(n_fine: int, before_f: int, before_c: int, n_coarse: int) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        pos = ((torch.arange(n_fine, dtype=torch.float64) - before_f - 0.5) / 2 + before_c).clamp(0, n_coarse - 1)
+        lo = pos.floor().long().clamp(max=max(n_coarse - 2, 0))
+        hi = (lo + 1).clamp(max=n_coarse - 1)
+        return lo.to(xc.device), hi.to(xc.device), (pos - lo).to(dtype=xc.dtype, device=xc.device)
+
+    r0, r1, a = axis(fine_domain[0], tf, tc, xc.shape[-2])
+    c0, c1, b = axis(fine_domain[1], lf, lc, xc.shape[-1])
+    rows = torch.lerp(xc.index_select(-2, r0), xc.index_select(-2, r1), a[:, None])
+    return torch.lerp(rows.index_select(-1, c0), rows.index_select(-1, c1), b).clamp_min_(0.0)
 
 
 def convolution_operator(shape_hw, psf: torch.Tensor, border: str) -> BlurOperator:
@@ -238,8 +456,8 @@ def check_rl_options(num_iter, weight, tol) -> tuple:
     weight = check_positive(weight, "weight", strict=False)
     if weight >= 0.25:
         raise InputValueError(
-            f"`weight` (of the total-variation term) must be < 0.25 (the curvature term reaches 4 in magnitude and "
-            f"must stay below A^T 1 = 1), got {weight}"
+            f"`weight` (of the total-variation term) must be < 0.25 (the curvature reaches 4 in magnitude and "
+            f"`weight` times it must stay below 1), got {weight}"
         )
     if tol is not None:
         tol = check_positive(tol, "tol")
@@ -260,8 +478,8 @@ def non_negative(y: torch.Tensor, name: str) -> torch.Tensor:
         >>> non_negative(torch.tensor([[0.5, -3.5e-7]]), "image").tolist()
         [[0.5, 0.0]]
     """
-    low = float(y.min()) if y.numel() else 0.0
-    if low < 0 and low >= -ROUNDING_NEGATIVE * torch.finfo(y.dtype).eps * max(1.0, float(y.abs().max())):
+    low = float(y.detach().min()) if y.numel() else 0.0
+    if low < 0 and low >= -ROUNDING_NEGATIVE * torch.finfo(y.dtype).eps * max(1.0, float(y.detach().abs().max())):
         return y.clamp_min(0.0)
     if low < 0:
         warnings.warn(
@@ -312,13 +530,20 @@ def richardson_lucy(
             displacement on ``(kh // 2, kw // 2)``. A centred delta returns the image.
         weight: of the total-variation regularisation of Dey et al. (2006), ``[0, 0.25)``;
             ``0`` (default) is plain RL. About ``2e-3`` suits 8-bit noise. The denominator
-            ``A^T 1 - weight div(grad x / |grad x|)`` is kept at least ``A^T 1 / 2``.
+            ``A^T 1 (1 - weight div(grad x / |grad x|))`` is kept at least ``A^T 1 / 2``. (Dey et
+            al.'s ``A^T 1 - weight div(...)`` where the photo sees a pixel fully, ``A^T 1 = 1``; in
+            the domain's margins, which the photo sees less, the prior weakens with the data: there
+            the term dominated the denominator, and float32 and float64 runs on clipped highlights
+            drifted 0.06 apart within 3 iterations, 0.005 now; issue 32.)
         num_iter: iterations, ``>= 0``.
         border: one of :data:`RL_BORDERS`.
         accelerate: Biggs-Andrews vector extrapolation: each iteration starts from
-            ``x_k + a (x_k - x_k-1)``, ``a = <g_k-1, g_k-2> / <g_k-2, g_k-2>`` clipped to
-            ``[0, 1]``, ``g`` the previous RL steps; about twice the progress per iteration
-            (so about half ``num_iter`` for the same result).
+            ``max(x_k + a m (x_k - x_k-1), 0.1 x_k)``, ``g`` the previous RL steps, ``m`` the
+            pixels where the last two agree in sign, ``a = <m g_k-1, g_k-2> / <m g_k-2, g_k-2>``
+            clipped to ``[0, 0.95]``; with ``weight`` the curvature is averaged over two steps
+            (:data:`ACCELERATE_TV_DAMPING`). About twice the progress per iteration where the
+            PSF is right; it amplifies noise and PSF errors as fast (0.4-1.5 dB below plain
+            RL-TV under a 20% gyro error, issue 32): an option for trusted PSFs.
         tol: optional relative-change threshold (see the stopping rule).
         init: starting estimate: ``None`` (the blurred image), a constant (scikit-image
             uses 0.5) or a ``(B, C, H, W)`` tensor.

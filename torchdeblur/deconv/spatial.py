@@ -32,22 +32,25 @@ from __future__ import annotations
 
 import inspect
 import math
-from typing import Callable, Dict, Optional, Union
+from dataclasses import replace
+from typing import Callable, Dict, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
 
-from .._check import as_image_batch, check_choice, choose
+from .._check import as_image_batch, check_choice, check_int, choose
 from .._image import compute_dtype, finite_or_raise
 from ..forward.engine import FieldOperator
-from ..errors import InputTypeError
+from ..errors import InputTypeError, InputValueError
 from ..psf.field import PSFField, field_kernels_for
 from .boundary import check_border
 from .hyper_laplacian import hyper_laplacian, hyper_laplacian_field
 from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, unsupervised_wiener_skimage
 from .saturation import saturation_mask
-from .richardson_lucy import check_rl_options, non_negative, richardson_lucy, richardson_lucy_iterations
+from .richardson_lucy import (check_rl_options, downscale_image, downscale_kernels, downscale_mask, multiscale_schedule,
+                              non_negative, richardson_lucy, richardson_lucy_iterations, upsample_domain)
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
+from .weights import NOISE_WEIGHTS, noise_weights
 from .wiener import Callback, is_identity_psf, wiener
 from .wiener_regions import (BLOCK_BORDERS, BLOCK_CONTEXT, BLOCKS_CONTAINED, _regions, context_margin, filter_containment,
                              probe_containment, wiener_field, wiener_tiling)
@@ -85,7 +88,7 @@ def richardson_lucy_field(
     field: PSFField,
     weight: float = 0.0,
     *,
-    num_iter: int = 30,
+    num_iter: Union[int, str] = 30,
     border: str = "masked",
     callback: Optional[Callback] = None,
     accelerate: bool = False,
@@ -93,7 +96,9 @@ def richardson_lucy_field(
     init: Optional[Union[float, torch.Tensor]] = None,
     window: str = "hat",
     overlap: float = 1.0,
-    saturation: Union[str, float, None] = "off",
+    saturation: Union[str, float, torch.Tensor, None] = "off",
+    levels: Union[int, str] = 0,
+    coarse_iter: Union[int, Sequence[int], str] = "auto",
 ) -> torch.Tensor:
     """Richardson-Lucy with the spatially-variant forward operator and its adjoint.
 
@@ -103,12 +108,31 @@ def richardson_lucy_field(
     the photo on every side. One image is estimated, so there are no seams; the border is the
     masked (unknown-outside) model, so there is no dark frame.
 
+    Multiscale start (``levels``): RL needs more iterations the longer the blur (each one moves
+    light by about a kernel's width at most), and 30 stop far from convergence on 150 px of
+    blur. With ``levels = n > 0`` the image is first halved ``n`` times (2 x 2 means,
+    :func:`~torchdeblur.deconv.richardson_lucy.downscale_image`), the kernels with it (each
+    offset halved, :func:`~torchdeblur.deconv.richardson_lucy.downscale_kernels`; the same
+    grid) and the saturation mask (a coarse pixel trusted where all its pixels are); the
+    coarsest level is solved from its blurred image, each finer one from the coarser solution
+    resampled onto its domain (:func:`~torchdeblur.deconv.richardson_lucy.upsample_domain`),
+    with the same ``weight`` and plain updates, and ``num_iter`` iterations run at full
+    resolution last. A coarse level costs a quarter of the one above and its blur is half as
+    long, so the low frequencies converge cheaply: on a 1080 x 1920 photo with 156 x 138 px of
+    support, 2 levels and 20 iterations reached 29.01 dB where 30 plain iterations reach 28.02
+    and 300 27.65, in 0.91-0.97 of the time of 30 (issue 32). The price: like more iterations,
+    it follows a wrong PSF further (0.26 dB below 30 plain iterations with a 20%-short gyro).
+
     Args:
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor, non-negative.
         field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``, kernels
             ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
-        weight, num_iter, callback, accelerate, tol, init: as
-            :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy`.
+        weight, callback, accelerate, tol, init: as
+            :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy` (``callback`` and ``tol``
+            see the full-resolution iterations only, ``accelerate`` acts on them only).
+        num_iter: full-resolution iterations, ``>= 0``, or ``"auto"``:
+            :data:`~torchdeblur.deconv.richardson_lucy.FINE_ITER` (20) after coarse levels, 30
+            without.
         border: ``"masked"``, the only model of the field operator (its domain reaches beyond
             the photo).
         window, overlap: the windows of the forward model (:func:`~torchdeblur.blur.partition_windows`);
@@ -119,26 +143,40 @@ def richardson_lucy_field(
             :data:`~torchdeblur.deconv.saturation.SATURATION_LEVEL` and a rim of
             :data:`~torchdeblur.deconv.saturation.SATURATION_DILATION` pixels around them from the data term
             (:func:`~torchdeblur.deconv.saturation.saturation_mask`; Whyte et al. 2014); a
-            level in ``(0, 1]``; ``"off"`` (default: a tensor's white pixels may be data, as in a
-            rendered scene) or ``None``: every pixel is data.
+            level in ``(0, 1]``; a mask already made, ``(B or 1, 1, H, W)``; ``"off"`` (default:
+            a tensor's white pixels may be data, as in a rendered scene) or ``None``: every pixel is data.
+        levels: coarse levels of the multiscale start: ``0`` (default: none, the plain update),
+            ``1`` to ``8``, or ``"auto"`` (the photo method's:
+            :func:`~torchdeblur.deconv.richardson_lucy.auto_levels` of the kernels' support,
+            0 below 64 px, so short blur gets exactly the plain update). Not with ``init``.
+        coarse_iter: iterations at each coarse level: ``"auto"`` (30 at the coarsest, 15 at
+            every other), a number for every level, or one per level, coarsest first.
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred``; non-negative.
 
     Raises:
-        InputTypeError, ShapeError: bad image or field; InputValueError: bad options.
+        InputTypeError, ShapeError: bad image or field; InputValueError: bad options (``levels``
+        with ``init``, a ``coarse_iter`` sequence of the wrong length).
 
     References:
         M. Hirsch, S. Sra, B. Schoelkopf, S. Harmeling, "Efficient filter flow for space-variant
         multiframe blind deconvolution", CVPR 2010. M. Bertero, P. Boccacci, Astron.
-        Astrophys. 437, 2005 (the normalised update on an extended domain).
+        Astrophys. 437, 2005 (the normalised update on an extended domain). The coarse-to-fine
+        start as in multigrid and blind-deconvolution pyramids (R. Fergus et al., "Removing
+        camera shake from a single photograph", SIGGRAPH 2006).
 
     Example:
         >>> field = PSFField.from_kernels(torch.ones(2, 3, 5, 5) / 25, (37, 53))
         >>> richardson_lucy_field(torch.rand(1, 3, 37, 53), field, num_iter=5).shape
         torch.Size([1, 3, 37, 53])
+        >>> richardson_lucy_field(torch.rand(1, 3, 37, 53), field, levels=1, coarse_iter=4, num_iter=3).shape
+        torch.Size([1, 3, 37, 53])
     """
-    num_iter, weight, tol = check_rl_options(num_iter, weight, tol)
+    levels, coarse_iter = _check_levels(levels, init, coarse_iter)
+    if isinstance(num_iter, str):
+        check_choice(num_iter, ("auto",), "num_iter")
+    _, weight, tol = check_rl_options(30 if isinstance(num_iter, str) else num_iter, weight, tol)
     check_border(border, OPERATOR_BORDERS, "richardson_lucy_field")
     x, restore = as_image_batch(blurred, "blurred")
     kernels = field_kernels_for(field, x)
@@ -148,12 +186,62 @@ def richardson_lucy_field(
     y = non_negative(x.to(dtype), "blurred")
     op = FieldOperator(kernels, (y.shape[-2], y.shape[-1]), window=window, overlap=overlap, dtype=dtype, device=y.device)
     trusted = saturation_mask(y, saturation)
+    num_iter, iters = multiscale_schedule(levels, coarse_iter, num_iter, op.extent)
+    start = _coarse_start(y, kernels, trusted, op, weight, iters, window, overlap) if iters else init
     out = richardson_lucy_iterations(
-        y, op.as_blur_operator(), num_iter, init=init, weight=weight, accelerate=accelerate, tol=tol, callback=callback,
+        y, op.as_blur_operator(), num_iter, init=start, weight=weight, accelerate=accelerate, tol=tol, callback=callback,
         trusted=trusted,
     )
     return restore(out.to(x.dtype))
+MAX_LEVELS = 8
+"""Most coarse levels :func:`richardson_lucy_field` takes when told a number (a 12 MP photo halved
+8 times is 12 x 16 px)."""
 
+
+def _check_levels(levels, init, coarse_iter) -> tuple:
+    """``(levels, coarse_iter)`` of :func:`richardson_lucy_field`, checked: ``levels`` ``"auto"`` or an int
+    in ``[0, MAX_LEVELS]`` (``"auto"`` is 0 with ``init``, a number refused with it), ``coarse_iter``
+    ``"auto"``, an int ``>= 0`` or a sequence of them."""
+    if isinstance(levels, str):
+        check_choice(levels, ("auto",), "levels")
+        levels = 0 if init is not None else levels
+    else:
+        levels = check_int(levels, "levels", minimum=0)
+        if levels > MAX_LEVELS:
+            raise InputValueError(f"`levels` must be at most {MAX_LEVELS} (or 'auto'), got {levels}")
+        if levels and init is not None:
+            raise InputValueError(f"`levels` ({levels}) and `init` exclude each other: the coarse levels make the start")
+    if isinstance(coarse_iter, str):
+        check_choice(coarse_iter, ("auto",), "coarse_iter")
+    elif isinstance(coarse_iter, (list, tuple)):
+        coarse_iter = tuple(check_int(n, "coarse_iter", minimum=0) for n in coarse_iter)
+    else:
+        coarse_iter = check_int(coarse_iter, "coarse_iter", minimum=0)
+    return levels, coarse_iter
+
+
+def _coarse_start(y, kernels, trusted, op: FieldOperator, weight: float, iters: Tuple[int, ...], window: str,
+                  overlap: float) -> torch.Tensor:
+    """The multiscale start of :func:`richardson_lucy_field` on ``op``'s domain: ``len(iters)``
+    levels, each half the one above, solved coarsest first (``iters``: iterations per level,
+    coarsest first), each from the coarser solution."""
+    pyramid = []  # (image, mask, kernels) from the first coarse level down to the coarsest
+    for _ in iters:
+        y = downscale_image(y)
+        trusted = downscale_mask(trusted)
+        kernels = downscale_kernels(kernels)
+        pyramid.append((y, trusted, kernels))
+    x = geometry = None
+    for (yc, tc, kc), n in zip(reversed(pyramid), iters):
+        # blocks: "auto" tiling took window tiles at some coarse levels where blocks were 1.2-4.9x faster
+        # (540 x 960, 12 x 16 cells, 64 x 57 px kernels: 0.52-0.68 against 0.14 s an iteration; issue 32)
+        opc = FieldOperator(kc, (yc.shape[-2], yc.shape[-1]), window=window, overlap=overlap, dtype=y.dtype,
+                            device=y.device, tiling="blocks")
+        start = None if x is None else upsample_domain(x, geometry, opc.margins, opc.domain)
+        x = richardson_lucy_iterations(yc, opc.as_blur_operator(), n, init=start, weight=weight, trusted=tc, domain=True)
+        geometry = opc.margins
+        del opc
+    return upsample_domain(x, geometry, op.margins, op.domain)
 
 
 def _identity_field(kernels: torch.Tensor) -> bool:
@@ -394,6 +482,21 @@ def _check_options(fn: Callable, options: dict, method: str) -> None:
 
 
 
+def _noise_weights(method: str, blurred: torch.Tensor, options: dict) -> list:
+    """The options of each image of ``blurred`` ``(B, C, H, W)``: ``weight="auto"`` (or no ``weight``)
+    replaced by the method's default for that image's noise
+    (:func:`~torchdeblur.deconv.weights.noise_weights`); a number is the caller's, for every image."""
+    weight = options.get("weight", "auto")
+    if not isinstance(weight, str):
+        return [options]
+    check_choice(weight, ("auto",), "weight")
+    rest = {k: v for k, v in options.items() if k != "weight"}
+    if method not in NOISE_WEIGHTS or (method == "hyper_laplacian" and "noise_sigma" in rest):
+        return [rest]
+    per_image = [{**noise_weights(method, blurred[i:i + 1]), **rest} for i in range(blurred.shape[0])]
+    return per_image if any(o != per_image[0] for o in per_image) else per_image[:1]
+
+
 def deblur_field(
     blurred: torch.Tensor,
     field: PSFField,
@@ -414,7 +517,12 @@ def deblur_field(
             method's single-PSF function (:data:`SINGLE_PSF`) runs on the whole image once per
             cell and the regions are stitched (:func:`seed_stitch`).
         **options: the method's own keyword arguments (e.g. ``num_iter=30``), checked
-            against its signature: an unknown name raises, naming the allowed ones.
+            against its signature: an unknown name raises, naming the allowed ones. ``weight``:
+            a number (the method's own units, e.g. its 8-bit tuned ``DEFAULT_WEIGHT``), or
+            ``"auto"`` (the default where it is left out): the method's weight for the noise
+            ``blurred`` carries (:data:`~torchdeblur.deconv.weights.NOISE_WEIGHTS`, each image of a
+            batch at its own noise's; the hyper-Laplacian's own ``noise_sigma`` rule; the
+            unsupervised samplers estimate theirs).
 
     Returns:
         The restored image in the layout, dtype and device of ``blurred``.
@@ -430,12 +538,20 @@ def deblur_field(
         torch.Size([3, 37, 53])
     """
     check_choice(spatial, SPATIAL, "spatial")
-    if spatial == "seed":
-        single = choose(SINGLE_PSF, method, "method")
-        _check_options(single, options, method)
-        out = seed_stitch(blurred, field, lambda img, psf: single(img, psf, **options))
-    else:
-        fn = choose(METHODS, method, "method")
-        _check_options(fn, options, method)
-        out = fn(blurred, field, **options)
+    fn = choose(SINGLE_PSF if spatial == "seed" else METHODS, method, "method")
+    _check_options(fn, {k: v for k, v in options.items() if k != "weight"}, method)
+
+    def run(image: torch.Tensor, fld: PSFField, opts: dict) -> torch.Tensor:
+        if spatial == "seed":
+            return seed_stitch(image, fld, lambda img, psf: fn(img, psf, **opts))
+        return fn(image, fld, **opts)
+
+    x, restore = as_image_batch(blurred, "blurred")
+    per_image = _noise_weights(method, x, options) if isinstance(blurred, torch.Tensor) else [options]
+    if len(per_image) == 1:
+        out = run(blurred, field, per_image[0])
+    else:  # each image at its own noise's weight: the batch as one call per image
+        kernels = field_kernels_for(field, x)
+        out = restore(torch.cat([run(x[i:i + 1], replace(field, kernels=kernels[i if kernels.shape[0] > 1 else 0]),
+                                     opts) for i, opts in enumerate(per_image)]))
     return finite_or_raise(out, "the restored values (`blurred` scaled far beyond [0, 1]?)")

@@ -36,7 +36,10 @@ DEFAULT_WEIGHT = 6e-4
 """Default ``weight``: the best of a sweep (3e-5 to 2e-3) on the first hand-shake scene of
 ``scripts/deblur_quality.py`` (seed 5, 8-bit noise ``rint(N(0, 1)) / 255``); the other two
 scenes there were not used to choose it. The weight of a MAP estimate scales with the noise
-variance: for noise of standard deviation ``s`` (image units) take about ``6e-4 (255 s)^2``."""
+variance: for noise of standard deviation ``s`` (image units) take about ``6e-4 (255 s)^2``. The
+fixed weight of the functions; :func:`~torchdeblur.deconv.deblur_field` (and
+:func:`torchdeblur.deblur`) default to one that follows the image's measured noise instead
+(:data:`~torchdeblur.deconv.weights.NOISE_WEIGHTS`, issue 32)."""
 
 
 TV_SMOOTHING = 1e-2

@@ -1,20 +1,26 @@
-"""The data weight of the sparse-prior solvers from the image's noise level.
+"""Weights from the image's noise level: the sparse-prior solvers' data weight, and every method's default.
 
 :func:`estimate_noise` measures the noise of a (blurred) image; :func:`default_lambda` turns it
 into the hyper-Laplacian's data weight ``lam`` by the measured rule of :data:`LAMBDA_SCALE`.
+:data:`NOISE_WEIGHTS` does the same for every method of :func:`~torchdeblur.deconv.deblur_field`
+(its default ``weight="auto"``, issue 32): a tensor's weights follow its measured noise, as a
+photo's do (:mod:`torchdeblur.photo.regularisation`, which adds what a photo carries beside
+noise: JPEG, and PSFs that may be 20% off).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Union
+from typing import Callable, Dict, Union
 
 import torch
 
 from .._check import as_image_batch, check_finite, check_positive
 from ..errors import InputValueError, ShapeError
 
-__all__ = ["LAMBDA_SCALE", "LAMBDA_POWER", "NOISE_FLOOR", "default_lambda", "estimate_noise", "data_weight", "noise_level"]
+__all__ = ["LAMBDA_SCALE", "LAMBDA_POWER", "NOISE_FLOOR", "NOISE_WEIGHTS", "RL_NOISE_SCALE", "TENSOR_NOISE_FLOOR",
+           "TV_NOISE_OFFSET", "TV_NOISE_SCALE", "WIENER_NOISE_OFFSET", "WIENER_NOISE_SCALE", "default_lambda",
+           "estimate_noise", "data_weight", "noise_level", "noise_weights", "tensor_noise"]
 
 LAMBDA_SCALE = 0.6
 """``a`` of the default data weight ``lam = a sigma^-p`` (``sigma`` in image units, [0, 1]).
@@ -164,3 +170,66 @@ def data_weight(lam, sigma, y: torch.Tensor) -> torch.Tensor:
     else:
         s = torch.tensor(check_positive(sigma, "noise_sigma", strict=False), dtype=y.dtype, device=y.device).reshape(1)
     return default_lambda(s).reshape(-1, 1, 1, 1)
+
+
+# -- every method's default weight from the noise (issue 32) -------------------------------------
+
+TENSOR_NOISE_FLOOR = 0.25 / 255.0
+"""Smallest noise level :func:`tensor_noise` returns: a float tensor need not be quantised (its
+noise may be far below one 8-bit step), and an estimate below this is taken as no noise measured
+(a flat or tiny image), where Richardson-Lucy keeps its plain update."""
+
+WIENER_NOISE_SCALE, WIENER_NOISE_OFFSET = 3e-3, 0.8
+"""Wiener's balance ``a ((255 sigma)^2 + b)``: a noise-to-signal power ratio, so ``sigma^2``, and a
+least one for what is not noise (the per-region filters' own error against the field's blur).
+Measured by ``scripts/tensor_weights.py`` (PROVISIONAL)."""
+
+TV_NOISE_SCALE, TV_NOISE_OFFSET = 6e-4, 0.5
+"""Total variation's weight ``a ((255 sigma)^2 + b)`` (the MAP scaling of its 8-bit default
+:data:`~torchdeblur.deconv.total_variation.DEFAULT_WEIGHT`, and a least one) (PROVISIONAL)."""
+
+RL_NOISE_SCALE = 1e-3
+"""Richardson-Lucy's total-variation weight ``a (255 sigma)``, at most 0.2; 0 (plain RL) where no
+noise is measured (:data:`TENSOR_NOISE_FLOOR`) (PROVISIONAL)."""
+
+
+def tensor_noise(blurred: torch.Tensor) -> float:
+    """The noise level a default weight follows: :func:`estimate_noise`'s finest band, RMS over
+    channels, the largest of the batch, at least :data:`TENSOR_NOISE_FLOOR` (image units).
+
+    Args:
+        blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> round(tensor_noise(0.5 + 0.01 * torch.randn(2, 3, 64, 96, generator=g)) * 255, 1)
+        2.6
+    """
+    x, _ = as_image_batch(blurred, "blurred")
+    if x.shape[-2] * x.shape[-1] < 2:
+        return TENSOR_NOISE_FLOOR
+    sigma = (estimate_noise(x.detach()) ** 2).mean(dim=1).sqrt()
+    return max(float(sigma.max()), TENSOR_NOISE_FLOOR)
+
+
+def _richardson_lucy_weight(sigma: float) -> dict:
+    return {"weight": 0.0 if sigma <= TENSOR_NOISE_FLOOR else min(RL_NOISE_SCALE * 255.0 * sigma, 0.2)}
+
+
+NOISE_WEIGHTS: Dict[str, Callable[[float], dict]] = {
+    "wiener": lambda sigma: {"weight": WIENER_NOISE_SCALE * ((255.0 * sigma) ** 2 + WIENER_NOISE_OFFSET)},
+    "total_variation": lambda sigma: {"weight": TV_NOISE_SCALE * ((255.0 * sigma) ** 2 + TV_NOISE_OFFSET)},
+    "richardson_lucy": _richardson_lucy_weight,
+    "hyper_laplacian": lambda sigma: {},  # its own default: lam from each image's noise (default_lambda)
+}
+"""Method -> ``f(sigma) -> options``: the default weight of a tensor whose noise is ``sigma``
+(:func:`tensor_noise`), for :func:`~torchdeblur.deconv.deblur_field`'s ``weight="auto"``. The
+PSFs are taken as true (a photo's rules, :data:`~torchdeblur.regularisation.REGULARISERS`, add
+their uncertainty). Measured by ``scripts/tensor_weights.py`` (``scripts/results/tensor_weights.md``)."""
+
+
+def noise_weights(method: str, blurred: torch.Tensor) -> dict:
+    """The options :data:`NOISE_WEIGHTS` gives ``method`` for ``blurred``'s noise (``{}`` for a method
+    without a rule: the unsupervised samplers estimate their own)."""
+    rule = NOISE_WEIGHTS.get(method)
+    return {} if rule is None else rule(tensor_noise(blurred))

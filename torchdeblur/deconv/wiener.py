@@ -28,7 +28,10 @@ WIENER_BORDERS = ("masked",) + tuple(PERIODIC_EXTENSIONS)
 
 DEFAULT_WEIGHT = 1e-3
 """Default ``weight`` (the balance of the regulariser) with the Laplacian: the best of a sweep on
-8-bit images (noise ``rint(N(0, 1)) / 255``) blurred by motion PSFs of 31 to 61 px."""
+8-bit images (noise ``rint(N(0, 1)) / 255``) blurred by motion PSFs of 31 to 61 px. The fixed
+weight of the functions; :func:`~torchdeblur.deconv.deblur_field` (and :func:`torchdeblur.deblur`)
+default to one that follows the image's measured noise instead
+(:data:`~torchdeblur.deconv.weights.NOISE_WEIGHTS`, issue 32)."""
 
 Callback = Callable[[int, torch.Tensor], None]
 """``callback(iteration, x)``: every deconvolver's progress hook, called after each iteration with

@@ -5,21 +5,27 @@ The plan (:func:`~torchdeblur.plan.make_plan`) weighs each candidate representat
 most accurate one within a budget. The model counts what a method does, from the exact tile
 geometry of :class:`~torchdeblur.engine.FieldOperator` and
 :func:`~torchdeblur.engine.deconvolve_regions` (the windows and the kernels' predicted
-support): operator applications or per-region FFT pairs, in pixels of tile transform, and
-gradient shrinkages, in elements. It turns both into seconds with this machine's speed for
-each, measured once per machine and kept in a cache file (:func:`speeds`), so that the same
-inputs get the same plan in every process. Memory counts the full-size arrays a solver
-holds, the cached kernel spectra and one chunk of tiles. These are estimates (calibrated by
-:data:`OVERHEAD`, within a factor of about 1.5 where measured); their use is to tell a 5-second choice from
-a 5-minute one before either runs.
+support, one-sided where the paths are): operator applications or per-region FFT pairs, in
+pixels of tile transform, gradient shrinkages and element-wise passes, in elements, and the
+full-size arrays that a process returning its freed memory gets fresh from the system. It turns
+them into seconds with this machine's speed for each, measured once per machine and kept in a
+cache file (:func:`speeds`), so that the same inputs get the same plan in every process, the
+``torchdeblur`` command's included. Richardson-Lucy's multiscale start is counted level by
+level. Memory counts the full-size arrays a solver holds, the cached kernel spectra and one
+chunk of tiles. These are estimates (calibrated by :data:`OVERHEAD` and :data:`OPERATOR_SPEED`,
+within a factor of about 1.5-2 where measured); their use is to tell a 5-second choice from a
+5-minute one before either runs.
 """
 
 from __future__ import annotations
 
 import functools
 import json
+import math
 import os
 import platform
+import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +39,7 @@ from ..deconv.boundary import UNPADDED
 from ..deconv.wiener_regions import BLOCK_BORDERS, context_margin
 from ..deconv.half_quadratic import MASK_REFRESHES, beta_schedule
 from ..deconv.hyper_laplacian import LONG_PSF, SCHEDULES
+from ..deconv.richardson_lucy import multiscale_schedule
 from ..deconv.shrinkage import _shrink
 from ..forward.engine import CHUNK_BYTES, FieldOperator
 from ..forward.regions import REGION_WORK, filter_margin, filter_work, region_length, region_margin, region_work
@@ -41,6 +48,19 @@ from ..errors import InputValueError
 from ..photo.io import _atomic_write
 
 __all__ = ["Cost", "available_memory", "deconvolution_cost", "operator_area", "region_area", "speeds", "speeds_cache"]
+
+OPERATOR_SPEED = {"blocks": 0.8, "windows": 1.0}
+"""Measured time of the field operator over :func:`~torchdeblur.engine.transform_work` at the speed
+:func:`speeds` measures, by tiling (issue 32: the plan counted Richardson-Lucy's operator 3-6 times
+too long on long blur, most of it for the kernels' ``2 radius + 1`` box where their support is a
+streak, which :func:`operator_area` now takes from the paths). A forward and an adjoint application,
+RGB, 1 thread, the long-blur study's kernels (20-220 px of support): at 270 x 480 to 1080 x 1920,
+grids 1 x 1 to 24 x 32, blocks took 0.46-1.48 of the work (median 0.8; the most blocks the least),
+windows 0.68-1.35 (median 1.0); at 12 MP blocks 0.93-2.25 (the 1 x 1 field's transforms are
+full-size arrays, fresh memory each: :data:`FRESH_ARRAY_BYTES`). Measured while other work loaded
+the 2 cores (load 3-5): :func:`speeds` itself read 1.6e-8 to 5e-8 s per pixel within minutes, and
+the ratios moved with it; Richardson-Lucy's whole estimate, multiscale levels included, came within
+0.7-2x of the measured time (``scripts/results/long_blur_study.md``)."""
 
 OVERHEAD = {"operator": 1.0, "regions": 1.5, "blocks": 1.3}
 """Measured time over modelled time of the solver families (the element-wise work the model
@@ -69,15 +89,23 @@ against :func:`deconvolution_cost` divided by this factor:
   12 MP, 3 x 4 cells, k = 65: 0.93; 768 x 1024, 3 x 4, k = 55: 1.27; 6 x 8, k = 19: 1.61;
   1200 x 1600, 6 x 8, k = 101: 1.41: 1.3."""
 
-RL_PASSES, RL_TV_PASSES = 8, 15
+RL_PASSES, RL_TV_PASSES = 3, 6
 """Richardson-Lucy's element-wise work per iteration beside its two operator applications, in
-units of the measured shrinkage speed: the ratio, the weights, the update (and its setup once);
-the total-variation term's curvature on top. Measured at 12 MP RGB on one PSF, 2 threads: 4.39 s
-an iteration, 2.2 s of it the operator, 1.44 s the curvature; the arrays there are far larger
-than any cache, which the shrinkage's 2^20 elements are not (at 768 x 1024, 3 x 4 cells, the
-estimate is about 2.3x the measured time)."""
+units of the measured shrinkage speed: the ratio, the bound of the clipped pixels, the update (and
+its setup once); the total-variation term's curvature on top (its loop works in place since issue
+32: four full-size arrays an iteration for the curvature where it made twelve)."""
 
-_SPEEDS: Dict[str, Tuple[float, float]] = {}
+RL_FRESH, RL_TV_FRESH = 1, 4
+"""Full-size arrays Richardson-Lucy makes per iteration beside its operator's (the clipped ratio's
+bound; the curvature's four): counted at :func:`speeds`' fresh-memory speed where they exceed
+:data:`FRESH_ARRAY_BYTES` (a 12 MP photo). The operator's own are in its measured speed
+(:data:`OPERATOR_SPEED`)."""
+
+RL_ARRAYS = 10
+"""Full-size domain arrays Richardson-Lucy holds at its peak (the photo, the estimate, ``A^T 1`` and
+its half, the ratio, the step, the operator's canvas, the curvature's four)."""
+
+_SPEEDS: Dict[str, Tuple[float, float, float]] = {}
 
 CACHE_ENV = "TORCHDEBLUR_CACHE_DIR"
 """The environment variable naming the folder of :func:`speeds`' cache file; empty: no file."""
@@ -108,14 +136,19 @@ def _processor() -> str:
 
 def _machine_key(dev: torch.device) -> str:
     """What a measured speed holds for: this library and torch, the host and its processor, the
-    torch threads, the device and whether the process keeps its freed memory (2x faster
-    transforms, :mod:`~torchdeblur.allocator`)."""
+    torch threads and the device. Not the allocator mode (:mod:`~torchdeblur.allocator`): the
+    speeds are always those of a process that returns its freed memory (:func:`speeds`), so that
+    the ``torchdeblur`` command, which keeps it, plans a photo as ``td.restore`` does (issue 32:
+    with the mode in the key a 1080p photo got 6 x 8 from the command and 3 x 4 from Python)."""
     from .. import __version__  # the package's __init__ imports this module
 
     unit = torch.cuda.get_device_name(dev) if dev.type == "cuda" else _processor()
-    memory = "kept" if freed_memory_kept() else "returned"
     return (f"torchdeblur {__version__}, torch {torch.__version__}, {platform.node()}, {unit}, {os.cpu_count()} cpus, "
-            f"{torch.get_num_threads()} threads, {dev}, freed memory {memory}")
+            f"{torch.get_num_threads()} threads, {dev}, speeds v{SPEEDS_VERSION}")
+
+
+SPEEDS_VERSION = 2
+"""The layout of a kept measurement (2: three speeds, each the fastest of 5, the allocator mode out of the key)."""
 
 
 def _read_cache(path: Optional[Path]) -> Dict[str, list]:
@@ -143,19 +176,28 @@ def _write_cache(path: Optional[Path], key: str, value: Tuple[float, float]) -> 
         pass
 
 
-def speeds(device: str = "cpu", *, refresh: bool = False) -> Tuple[float, float]:
-    """``(seconds per pixel of tile transform, seconds per shrunk element)`` on this machine.
+def speeds(device: str = "cpu", *, refresh: bool = False) -> Tuple[float, float, float]:
+    """``(seconds per pixel of tile transform, seconds per shrunk element, seconds per byte of fresh
+    memory)`` on this machine.
 
-    Measured once per machine (about 0.5 s): the median of 3 forward applications of a
+    Measured once per machine (about 1 s): the fastest of 5 forward applications of a
     :class:`~torchdeblur.engine.FieldOperator` (a 2 x 2 field of 31 px kernels on a
     ``(1, 3, 1024, 1024)`` image, tiled by windows: FFTs, cutting and overlap-adding together)
     divided by its :func:`~torchdeblur.engine.transform_work` (the unit in which both the
-    operator's blocks or tiles and the per-region tiles are counted), and the hyper-Laplacian's
-    shrinkage of ``2^20`` gradients. The measurement is kept in the process and in the cache
-    file (:func:`speeds_cache`) under a key naming the library, torch, host, processor, threads,
-    device and allocator mode, and read back from there by later processes:
-    two measurements in fresh processes differ by up to 1.6x on a busy machine, which is
-    enough to move the plan's pick between grids (and the result by 3 dB) at a time budget.
+    operator's blocks or tiles and the per-region tiles are counted), the hyper-Laplacian's
+    shrinkage of ``2^22`` gradients, and the time a new 64 MiB array takes to be written over
+    the time an old one does, per byte (the memory the system maps in for every array above
+    :data:`FRESH_ARRAY_BYTES` a process that returns its freed memory makes: at 12 MP every
+    full-size array). The measurement is kept in the process and in the cache file
+    (:func:`speeds_cache`) under a key naming the library, torch, host, processor, threads and
+    device, and read back from there by later processes: two measurements in fresh processes
+    differ by up to 1.6x on a busy machine, which is enough to move the plan's pick between
+    grids (and the result by 3 dB) at a time budget.
+
+    The speeds are always those of a process that returns its freed memory (the library's
+    default): a process that keeps it (:func:`~torchdeblur.allocator.reuse_freed_memory`, as the
+    ``torchdeblur`` command does) measures them in a fresh child process, so that both plan a
+    photo alike (it then runs faster than planned).
 
     Args:
         device: where the deconvolution runs.
@@ -167,32 +209,72 @@ def speeds(device: str = "cpu", *, refresh: bool = False) -> Tuple[float, float]
         _SPEEDS.pop(key, None)
     elif key not in _SPEEDS:
         kept = _read_cache(speeds_cache()).get(key)
-        if isinstance(kept, list) and len(kept) == 2 and all(isinstance(v, float) and v > 0 for v in kept):
-            _SPEEDS[key] = (kept[0], kept[1])
+        if isinstance(kept, list) and len(kept) == 3 and all(isinstance(v, float) and v >= 0 for v in kept) \
+                and kept[0] > 0 and kept[1] > 0:
+            _SPEEDS[key] = (kept[0], kept[1], kept[2])
     if key not in _SPEEDS:
-        g = torch.Generator().manual_seed(0)
-        kern = torch.rand(1, 2, 2, 31, 31, generator=g).to(dev)
-        op = FieldOperator(kern / kern.sum((-2, -1), keepdim=True), (1024, 1024), device=dev, tiling="windows")
-        x = torch.rand(1, 3, *op.domain, generator=g).to(dev)
-        v = torch.randn(2**20, generator=g).to(dev) * 0.05
-
-        def median(fn) -> float:
-            fn()
-            times = []
-            for _ in range(3):
-                if dev.type == "cuda":
-                    torch.cuda.synchronize(dev)
-                t0 = time.perf_counter()
-                fn()
-                if dev.type == "cuda":
-                    torch.cuda.synchronize(dev)
-                times.append(time.perf_counter() - t0)
-            return sorted(times)[1]
-
-        area = transform_work(op.rows, op.cols, "windows")
-        _SPEEDS[key] = (median(lambda: op.forward(x)) / (area * 3), median(lambda: _shrink(v, 8.0, 2.0 / 3.0)) / v.numel())
+        _SPEEDS[key] = _measure_returning(dev)
         _write_cache(speeds_cache(), key, _SPEEDS[key])
     return _SPEEDS[key]
+
+
+def _measure_returning(dev: torch.device) -> Tuple[float, float, float]:
+    """:func:`_measure` in a process that returns its freed memory: this one, or where this one keeps
+    it, a fresh child with the same torch threads (where the child cannot run: this one)."""
+    if not freed_memory_kept():
+        return _measure(dev)
+    package = str(Path(__file__).resolve().parents[2])
+    code = ("import json, sys, torch; torch.set_num_threads(int(sys.argv[1])); "
+            "from torchdeblur.pipeline.cost import _measure; print(json.dumps(_measure(torch.device(sys.argv[2]))))")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (package, os.environ.get("PYTHONPATH")) if p))
+    try:
+        out = subprocess.run([sys.executable, "-c", code, str(torch.get_num_threads()), str(dev)], capture_output=True,
+                             text=True, check=True, env=env, timeout=300)
+        values = json.loads(out.stdout.strip().splitlines()[-1])
+        return float(values[0]), float(values[1]), float(values[2])
+    except (OSError, subprocess.SubprocessError, ValueError, IndexError):
+        return _measure(dev)
+
+
+def _measure(dev: torch.device) -> Tuple[float, float, float]:
+    """The three measurements of :func:`speeds`, in this process."""
+    g = torch.Generator().manual_seed(0)
+    kern = torch.rand(1, 2, 2, 31, 31, generator=g).to(dev)
+    op = FieldOperator(kern / kern.sum((-2, -1), keepdim=True), (1024, 1024), device=dev, tiling="windows")
+    x = torch.rand(1, 3, *op.domain, generator=g).to(dev)
+    v = torch.randn(2**22, generator=g).to(dev) * 0.05
+    fresh_elements = 2**24  # 64 MiB of float32: above glibc's largest mmap threshold
+    old = torch.empty(fresh_elements, device=dev)
+
+    def fastest(fn) -> float:
+        # the fastest of 5, not the median: on a machine whose other cores are busy, a thread pool
+        # waits for them, and small passes read 40 times slower at 2 threads (measured) where a
+        # full-size solve is not
+        fn()
+        times = []
+        for _ in range(5):
+            if dev.type == "cuda":
+                torch.cuda.synchronize(dev)
+            t0 = time.perf_counter()
+            fn()
+            if dev.type == "cuda":
+                torch.cuda.synchronize(dev)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    area = transform_work(op.rows, op.cols, "windows")
+    per_op = fastest(lambda: op.forward(x)) / (area * 3)
+    per_shrink = fastest(lambda: _shrink(v, 8.0, 2.0 / 3.0)) / v.numel()
+    fresh = fastest(lambda: torch.empty(fresh_elements, device=dev).fill_(1.0)) - fastest(lambda: old.fill_(1.0))
+    return per_op, per_shrink, max(fresh, 0.0) / (4 * fresh_elements) if dev.type == "cpu" else 0.0
+
+
+FRESH_ARRAY_BYTES = 32 * 2**20
+"""Arrays above this size come to a process that returns its freed memory fresh from the system,
+page by page, every time (glibc's mmap threshold rises with the arrays freed, to 32 MiB at most):
+a 1080p RGB float32 array (25 MB) is reused, a 12 MP one (146 MB) never. Counted by
+:func:`deconvolution_cost` at the speed :func:`speeds` measures (a process that keeps its freed
+memory does not pay it, :mod:`~torchdeblur.allocator`)."""
 
 
 def available_memory() -> int:
@@ -208,7 +290,8 @@ def available_memory() -> int:
 
 
 def operator_area(image_size: Tuple[int, int], grid: Tuple[int, int], radius: int, *, window: str = "hat",
-                  overlap: float = 1.0) -> Tuple[float, int]:
+                  overlap: float = 1.0, margins: Optional[Tuple[int, int, int, int]] = None,
+                  tiling: str = "auto") -> Tuple[float, int]:
     """One application of the field operator: its transform work over ``H W`` (in the tiling
     :class:`~torchdeblur.engine.FieldOperator` chooses, :func:`~torchdeblur.engine.transform_work`),
     and the number of complex values of its cached kernel spectra.
@@ -216,18 +299,29 @@ def operator_area(image_size: Tuple[int, int], grid: Tuple[int, int], radius: in
     Args:
         image_size: ``(H, W)``.
         grid: ``(gh, gw)``.
-        radius: how far the kernels reach from their centre (their support is taken as the
-            full ``2 radius + 1`` box, an upper bound).
+        radius: how far the kernels reach from their centre, px: their support is taken as the
+            full ``2 radius + 1`` box where ``margins`` is not given (an upper bound).
+        margins: ``(top, bottom, left, right)``: how far they reach upwards, downwards, left and
+            right, as :attr:`~torchdeblur.engine.FieldOperator.margins` (the plan predicts them from
+            the paths, :func:`~torchdeblur.plan.support_margins`; a streak reaches one way only).
+        tiling: one of :data:`~torchdeblur.engine.TILINGS`.
 
     Example:
         >>> area, _ = operator_area((768, 1024), (1, 1), 0)   # one tile: one FFT pair, and its few operations
         >>> round(area, 2)
         1.0
     """
+    _, area, spectra = _operator_geometry(image_size, grid, radius, window, overlap, margins, tiling)
+    return area, spectra
+
+
+def _operator_geometry(image_size, grid, radius, window, overlap, margins, tiling) -> Tuple[str, float, int]:
+    """``(tiling chosen, transform work over H W, spectra values)`` of the operator (:func:`operator_area`)."""
     h, w = image_size
-    extent = 2 * radius + 1
-    tiling, rows, cols = choose_tiling(image_size, grid, (radius,) * 4, (extent, extent), window, overlap)
-    return transform_work(rows, cols, tiling) / (h * w), spectra_size(rows, cols, tiling)
+    margins = (radius,) * 4 if margins is None else tuple(int(m) for m in margins)
+    extent = (margins[0] + margins[1] + 1, margins[2] + margins[3] + 1)
+    name, rows, cols = choose_tiling(image_size, grid, margins, extent, window, overlap, tiling)
+    return name, transform_work(rows, cols, name) / (h * w), spectra_size(rows, cols, name)
 
 
 def region_area(image_size: Tuple[int, int], grid: Tuple[int, int], margin: int, pad: int, *, window: str = "hat",
@@ -259,6 +353,7 @@ def deconvolution_cost(
     images: int = 1,
     channels: int = 3,
     device: str = "cpu",
+    margins: Optional[Tuple[int, int, int, int]] = None,
 ) -> Cost:
     """Estimate the seconds and memory of ``deblur_field(image, field, method, **options)``.
 
@@ -267,9 +362,15 @@ def deconvolution_cost(
         options: the method's options (its defaults where absent).
         image_size: ``(H, W)``.
         grid: ``(gh, gw)`` of the field.
-        radius: the kernels' predicted support radius, pixels.
+        radius: the kernels' predicted reach from their centre, pixels (``k // 2``: the per-region
+            solvers' tiles are cut for the whole ``k x k`` kernel).
         images, channels: the batch.
         device: where it runs (sets the measured FFT speed).
+        margins: ``(top, bottom, left, right)``: the kernels' predicted support (the field
+            operator's domain and tiles, :func:`operator_area`); ``None``: the ``2 radius + 1`` box.
+            Richardson-Lucy's multiscale start (``levels``) is counted level by level, its number
+            of levels from this support as the method takes it
+            (:func:`~torchdeblur.deconv.richardson_lucy.auto_levels`).
 
     Returns:
         :class:`Cost`.
@@ -282,12 +383,18 @@ def deconvolution_cost(
     opts = dict(options or {})
     h, w = image_size
     pixels = images * channels * h * w
-    per_op, per_shrink = speeds(device)
+    per_op, per_shrink, per_fresh = speeds(device)
     image_bytes = pixels * 4
     window, overlap = opts.get("window", "hat"), opts.get("overlap", 1.0)
-    domain = (h + 2 * radius) * (w + 2 * radius) / (h * w)
-    op_area, spectra = operator_area(image_size, grid, radius, window=window, overlap=overlap)
+    margins = (radius,) * 4 if margins is None else tuple(int(m) for m in margins)
+    domain = (h + margins[0] + margins[1]) * (w + margins[2] + margins[3]) / (h * w)
+    tiling, op_area, spectra = _operator_geometry(image_size, grid, radius, window, overlap, margins, "auto")
+    op_area *= OPERATOR_SPEED[tiling]
     op_bytes = spectra * 8 + CHUNK_BYTES  # cached complex64 spectra and one chunk in flight
+
+    def fresh(arrays: float, elements: float) -> float:
+        """Seconds of fresh memory for ``arrays`` full-size arrays of ``elements`` float32 each."""
+        return arrays * elements * 4 * per_fresh if elements * 4 > FRESH_ARRAY_BYTES else 0.0
 
     def regions(margin: int, pad: int, pairs: int, shrinks: int, what: str) -> Cost:
         area, tile = region_area(image_size, grid, margin, pad, window=window, overlap=overlap)
@@ -333,13 +440,43 @@ def deconvolution_cost(
         margin = opts.get("margin") if opts.get("margin") is not None else context_margin(radius)
         return regions(margin, 2 * radius + 8, pairs, 0, f"Wiener per region, {border}")
     if method == "richardson_lucy":
-        n = opts.get("num_iter", 30)
-        passes = RL_PASSES + (RL_TV_PASSES if opts.get("weight", 0) else 0)
-        return operator(2 * n + 1, n * passes + RL_PASSES, 6,
-                        f"Richardson-Lucy, {n} iterations, {passes} full-size passes each")
+        return _richardson_lucy(opts, image_size, grid, radius, margins, images * channels, (per_op, per_shrink),
+                                fresh, op_bytes)
     if method == "total_variation":
         n, inner = opts.get("num_iter", 8), opts.get("inner_iterations", 10)
         return operator(2 * n * (inner + 1), 0, 8, f"total variation, {n} x {inner} CG")
     n = opts.get("num_iter", 200)
     margin = opts.get("margin") if opts.get("margin") is not None else context_margin(radius)
     return regions(margin, 2 * radius + 8, 2 * n, 0, f"{method}, at most {n} samples")
+
+
+def _richardson_lucy(opts: dict, image_size, grid, radius: int, margins, batch: int, speed, fresh, op_bytes) -> Cost:
+    """Richardson-Lucy's cost (:func:`deconvolution_cost`): every level of its multiscale start (the
+    image and the kernels' reach halved, blocks), then the full-resolution iterations."""
+    per_op, per_shrink = speed
+    h, w = image_size
+    window, overlap = opts.get("window", "hat"), opts.get("overlap", 1.0)
+    extent = (margins[0] + margins[1] + 1, margins[2] + margins[3] + 1)
+    n, coarse = multiscale_schedule(opts.get("levels", 0), opts.get("coarse_iter", "auto"), opts.get("num_iter", 30),
+                                    extent)
+    passes = RL_PASSES + (RL_TV_PASSES if opts.get("weight", 0) else 0)
+    arrays = RL_FRESH + (RL_TV_FRESH if opts.get("weight", 0) else 0)
+    levels = [(image_size, margins, "auto", n)]
+    for iters in reversed(coarse):  # the first coarse level (half size) first
+        (lh, lw), m, _, _ = levels[-1]
+        levels.append(((math.ceil(lh / 2), math.ceil(lw / 2)), tuple(math.ceil(v / 2) for v in m), "blocks", iters))
+    seconds, fine_area = 0.0, None
+    for (lh, lw), m, tiling, iters in levels:
+        name, area, _ = _operator_geometry((lh, lw), grid, radius, window, overlap, m, tiling)
+        area *= OPERATOR_SPEED[name]
+        fine_area = area if fine_area is None else fine_area
+        elements = batch * (lh + m[0] + m[1]) * (lw + m[2] + m[3])
+        applications = 2 * iters + 2  # A^T 1 once, and the kernels' spectra about as much
+        seconds += applications * area * per_op * batch * lh * lw
+        seconds += (iters * passes + RL_PASSES) * elements * per_shrink
+        seconds += fresh(iters * arrays, elements)
+    domain_bytes = 4 * batch * (h + margins[0] + margins[1]) * (w + margins[2] + margins[3])
+    schedule = f"{n} iterations" + (f" after {len(coarse)} coarse levels ({', '.join(map(str, coarse))} it.)" if coarse else "")
+    return Cost(seconds, RL_ARRAYS * domain_bytes + op_bytes,
+                f"Richardson-Lucy, {schedule}, {passes} full-size passes each: {2 * n + 1} operator applications "
+                f"over tiles of {fine_area:.2f}x the image at full size")

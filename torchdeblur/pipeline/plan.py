@@ -20,6 +20,7 @@ import torch
 from .._check import as_float64_array, check_positive
 from .cost import Cost, available_memory, deconvolution_cost
 from ..deconv import DEFAULT_METHOD
+from ..deconv.richardson_lucy import auto_levels
 from ..errors import BudgetError, InputValueError
 from ..psf.field import cell_centres
 from ..imu import STANDARD_GRAVITY
@@ -185,10 +186,14 @@ def make_plan(
     * **deconvolve**: skipped where no image point moves by ``blur_threshold`` pixels or more.
     * **rolling shutter** and **gravity**: used only where the inputs have them.
     * **budget**: each grid is costed for ``method`` (:func:`~torchdeblur.cost.deconvolution_cost`,
-      with the kernels' support predicted from the paths); the coarsest grid within tolerance
-      is kept if it fits ``time_budget`` and ``memory_budget``, else (for the hyper-Laplacian
-      without a fixed ``solver``) the same with the per-region solver, else the most accurate
-      grid that fits, and the plan says what it gave up.
+      with the kernels' support predicted from the paths, :func:`support_margins`); the
+      coarsest grid within tolerance is kept if it fits ``time_budget`` and ``memory_budget``,
+      else (for the hyper-Laplacian without a fixed ``solver``) the same with the per-region
+      solver, else the most accurate grid that fits, *if* its worst path error is within
+      :func:`accuracy_limit` (10% of the largest blur), saying what the budget cost in path
+      error. Accuracy comes before time: where every grid within the time budget is further off
+      than that, the budget is grown (within memory) to the fastest grid that is not, and the
+      plan says to how long and what the budget would have cost. Memory is never grown.
 
     Args:
         log: :class:`~torchdeblur.imu.ImuLog`.
@@ -285,24 +290,26 @@ def make_plan(
             break
     options = dict(method_options or {})
     cost = None
+    why = None
     if deconvolve:
         radius = int(math.floor(float(probe_paths.abs().max()))) + 1  # the bilinear splat's reach
-        grid, grid_error, worst, options, cost, budget_note = _within_budget(
+        grid, grid_error, worst, options, cost, why, budget_note = _within_budget(
             measured, field_tolerance, method, options, (h, w), radius, images, channels, time_budget,
-            available_memory() // 2 if memory_budget is None else int(memory_budget), device)
+            available_memory() // 2 if memory_budget is None else int(memory_budget), device,
+            support_margins(probe_paths), accuracy_limit(blur, field_tolerance))
     else:
         grid, grid_error, worst = measured[-1]
         budget_note = ""
     cells = grid[0] * grid[1]
     densest = max(g[0] * g[1] for g in grids)
-    if grid == (1, 1) and grid_error <= field_tolerance:
+    if why is not None:
+        reason = why
+    elif grid == (1, 1) and grid_error <= field_tolerance:
         reason = f"one PSF: the field varies by {grid_error:.3g} px RMS ({worst:.3g} px at worst) across the image"
     elif grid_error <= field_tolerance:
         reason = f"coarsest grid whose paths stay within {field_tolerance:g} px RMS of the exact ones ({worst:.3g} px at worst)"
-    elif not budget_note:
-        reason = f"no candidate reaches {field_tolerance:g} px RMS; the densest is used ({worst:.3g} px at worst)"
     else:
-        reason = f"the most accurate grid within the budget ({worst:.3g} px at worst)"
+        reason = f"no candidate reaches {field_tolerance:g} px RMS; the most accurate is used ({worst:.3g} px at worst)"
     decisions.append(Decision("grid", f"{grid[0]}x{grid[1]}", reason + budget_note, error_px=grid_error,
                               saved=f"{densest // cells}x fewer regions than {densest} cells" if cells < densest else ""))
     if cost is not None:
@@ -338,52 +345,143 @@ def make_plan(
     )
 
 
-def _within_budget(measured, tolerance, method, options, image_size, radius, images, channels, time_budget,
-                   memory_budget, device):
-    """Choose ``(grid, RMS, worst, options, cost, note)``: the coarsest grid within ``tolerance``
-    that fits the budget, trying the per-region hyper-Laplacian where the operator does not
-    fit; else the most accurate grid that fits; else, where only the time budget is missed
-    (an estimate, and a soft limit), the fastest candidate that fits the memory; else
-    :class:`BudgetError` (memory is a hard limit: never the out-of-memory killer)."""
+ACCURACY_FRACTION = 0.1
+"""The worst path error (over the plan's 9 x 9 probe and the exposure) a field may leave, as a
+fraction of the largest blur, before the time budget may buy speed with it (issue 32): a grid
+whose paths are a sizeable fraction of the blur off is not a faster answer but a wrong one. 10%
+is half of what a gyro calibration may be off (:data:`~torchdeblur.regularisation.PSF_UNCERTAINTY`).
+The worst point sits at the image's corners, where the outer cells' PSFs are extended: on
+``scripts/long_blur_study.py``'s 1080 x 1920 photo (218 px of blur) 2 x 2 is 73.5 px off at worst
+(34%), 3 x 4 45.9 px, 6 x 8 24.2 px (11%), 12 x 16 12.4 px (5.7%), 24 x 32 6.2 px."""
+
+
+def accuracy_limit(blur_px: float, field_tolerance: float) -> float:
+    """The worst path error (px) a grid may leave to fit the time budget: :data:`ACCURACY_FRACTION` of the
+    largest blur, and never below ``4 field_tolerance`` (a short blur's own tolerance rules there).
+
+
+    Example:
+        >>> accuracy_limit(218.0, 0.25), accuracy_limit(5.0, 0.25)
+        (21.8, 1.0)
+    """
+    return max(ACCURACY_FRACTION * blur_px, 4.0 * field_tolerance)
+
+
+def support_margins(paths: torch.Tensor) -> Tuple[int, int, int, int]:
+    """``(top, bottom, left, right)``: how far the kernels of ``paths`` ``(..., S, 2)`` (``(u, v)``
+    displacements, px) reach from their centre, as :attr:`~torchdeblur.engine.FieldOperator.margins`
+    measures them from the kernels (the bilinear splat's reach included): the operator's domain and
+    tiles, for the cost."""
+    du, dv = paths[..., 0], paths[..., 1]
+
+    def reach(values: torch.Tensor) -> int:
+        return max(0, int(math.ceil(float(values.max()) - 1e-9)))
+
+    return reach(dv), reach(-dv), reach(du), reach(-du)
+
+
+RL_SCHEDULES = ((1, 10), (2, 5), (2, 2))
+"""``(least coarse levels, full-resolution iterations)``: the cheaper schedules of the default photo
+method (Richardson-Lucy with ``levels="auto"`` and ``num_iter="auto"``) that the plan tries, in
+this order, where its own does not fit the time budget on a grid accurate enough: the multiscale
+start converges the low frequencies at a fraction of the cost, the full-resolution iterations
+add the detail (issue 32's prototype, 1080 x 1920, 156 px support: 29.01 dB after 20, 28.76
+after 10, against 28.02 for 30 plain iterations)."""
+
+
+def _variants(method: str, options: dict, margins) -> list:
+    """The options the budget may choose between, the preferred first: the hyper-Laplacian's solver,
+    Richardson-Lucy's schedule (only where the caller left both to the method, ``"auto"``)."""
     variants = [options]
     if method == "hyper_laplacian" and "solver" not in options:
         variants.append({**options, "solver": "regions"})
+    if method == "richardson_lucy" and options.get("levels") == "auto" and options.get("num_iter") == "auto" \
+            and margins is not None:
+        levels = auto_levels((margins[0] + margins[1] + 1, margins[2] + margins[3] + 1))
+        for least, fine in RL_SCHEDULES:
+            variants.append({**options, "levels": max(levels, least), "num_iter": fine})
+    return variants
+
+
+def _variant_label(opts: dict) -> str:
+    """What sets a variant apart, for the plan's text."""
+    if opts.get("solver") == "regions":
+        return " per region"
+    if isinstance(opts.get("num_iter"), int) and isinstance(opts.get("levels"), int):
+        return f" with {opts['num_iter']} iterations after {opts['levels']} coarse level(s)"
+    return ""
+
+
+def _within_budget(measured, tolerance, method, options, image_size, radius, images, channels, time_budget,
+                   memory_budget, device, margins=None, accuracy=float("inf")):
+    """Choose ``(grid, RMS, worst, options, cost, why, over)``, accuracy before time (``why``: the grid
+    decision's reason where it is not the plain one, ``over``: the candidates over the budget):
+
+    1. the coarsest grid within ``tolerance`` (px RMS) that fits the budget, trying the per-region
+       hyper-Laplacian where the operator does not fit;
+    2. else, variant by variant (:func:`_variants`: the method's own options, then the per-region
+       hyper-Laplacian or Richardson-Lucy's cheaper schedules, :data:`RL_SCHEDULES`), the most
+       accurate grid that fits, if its worst path error is within ``accuracy`` px
+       (:func:`accuracy_limit`), the note saying what the budget cost in path error and iterations;
+    3. else, the time budget grown (an estimate, and a soft limit): the fastest candidate within
+       ``accuracy`` that fits the memory, the note saying how long it is estimated to take and how far
+       off the grids within the time budget would have been; where none is within ``accuracy``, the
+       most accurate that fits the memory;
+    4. else :class:`BudgetError` (memory is a hard limit: never the out-of-memory killer).
+    """
+    variants = _variants(method, options, margins)
     k = 2 * radius + 1
 
     def costed(grid, opts):
-        c = deconvolution_cost(method, opts, image_size, grid, radius, images=images, channels=channels, device=device)
+        c = deconvolution_cost(method, opts, image_size, grid, radius, images=images, channels=channels, device=device,
+                               margins=margins)
         kernels = grid[0] * grid[1] * k * k * 4  # the field itself
         return Cost(c.seconds, c.bytes + kernels, c.detail)
 
-    def fits(c: Cost) -> bool:
-        return c.bytes <= memory_budget and (time_budget is None or c.seconds <= time_budget)
+    def label(grid, rms, worst, opts, c) -> str:
+        return (f"{grid[0]}x{grid[1]}{_variant_label(opts)} ({rms:.3g} px RMS, {worst:.3g} px at worst, "
+                f"est. {c.seconds:.3g} s, {c.bytes / 2**30:.2f} GiB)")
 
     limits = f"{memory_budget / 2**30:.2f} GiB" + ("" if time_budget is None else f", {time_budget:g} s")
-    fallback, smallest, fastest, given_up = None, None, None, []
+    candidates = [(grid, rms, worst, opts, costed(grid, opts)) for opts in variants for grid, rms, worst in measured]
+    in_memory = [c for c in candidates if c[4].bytes <= memory_budget]
+    if not in_memory:
+        grid, _, _, _, c = min(candidates, key=lambda c: c[4].bytes)
+        raise BudgetError(
+            f"no PSF field fits the memory budget ({limits}): the smallest, {grid[0]}x{grid[1]} with {method}, is "
+            f"estimated at {c.bytes / 2**30:.2f} GiB and {c.seconds:.3g} s ({c.detail}); raise "
+            "`memory_budget`, choose a lighter method (e.g. wiener), or deblur a smaller image")
+    in_time = [c for c in in_memory if time_budget is None or c[4].seconds <= time_budget]
+    first = [c for c in in_time if c[3] is variants[0] or c[3].get("solver") == "regions"]
+    given_up = [label(*c) for c in candidates if c not in in_time and (c[3] is variants[0] or len(variants) < 3)]
+    over = f"; over the budget ({limits}): {', '.join(given_up)}" if given_up else ""
+    for c in first:  # coarsest first, the method's own options first
+        if c[1] <= tolerance:
+            return (*c, None, over)
+    if time_budget is None:  # nothing within tolerance, no time limit: the most accurate in memory
+        return (*min([c for c in in_memory if c[3] is variants[0]], key=lambda c: c[1]), None, over)
+    exact = next((c for c in in_memory if c[1] <= tolerance and c[3] is variants[0]), None)
     for opts in variants:
-        for grid, rms, worst in measured:
-            c = costed(grid, opts)
-            if smallest is None or c.bytes < smallest[1].bytes:
-                smallest = (grid, c)
-            if c.bytes <= memory_budget and (fastest is None or c.seconds < fastest[4].seconds):
-                fastest = (grid, rms, worst, opts, c)
-            if not fits(c):
-                given_up.append(f"{grid[0]}x{grid[1]}{' per region' if opts.get('solver') == 'regions' else ''} "
-                                f"({rms:.3g} px RMS, est. {c.seconds:.3g} s, {c.bytes / 2**30:.2f} GiB)")
-                continue
-            if rms <= tolerance:
-                note = "" if not given_up else f"; over the budget ({limits}): {', '.join(given_up)}"
-                return grid, rms, worst, opts, c, note
-            if fallback is None or rms < fallback[1]:
-                fallback = (grid, rms, worst, opts, c)
-    if fallback is not None:
-        return (*fallback, f"; over the budget ({limits}): {', '.join(given_up)}")
-    if fastest is not None:
-        return (*fastest, f"; no candidate fits the time budget of {time_budget:g} s, the fastest is used "
-                          f"(over: {', '.join(given_up)})")
-    grid, c = smallest
-    raise BudgetError(
-        f"no PSF field fits the memory budget ({limits}): the smallest, {grid[0]}x{grid[1]} with {method}, is estimated "
-        f"at {c.bytes / 2**30:.2f} GiB and {c.seconds:.3g} s ({c.detail}); raise `memory_budget`, choose a lighter "
-        "method (e.g. wiener), or deblur a smaller image"
-    )
+        fitting = [c for c in in_time if c[3] is opts]
+        best = min(fitting, key=lambda c: c[1]) if fitting else None
+        if best is not None and best[2] <= accuracy:
+            why = f"the most accurate grid within the budget ({best[2]:.3g} px at worst, limit {accuracy:.3g} px)"
+            if opts is not variants[0]:
+                why += f", the method's cheaper schedule{_variant_label(opts)}"
+            if exact is not None:
+                why += (f"; the budget costs {best[2]:.3g} px of path error at worst ({best[1]:.3g} px RMS) against "
+                        f"{exact[0][0]}x{exact[0][1]} (within {tolerance:g} px RMS, est. {exact[4].seconds:.3g} s)")
+            return (*best, why, over)
+    best = min(in_time, key=lambda c: c[1]) if in_time else None
+    within = ("no candidate fits it" if best is None else
+              f"the most accurate grid within it, {best[0][0]}x{best[0][1]}, is {best[2]:.3g} px off at worst")
+    accurate = [c for c in in_memory if c[2] <= accuracy]
+    if accurate:
+        chosen = min(accurate, key=lambda c: c[4].seconds)
+        why = (f"time budget grown from {time_budget:g} s to est. {chosen[4].seconds:.3g} s to keep the paths within "
+               f"{accuracy:.3g} px at worst ({chosen[2]:.3g} px{_variant_label(chosen[3])}): {within}")
+    else:
+        chosen = min(in_memory, key=lambda c: (c[1], c[4].seconds))
+        why = (f"no grid within the memory budget keeps the paths within {accuracy:.3g} px at worst: the most accurate "
+               f"({chosen[2]:.3g} px at worst, est. {chosen[4].seconds:.3g} s; time budget {time_budget:g} s: {within})")
+    return (*chosen, why, over)

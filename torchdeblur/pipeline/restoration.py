@@ -25,7 +25,7 @@ from ..psf.field import PSFField
 from .plan import FIELD_TOLERANCE, Decision, Plan, make_plan
 from ..psf.paths import psf_field
 from ..deconv.saturation import SATURATION_DILATION, SATURATION_LEVEL, saturation_mask
-from ..deconv.weights import NOISE_FLOOR, estimate_noise, noise_level
+from ..deconv.weights import NOISE_WEIGHTS, noise_level, tensor_noise
 from ..photo.regularisation import AMPLIFICATION_LIMIT, PSF_UNCERTAINTY, REGULARISERS, effective_noise, noise_amplification
 
 PIPELINE_DIR = Path(__file__).resolve().parents[1] / "configs" / "pipelines"
@@ -40,8 +40,10 @@ class PipelineConfig:
         method: deconvolver name (see :data:`torchdeblur.deconv.METHODS`).
         method_options: keyword arguments of that deconvolver.
         photo_method: the deconvolver for a photo (:func:`restore` with ``info``, or
-            ``linear=True``), with its own default options; ``None``: ``method``. A tensor
-            without ``info`` (rendered, synthetic) always gets ``method``.
+            ``linear=True``), with ``photo_method_options``; ``None``: ``method`` (with
+            ``method_options``). A tensor without ``info`` (rendered, synthetic) always gets ``method``.
+        photo_method_options: keyword arguments of ``photo_method`` (the default pipeline's:
+            Richardson-Lucy's multiscale start, ``levels: auto``, ``num_iter: auto``).
         spatial: ``"windows"`` (overlapping regions blended with the forward model's
             partition of unity) or ``"seed"`` (the thesis: the whole image once per PSF, hard
             stitch).
@@ -63,6 +65,7 @@ class PipelineConfig:
     method: str = DEFAULT_METHOD
     method_options: Dict[str, Any] = dc_field(default_factory=dict)
     photo_method: Optional[str] = None
+    photo_method_options: Dict[str, Any] = dc_field(default_factory=dict)
     spatial: str = "windows"
     grid: Optional[Tuple[int, int]] = None
     integrator: str = "so3"
@@ -99,6 +102,7 @@ class PipelineConfig:
             data["grid"] = tuple(data["grid"])
         data.setdefault("name", path.stem)
         data["method_options"] = dict(data.get("method_options") or {})
+        data["photo_method_options"] = dict(data.get("photo_method_options") or {})
         return cls(**data)
 
 
@@ -213,8 +217,9 @@ def restore(
     a photo (``info`` given, or ``linear=True``) the weight comes from
     :func:`~torchdeblur.regularisation.effective_noise` (its noise, measured after JPEG, and
     the config's ``psf_uncertainty``: calibrated gyros are commonly 20% off); a tensor without
-    ``info`` (rendered, synthetic: its PSFs are usually the true ones) keeps the method's own
-    default weight (the 8-bit tuned one). Then, while the result's
+    ``info`` (rendered, synthetic: its PSFs are usually the true ones) gets the method's default
+    weight for its measured noise (:data:`~torchdeblur.deconv.weights.NOISE_WEIGHTS`, as
+    :func:`deblur` does). Then, while the result's
     :func:`~torchdeblur.regularisation.noise_amplification` exceeds
     :data:`~torchdeblur.regularisation.AMPLIFICATION_LIMIT`, the noise level is doubled (the
     prior strengthened) and the deconvolution run again, at most :data:`SAFEGUARD_STEPS` times;
@@ -236,7 +241,7 @@ def restore(
     tensor_cfg = cfg
     photo_method = photo and cfg.photo_method is not None and cfg.photo_method != cfg.method
     if photo_method:
-        cfg = replace(cfg, method=cfg.photo_method, method_options={})
+        cfg = replace(cfg, method=cfg.photo_method, method_options=dict(cfg.photo_method_options))
     x4, _ = as_image_batch(blurred, "blurred")
     if tuple(x4.shape[-2:]) != tuple(camera.image_size):
         raise ShapeError(f"`blurred` is {tuple(x4.shape[-2:])} but `camera.image_size` is {camera.image_size}")
@@ -344,12 +349,17 @@ def _regularised(blurred, field, cfg: PipelineConfig, options: dict, linearise: 
             f"{cfg.psf_uncertainty:.0%} -> {float(psf.max()) * 255:.2f}/255; {cfg.method} with {rule(sigma, cfg.psf_uncertainty)}"))]
     else:
         noise = None
-        sigma = max(float((estimate_noise(y) ** 2).mean(dim=1).sqrt().max()), NOISE_FLOOR)
+        sigma = tensor_noise(y)
+        tensor_rule = NOISE_WEIGHTS.get(cfg.method, rule)
+        shown = tensor_rule(sigma) or "its own per-image rule"
         steps = [Decision("noise", "method default", (
-            f"a tensor without PhotoInfo: {cfg.method}'s own default weight (finest-band noise {sigma * 255:.2f}/255, "
-            "true PSFs assumed)"))]
+            f"a tensor without PhotoInfo: {cfg.method}'s default weight for its noise (finest band {sigma * 255:.2f}/255, "
+            f"true PSFs assumed): {shown}"))]
     for attempt in range(SAFEGUARD_STEPS + 1):
-        weight = rule(sigma, cfg.psf_uncertainty if photo else 0.0) if photo or attempt else {}
+        if photo:
+            weight = rule(sigma, cfg.psf_uncertainty)
+        else:  # the first attempt: deblur_field's own default for the noise; then the rule at the doubled level
+            weight = (tensor_rule(sigma) or rule(sigma)) if attempt else {}
         out = deconv.deblur_field(y, field, method=cfg.method, spatial=cfg.spatial, **{**options, **weight})
         if not cfg.safeguard:
             return back(linear_to_srgb(out) if linearise else out), steps
