@@ -2,6 +2,8 @@
 
 from dataclasses import replace
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -221,6 +223,8 @@ def test_cli_calibrate_writes_a_profile_that_camera_accepts(burst, tmp_path, cap
     printed = capsys.readouterr().out
     assert rc == 0, printed
     assert "residual:" in printed and "time_offset:" in printed and "+-" in printed and "| 0 | 1 |" in printed
+    scores = {m.group(1): float(m.group(2)) for m in re.finditer(r"^(before|after) \(.*?: (-?[0-9.]+) dB", printed, re.M)}
+    assert set(scores) == {"before", "after"} and scores["after"] > scores["before"], printed  # the fit helps the restore
     fitted = td.Camera.from_profile(out, image_size=SIZE)
     assert abs(fitted.time_offset - TRUE["time_offset"]) < 1e-3
     assert abs(fitted.readout_time - TRUE["readout_time"]) < 1.5e-3
@@ -228,7 +232,7 @@ def test_cli_calibrate_writes_a_profile_that_camera_accepts(burst, tmp_path, cap
     assert fitted.focal_px == pytest.approx(cam.focal_px) and (tmp_path / "cal.png").is_file()
     assert out.read_text().startswith("# fitted by `torchdeblur calibrate`")
     rc = main(["calibrate", *paths, "--imu", str(csv), "--camera", str(profile), "--frame-times", str(tmp_path / "times.txt"),
-               "--exposure-time", str(EXPOSURE), "-o", str(out)])
+               "--exposure-time", str(EXPOSURE), "-o", str(out), "--no-score"])
     assert rc == 2 and "exists" in capsys.readouterr().err
 
 

@@ -368,17 +368,52 @@ def cmd_calibrate(args) -> int:
     exposure = args.exposure_time if args.exposure_time is not None else info.exposure_time
     if exposure is None:
         raise TorchDeblurError("the first frame has no EXIF exposure time: pass --exposure-time T (seconds)")
-    cal = calibrate(log, cam, frames=torch.stack([x for x, _ in photos]), frame_times=times, exposure_time=exposure,
-                    fit=args.fit, search=args.search)
+    frames = torch.stack([x for x, _ in photos])
+    cal = calibrate(log, cam, frames=frames, frame_times=times, exposure_time=exposure, fit=args.fit, search=args.search,
+                    frame_times_at=args.frame_times_at)
     print(cal.summary())
     print(cal.table())
     note = (f"fitted by `torchdeblur calibrate` from {len(args.frames)} frames ({args.frames[0]} ...) and {args.imu}\n"
             + cal.summary())
+    if not args.no_score:
+        scores = _calibration_consistency(frames, info, log, cam, cal.camera, times, exposure, args.frame_times_at)
+        print(scores, flush=True)
+        note += "\n" + scores
     cal.camera.to_profile(out, comment=note)
     if args.plot:
         cal.plot(args.plot)
     print(f"wrote {out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
+
+
+SCORE_NEIGHBOURS = 2
+"""``torchdeblur calibrate`` scores its fit on the middle covered frame against this many frames either side."""
+
+
+def _calibration_consistency(frames, info, log, before, after, times, exposure: float, at: str) -> str:
+    """The calibration's effect on a restoration, without ground truth: the middle frame the log covers
+    restored with the starting camera and with the fitted one (:func:`~torchdeblur.restore`, the photo
+    path), each scored by :func:`~torchdeblur.consistency` against up to :data:`SCORE_NEIGHBOURS`
+    frames either side under its own camera. Returns two lines."""
+    from .evaluation.consistency import consistency
+    from .forward.views import BurstViews
+    from .photo.color import resolve_linear
+    from .pipeline.restoration import restore
+
+    covered, _ = BurstViews.covered(log, after, times, exposure, at)
+    if len(covered) < 2:
+        return "consistency: fewer than two frames inside the log, not scored"
+    k = covered[len(covered) // 2]
+    near = [j for j in covered if 0 < abs(j - k) <= SCORE_NEIGHBOURS]
+    linear = resolve_linear("auto", info)
+    lines = []
+    for name, camera in (("before", before), ("after", after)):
+        start = float(times[k]) - (0.5 * exposure if at == "middle" else 0.0)
+        restored = restore(frames[k], log, camera, (start, start + exposure), info=info).image
+        c = consistency(restored, frames, log, camera, times, exposure, k, linear=linear, frame_times_at=at,
+                        neighbours=near)
+        lines.append(f"{name} ({'starting' if name == 'before' else 'fitted'} camera): {c.summary()}")
+    return "\n".join(lines)
 
 
 def _log_and_focal(p: argparse.ArgumentParser) -> None:
@@ -511,7 +546,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exposure-time", type=float, metavar="T", help="exposure duration, seconds (default: EXIF)")
     p.add_argument("--fit", nargs="+", default=None, metavar="NAME",
                    help="parameters: time_offset readout_time gyro_scale cam_R_imu (default: the first three)")
+    p.add_argument("--frame-times-at", choices=("start", "middle"), default="start",
+                   help="what a frame time marks: its first row's exposure start, or the middle of it (video)")
     p.add_argument("--search", type=float, default=0.1, metavar="S", help="half-width of the time-offset scan, seconds")
+    p.add_argument("--no-score", action="store_true", help="skip the consistency before and after (two restores of the "
+                   "middle frame, each scored against its neighbours)")
     p.add_argument("--plot", metavar="PNG", help="also draw the residual against the offset and the motion per pair")
     p.add_argument("-o", "--output", required=True, help="fitted camera profile (.yaml) that --camera accepts")
     p.add_argument("--force", action="store_true", help="overwrite existing output")
