@@ -405,6 +405,16 @@ def test_frames_out_of_time_order_are_refused(burst):
         td.calibrate(log, cam, frames=frames[order], frame_times=times[order], exposure_time=EXPOSURE)
 
 
+def test_a_burst_without_rotation_is_refused_naming_the_parameter(burst):
+    _, cam, _, times = burst
+    still = td.ImuLog(time=np.arange(301) / 200.0, gyro=np.zeros((301, 3)))
+    scene = photo((SIZE[0] + 2 * MARGIN, SIZE[1] + 2 * MARGIN), "astronaut").float()
+    frames = render_burst(scene, still, cam, times, EXPOSURE, margin=MARGIN, noise_sigma=0.005, jpeg_quality=90, seed=0)
+    with pytest.raises(CalibrationError, match=r"`time_offset` cannot be determined from these frames: .* moves the "
+                                               r"predictions by 0 px .* record a burst with camera rotation"):
+        td.calibrate(still, cam, frames=frames, frame_times=times, exposure_time=EXPOSURE)
+
+
 def test_frames_of_different_sizes_are_refused(burst, tmp_path):
     log, cam, frames, times = burst
     listed = [frames[0], frames[1], frames[2][:, :, :-1], frames[3]]
