@@ -70,3 +70,26 @@ def poses(data: Path = DATA) -> tuple:
 
     rows = np.genfromtxt(data / "opencv_poses.csv", delimiter=",", skip_header=1)
     return rows[:, 0], Rotation.from_quat(rows[:, 4:8]).as_matrix()
+
+
+def calibrated(work: Path, first: int = 4) -> tuple:
+    """The video set up as its owner would and calibrated on frames ``first``-59 (frames 0-3 lie before
+    the log), stamps taken as mid-exposure, the offset searched +-60 ms:
+    ``(log, stamps, exposure, nominal camera, frame paths, Calibration, seconds of the fit)``."""
+    import time
+    import warnings
+
+    import torchdeblur as td
+
+    log = read_log()
+    stamps, exposure = frame_stamps()
+    work.mkdir(parents=True, exist_ok=True)
+    nominal = td.Camera.from_profile(write_profile(work / "billiards.yaml"))
+    paths = [str(p) for p in frame_paths()]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", td.errors.TorchDeblurWarning)  # the frames before the log are left out
+        t0 = time.perf_counter()
+        cal = td.calibrate(log, nominal, frames=paths[first:], frame_times=stamps[first:], exposure_time=exposure,
+                           search=0.06, frame_times_at="middle")
+    return log, stamps, exposure, nominal, paths, cal, time.perf_counter() - t0
+

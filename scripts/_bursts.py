@@ -176,4 +176,21 @@ def burst_times(count: int, fps: float, start: float) -> np.ndarray:
     return start + np.arange(count) / fps
 
 
-__all__ = ["render_burst", "shake_log", "study_setup", "burst_times", "ROWS_PER_BAND"]
+def shaken_burst(size, times, exposure_time: float, *, focal_px: float, readout_time: float, rms, seed: int,
+                 noise_sigma: float, margin: int = 40) -> tuple:
+    """A small test burst: scikit-image's astronaut blurred by synthetic hand shake
+    (:func:`torchdeblur.data.hand_shake`, 1.5 s at 200 Hz, ``rms`` rad/s per axis, ``seed``), noise
+    and JPEG 90. Returns ``(log, camera, frames (N, 3, H, W), truth of frame 1 (3, H, W))``."""
+    from _scenes import camera, photo
+    from torchdeblur.data import hand_shake
+
+    log = hand_shake(duration=1.5, rate=200, rms=rms, seed=seed)
+    cam = replace(camera(size, focal_px=focal_px), readout_time=readout_time)
+    scene = photo((size[0] + 2 * margin, size[1] + 2 * margin), "astronaut").float()
+    frames = render_burst(scene, log, cam, times, exposure_time, margin=margin, noise_sigma=noise_sigma, jpeg_quality=90,
+                          seed=0)
+    truth = render_burst(scene, log, cam, [times[0], times[1]], 1e-6, margin=margin)[1]
+    return log, cam, frames, truth
+
+
+__all__ = ["render_burst", "shake_log", "shaken_burst", "study_setup", "burst_times", "ROWS_PER_BAND"]

@@ -1,33 +1,27 @@
 """td.restore_burst: one sharp frame from several blurred frames of a burst on one gyro log."""
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
 import torchdeblur as td
-from _bursts import render_burst
-from _scenes import camera, photo
+from _bursts import shaken_burst
 from torchdeblur.cli import main
 from torchdeblur.errors import InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.forward.views import BurstViews
 from torchdeblur.pipeline.burst import restore_burst
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
-SIZE, MARGIN, EXPOSURE = (96, 128), 40, 0.04
-TIMES = 0.5 + np.arange(3) / 30.0
+EXPOSURE = 0.04
+TIMES = 0.5 + np.arange(3) / 30.0  # 30 fps
 
 
 @pytest.fixture(scope="module")
 def burst():
     """3 frames of 96 x 128 blurred 10-25 px in changing directions, noise 0.01, JPEG 90; frame 1's truth."""
-    log = td.data.hand_shake(duration=1.5, rate=200, rms=(1.2, 1.2, 0.3), seed=1)
-    cam = replace(camera(SIZE, focal_px=180.0), readout_time=0.01)
-    scene = photo((SIZE[0] + 2 * MARGIN, SIZE[1] + 2 * MARGIN), "astronaut").float()
-    frames = render_burst(scene, log, cam, TIMES, EXPOSURE, margin=MARGIN, noise_sigma=0.01, jpeg_quality=90, seed=0)
-    truth = render_burst(scene, log, cam, [TIMES[0], TIMES[1]], 1e-6, margin=MARGIN)[1]
-    return log, cam, frames, truth
+    return shaken_burst((96, 128), TIMES, EXPOSURE, focal_px=180.0, readout_time=0.01, rms=(1.2, 1.2, 0.3), seed=1,
+                        noise_sigma=0.01)
+
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _psnr(x, truth):

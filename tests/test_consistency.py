@@ -7,27 +7,22 @@ import pytest
 import torch
 
 import torchdeblur as td
-from _bursts import render_burst
-from _scenes import camera, photo
+from _bursts import shaken_burst
 from torchdeblur.errors import InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.evaluation.consistency import ConsistencyScorer
 from torchdeblur.forward.views import BurstViews
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
-SIZE, MARGIN, EXPOSURE = (120, 160), 40, 0.03
+SIZE, EXPOSURE = (120, 160), 0.03
 TIMES = 0.5 + np.arange(4) / 30.0
 
 
 @pytest.fixture(scope="module")
 def burst():
     """4 frames of 120 x 160 with 10-25 px of rolling-shutter blur, noise and JPEG; frame 1's truth."""
-    log = td.data.hand_shake(duration=1.5, rate=200, rms=(0.7, 0.7, 0.2), seed=2)
-    cam = replace(camera(SIZE, focal_px=300.0), readout_time=0.02)
-    scene = photo((SIZE[0] + 2 * MARGIN, SIZE[1] + 2 * MARGIN), "astronaut").float()
-    frames = render_burst(scene, log, cam, TIMES, EXPOSURE, margin=MARGIN, noise_sigma=0.005, jpeg_quality=90, seed=0)
-    truth = render_burst(scene, log, cam, [TIMES[0], TIMES[1]], 1e-6, margin=MARGIN)[1]
-    return log, cam, frames, truth
+    return shaken_burst(SIZE, TIMES, EXPOSURE, focal_px=300.0, readout_time=0.02, rms=(0.7, 0.7, 0.2), seed=2,
+                        noise_sigma=0.005)
 
 
 def test_the_views_carry_the_reference_to_each_frame(burst):

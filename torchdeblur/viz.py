@@ -2,10 +2,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
 import torch
+
+
+def save_figure(fig, path, dpi: int = 110) -> Path:
+    """Lay out ``fig``, write it to ``path`` (its folder made), close it; returns ``Path(path)``."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
 
 
 def kernel_mosaic(kernels: torch.Tensor, gap: int = 1) -> np.ndarray:

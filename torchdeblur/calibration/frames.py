@@ -43,14 +43,13 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import replace
-from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
 
 from .._check import as_float64_array, check_increasing, check_positive, format_time
-from ..errors import CalibrationError, ExposureError, InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
+from ..errors import CalibrationError, ExposureError, InputValueError, ShapeError, TorchDeblurWarning
 from ..motion.camera import Camera
 from . import matching as M
 from .fit import (IMPROVEMENT, SCAN_STEP, UNIT, _check_determined, _covariance, _inliers, _Params, _point_rms, _soft_l1, _solve,
@@ -122,45 +121,14 @@ FRAME_TIMES_AT = ("start", "middle")
 # ----------------------------------------------------------------------------------------------
 
 
-def _grey(x: torch.Tensor, k: int) -> np.ndarray:
-    """``(H, W)`` float32 luminance of frame ``k``, ``(C, H, W)`` in [0, 1]."""
-    if not x.is_floating_point():
-        raise InputTypeError(f"`frames` must be floating point in [0, 1], got dtype {x.dtype} (frame {k})")
-    a = x.detach().cpu().to(torch.float32).numpy()
-    if not np.isfinite(a).all() or a.min() < 0 or a.max() > 1:
-        raise InputValueError(f"`frames` must be finite values in [0, 1], got range [{np.nanmin(a):.3g}, {np.nanmax(a):.3g}] "
-                              f"in frame {k}")
-    return a[0] * 0.2125 + a[1] * 0.7154 + a[2] * 0.0721 if a.shape[0] == 3 else a.mean(axis=0)
-
-
 def _grey_frames(frames, camera: Camera) -> List[np.ndarray]:
     """``N`` float32 ``(H, W)`` luminances in [0, 1] from an ``(N, C, H, W)`` tensor or array, or a
-    list of ``(C, H, W)`` tensors, arrays or image paths (all of one size and channel count)."""
-    if isinstance(frames, (list, tuple)):
-        if frames and all(isinstance(f, (str, Path)) for f in frames):
-            from ..photo.io import read_image
+    list of ``(C, H, W)`` tensors, arrays or image paths (all of one size and channel count;
+    :func:`~torchdeblur.photo.io.read_burst`)."""
+    from ..photo.io import read_burst
 
-            frames = [read_image(p)[0] for p in frames]
-        items = [torch.from_numpy(np.asarray(f)) if isinstance(f, np.ndarray) else f for f in frames]
-        bad = [type(f).__name__ for f in items if not isinstance(f, torch.Tensor)]
-        if bad:
-            raise InputTypeError(f"`frames` must be an (N, C, H, W) tensor or a list of (C, H, W) tensors or image paths, "
-                                 f"got a list holding {bad[0]}")
-        shapes = [tuple(f.shape) for f in items]
-        if any(len(s) != 3 for s in shapes):
-            raise ShapeError(f"`frames` listed must each have shape (C, H, W), got {shapes}")
-        if len(set(shapes)) > 1:
-            k = next(k for k, s in enumerate(shapes) if s != shapes[0])
-            raise ShapeError(f"`frames` must all have one size and channel count (C, H, W), got {shapes[0]} for frame 0 and "
-                             f"{shapes[k]} for frame {k} (sizes {sorted(set(shapes))})")
-    else:
-        if isinstance(frames, np.ndarray):
-            frames = torch.from_numpy(frames)
-        if not isinstance(frames, torch.Tensor):
-            raise InputTypeError(f"`frames` must be an (N, C, H, W) tensor or a list of image paths, got {type(frames).__name__}")
-        if frames.ndim != 4:
-            raise ShapeError(f"`frames` must have shape (N, C, H, W), got {tuple(frames.shape)}")
-        items = list(frames)
+    stack, _ = read_burst(frames)
+    items = list(stack)
     if len(items) < 2:
         raise CalibrationError(f"`frames` must hold at least two frames (motion is measured between frames), got {len(items)}")
     if tuple(items[0].shape[-2:]) != camera.image_size:
@@ -168,7 +136,8 @@ def _grey_frames(frames, camera: Camera) -> List[np.ndarray]:
             f"`frames` are {tuple(items[0].shape[-2:])} (H, W) but the camera is for {camera.image_size}: build it with "
             "Camera.from_profile(..., image_size=(H, W))"
         )
-    return [_grey(x, k) for k, x in enumerate(items)]
+    a = stack.detach().cpu().to(torch.float32).numpy()
+    return [f[0] * 0.2125 + f[1] * 0.7154 + f[2] * 0.0721 if f.shape[0] == 3 else f.mean(axis=0) for f in a]
 
 
 def _covered_frames(log, camera: Camera, t: np.ndarray, exposure_time: float, search: float) -> np.ndarray:

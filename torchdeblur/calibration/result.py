@@ -14,6 +14,7 @@ import numpy as np
 from ..motion.camera import Camera
 from ..errors import TorchDeblurWarning
 from ..motion.rotation import rotation_angle
+from ..viz import save_figure
 
 
 @dataclass(frozen=True)
@@ -123,12 +124,7 @@ class Calibration:
         b.set_xlabel("pair")
         b.set_ylabel("median motion, px")
         b.legend()
-        fig.tight_layout()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        return path
+        return save_figure(fig, path, dpi=100)
 
 
 

@@ -40,6 +40,7 @@ from .._check import as_float64_array, check_increasing
 from ..forward.views import BurstViews, _check_reference
 from ..photo.color import linear_to_srgb, resolve_linear, srgb_to_linear
 from ..photo.io import read_burst
+from ..viz import save_figure
 
 __all__ = ["WORKING_SIDE", "Consistency", "ConsistencyScorer", "consistency"]
 
@@ -118,12 +119,7 @@ class Consistency:
         axes[2].set_title(f"mask ({row['used']:.0%} used): {row['psnr_db']:.2f} dB", fontsize=9)
         for ax in axes:
             ax.axis("off")
-        fig.tight_layout()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        return save_figure(fig, path, dpi=110)
 
 
 def _resample(x: torch.Tensor, size) -> torch.Tensor:

@@ -75,6 +75,7 @@ from ..deconv.spatial import METHODS, SINGLE_PSF, _check_options, deblur_field
 from ..errors import InputValueError, TorchDeblurError
 from ..psf.field import PSFField
 from ..photo.io import read_image
+from ..viz import save_figure
 from .metrics import psnr, ssim
 
 __all__ = ["COLUMNS", "Sample", "evaluate", "load_samples", "resolve_method"]
@@ -353,8 +354,4 @@ def plot(rows: Sequence[Dict[str, object]], path: Union[str, Path]) -> Path:
     ax.set_ylabel("interior PSNR, dB")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)

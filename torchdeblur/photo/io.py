@@ -238,26 +238,41 @@ def read_burst(frames, name: str = "frames") -> tuple:
     """The frames of a burst as one ``(N, C, H, W)`` float tensor and each one's :class:`PhotoInfo`.
 
     Args:
-        frames: a list of image paths (each decoded once, :func:`read_image`), or an
-            ``(N, C, H, W)`` tensor or array of values in [0, 1] (their infos ``None``).
+        frames: a list of image paths (each decoded once, :func:`read_image`), a list of
+            ``(C, H, W)`` tensors or arrays, or an ``(N, C, H, W)`` tensor or array of values in
+            [0, 1] (their infos ``None``).
         name: the argument's name, for messages.
 
     Returns:
         ``(frames (N, C, H, W), infos)``; ``infos`` a list of :class:`PhotoInfo` (paths) or ``None``.
 
     Raises:
-        ShapeError: frames of different sizes or channel counts (all of them listed), a tensor
-            that is not ``(N, C, H, W)``.
-        InputTypeError: not a tensor, array or list of paths; not floating point.
+        ShapeError: frames of different sizes or channel counts (the first that differs named), a
+            tensor that is not ``(N, C, H, W)``.
+        InputTypeError: not a tensor, array or list of paths or tensors; not floating point.
         InputValueError: values outside [0, 1] or not finite.
     """
-    if isinstance(frames, (list, tuple)) and frames and all(isinstance(f, (str, Path)) for f in frames):
-        read = [read_image(f) for f in frames]
-        sizes = [tuple(x.shape) for x, _ in read]
-        if len(set(sizes)) > 1:
-            listed = ", ".join(f"{Path(f).name} {sz}" for f, sz in zip(frames, sizes))
-            raise ShapeError(f"`{name}` must all have one size and channel count (C, H, W), got {listed}")
-        return torch.stack([x for x, _ in read]), [i for _, i in read]
+    infos = None
+    if isinstance(frames, (list, tuple)):
+        if frames and all(isinstance(f, (str, Path)) for f in frames):
+            read = [read_image(f) for f in frames]
+            items, infos = [x for x, _ in read], [i for _, i in read]
+            names = [f"{Path(f).name} " for f in frames]
+        else:
+            items = [torch.from_numpy(np.asarray(f)) if isinstance(f, np.ndarray) else f for f in frames]
+            bad = [type(f).__name__ for f in items if not isinstance(f, torch.Tensor)]
+            if bad:
+                raise InputTypeError(f"`{name}` must be an (N, C, H, W) tensor or a list of (C, H, W) tensors or image "
+                                     f"paths, got a list holding {bad[0]}")
+            names = [""] * len(items)
+        shapes = [tuple(f.shape) for f in items]
+        if any(len(sz) != 3 for sz in shapes):
+            raise ShapeError(f"`{name}` listed must each have shape (C, H, W), got {shapes}")
+        if len(set(shapes)) > 1:
+            k = next(k for k, sz in enumerate(shapes) if sz != shapes[0])
+            raise ShapeError(f"`{name}` must all have one size and channel count (C, H, W), got {names[0]}{shapes[0]} for "
+                             f"frame 0 and {names[k]}{shapes[k]} for frame {k} (sizes {sorted(set(shapes))})")
+        frames = torch.stack(items) if items else torch.empty(0, 1, 1, 1)
     if isinstance(frames, np.ndarray):
         frames = torch.from_numpy(frames)
     if not isinstance(frames, torch.Tensor):
@@ -266,10 +281,11 @@ def read_burst(frames, name: str = "frames") -> tuple:
         raise ShapeError(f"`{name}` must have shape (N, C, H, W), got {tuple(frames.shape)}")
     if not frames.is_floating_point():
         raise InputTypeError(f"`{name}` must be floating point in [0, 1], got dtype {frames.dtype}")
-    low, high = float(frames.min()), float(frames.max())
-    if not (math.isfinite(low) and math.isfinite(high)) or low < 0 or high > 1:
-        raise InputValueError(f"`{name}` must be finite values in [0, 1], got range [{low:.3g}, {high:.3g}]")
-    return frames, None
+    if frames.numel():
+        low, high = float(frames.min()), float(frames.max())
+        if not (math.isfinite(low) and math.isfinite(high)) or low < 0 or high > 1:
+            raise InputValueError(f"`{name}` must be finite values in [0, 1], got range [{low:.3g}, {high:.3g}]")
+    return frames, infos
 
 
 def write_image(path: Union[str, Path], image: torch.Tensor, *, force: bool = False) -> Path:
