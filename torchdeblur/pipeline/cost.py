@@ -317,8 +317,15 @@ def operator_area(image_size: Tuple[int, int], grid: Tuple[int, int], radius: in
 
 def _operator_geometry(image_size, grid, radius, window, overlap, margins, tiling) -> Tuple[str, float, int]:
     """``(tiling chosen, transform work over H W, spectra values)`` of the operator (:func:`operator_area`)."""
+    margins = (int(radius),) * 4 if margins is None else tuple(int(m) for m in margins)
+    return _geometry(tuple(int(n) for n in image_size), tuple(int(n) for n in grid), window, float(overlap), margins, tiling)
+
+
+@functools.lru_cache(maxsize=512)
+def _geometry(image_size, grid, window, overlap, margins, tiling) -> Tuple[str, float, int]:
+    """:func:`_operator_geometry` of hashable arguments, once each: a plan costs every grid for every
+    variant of the method, and the tilings' search is the same for each (1.1 of 1.25 s at 12 MP)."""
     h, w = image_size
-    margins = (radius,) * 4 if margins is None else tuple(int(m) for m in margins)
     extent = (margins[0] + margins[1] + 1, margins[2] + margins[3] + 1)
     name, rows, cols = choose_tiling(image_size, grid, margins, extent, window, overlap, tiling)
     return name, transform_work(rows, cols, name) / (h * w), spectra_size(rows, cols, name)
