@@ -18,8 +18,8 @@ import torch
 from .._check import as_image_batch, check_finite, check_positive
 from ..errors import InputValueError, ShapeError
 
-__all__ = ["LAMBDA_SCALE", "LAMBDA_POWER", "NOISE_FLOOR", "NOISE_WEIGHTS", "RL_NOISE_SCALE", "TENSOR_NOISE_FLOOR",
-           "TV_NOISE_OFFSET", "TV_NOISE_SCALE", "WIENER_NOISE_OFFSET", "WIENER_NOISE_SCALE", "default_lambda",
+__all__ = ["LAMBDA_SCALE", "LAMBDA_POWER", "NOISE_FLOOR", "NOISE_WEIGHTS", "RL_NOISE_POWER", "RL_NOISE_SCALE", "TENSOR_NOISE_FLOOR",
+           "TV_NOISE_POWER", "TV_NOISE_SCALE", "WIENER_NOISE_OFFSET", "WIENER_NOISE_SCALE", "default_lambda",
            "estimate_noise", "data_weight", "noise_level", "noise_weights", "tensor_noise"]
 
 LAMBDA_SCALE = 0.6
@@ -182,15 +182,18 @@ noise may be far below one 8-bit step), and an estimate below this is taken as n
 WIENER_NOISE_SCALE, WIENER_NOISE_OFFSET = 3e-3, 0.8
 """Wiener's balance ``a ((255 sigma)^2 + b)``: a noise-to-signal power ratio, so ``sigma^2``, and a
 least one for what is not noise (the per-region filters' own error against the field's blur).
-Measured by ``scripts/tensor_weights.py`` (PROVISIONAL)."""
+Fitted by ``scripts/tensor_weights.py`` (best weights 2.5e-3, 2.1e-2, 0.2 at 0.5, 2.6 and 8 / 255)."""
 
-TV_NOISE_SCALE, TV_NOISE_OFFSET = 6e-4, 0.5
-"""Total variation's weight ``a ((255 sigma)^2 + b)`` (the MAP scaling of its 8-bit default
-:data:`~torchdeblur.deconv.total_variation.DEFAULT_WEIGHT`, and a least one) (PROVISIONAL)."""
+TV_NOISE_SCALE, TV_NOISE_POWER = 1.0e-3, 1.25
+"""Total variation's weight ``a (255 sigma)^p``: flatter than the MAP scaling ``sigma^2`` (what the
+per-region field's own error asks for stays as the noise falls). Fitted to the best weights of
+``scripts/tensor_weights.py``'s sweep at 0.5, 2.6 and 8 / 255 (4.7e-4, 4.1e-3, 1.2e-2; the
+``sigma^2`` rule gave 0.039 at 8 / 255, 2 dB below the best)."""
 
-RL_NOISE_SCALE = 1e-3
-"""Richardson-Lucy's total-variation weight ``a (255 sigma)``, at most 0.2; 0 (plain RL) where no
-noise is measured (:data:`TENSOR_NOISE_FLOOR`) (PROVISIONAL)."""
+RL_NOISE_SCALE, RL_NOISE_POWER = 1.35e-3, 1.5
+"""Richardson-Lucy's total-variation weight ``a (255 sigma)^p``, at most 0.2; 0 (plain RL) where no
+noise is measured (:data:`TENSOR_NOISE_FLOOR`). Fitted as :data:`TV_NOISE_SCALE` (best weights 5e-4,
+8.2e-3, 2.5e-2; ``1e-3 (255 sigma)`` was 0.4 and 0.7 dB below them at 2.6 and 8 / 255)."""
 
 
 def tensor_noise(blurred: torch.Tensor) -> float:
@@ -213,12 +216,12 @@ def tensor_noise(blurred: torch.Tensor) -> float:
 
 
 def _richardson_lucy_weight(sigma: float) -> dict:
-    return {"weight": 0.0 if sigma <= TENSOR_NOISE_FLOOR else min(RL_NOISE_SCALE * 255.0 * sigma, 0.2)}
+    return {"weight": 0.0 if sigma <= TENSOR_NOISE_FLOOR else min(RL_NOISE_SCALE * (255.0 * sigma) ** RL_NOISE_POWER, 0.2)}
 
 
 NOISE_WEIGHTS: Dict[str, Callable[[float], dict]] = {
     "wiener": lambda sigma: {"weight": WIENER_NOISE_SCALE * ((255.0 * sigma) ** 2 + WIENER_NOISE_OFFSET)},
-    "total_variation": lambda sigma: {"weight": TV_NOISE_SCALE * ((255.0 * sigma) ** 2 + TV_NOISE_OFFSET)},
+    "total_variation": lambda sigma: {"weight": TV_NOISE_SCALE * (255.0 * sigma) ** TV_NOISE_POWER},
     "richardson_lucy": _richardson_lucy_weight,
     "hyper_laplacian": lambda sigma: {},  # its own default: lam from each image's noise (default_lambda)
 }
