@@ -86,6 +86,27 @@ def test_the_figure(burst, tmp_path):
     assert score.plot(tmp_path / "c.png", frame=2).stat().st_size > 5000
 
 
+def test_the_command_line_scores_a_restored_file(burst, tmp_path, capsys):
+    from torchdeblur.cli import main
+    from torchdeblur.io import write_image
+
+    log, cam, frames, truth = burst
+    paths = [str(write_image(tmp_path / f"f{k}.png", f)) for k, f in enumerate(frames)]
+    np.savetxt(tmp_path / "times.txt", TIMES)
+    common = [*paths, "--imu", str(log.to_csv(tmp_path / "log.csv")), "--camera", str(cam.to_profile(tmp_path / "c.yaml")),
+              "--reference", "1", "--frame-times", str(tmp_path / "times.txt"), "--exposure-time", str(EXPOSURE)]
+    scores = {}
+    for name, image in (("truth", truth), ("blurred", frames[1])):
+        restored = write_image(tmp_path / f"{name}.png", image.clamp(0, 1))
+        assert main(["consistency", str(restored), *common]) == 0
+        printed = capsys.readouterr().out
+        assert "frame 1's restoration with 3 other frame(s)" in printed and "| 2 |" in printed
+        scores[name] = float(printed.split("frame(s): ")[1].split(" dB")[0])
+    assert scores["truth"] > scores["blurred"] + 3, scores
+    assert main(["consistency", paths[1], *common[:-6], "--reference", "f9.png", *common[-4:]]) == 2
+    assert "--reference 'f9.png' is not one of the frames" in capsys.readouterr().err
+
+
 def test_frames_outside_the_log_are_left_out_and_named(burst):
     log, cam, frames, truth = burst
     inner = log.slice(TIMES[0] - 0.01, TIMES[2] + EXPOSURE + 0.03)

@@ -1,4 +1,4 @@
-"""The ``torchdeblur`` command: deblur, degrade, dataset, psf, bench, evaluate, calibrate, demo.
+"""The ``torchdeblur`` command: deblur, degrade, dataset, psf, bench, evaluate, calibrate, consistency, demo.
 
 Every failure on bad input prints one line, ``torchdeblur: error: ...``, and exits with 2;
 nothing is overwritten without ``--force``.
@@ -416,6 +416,36 @@ def _calibration_consistency(frames, info, log, before, after, times, exposure: 
     return "\n".join(lines)
 
 
+def cmd_consistency(args) -> int:
+    """``consistency RESTORED F1 F2 ... --reference F --frame-times FILE``: the reference-free score."""
+    import numpy as np
+
+    from .evaluation.consistency import consistency
+    from .photo.color import resolve_linear
+    from .photo.io import read_burst, read_image
+
+    if args.plot:
+        _check_output(Path(args.plot), args.force)
+    frames, infos = read_burst(list(args.frames))
+    reference = _reference_index(args.reference, args.frames)
+    times = np.atleast_1d(np.loadtxt(args.frame_times, comments="#", dtype=np.float64))
+    exposure = args.exposure_time if args.exposure_time is not None else infos[reference].exposure_time
+    if exposure is None:
+        raise TorchDeblurError("the frames have no EXIF exposure time: pass --exposure-time T (seconds)")
+    restored, _ = read_image(args.restored)
+    log = _read_log(args)
+    camera = _setup(args, tuple(frames.shape[-2:]), infos[reference]).camera
+    linear = resolve_linear({"auto": "auto", "on": True, "off": False}[args.linear], infos[reference])
+    score = consistency(restored, frames, log, camera, times, exposure, reference, linear=linear,
+                        frame_times_at=args.frame_times_at)
+    print(score.summary())
+    print(score.table())
+    if args.plot:
+        score.plot(args.plot)
+        print(f"wrote {args.plot}")
+    return 0
+
+
 def _log_and_focal(p: argparse.ArgumentParser) -> None:
     """The flags for reading the IMU log and for the focal length, shared by every command that reads both."""
     p.add_argument("--imu", required=True, help="IMU log: generic CSV, Sensor Logger folder, MATLAB Mobile .mat, Android "
@@ -445,7 +475,7 @@ def _common(p: argparse.ArgumentParser, image: bool = True) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="torchdeblur", description="Remove camera-shake blur using the phone's IMU log.")
-    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,dataset,psf,bench,evaluate,calibrate,demo}")
+    sub = parser.add_subparsers(dest="command", metavar="{deblur,degrade,dataset,psf,bench,evaluate,calibrate,consistency,demo}")
     sub.required = True
 
     p = sub.add_parser("deblur", help="deblur a photo with its IMU log; or one frame of a burst from all of its frames")
@@ -555,6 +585,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="fitted camera profile (.yaml) that --camera accepts")
     p.add_argument("--force", action="store_true", help="overwrite existing output")
     p.set_defaults(run=cmd_calibrate)
+
+    p = sub.add_parser("consistency", help="score a restored burst frame without ground truth: how well it predicts the "
+                       "burst's other frames (td.consistency)")
+    p.add_argument("restored", help="the restoration of the reference frame (an image file, the frames' encoding)")
+    p.add_argument("frames", nargs="+", metavar="FRAME", help="the burst's frames, in time order, the reference among them")
+    _log_and_focal(p)
+    p.add_argument("--camera", default="iphone13-wide", help="camera profile (name or .yaml path; the calibration in use)")
+    p.add_argument("--reference", required=True, metavar="FRAME", help="the restored frame: its path or index")
+    p.add_argument("--frame-times", required=True, metavar="FILE", help="text file of each frame's time, seconds")
+    p.add_argument("--frame-times-at", choices=("start", "middle"), default="start",
+                   help="what a frame time marks: its first row's exposure start, or the middle of it")
+    p.add_argument("--exposure-time", type=float, metavar="T", help="exposure duration, seconds (default: EXIF)")
+    p.add_argument("--linear", default="auto", choices=("auto", "on", "off"),
+                   help="compare in linear light: auto = linearise sRGB-encoded files")
+    p.add_argument("--plot", metavar="PNG", help="also draw the prediction against a neighbour, and the mask")
+    p.add_argument("--force", action="store_true", help="overwrite an existing plot")
+    p.set_defaults(run=cmd_consistency)
 
     p = sub.add_parser("demo", help="the whole pipeline on bundled data, no arguments needed")
     p.add_argument("--out", default="torchdeblur-demo", help="output folder (default: ./torchdeblur-demo)")
