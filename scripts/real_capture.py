@@ -12,8 +12,16 @@ with ``S`` the frame's timestamp minus half the exposure (the stamp taken as mid
 calibration of issue 29 fits it). Records what ``deblur`` printed before it started (the
 ``--explain`` lines: focal length and where it came from, the log's span against the exposure,
 the blur length, the calibration in use), the plan's first line and the wall time of each
-process (imports included). Writes ``scripts/results/real_capture.md`` and a figure of three
-frames, blurred above restored (``real_capture.png``); the restored frames go to ``--work``.
+process (imports included). Then the calibration end to end (issue 29), as a user would chain it::
+
+    torchdeblur calibrate rgb/000015.jpg ... rgb/000025.jpg --imu imu.csv --columns ... --camera billiards.yaml \
+        --frame-times stamps.txt --frame-times-at middle --exposure-time 0.01 --search 0.06 -o fitted.yaml
+    torchdeblur deblur rgb/000020.jpg ... --camera fitted.yaml ...
+
+with what ``calibrate`` printed (the fit and the consistency before and after), and the frames of
+the table inside 15-25 deblurred again with ``fitted.yaml``. Writes ``scripts/results/real_capture.md``
+and a figure of three frames, blurred above restored (``real_capture.png``); the restored frames go
+to ``--work``.
 
     flock /tmp/torchdeblur-bench.lock python scripts/real_capture.py
 """
@@ -21,6 +29,7 @@ frames, blurred above restored (``real_capture.png``); the restored frames go to
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
@@ -57,6 +66,26 @@ def deblur_cli(frame: Path, profile: Path, start: float, exposure: float, out: P
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(argv)} failed: {done.stderr}")
     return done.stdout.splitlines(), seconds, argv
+
+
+CALIBRATION_FRAMES = range(15, 26)
+"""The frames ``torchdeblur calibrate`` fits on (10 pairs of 50-350 px of motion)."""
+
+
+def calibrate_cli(paths, stamps, profile: Path, work: Path, data: Path) -> tuple:
+    """``torchdeblur calibrate`` on :data:`CALIBRATION_FRAMES`: ``(printed lines, seconds, fitted profile)``."""
+    times = work / "stamps.txt"
+    np.savetxt(times, stamps[list(CALIBRATION_FRAMES)], fmt="%.9f", header="frame stamps (mid-exposure), s")
+    fitted = work / "fitted.yaml"
+    argv = [sys.executable, "-m", "torchdeblur.cli", "calibrate", *[str(paths[k]) for k in CALIBRATION_FRAMES],
+            "--imu", str(data / "imu.csv"), "--columns", COLUMNS_FLAG, "--camera", str(profile), "--frame-times",
+            str(times), "--frame-times-at", "middle", "--exposure-time", "0.01", "--search", "0.06", "-o", str(fitted),
+            "--force"]
+    t0 = time.perf_counter()
+    done = subprocess.run(argv, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv)} failed: {done.stderr}")
+    return done.stdout.splitlines(), time.perf_counter() - t0, fitted
 
 
 def figure(rows: list, work: Path, path: Path) -> None:
@@ -103,16 +132,28 @@ def main(argv=None) -> int:
     rows, explain, command = [], None, None
     for k in frames:
         out = args.work / f"restored_{k:06d}.jpg"
+        load = os.getloadavg()[0]
         lines, seconds, argv_k = deblur_cli(paths[k], profile, float(starts[k]), exposure, out, args.data, args.config)
         setup = lines[:next(i for i, ln in enumerate(lines) if ln.startswith("plan"))]  # printed before the plan
         blur_line = next(ln for ln in lines if ln.startswith("blur:"))
         plan = next((ln for ln in lines if ln.startswith("plan")), "")
+        grid = next((ln.split()[1] for ln in lines if ln.split()[:1] == ["grid"]), "?")
         wrote = next(ln for ln in lines if ln.startswith("wrote"))
         rows.append({"k": k, "stamp": stamps[k], "blur": blur[k], "blur_line": blur_line, "seconds": seconds,
-                     "plan": plan, "wrote": wrote, "frame": paths[k], "restored": out})
+                     "plan": plan, "grid": grid, "load": load, "wrote": wrote, "frame": paths[k], "restored": out})
         explain = explain or "\n".join(setup)
         command = command or argv_k
         print(f"frame {k}: blur {blur[k]:.0f} px, {seconds:.1f} s", flush=True)
+    cal_lines, cal_seconds, fitted = calibrate_cli(paths, stamps, profile, args.work, args.data)
+    print(f"calibrate: {cal_seconds:.0f} s", flush=True)
+    again = []
+    for r in rows:
+        if r["k"] in CALIBRATION_FRAMES:
+            out = args.work / f"restored_fitted_{r['k']:06d}.jpg"
+            lines, seconds, _ = deblur_cli(paths[r["k"]], fitted, float(starts[r["k"]]), exposure, out, args.data,
+                                           args.config)
+            again.append((r, next(ln for ln in lines if ln.startswith("blur:")),
+                          next(ln for ln in lines if ln.startswith("calibration in use")), seconds))
     fig = args.out.with_suffix(".png")
     figure([rows[i] for i in np.linspace(0, len(rows) - 1, 3).round().astype(int)], args.work, fig)
     text = [
@@ -144,14 +185,26 @@ def main(argv=None) -> int:
         "```",
         "",
         "Each frame's time is the whole process (Python start, imports, reading, the plan measuring nothing: its "
-        "speeds are cached), with other work on the machine (two research runs), so the times are upper bounds.",
+        "speeds are cached); the machine's 1-minute load average at each frame's start is beside it (2 cores: "
+        "above about 2.5, other work shared them and the time is an upper bound). The plan's grid grows with the "
+        "blur where the paths must stay accurate (issue 32), which sets most of the time.",
         "",
-        "| frame | stamp, s | blur (gyro), px | plan | seconds (process) | deblur timings |",
-        "|---:|---:|---:|---|---:|---|",
+        "| frame | stamp, s | blur (gyro), px | plan | grid | seconds (process) | load | deblur timings |",
+        "|---:|---:|---:|---|---|---:|---:|---|",
     ]
     for r in rows:
         timings = r["wrote"].split("(", 1)[-1].rstrip(")")
-        text.append(f"| {r['k']} | {r['stamp']:.6f} | {r['blur']:.1f} | {r['plan'][:80]} | {r['seconds']:.1f} | {timings} |")
+        text.append(f"| {r['k']} | {r['stamp']:.6f} | {r['blur']:.1f} | {r['plan'][:80]} | {r['grid']} | {r['seconds']:.1f} | {r['load']:.1f} | {timings} |")
+    text += ["", f"## Calibrated end to end: `torchdeblur calibrate` on frames {CALIBRATION_FRAMES.start}-"
+             f"{CALIBRATION_FRAMES.stop - 1}, then `deblur --camera fitted.yaml`", "",
+             f"`calibrate` took {cal_seconds:.0f} s (the process; the fit, then the middle frame restored twice and "
+             "scored against two frames either side). It printed (the per-pair table left out):", "", "```"]
+    text += [ln.replace(str(args.data), "DATA").replace(str(args.work), "WORK") for ln in cal_lines if not ln.startswith("|")]
+    text += ["```", "", "| frame | blur, nominal camera | blur, fitted camera | calibration in use | seconds (process) |",
+             "|---:|---|---|---|---:|"]
+    for r, blur_line, cal_line, seconds in again:
+        text.append(f"| {r['k']} | {r['blur_line'].split(': ', 1)[-1]} | {blur_line.split(': ', 1)[-1]} | "
+                    f"{cal_line.split(': ', 1)[-1]} | {seconds:.1f} |")
     text += ["", f"![blurred above restored: frames {', '.join(str(rows[i]['k']) for i in np.linspace(0, len(rows) - 1, 3).round().astype(int))}]"
              f"({fig.name})", ""]
     write_results(args.out, "\n".join(text))
