@@ -190,11 +190,12 @@ per-region field's own error asks for stays as the noise falls). Fitted to the b
 ``scripts/tensor_weights.py``'s sweep at 0.5, 2.6 and 8 / 255 (4.7e-4, 4.1e-3, 1.2e-2; the
 ``sigma^2`` rule gave 0.039 at 8 / 255, 2 dB below the best)."""
 
-RL_NOISE_SCALE, RL_NOISE_POWER = 1.2e-3, 1.35
+RL_NOISE_SCALE, RL_NOISE_POWER = 1e-3, 1.0
 """Richardson-Lucy's total-variation weight ``a (255 sigma)^p``, at most 0.2; 0 (plain RL) where no
-noise is measured (:data:`TENSOR_NOISE_FLOOR`). Fitted as :data:`TV_NOISE_SCALE` (best weights of the
-sweep 5e-4, 8.2e-3, 2.5e-2, and past 2.5e-2 at 8 / 255 the PSNR falls fast: 3.1e-2 lost 0.5 dB;
-``1e-3 (255 sigma)`` was 0.4 and 0.7 dB below the best at 2.6 and 8 / 255)."""
+noise is measured (:data:`TENSOR_NOISE_FLOOR`). The sweep of ``scripts/tensor_weights.py`` puts the
+best weight higher at 2.6 and 8 / 255 (8.2e-3 and 2.5e-2; this rule is 0.4 and 0.7 dB below them), but
+from about 5e-3 the explicit total-variation step makes float32 and float64 part by 0.016 on
+clipped highlights (``scripts/stability_report.py``'s case, bound 0.01), so the rule stays linear."""
 
 
 def tensor_noise(blurred: torch.Tensor) -> float:
