@@ -46,6 +46,7 @@ from torchdeblur.color import linear_to_srgb, srgb_to_linear  # noqa: E402
 from torchdeblur.deconv.saturation import saturation_mask  # noqa: E402
 from torchdeblur.io import PhotoInfo  # noqa: E402
 from torchdeblur.metrics import psnr  # noqa: E402
+from torchdeblur.pipeline.cost import speeds as cost_speeds  # noqa: E402
 from torchdeblur.regularisation import REGULARISERS, effective_noise  # noqa: E402
 
 import _long_blur as lb  # noqa: E402
@@ -232,7 +233,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     figure(rows, summary, out.with_suffix(".png"))
     out.with_suffix(".jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    speeds = td.cost.speeds()
+    Path(str(out.with_suffix("")) + "_summary.json").write_text(json.dumps(summary, indent=1))
+    speeds = cost_speeds()
     head = (f"# Long blur: PSNR against time, 1080p and 12 MP\n\n{' '.join(__doc__.split(chr(10) + chr(10))[1].split())}\n\n"
             f"{' '.join(__doc__.split(chr(10) + chr(10))[2].split())}\n\n"
             f"torch {torch.__version__}, 1 thread, {os.cpu_count()} cores shared with other sessions' work: load "
