@@ -1,0 +1,194 @@
+"""One sharp photo from a burst, against the best single-frame restore of the same frame (issue 30).
+
+Bursts of 1080 x 1920 frames (``_real_bursts``: a linear mosaic scene, real shake from
+``phone_shake_gyro/gyro_train.txt`` scaled to 100-250 px of blur per frame, 20 ms exposures at 30
+fps, 25 ms rolling-shutter readout, Poisson-Gaussian noise (2000 photons, read noise 0.002),
+sRGB, 8 bits, JPEG 90). Two kinds of motion:
+
+- **hand shake**: the shake as logged, whose direction changes from frame to frame (3, 5 and 7
+  frames around the middle one);
+- **steady pan**: a steady rotation of 6 rad/s about the vertical axis plus the shake at a tenth,
+  so the frames' blurs are nearly alike (3 frames).
+
+The reference is the middle frame. **Single frame**: :func:`torchdeblur.deblur` with the true PSF
+field (4 x 6 cells), Richardson-Lucy with the photo's total-variation weight (from the measured
+noise) at 30, 50, 80, 120 and 200 plain iterations and at 10, 20 and 40 after the multiscale start
+of the photo default (``levels="auto"``, "+ms"), in linear light; the best of these is its row.
+**Burst**: :func:`torchdeblur.restore_burst` with the true camera (its coarse start by default) at
+10, 20 and 40 full-size iterations; the best count is its row. Each method at its best iteration count (a plain Richardson-Lucy degrades
+past its peak, so same-count comparisons would flatter the burst). Robustness, on the 5-frame
+hand-shake burst: one neighbour's time stamp 10 ms off, and a moving object (a 200 px patch of
+another image pasted into one neighbour's scene where the others show the mosaic).
+
+PSNR and SSIM against the truth (the scene as the reference's rows saw it, encoded), over the
+interior (150 px from every border left out); times are wall seconds on 2 cores with nothing else
+of this project running, except where the results file says.
+
+Writes ``scripts/results/burst_study.md`` and ``scripts/results/burst_study.png`` (crops: truth,
+blurred, single-frame best, burst).
+
+    flock /tmp/torchdeblur-bench.lock python scripts/burst_study.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import torchdeblur as td  # noqa: E402
+from torchdeblur.deconv.weights import noise_level  # noqa: E402
+from torchdeblur.photo.color import srgb_to_linear  # noqa: E402
+from torchdeblur.photo.regularisation import REGULARISERS  # noqa: E402
+
+import _real_bursts as rb  # noqa: E402
+from _scenes import write_results  # noqa: E402
+
+SINGLE_ITERATIONS = (30, 50, 80, 120, 200)
+SINGLE_MULTISCALE = (10, 20, 40)
+"""Full-size iterations of the single frame's multiscale start (``levels="auto"``, the photo default's
+schedule; issue 32), beside the plain counts: the single frame's best is the best of both."""
+BURST_ITERATIONS = (10, 20, 40)
+CROP = 150
+GRID = (4, 6)
+
+
+def score(x: torch.Tensor, truth: torch.Tensor) -> tuple:
+    x = x.clamp(0, 1)[None].float()
+    t = truth[None].float()
+    return float(td.psnr(x, t, crop=CROP)), float(td.ssim(x, t, crop=CROP))
+
+
+def single(b: rb.Burst, k: int) -> dict:
+    """The reference alone, Richardson-Lucy-TV at each count: the best row and every count's PSNR."""
+    y = b.frames[k]
+    field = td.psf_field(b.log, b.camera, (b.times[k], b.times[k] + b.exposure), grid=GRID)
+    sigma = float(noise_level(srgb_to_linear(y[None])).max())
+    weight = REGULARISERS["richardson_lucy"](sigma)["weight"]
+    runs = {}
+    schedules = [(n, {"num_iter": n}) for n in SINGLE_ITERATIONS]
+    schedules += [(f"{n}+ms", {"num_iter": n, "levels": "auto"}) for n in SINGLE_MULTISCALE]
+    for key, options in schedules:
+        t0 = time.perf_counter()
+        out = td.deblur(y, field, "richardson_lucy", linear=True, options={**options, "weight": weight})
+        runs[key] = (*score(out, b.truth[k]), time.perf_counter() - t0, out)
+    best = max(runs, key=lambda n: runs[n][0])
+    return {"best": best, "runs": runs}
+
+
+def burst(b: rb.Burst, k: int, frames, times=None) -> dict:
+    runs = {}
+    sub = b.frames[frames]
+    t = b.times[frames] if times is None else times
+    for n in BURST_ITERATIONS:
+        t0 = time.perf_counter()
+        res = td.restore_burst(sub, b.log, b.camera, frame_times=t, exposure_time=b.exposure, reference=frames.index(k),
+                               linear=True, num_iter=n, grid=GRID)
+        runs[n] = (*score(res.image, b.truth[k]), time.perf_counter() - t0, res.image, res.weights)
+    best = max(runs, key=lambda n: runs[n][0])
+    return {"best": best, "runs": runs}
+
+
+def row(name: str, b: rb.Burst, k: int, frames, s: dict, m: dict) -> str:
+    sb, bb = s["runs"][s["best"]], m["runs"][m["best"]]
+    blur = ", ".join(f"{b.blur_px[j]:.0f}" for j in frames)
+    curve = " / ".join(f"{m['runs'][n][0]:.2f}" for n in BURST_ITERATIONS)
+    scurve = " / ".join(f"{s['runs'][n][0]:.2f}" for n in list(SINGLE_ITERATIONS) + [f"{n}+ms" for n in SINGLE_MULTISCALE])
+    weights = ", ".join(f"{w:.2f}" for j, w in sorted(bb[4].items()) if j != frames.index(k))
+    return (f"| {name} | {len(frames)} | {blur} | {score(b.frames[k], b.truth[k])[0]:.2f} | {sb[0]:.2f} / {sb[1]:.3f} "
+            f"({s['best']} it., {sb[2]:.1f} s) | {bb[0]:.2f} / {bb[1]:.3f} ({m['best']} it., {bb[2]:.1f} s) | "
+            f"**{bb[0] - sb[0]:+.2f}** | {bb[2] / sb[2]:.1f}x | {scurve} | {curve} | {weights} |")
+
+
+def figure(b: rb.Burst, k: int, s: dict, m: dict, path: Path) -> None:
+    from PIL import Image
+
+    box = (slice(300, 660), slice(700, 1180))
+    tiles = [b.truth[k], b.frames[k], s["runs"][s["best"]][3], m["runs"][m["best"]][3]]
+    crops = [(t.clamp(0, 1)[:, box[0], box[1]].permute(1, 2, 0).numpy() * 255).astype(np.uint8) for t in tiles]
+    Image.fromarray(np.concatenate(crops, axis=1)).save(path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data")
+    ap.add_argument("--out", type=Path, default=ROOT / "scripts" / "results" / "burst_study.md")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    args = ap.parse_args(argv)
+    torch.set_num_threads(2)
+    start = time.perf_counter()
+    logpath = args.data / "phone_shake_gyro" / "gyro_train.txt"
+    rows, notes = [], []
+    fig_done = False
+    for seed in args.seeds:
+        rng = np.random.default_rng(seed)
+        t_start = float(rng.uniform(10.0, 150.0))
+        base = rb.shake_window(logpath, t_start, 1.0, 1.0)
+        t0 = float(base.time[0]) + 0.2
+        times = t0 + np.arange(7) / rb.FPS
+        cam = td.Camera(focal_length_px=rb.FOCAL_PX, image_size=rb.SIZE, readout_time=rb.READOUT)
+        gain = rb.gain_for(base, cam, times, rb.EXPOSURE)
+        shake = rb.shake_window(logpath, t_start, 1.0, gain)
+        print(f"seed {seed}: shake from {t_start:.1f} s of the log, rates x{gain:.1f}", flush=True)
+        b = rb.render(shake, 7, start=t0, seed=seed, truth_of=[3])
+        k = 3
+        s = single(b, k)
+        for frames in ([2, 3, 4], [1, 2, 3, 4, 5], [0, 1, 2, 3, 4, 5, 6]):
+            m = burst(b, k, frames)
+            rows.append(row(f"hand shake, seed {seed}", b, k, frames, s, m))
+            print(rows[-1], flush=True)
+            if len(frames) == 5 and not fig_done:
+                figure(b, k, s, m, args.out.with_suffix(".png"))
+                fig_done = True
+            if len(frames) == 5 and seed == args.seeds[0]:
+                wrong = b.times[frames].copy()
+                wrong[3] += 0.010
+                r = burst(b, k, frames, wrong)
+                rows.append(row(f"hand shake, seed {seed}: frame 4's stamp 10 ms off", b, k, frames, s, r))
+                print(rows[-1], flush=True)
+        if seed == args.seeds[0]:  # a moving object: frame 4 sees another patch pasted into the scene
+            scene = rb.mosaic((rb.SIZE[0] + 2 * rb.MARGIN, rb.SIZE[1] + 2 * rb.MARGIN))
+            moved = scene.clone()
+            moved[..., 700:900, 1100:1300] = scene[..., 100:300, 100:300].flip(-1)
+            other = rb.render(shake, 7, start=t0, seed=seed + 100, scene=moved)
+            b_obj = rb.Burst(b.frames.clone(), b.log, b.camera, b.times, b.exposure, b.truth, b.blur_px)
+            b_obj.frames[4] = other.frames[4]
+            frames = [1, 2, 3, 4, 5]
+            r = burst(b_obj, k, frames)
+            rows.append(row(f"hand shake, seed {seed}: a moving object in frame 4", b_obj, k, frames, s, r))
+            print(rows[-1], flush=True)
+        # a steady pan: nearly the same blur in every frame
+        panned = rb.pan(rb.shake_window(logpath, t_start, 1.0, 0.1 * gain), [0.0, 6.0, 0.0])
+        p = rb.render(panned, 3, start=t0, seed=seed + 10, truth_of=[1])
+        sp = single(p, 1)
+        mp = burst(p, 1, [0, 1, 2])
+        rows.append(row(f"steady pan, seed {seed}", p, 1, [0, 1, 2], sp, mp))
+        print(rows[-1], flush=True)
+    head = [
+        "# One sharp photo from a burst (issue 30)",
+        "",
+        f"`python scripts/burst_study.py` on {time.strftime('%Y-%m-%d')}, 2 cores, {time.perf_counter() - start:.0f} s in all. "
+        "The setting is the script's docstring: 1080 x 1920 frames, 20 ms exposures, 25 ms readout, real shake scaled "
+        "to 100-250 px of blur, Poisson-Gaussian noise, JPEG 90; the reference is the middle frame; single frame and "
+        "burst each at its best iteration count; PSNR (dB) / SSIM over the interior.",
+        "",
+        "| burst | frames | blur px (per frame) | input dB | single frame best | burst best | gain dB | time, burst / single |"
+        f" single dB at {'/'.join(map(str, SINGLE_ITERATIONS))} it., then {'/'.join(map(str, SINGLE_MULTISCALE))} after"
+        f" coarse levels (+ms) | burst dB at {'/'.join(map(str, BURST_ITERATIONS))} it. |"
+        " neighbours' mean weights |",
+        "|---|---:|---|---:|---|---|---:|---:|---|---|---|",
+    ]
+    write_results(args.out, "\n".join(head + rows + notes + ["", "![truth, blurred, single-frame best, burst (5 frames)]"
+                                                             "(burst_study.png)", ""]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
