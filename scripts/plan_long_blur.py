@@ -41,7 +41,7 @@ sys.path.insert(0, str(ROOT))
 import _long_blur as lb  # noqa: E402
 from _scenes import write_results  # noqa: E402
 
-BEFORE = "cb369149e1d1b9c6fa7ec04a8aee61db5c0e11e2"
+BEFORE = "cb36914fa1c1ca946bd52d6dacf4fb25cc249d8c"
 """The library before issue 32 (its plan: 2 x 2 with 73.5 px worst path error on the 1080p photo)."""
 
 CHILD = r"""
@@ -50,7 +50,7 @@ torch.set_num_threads(1)
 import torchdeblur as td
 from torchdeblur.io import PhotoInfo
 from torchdeblur.metrics import psnr
-data = torch.load(sys.argv[1])
+data = torch.load(sys.argv[1], weights_only=False)
 log = td.ImuLog(time=data["time"], gyro=data["gyro"])
 cam = td.Camera(focal_length_mm=data["focal_mm"], pixel_size_mm=0.0017, image_size=tuple(data["size"]),
                 readout_time=data["readout"])
@@ -62,7 +62,7 @@ print(json.dumps(dict(grid=list(result.plan.grid), rms=grid.error_px, reason=gri
                       estimate=result.plan.cost.seconds, seconds=seconds, deconvolution=result.seconds["deconvolution"],
                       psnr=float(psnr(result.image.clamp(0, 1), data["sharp"], crop=data["crop"])),
                       method=next((d.choice for d in result.plan.decisions if d.name == "method"), None),
-                      speeds=list(td.cost.speeds()))))
+                      speeds=list(__import__("torchdeblur.pipeline.cost", fromlist=["speeds"]).speeds()))))
 """
 
 
