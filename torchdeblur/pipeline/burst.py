@@ -35,7 +35,7 @@ import torch
 import torch.nn.functional as F
 
 from .._check import check_int, check_positive
-from ..deconv.richardson_lucy import total_variation_curvature
+from ..deconv.richardson_lucy import COARSE_ITER, COARSEST_ITER, auto_levels, total_variation_curvature
 from ..deconv.saturation import saturation_mask
 from ..deconv.weights import noise_level
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
@@ -51,11 +51,6 @@ BURST_ITERATIONS = 30
 """Multi-frame Richardson-Lucy iterations by default. Extrapolated as Biggs and Andrews (1997), the
 same bursts measured 0.5 dB worse at 20-30 iterations (28.11 against 28.58 dB on a 3-frame 360 x 480
 hand-shake burst): the total-variation step flips back and forth, and the extrapolation follows it."""
-LEVEL_SUPPORT = (64, 128, 256)
-"""Kernel sizes, px, from which a coarser starting level is added (0 levels below 64 px, 3 from 256 px):
-the rule the single photo's Richardson-Lucy measured on long blur."""
-COARSE_ITERATIONS = {True: 30, False: 15}
-"""Iterations at the coarsest level (``True``) and at the other coarse ones."""
 ROBUST_SCALE = 6.0
 """Residual, in multiples of a frame's own noise level, at which its Cauchy weight is one half."""
 ROBUST_FROM = 8
@@ -134,7 +129,8 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         grid: ``(gh, gw)`` of each frame's PSF field.
         levels: coarser levels the solve starts from (each half the size of the next: the long
             blur's low frequencies converge there for a fraction of the cost); ``"auto"``: from
-            the kernels' support (:data:`LEVEL_SUPPORT`), ``0``: none.
+            the kernels' support (the single photo's rule,
+            :func:`~torchdeblur.deconv.richardson_lucy.auto_levels`), ``0``: none.
         callback: ``callback(iteration, x)`` with the linear estimate ``(1, C, H, W)``.
 
     Returns:
@@ -194,12 +190,12 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
                        frames=used_frames)
     y = stack.to(torch.float32)
     y = srgb_to_linear(y) if linearise else y
-    trusted = {j: saturation_mask(y[j:j + 1], "auto") for j in range(n)}  # None where nothing is clipped
+    trusted = {j: saturation_mask(y[j:j + 1], "auto") for j in used_frames}  # None where nothing is clipped
     seconds["views"] = time.perf_counter() - t0
     sigma = float(noise_level(y[reference:reference + 1]).max())
     support = max(views.view(j).field.kernel_size for j in used_frames)
     if levels == "auto":
-        levels = next((i for i, top in enumerate(LEVEL_SUPPORT) if support < top), len(LEVEL_SUPPORT))
+        levels = auto_levels((support, support))
     else:
         levels = check_int(levels, "levels", minimum=0)
     if weight is None:
@@ -217,14 +213,15 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         coarse = BurstViews(log, camera.resized(size), frame_times, exposure_time, reference, frame_times_at=frame_times_at,
                             grid=grid, frames=used_frames)
         yl = F.interpolate(y, size=size, mode="area")
-        tl = {j: saturation_mask(yl[j:j + 1], "auto") for j in range(n)}
+        tl = {j: saturation_mask(yl[j:j + 1], "auto") for j in used_frames}
         start = None if init is None else F.interpolate(init, size=size, mode="bilinear", align_corners=False)
-        init = _iterate(coarse, yl, tl, reference, order, weight, COARSE_ITERATIONS[level == levels], robust, sigma, None,
+        count = COARSEST_ITER if level == levels else COARSE_ITER
+        init = _iterate(coarse, yl, tl, reference, order, weight, count, robust, sigma, None,
                         [], None, init=start)[0]
     if levels:
         decisions.append(Decision("levels", levels, (
             f"kernels up to {support} px: started from {levels} coarser level(s) (1/{2 ** levels} to 1/2 size, "
-            f"{COARSE_ITERATIONS[True]} iterations at the coarsest, {COARSE_ITERATIONS[False]} at the others)")))
+            f"{COARSEST_ITER} iterations at the coarsest, {COARSE_ITER} at the others)")))
         init = F.interpolate(init, size=(h, w), mode="bilinear", align_corners=False)
     x, used, wmeans, gains = _iterate(views, y, trusted, reference, order, weight, num_iter, robust, sigma, time_budget,
                                       decisions, callback, init=init)
