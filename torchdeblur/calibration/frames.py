@@ -128,12 +128,11 @@ def _grey_frames(frames, camera: Camera) -> List[np.ndarray]:
     from ..photo.io import read_burst
 
     stack, _ = read_burst(frames)
-    items = list(stack)
-    if len(items) < 2:
-        raise CalibrationError(f"`frames` must hold at least two frames (motion is measured between frames), got {len(items)}")
-    if tuple(items[0].shape[-2:]) != camera.image_size:
+    if stack.shape[0] < 2:
+        raise CalibrationError(f"`frames` must hold at least two frames (motion is measured between frames), got {stack.shape[0]}")
+    if tuple(stack.shape[-2:]) != camera.image_size:
         raise ShapeError(
-            f"`frames` are {tuple(items[0].shape[-2:])} (H, W) but the camera is for {camera.image_size}: build it with "
+            f"`frames` are {tuple(stack.shape[-2:])} (H, W) but the camera is for {camera.image_size}: build it with "
             "Camera.from_profile(..., image_size=(H, W))"
         )
     a = stack.detach().cpu().to(torch.float32).numpy()
