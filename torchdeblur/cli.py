@@ -61,6 +61,7 @@ def _deblur_burst(args) -> int:
     import numpy as np
 
     from .calibration.exif import setup_lines
+    from .motion.camera import exposure_start
     from .photo.io import read_burst, write_image
     from .pipeline.burst import restore_burst
 
@@ -87,7 +88,7 @@ def _deblur_burst(args) -> int:
         print("calibration on the burst:\n" + cal.summary(), flush=True)
         setup = replace(setup, camera=cal.camera)
     k = 0 if reference is None else reference
-    start = float(times[k]) - (0.5 * exposure_time if args.frame_times_at == "middle" else 0.0)
+    start = exposure_start(float(times[k]), exposure_time, args.frame_times_at)
     print("\n".join(setup_lines(setup, log, (start, start + exposure_time))), flush=True)
     if args.explain:
         return 0
@@ -315,6 +316,7 @@ def _calibration_consistency(frames, info, log, before, after, times, exposure: 
     frames either side under its own camera. Returns two lines."""
     from .evaluation.consistency import consistency
     from .forward.views import BurstViews
+    from .motion.camera import exposure_start
     from .photo.color import resolve_linear
     from .pipeline.restoration import restore
 
@@ -326,7 +328,7 @@ def _calibration_consistency(frames, info, log, before, after, times, exposure: 
     linear = resolve_linear("auto", info)
     lines = []
     for name, camera in (("before", before), ("after", after)):
-        start = float(times[k]) - (0.5 * exposure if at == "middle" else 0.0)
+        start = exposure_start(float(times[k]), exposure, at)
         restored = restore(frames[k], log, camera, (start, start + exposure), info=info).image
         c = consistency(restored, frames, log, camera, times, exposure, k, linear=linear, frame_times_at=at,
                         neighbours=near)

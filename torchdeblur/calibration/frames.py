@@ -50,7 +50,7 @@ import torch
 
 from .._check import as_float64_array, check_increasing, check_positive, format_time
 from ..errors import CalibrationError, ExposureError, InputValueError, ShapeError, TorchDeblurWarning
-from ..motion.camera import Camera
+from ..motion.camera import FRAME_TIMES_AT, Camera, exposure_start
 from . import matching as M
 from .fit import (IMPROVEMENT, SCAN_STEP, UNIT, _check_determined, _covariance, _inliers, _Params, _point_rms, _soft_l1, _solve,
                   _spread)
@@ -110,10 +110,6 @@ fit alone missed the targets in 5 of 10, ``scripts/results/calibration_study.md`
 equal spread in every direction give a ratio of about 1.75 (a 2-d length against one
 component); matching errors along the blur, the long axis of a PSF, raised it to 3.4 on a
 rendered burst that only turns; the parallax of the real iPhone video gives 15-20."""
-
-
-FRAME_TIMES_AT = ("start", "middle")
-"""What ``frame_times`` mark: the first row's exposure start, or the middle of its exposure."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -359,8 +355,7 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fr
         raise ShapeError(f"`frame_times` must have shape (N,) = ({n},), one per frame, got {t.shape}")
     check_increasing(t, "frame_times", " (the frames must be given in the order they were taken)")
     exposure_time = check_positive(exposure_time, "exposure_time", strict=False)
-    if frame_times_at == "middle":
-        t = t - exposure_time / 2
+    t = exposure_start(t, exposure_time, frame_times_at)
     index = _covered_frames(log, camera, t, exposure_time, search)
     grey, t = [grey[k] for k in index], t[index]
     n = len(grey)

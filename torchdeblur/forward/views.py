@@ -34,6 +34,7 @@ import torch.nn.functional as F
 from .._check import as_float64_array, check_increasing, check_int, check_positive
 from .._image import compute_dtype
 from ..errors import ExposureError, InputValueError
+from ..motion.camera import FRAME_TIMES_AT, exposure_start
 from ..motion.motion import Motion
 from ..psf.field import PSFField
 from ..psf.paths import psf_field
@@ -43,8 +44,6 @@ __all__ = ["BANDS", "FRAME_TIMES_AT", "BurstViews", "FrameView"]
 
 BANDS = 16
 """Row bands of a frame, each with its own homography from the reference (rolling shutter)."""
-FRAME_TIMES_AT = ("start", "middle")
-"""What a frame time marks: the first row's exposure ``"start"``, or the ``"middle"`` of its exposure."""
 ALIGN_LEVELS = 4
 """Pyramid levels (halvings) of the warp correction's Gauss-Newton, coarse to fine."""
 ALIGN_STEPS = 12
@@ -124,9 +123,7 @@ class BurstViews:
             raise InputValueError(f"`frame_times` must hold at least two frames (a burst), got {t.size}")
         check_increasing(t, "frame_times", " (the frames must be given in time order)")
         self.exposure_time = check_positive(exposure_time, "exposure_time")
-        if frame_times_at not in FRAME_TIMES_AT:
-            raise InputValueError(f"`frame_times_at` must be one of {FRAME_TIMES_AT}, got {frame_times_at!r}")
-        self.starts = t - (0.5 * self.exposure_time if frame_times_at == "middle" else 0.0)
+        self.starts = exposure_start(t, self.exposure_time, frame_times_at)
         self.reference = _check_reference(reference, t.size)
         self.log, self.camera, self.grid = log, camera, grid
         self.bands = check_int(bands, "bands", minimum=1)
@@ -184,7 +181,7 @@ class BurstViews:
         """``(indices, reasons)``: the frames whose exposure (all rows) the log covers, and why the
         others are not (:meth:`~torchdeblur.imu.ImuLog.require_span`'s message per index)."""
         t = as_float64_array(frame_times, "frame_times", ndim=1)
-        starts = t - (0.5 * exposure_time if frame_times_at == "middle" else 0.0) + camera.time_offset
+        starts = exposure_start(t, exposure_time, frame_times_at) + camera.time_offset
         kept, reasons = [], {}
         for j, s in enumerate(starts):
             try:

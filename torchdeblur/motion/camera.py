@@ -21,7 +21,7 @@ from typing import Optional, Tuple, Union
 import numpy as np
 import yaml
 
-from .._check import as_float64_array, check_pair, check_positive, yaml_mapping
+from .._check import as_float64_array, check_choice, check_pair, check_positive, yaml_mapping
 from ..errors import ConfigError, InputTypeError, InputValueError, TorchDeblurWarning
 
 PROFILE_DIR = Path(__file__).resolve().parents[1] / "configs" / "cameras"
@@ -303,3 +303,24 @@ class Camera:
                 )
             cam = cam.resized((h, w))
         return cam
+
+
+FRAME_TIMES_AT = ("start", "middle")
+"""What a frame's time stamp marks: its first row's exposure ``"start"``, or the ``"middle"`` of
+that exposure (a video's stamps often do)."""
+
+
+def exposure_start(frame_times, exposure_time: float, frame_times_at: str = "start"):
+    """The first row's exposure start of frames stamped ``frame_times`` (seconds, a number or an
+    array, on the stamps' clock, before the camera's ``time_offset``): the stamps, or half an
+    exposure earlier where they mark its middle.
+
+    Raises:
+        InputValueError: ``frame_times_at`` is not one of :data:`FRAME_TIMES_AT`.
+
+    Example:
+        >>> exposure_start(np.array([1.0, 1.5]), 0.02, "middle").round(3).tolist()
+        [0.99, 1.49]
+    """
+    check_choice(frame_times_at, FRAME_TIMES_AT, "frame_times_at")
+    return frame_times - (0.5 * exposure_time if frame_times_at == "middle" else 0.0)
