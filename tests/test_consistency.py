@@ -53,6 +53,21 @@ def test_the_views_adjoint_is_exact(burst):
     assert abs(lhs - rhs) <= 1e-10 * abs(lhs)
 
 
+def test_a_frame_with_fewer_rows_than_bands_builds_its_views(burst):
+    """A coarse level of a small frame (6 rows, 16 bands): the bands share rows, their homographies
+    are those of the rows they lie on, and the adjoint stays exact (rows clipped into the frame
+    repeated a time, which the trajectory refused: "`times` must be sorted")."""
+    log, cam, _, _ = burst
+    small = cam.resized((6, 8))
+    views = BurstViews(log, small, TIMES, EXPOSURE, reference=1, grid=(1, 1), bands=16)
+    per_row = BurstViews(log, small, TIMES, EXPOSURE, reference=1, grid=(1, 1), bands=6).view(3).homographies
+    torch.testing.assert_close(views.view(3).homographies[[0, -1]], per_row[[0, -1]])
+    g = torch.Generator().manual_seed(1)
+    x, y = torch.rand(2, 1, 1, 6, 8, generator=g, dtype=torch.float64)
+    lhs, rhs = float((views.forward(x, 3) * y).sum()), float((x * views.adjoint(y, 3)).sum())
+    assert abs(lhs - rhs) <= 1e-10 * abs(lhs)
+
+
 def test_it_ranks_truth_above_a_restoration_above_short_psfs_above_the_blurred_frame(burst):
     log, cam, frames, truth = burst
     scorer = ConsistencyScorer(frames, log, cam, TIMES, EXPOSURE, reference=1)
