@@ -7,18 +7,15 @@ feature detectors find almost nothing in them; so the gyro guides the matching
 0. a scan of the time offset by how well each hypothesis predicts the frames
    (:func:`~torchdeblur.calibration.matching.alignment_score`, no matching), ``+-search``;
 1. pass 1: cross-blurred patch correlation on a grid at the coarsest level, in windows of
-   :data:`PASS_WINDOW` ``[0]`` around the prediction; a fit (below); where that fit is
-   rotation-only, matched and fitted again at it (:data:`PASS1_ROUNDS` in all), its PSFs and
-   windows closer to the truth than the input camera's;
+   :data:`PASS_WINDOW` ``[0]`` around the prediction; a fit (below);
 2. per pair, a smooth correction of the prediction from pass 1's inliers (an affine field and a
    parallax gain, :func:`~torchdeblur.calibration.matching.pair_correction`);
 3. pass 2 at twice the resolution, refined at twice that again, in windows of
    :data:`PASS_WINDOW` ``[1]`` (:data:`UNCORRECTED_WINDOW` for a pair without a correction);
-4. the fit again, on pass 2's matches and pass 1's inliers of a pair pass 2 lost. Each fit:
-   the inliers at its start (median + 4 MAD of the residuals, floor 3 px,
-   :func:`~torchdeblur.calibration.fit._inliers`), soft-L1 least squares (:data:`SOFT_L1_SCALE_PX`)
-   on at most :data:`FIT_MATCHES` of them per pair, the inliers at that fit, and the same fit
-   again on those.
+4. the fit again. Each fit: the inliers at its start (median + 4 MAD of the residuals, floor
+   3 px, :func:`~torchdeblur.calibration.fit._inliers`), soft-L1 least squares
+   (:data:`SOFT_L1_SCALE_PX`) on at most :data:`FIT_MATCHES` of them per pair, the inliers at
+   that fit, and the same fit again on those.
 
 The residual: a hand-held camera also moves, 5-19 cm between the frames of the real iPhone
 video, and the parallax (10-20 % of the image motion there, nearly parallel to it) read as
@@ -72,17 +69,6 @@ judged on all of them."""
 PASS_WINDOW = ((0.35, 2.0), (0.08, 2.0))
 """Search half-width of each pass: ``(fraction, pixels)``, the fraction of the pair's predicted
 motion (median, full resolution) plus that many pixels of the pass's level."""
-
-PASS1_ROUNDS = 3
-"""Times the first pass is matched and fitted where its fit is rotation-only: again at its own fit
-after the first, whose PSFs and windows come from the input camera (20 % and 25 ms off on the
-rendered bursts of ``scripts/calibration_study.py``: the cross-blur with wrong PSFs biased the
-first fit there, one case from 0.1 ms, 0.1 ms, 0.2 % started at the truth to 3.3 ms, 6.0 ms,
-4.1 % started at the nominal camera; with 3 rounds it started the second pass 0.3 ms, 0.2 ms,
-0.6 % off). A parallax-free first fit is not matched again: at the coarsest level it trades the
-gyro scale against each pair's translation, and matching at it locks that in (frames 35-45 of
-the real video: scale 1.095 after pass 1, 1.085 after two more rounds, and the second pass could
-not leave it; with one round the second pass fits 0.9999, the poses 0.9991)."""
 
 UNCORRECTED_WINDOW = (0.25, 3.0)
 """The second pass's window for a pair with too few first-pass inliers for a correction."""
@@ -406,13 +392,6 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fr
             starts.append(x)
     res1, inl1, _, used1, _ = fitter.choose(usable, starts, residual, note)
     cam1 = params.camera_at(res1.x)
-    for _ in range(PASS1_ROUNDS - 1 if used1 == "rotation" else 0):  # 1b. the first pass again, at its own fit
-        again = [p[:6] for p in _match_pass(model, levels, cam1, n, first, M.PASS_PATCH[0], None, cross_blur, {},
-                                            PASS_WINDOW[:1], size) if len(p[2]) >= MIN_MATCHES]
-        if not again:
-            break
-        res1, inl1, _, used1, _ = fitter.choose(again, [res1.x], residual)
-        cam1 = params.camera_at(res1.x)
 
     # 2. corrections, 3. pass 2, 4. the final fit
     hs1 = model.homographies(cam1)
@@ -424,11 +403,9 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fr
             corrections[i] = M.pair_correction(s, d, model.predictor(hs1, i, j)(s)[0], centre, scale)
     pass2 = _match_pass(model, levels, cam1, n, second, M.PASS_PATCH[1], fine, cross_blur, corrections,
                         (PASS_WINDOW[1], UNCORRECTED_WINDOW), size)
-    # a pair the finer pass loses keeps its first-pass inliers (a 20 %-short gyro's burst: the
-    # second pass kept 2 of 5 pairs, and the fit on them missed the scale by 3.5 %)
     candidates = [p[:6] for p in pass2 if len(p[2]) >= MIN_MATCHES]
-    finer = {p[0] for p in candidates}
-    candidates = sorted(candidates + [p for p in inl1 if p[0] not in finer], key=lambda p: p[0])
+    if not candidates:
+        candidates = inl1
     res, pairs, inlier_counts, used, medians = fitter.choose(candidates, [res1.x], residual)
     fitted_cam = params.camera_at(res.x)
     counts = dict(zip([p[0] for p in candidates], inlier_counts))
@@ -464,6 +441,6 @@ def _fit_frames(log, camera, frames, frame_times, exposure_time, fit, search, fr
 
 
 __all__ = ["FIT_MATCHES", "FIT_TOTAL", "FRAME_TIMES_AT", "MIN_CORRECTION", "MIN_MATCHES", "PARALLAX_MIN_PX", "PARALLAX_RATIO",
-           "PASS1_ROUNDS", "PASS_WINDOW", "READOUT_ALLOWANCE",
+           "PASS_WINDOW", "READOUT_ALLOWANCE",
            "READOUT_STARTS", "RESIDUALS", "SCAN_COARSE_STEP", "SCAN_PAIRS", "SCAN_POINTS", "SOFT_L1_SCALE_PX",
            "UNCORRECTED_WINDOW"]
