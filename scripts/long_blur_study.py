@@ -17,7 +17,7 @@ the multiscale start, then full-resolution iterations; its 20 is the default), B
 extrapolation (``accelerate=True``) alone and after the multiscale start, the hyper-Laplacian
 and Wiener with their photo weights, and the whole default :func:`torchdeblur.restore`. Times are
 wall seconds of the deconvolution call (operator build, coarse levels, iterations), checkpoint
-evaluation excluded; 1 torch thread. Today's 30 iterations and the new default are also timed
+evaluation excluded; 1 torch thread (``--threads``). Today's 30 iterations and the new default are also timed
 back to back (``--repeats``), the ratio of their medians being the comparison that the machine's
 load moves least. PSNR over the interior (32 px in at 1080p, 64 at 12 MP), encoded, outputs
 clipped to [0, 1], against the sharp frame with its lamps clipped.
@@ -167,7 +167,7 @@ def figure(rows, summary, path: Path) -> None:
         s = summary[scene]
         ax.axhline(s["input"], color="grey", lw=0.8, ls=":")
         ax.set_xscale("log")
-        ax.set_xlabel("seconds (1 thread)")
+        ax.set_xlabel(f"seconds ({torch.get_num_threads()} thread{'s' if torch.get_num_threads() > 1 else ''})")
         ax.set_ylabel("PSNR (dB)")
         ax.set_title(f"{scene}: {s['size'][0]}x{s['size'][1]}, {s['blur']:.0f} px blur, {s['grid'][0]}x{s['grid'][1]} field",
                      fontsize=9)
@@ -223,8 +223,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="plain RL-TV to 100 iterations only")
     ap.add_argument("--repeats", type=int, default=3, help="back-to-back pairs of today's 30 and the default")
     ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "long_blur_study.md"))
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (the 12 MP scene takes about an hour at 1)")
     args = ap.parse_args(argv)
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     rows, summary = [], {}
     load0 = os.getloadavg()
@@ -237,7 +238,7 @@ def main(argv=None) -> int:
     speeds = cost_speeds()
     head = (f"# Long blur: PSNR against time, 1080p and 12 MP\n\n{' '.join(__doc__.split(chr(10) + chr(10))[1].split())}\n\n"
             f"{' '.join(__doc__.split(chr(10) + chr(10))[2].split())}\n\n"
-            f"torch {torch.__version__}, 1 thread, {os.cpu_count()} cores shared with other sessions' work: load "
+            f"torch {torch.__version__}, {args.threads} thread{'s' if args.threads > 1 else ''}, {os.cpu_count()} cores shared with other sessions' work: load "
             f"{load0[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end (per row below); the plan's speeds "
             f"{speeds[0]:.3g} s/px, {speeds[1]:.3g} s/element, {speeds[2]:.3g} s/byte; total "
             f"{time.perf_counter() - t0:.0f} s.\n\n![PSNR against time]({out.with_suffix('.png').name})\n\n")
