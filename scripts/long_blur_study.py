@@ -19,8 +19,8 @@ and Wiener with their photo weights, and the whole default :func:`torchdeblur.re
 wall seconds of the deconvolution call (operator build, coarse levels, iterations), checkpoint
 evaluation excluded; 1 torch thread (``--threads``). Today's 30 iterations and the new default
 are also timed back to back (``--repeats``), the ratio of their medians being the comparison
-that the machine's load moves least. PSNR over the interior (32 px in at 1080p, 64 at 12 MP), encoded, outputs
-clipped to [0, 1], against the sharp frame with its lamps clipped.
+that the machine's load moves least. PSNR over the interior (32 px in at 1080p, 64 at 12 MP),
+encoded, outputs clipped to [0, 1], against the sharp frame with its lamps clipped.
 
 Writes ``scripts/results/long_blur_study.md`` and ``long_blur_study.png``.
 

@@ -50,6 +50,7 @@ torch.set_num_threads(1)
 import torchdeblur as td
 from torchdeblur.io import PhotoInfo
 from torchdeblur.metrics import psnr
+from torchdeblur.pipeline.cost import speeds
 data = torch.load(sys.argv[1], weights_only=False)
 log = td.ImuLog(time=data["time"], gyro=data["gyro"])
 cam = td.Camera(focal_length_mm=data["focal_mm"], pixel_size_mm=0.0017, image_size=tuple(data["size"]),
@@ -62,7 +63,7 @@ print(json.dumps(dict(grid=list(result.plan.grid), rms=grid.error_px, reason=gri
                       estimate=result.plan.cost.seconds, seconds=seconds, deconvolution=result.seconds["deconvolution"],
                       psnr=float(psnr(result.image.clamp(0, 1), data["sharp"], crop=data["crop"])),
                       method=next((d.choice for d in result.plan.decisions if d.name == "method"), None),
-                      speeds=list(__import__("torchdeblur.pipeline.cost", fromlist=["speeds"]).speeds()))))
+                      speeds=list(speeds()))))
 """
 
 
