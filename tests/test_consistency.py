@@ -55,8 +55,8 @@ def test_the_views_adjoint_is_exact(burst):
 
 def test_a_frame_with_fewer_rows_than_bands_builds_its_views(burst):
     """A coarse level of a small frame (6 rows, 16 bands): the bands share rows, their homographies
-    are those of the rows they lie on, and the adjoint stays exact (rows clipped into the frame
-    repeated a time, which the trajectory refused: "`times` must be sorted")."""
+    are those of the rows they lie on, and the adjoint stays exact (the first bands' centres lay
+    above row 0, at times before the motion's span: "`times` must be sorted")."""
     log, cam, _, _ = burst
     small = cam.resized((6, 8))
     views = BurstViews(log, small, TIMES, EXPOSURE, reference=1, grid=(1, 1), bands=16)

@@ -56,13 +56,12 @@ frames do not show the same scene (or the alignment diverged) and the warp is ke
 
 
 def _orientations(motion: Motion, times: np.ndarray) -> np.ndarray:
-    """``(n, 3, 3)`` camera orientations at ``times`` (any order, repeats allowed: rows clipped to the
-    image's first or last share a time), all in the frame of ``motion.span[0]``."""
+    """``(n, 3, 3)`` camera orientations at ``times`` (any order), all in the frame of ``motion.span[0]``."""
     flat = np.asarray(times, dtype=np.float64).ravel()
-    unique, inverse = np.unique(flat, return_inverse=True)
-    head = unique[0] > motion.span[0]
-    rot = motion.trajectory(np.r_[motion.span[0], unique] if head else unique).rotations[int(head):]
-    return rot[inverse].reshape(np.shape(times) + (3, 3))
+    order = np.argsort(flat, kind="stable")
+    rot = np.empty((flat.size, 3, 3))
+    rot[order] = motion.trajectory(np.r_[motion.span[0], flat[order]]).rotations[1:]
+    return rot.reshape(np.shape(times) + (3, 3))
 
 
 @dataclass(frozen=True)
@@ -133,7 +132,8 @@ class BurstViews:
         b = float(self.starts[wanted].max()) + camera.time_offset + self.exposure_time + camera.readout_time
         motion = Motion(log, camera, (a, b))
         h, w = camera.image_size
-        # each band's centre row; bands narrower than a row (a coarse level of a small frame) share rows
+        # each band's centre row, inside the frame: with bands narrower than a row (a coarse level of
+        # a small frame) the first bands' centres lay above row 0, their times before the motion's span
         self.rows = np.clip((np.arange(self.bands) + 0.5) * h / self.bands - 0.5, 0.0, h - 1.0)
         self._views = {}
         for j in wanted:
