@@ -99,11 +99,7 @@ class _FrameModel:
         delays = camera.row_delay(self.knots)
         t = (self.frame_times[:, None, None] + camera.time_offset + delays[None, :, None] + self.offsets[None, None, :])
         flat = t.ravel()
-        order = np.argsort(flat, kind="stable")
-        a, b = self.span(camera)
-        motion = Motion(self.log, camera, (a, b))
-        rot = np.empty((flat.size, 3, 3))
-        rot[order] = motion.trajectory(np.r_[a, flat[order]]).rotations[1:]
+        rot = Motion(self.log, camera, self.span(camera)).orientations(flat)
         return homography_matrices(camera.K, Trajectory(flat, rot), None).reshape(t.shape + (3, 3))
 
     def _at_rows(self, m: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -55,15 +55,6 @@ ALIGN_LIMIT = 0.25
 frames do not show the same scene (or the alignment diverged) and the warp is kept as the gyro gives it."""
 
 
-def _orientations(motion: Motion, times: np.ndarray) -> np.ndarray:
-    """``(n, 3, 3)`` camera orientations at ``times`` (any order), all in the frame of ``motion.span[0]``."""
-    flat = np.asarray(times, dtype=np.float64).ravel()
-    order = np.argsort(flat, kind="stable")
-    rot = np.empty((flat.size, 3, 3))
-    rot[order] = motion.trajectory(np.r_[motion.span[0], flat[order]]).rotations[1:]
-    return rot.reshape(np.shape(times) + (3, 3))
-
-
 @dataclass(frozen=True)
 class FrameView:
     """One frame as the reference's latent image makes it.
@@ -155,10 +146,10 @@ class BurstViews:
         off = cam.time_offset
         kmat, kinv = cam.K, np.linalg.inv(cam.K)
         w = cam.image_size[1]
-        r_j = _orientations(motion, self.starts[j] + off + cam.row_delay(self.rows))  # (R, 3, 3)
+        r_j = motion.orientations(self.starts[j] + off + cam.row_delay(self.rows))  # (R, 3, 3)
         src_rows = self.rows.copy()
         for _ in range(2):
-            r_k = _orientations(motion, self.starts[k] + off + cam.row_delay(np.clip(src_rows, 0, cam.image_size[0] - 1)))
+            r_k = motion.orientations(self.starts[k] + off + cam.row_delay(np.clip(src_rows, 0, cam.image_size[0] - 1)))
             hs = kmat @ np.swapaxes(r_j, -1, -2) @ r_k @ kinv
             back = np.linalg.solve(hs, np.stack([np.full_like(self.rows, (w - 1) / 2), self.rows, np.ones_like(self.rows)],
                                                 axis=-1)[..., None])[..., 0]

@@ -326,6 +326,25 @@ class Motion:
             return _finite(Trajectory(times, rotations))
         return _finite(Trajectory(times, rotations, self._positions(starts, lengths, fine_r, index, initial_velocity)))
 
+    def orientations(self, times) -> np.ndarray:
+        """``(..., 3, 3)`` camera orientations at ``times`` (any shape and order, seconds on the log's
+        clock, inside ``span``), all relative to the start of the span: :meth:`trajectory`'s
+        rotations of the sorted times, put back in their order.
+
+        Example:
+            >>> from torchdeblur.imu import ImuLog
+            >>> from torchdeblur.motion.camera import Camera
+            >>> log = ImuLog(time=np.arange(11) * 0.01, gyro=np.tile([0.0, 0.0, 1.0], (11, 1)))
+            >>> r = Motion(log, Camera(5.1, 0.0017, (37, 53)), (0.0, 0.1)).orientations(np.array([[0.05, 0.0], [0.02, 0.05]]))
+            >>> r.shape, bool(np.allclose(r[0, 1], np.eye(3))), bool(np.allclose(r[0, 0], r[1, 1]))
+            ((2, 2, 3, 3), True, True)
+        """
+        flat = np.asarray(times, dtype=np.float64).ravel()
+        order = np.argsort(flat, kind="stable")
+        rot = np.empty((flat.size, 3, 3))
+        rot[order] = self.trajectory(np.r_[self.span[0], flat[order]]).rotations[1:]
+        return rot.reshape(np.shape(times) + (3, 3))
+
     def _seed_angles(self, elapsed: np.ndarray) -> np.ndarray:
         """Per-axis integrated angles with each axis read late by its own time shift (elapsed seconds)."""
         starts, lengths, index = self._fine_grid(elapsed)
