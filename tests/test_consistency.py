@@ -26,20 +26,21 @@ def burst():
 
 
 def test_the_views_carry_the_reference_to_each_frame(burst):
-    """A point seen by frame 1 at its rows' start is where the gyro's homographies put it in frame 3."""
+    """Each pixel of frame 3 reads frame 1 where the gyro's homography between the two pixels'
+    own row times (found for each pixel, not per band of rows) puts it: at the sides and corners
+    too, where the roll moves the reference's row most (these points' rows lie inside frame 1:
+    beyond it the time is the first or last row's, and those pixels are not visible)."""
     log, cam, _, _ = burst
     views = BurstViews(log, cam, TIMES, EXPOSURE, reference=1)
     assert views.frames == [0, 1, 2, 3] and views.view(1).motion_px < 1e-6
-    hs = views.view(3).homographies
-    mid = hs.shape[0] // 2
-    v = float((mid + 0.5) * SIZE[0] / hs.shape[0] - 0.5)  # the band's centre row in frame 3
-    p3 = torch.tensor([(SIZE[1] - 1) / 2, v, 1.0], dtype=torch.float64)
-    p1 = torch.linalg.solve(hs[mid], p3)
-    p1 = p1[:2] / p1[2]
-    t3 = TIMES[3] + cam.row_delay(v)
-    t1 = TIMES[1] + cam.row_delay(float(p1[1]))
-    expect = td.homographies(log, cam, [t1, t3])[1] @ torch.tensor([float(p1[0]), float(p1[1]), 1.0], dtype=torch.float64)
-    torch.testing.assert_close(expect[:2] / expect[2], p3[:2], rtol=0, atol=0.05)
+    h, w = SIZE
+    source = views._source(3).view(h, w, 2)
+    for v, u in [(h // 2, 0), (h // 2, w - 1), (h // 2, w // 2), (h - 1, 0), (h - 1, w - 1), (37, 101)]:
+        p1 = source[v, u]
+        assert 0 <= p1[1] <= h - 1
+        t1, t3 = TIMES[1] + cam.row_delay(float(p1[1])), TIMES[3] + cam.row_delay(v)
+        expect = td.homographies(log, cam, [t1, t3])[1] @ torch.tensor([float(p1[0]), float(p1[1]), 1.0], dtype=torch.float64)
+        torch.testing.assert_close(expect[:2] / expect[2], torch.tensor([u, v], dtype=torch.float64), rtol=0, atol=0.01)
 
 
 def test_the_views_adjoint_is_exact(burst):
@@ -53,15 +54,12 @@ def test_the_views_adjoint_is_exact(burst):
     assert abs(lhs - rhs) <= 1e-10 * abs(lhs)
 
 
-def test_a_frame_with_fewer_rows_than_bands_builds_its_views(burst):
-    """A coarse level of a small frame (6 rows, 16 bands): the bands share rows, their homographies
-    are those of the rows they lie on, and the adjoint stays exact (the first bands' centres lay
-    above row 0, at times before the motion's span: "`times` must be sorted")."""
+def test_a_frame_of_a_few_rows_builds_its_views(burst):
+    """A coarse level of a small frame (6 rows): every row's time lies inside the motion's span,
+    and the adjoint stays exact."""
     log, cam, _, _ = burst
-    small = cam.resized((6, 8))
-    views = BurstViews(log, small, TIMES, EXPOSURE, reference=1, grid=(1, 1), bands=16)
-    per_row = BurstViews(log, small, TIMES, EXPOSURE, reference=1, grid=(1, 1), bands=6).view(3).homographies
-    torch.testing.assert_close(views.view(3).homographies[[0, -1]], per_row[[0, -1]])
+    views = BurstViews(log, cam.resized((6, 8)), TIMES, EXPOSURE, reference=1, grid=(1, 1))
+    assert views.view(3).orientations.shape == (6, 3, 3)
     g = torch.Generator().manual_seed(1)
     x, y = torch.rand(2, 1, 1, 6, 8, generator=g, dtype=torch.float64)
     lhs, rhs = float((views.forward(x, 3) * y).sum()), float((x * views.adjoint(y, 3)).sum())

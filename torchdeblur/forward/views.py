@@ -2,9 +2,12 @@
 
 The frames of a burst (a phone's burst or consecutive video frames) share one gyro log. The
 latent image of the *reference* frame ``k`` is the scene as its rows saw it at the start of their
-exposures. Frame ``j`` is that image carried to frame ``j``'s viewpoint (rotation only: the
-homography ``K R_j^T R_k K^-1`` per row band, each side at its own rows' times, a rolling shutter
-included) and blurred by frame ``j``'s own PSF field:
+exposures. Frame ``j`` is that image carried to frame ``j``'s viewpoint and blurred by frame
+``j``'s own PSF field. The carrying is rotation only and exact per pixel: pixel ``x`` of frame
+``j``, on row ``v``, sees the ray ``R_j(v) K^-1 x`` (``R_j(v)`` the orientation at the start of
+that row's exposure), and the reference saw that ray at ``K R_k(s)^T R_j(v) K^-1 x``, where ``s``
+is that point's own row in the reference (:data:`ROW_ITERATIONS` fixed-point steps): a rolling
+shutter on both sides.
 
 ``A_j x = blur_j(warp_j(x))``,  ``A_j^T y = warp_j^T(blur_j^T(y))``
 
@@ -31,7 +34,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .._check import as_float64_array, check_increasing, check_int, check_positive
+from .._check import as_float64_array, check_increasing, check_positive
 from .._image import compute_dtype
 from ..errors import ExposureError, InputValueError
 from ..motion.camera import FRAME_TIMES_AT, exposure_start
@@ -40,10 +43,18 @@ from ..psf.field import PSFField
 from ..psf.paths import psf_field
 from .engine import FieldOperator
 
-__all__ = ["BANDS", "FRAME_TIMES_AT", "BurstViews", "FrameView"]
+__all__ = ["FRAME_TIMES_AT", "ROW_ITERATIONS", "BurstViews", "FrameView"]
 
-BANDS = 16
-"""Row bands of a frame, each with its own homography from the reference (rolling shutter)."""
+ROW_ITERATIONS = 4
+"""Fixed-point steps for the row (so the time) at which the other frame saw a pixel's ray, from
+the pixel's own row; each shrinks the row's error by about the image's vertical speed times the
+readout per row (0.2 for 250 px of blur in 20 ms and a 25 ms readout of 1080 rows). One homography
+per band of rows, its reference row solved at the band's centre column, put that row 40 rows off
+at the side of a 1920 x 1080 frame that rolled: 3-5 px of warp error, 21-24 dB on sharp frames."""
+SOURCE_STEP = 8
+"""Spacing, pixels, of the grid on which the warp's source points are computed exactly; bilinear
+between them they stayed within 0.004 px of exact at 1920 x 1080 with 100-250 px of blur (the real
+shake of the burst study), and a 12 MP frame's map takes 0.4 s where every pixel's took 11 s."""
 ALIGN_LEVELS = 4
 """Pyramid levels (halvings) of the warp correction's Gauss-Newton, coarse to fine."""
 ALIGN_STEPS = 12
@@ -61,17 +72,18 @@ class FrameView:
 
     Attributes:
         index: the frame's index in the burst.
-        homographies: ``(R, 3, 3)`` float64, reference pixels to this frame's, per row band (band
-            ``r`` = rows ``r H / R <= v < (r + 1) H / R``), each at its rows' exposure start.
+        orientations: ``(H, 3, 3)`` float64, the camera's orientation (camera to the burst's first
+            exposure start) at the start of each row's exposure.
         field: the frame's own :class:`~torchdeblur.psf.field.PSFField` on its own pixels.
         blur_px: the longest path of that field, pixels.
         motion_px: how far the reference's centre moves to this frame, pixels.
-        correction: ``(3, 3)`` float64 applied after the gyro's warp (``C H``), found from the
-            frames (:meth:`BurstViews.aligned`); the identity until then.
+        correction: ``(3, 3)`` float64 applied after the gyro's warp (frame pixel ``x`` reads
+            the gyro's warp at ``C^-1 x``), found from the frames (:meth:`BurstViews.aligned`); the
+            identity until then.
     """
 
     index: int
-    homographies: torch.Tensor
+    orientations: np.ndarray
     field: PSFField
     blur_px: float
     motion_px: float
@@ -90,7 +102,6 @@ class BurstViews:
         frame_times_at: :data:`FRAME_TIMES_AT`: a time marks the first row's exposure start
             (default) or the exposure's middle (video timestamps often do).
         grid: ``(gh, gw)`` of each frame's PSF field.
-        bands: row bands per frame (:data:`BANDS`).
         frames: indices to build (default: every frame); the others are left out.
 
     Raises:
@@ -108,7 +119,7 @@ class BurstViews:
     """
 
     def __init__(self, log, camera, frame_times, exposure_time: float, reference: int, *, frame_times_at: str = "start",
-                 grid: Tuple[int, int] = (4, 6), bands: int = BANDS, frames: Optional[Sequence[int]] = None):
+                 grid: Tuple[int, int] = (4, 6), frames: Optional[Sequence[int]] = None):
         t = as_float64_array(frame_times, "frame_times", ndim=1)
         if t.size < 2:
             raise InputValueError(f"`frame_times` must hold at least two frames (a burst), got {t.size}")
@@ -117,44 +128,54 @@ class BurstViews:
         self.starts = exposure_start(t, self.exposure_time, frame_times_at)
         self.reference = _check_reference(reference, t.size)
         self.log, self.camera, self.grid = log, camera, grid
-        self.bands = check_int(bands, "bands", minimum=1)
         wanted = list(range(t.size)) if frames is None else sorted(set(int(j) for j in frames) | {self.reference})
         a = float(self.starts[wanted].min()) + camera.time_offset
         b = float(self.starts[wanted].max()) + camera.time_offset + self.exposure_time + camera.readout_time
         motion = Motion(log, camera, (a, b))
         h, w = camera.image_size
-        # each band's centre row, inside the frame: with bands narrower than a row (a coarse level of
-        # a small frame) the first bands' centres lay above row 0, their times before the motion's span
-        self.rows = np.clip((np.arange(self.bands) + 0.5) * h / self.bands - 0.5, 0.0, h - 1.0)
+        rows = np.arange(h, dtype=np.float64)
         self._views = {}
         for j in wanted:
-            hs = self._homographies(motion, j)
+            orient = motion.orientations(self.starts[j] + camera.time_offset + camera.row_delay(rows))
             fld = psf_field(log, camera, (float(self.starts[j]), float(self.starts[j]) + self.exposure_time), grid=grid,
                             motion=motion)
-            centre = torch.tensor([(w - 1) / 2, (h - 1) / 2, 1.0], dtype=torch.float64)
-            moved = hs[self.bands // 2] @ centre
-            self._views[j] = FrameView(j, hs, fld, fld.meta["max_displacement_px"],
-                                       float((moved[:2] / moved[2] - centre[:2]).norm()), torch.eye(3, dtype=torch.float64))
+            self._views[j] = FrameView(j, orient, fld, fld.meta["max_displacement_px"], 0.0, torch.eye(3, dtype=torch.float64))
+        centre = torch.tensor([[(w - 1) / 2, (h - 1) / 2]], dtype=torch.float64)
+        for j in wanted:
+            moved = self._carry(centre, self.reference, j)
+            self._views[j] = replace(self._views[j], motion_px=float((moved - centre).norm()))
         self._ops, self._visible, self._samplers = {}, {}, {}
 
-    def _homographies(self, motion: Motion, j: int) -> torch.Tensor:
-        """``(R, 3, 3)``: reference pixels to frame ``j``'s per row band, each side at its rows' start.
+    def _carry(self, uv: torch.Tensor, a: int, b: int, rows: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """``(n, 2)``: where frame ``b`` saw the rays that frame ``a`` saw at pixels ``uv`` ``(n, 2)``
+        float64, ``a`` at the times of ``rows`` ``(n,)`` (default: ``uv``'s own rows) and ``b`` at
+        the point's own row (:data:`ROW_ITERATIONS` fixed-point steps from ``a``'s row)."""
+        kmat = torch.from_numpy(self.camera.K)
+        rows = uv[:, 1] if rows is None else rows
+        x = torch.cat([uv, torch.ones_like(uv[:, :1])], dim=1)
+        ray = torch.einsum("nij,nj->ni", _at_rows(torch.from_numpy(self.view(a).orientations), rows),
+                           torch.linalg.solve(kmat, x.T).T)
+        to_b = kmat @ torch.from_numpy(self.view(b).orientations).transpose(-1, -2)  # (H, 3, 3): a ray to b's pixel
+        s = rows
+        for _ in range(ROW_ITERATIONS + 1):
+            q = torch.einsum("nij,nj->ni", _at_rows(to_b, s), ray)
+            p = q[:, :2] / q[:, 2:3]
+            s = p[:, 1]
+        return p
 
-        The reference row that a band sees is found by two fixed-point steps from the band's own row.
-        """
-        cam, k = self.camera, self.reference
-        off = cam.time_offset
-        kmat, kinv = cam.K, np.linalg.inv(cam.K)
-        w = cam.image_size[1]
-        r_j = motion.orientations(self.starts[j] + off + cam.row_delay(self.rows))  # (R, 3, 3)
-        src_rows = self.rows.copy()
-        for _ in range(2):
-            r_k = motion.orientations(self.starts[k] + off + cam.row_delay(np.clip(src_rows, 0, cam.image_size[0] - 1)))
-            hs = kmat @ np.swapaxes(r_j, -1, -2) @ r_k @ kinv
-            back = np.linalg.solve(hs, np.stack([np.full_like(self.rows, (w - 1) / 2), self.rows, np.ones_like(self.rows)],
-                                                axis=-1)[..., None])[..., 0]
-            src_rows = back[:, 1] / back[:, 2]
-        return torch.from_numpy(hs)
+    def _source(self, j: int) -> torch.Tensor:
+        """``(H W, 2)`` float64: where each pixel of frame ``j`` reads the reference (its correction
+        applied first): exact on a grid of :data:`SOURCE_STEP` pixels, bilinear between (the map is
+        smooth: a rotation's perspective and the rows' times)."""
+        h, w = self.camera.image_size
+        cinv = torch.linalg.inv(self.view(j).correction)
+        vc = torch.linspace(0, h - 1, max(2, math.ceil((h - 1) / SOURCE_STEP) + 1), dtype=torch.float64)
+        uc = torch.linspace(0, w - 1, max(2, math.ceil((w - 1) / SOURCE_STEP) + 1), dtype=torch.float64)
+        vv, uu = torch.meshgrid(vc, uc, indexing="ij")
+        x = torch.stack([uu.reshape(-1), vv.reshape(-1), torch.ones(uu.numel(), dtype=torch.float64)], dim=1) @ cinv.T
+        coarse = self._carry(x[:, :2] / x[:, 2:3], j, self.reference, rows=vv.reshape(-1))
+        fine = F.interpolate(coarse.T.reshape(1, 2, vc.numel(), uc.numel()), size=(h, w), mode="bilinear", align_corners=True)
+        return fine[0].reshape(2, -1).T
 
     # ----- what it holds -----
 
@@ -189,8 +210,7 @@ class BurstViews:
     def _sampling(self, j: int) -> "_Bilinear":
         """Where each pixel of frame ``j`` reads the reference (kept per frame until its warp changes)."""
         if j not in self._samplers:
-            v = self.view(j)
-            self._samplers[j] = _Bilinear(torch.linalg.inv(v.correction @ v.homographies), self.camera.image_size)
+            self._samplers[j] = _Bilinear(self._source(j), self.camera.image_size)
         return self._samplers[j]
 
     def warp(self, x: torch.Tensor, j: int) -> torch.Tensor:
@@ -297,32 +317,20 @@ class _Bilinear:
     """Bilinear sampling of an image at fixed points, and its exact transpose.
 
     Args:
-        inverse: ``(R, 3, 3)`` float64, each row band's map from the output's pixels to the
-            input's (band ``r`` = output rows ``r H / R <= v < (r + 1) H / R``).
+        coords: ``(H W, 2)`` float64, where each output pixel (row-major) reads the input, ``(u, v)`` pixels.
         size: ``(H, W)`` of input and output.
 
-    Sampling reads ``x`` at ``(u, v) = proj(inverse_r (col, row, 1))`` with the four neighbours'
+    Sampling reads ``x`` at those points with the four neighbours'
     bilinear weights, zero outside the input (``grid_sample``'s ``zeros`` with ``align_corners=True``,
     on a grid computed once); :meth:`adjoint` adds each output value back onto the same four input
     pixels with the same weights (a scatter, 5x faster than autograd's), so ``<forward(x), y> =
     <x, adjoint(y)>`` to the rounding of the weights in the input's dtype.
     """
 
-    def __init__(self, inverse: torch.Tensor, size: Tuple[int, int]):
+    def __init__(self, coords: torch.Tensor, size: Tuple[int, int]):
         h, w = size
-        bands = inverse.shape[0]
-        edges = [round(r * h / bands) for r in range(bands + 1)]
-        u = torch.arange(w, dtype=torch.float64)
-        coords = torch.empty(h, w, 2, dtype=torch.float64)
-        for r in range(bands):
-            r0, r1 = edges[r], edges[r + 1]
-            if r1 <= r0:
-                continue
-            vv, uu = torch.meshgrid(torch.arange(r0, r1, dtype=torch.float64), u, indexing="ij")
-            pts = torch.stack([uu, vv, torch.ones_like(uu)], dim=-1) @ inverse[r].T
-            coords[r0:r1] = pts[..., :2] / pts[..., 2:3]
         self._grids = {}
-        flat = coords.reshape(-1, 2)
+        flat = coords
         x0, y0 = torch.floor(flat[:, 0]), torch.floor(flat[:, 1])
         self.size = (h, w)
         self.fraction = (flat[:, 0] - x0, flat[:, 1] - y0)  # float64, (H W,) each
@@ -355,6 +363,17 @@ class _Bilinear:
                 idx = torch.where(inside, yi * w + xi, 0)
                 out.scatter_add_(1, idx[None].expand(b * c, -1), flat * torch.where(inside, wx * wy, 0))
         return out.view(b, c, h, w)
+
+
+def _at_rows(table: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+    """``(n, 3, 3)``: the per-row ``table`` ``(H, 3, 3)`` at fractional ``rows`` ``(n,)``, linear
+    between rows (a row's step of rotation is ~1e-5 rad: linear is exact to its square) and carried
+    on linearly beyond the first and last row, so that the map stays smooth across the frame's edge
+    (a clamped time put a kink there, 0.5 px off in the interpolation of :meth:`BurstViews._source`)."""
+    h = table.shape[0]
+    i0 = rows.floor().long().clamp(0, max(h - 2, 0))
+    f = (rows - i0)[:, None, None]
+    return (1 - f) * table[i0] + f * table[(i0 + 1).clamp(max=h - 1)]
 
 
 def _check_reference(reference, n: int) -> int:
