@@ -34,7 +34,7 @@ def test_the_views_carry_the_reference_to_each_frame(burst):
     views = BurstViews(log, cam, TIMES, EXPOSURE, reference=1)
     assert views.frames == [0, 1, 2, 3] and views.view(1).motion_px < 1e-6
     h, w = SIZE
-    source = views._source(3).view(h, w, 2)
+    source = views._source(3).view(h, w, 2)  # on frame 3's own pixels (no margins)
     for v, u in [(h // 2, 0), (h // 2, w - 1), (h // 2, w // 2), (h - 1, 0), (h - 1, w - 1), (37, 101)]:
         p1 = source[v, u]
         assert 0 <= p1[1] <= h - 1

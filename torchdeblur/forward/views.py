@@ -163,18 +163,21 @@ class BurstViews:
             s = p[:, 1]
         return p
 
-    def _source(self, j: int) -> torch.Tensor:
-        """``(H W, 2)`` float64: where each pixel of frame ``j`` reads the reference (its correction
-        applied first): exact on a grid of :data:`SOURCE_STEP` pixels, bilinear between (the map is
-        smooth: a rotation's perspective and the rows' times)."""
+    def _source(self, j: int, margins: Tuple[int, int, int, int] = (0, 0, 0, 0)) -> torch.Tensor:
+        """``(H' W', 2)`` float64: where each pixel of frame ``j``'s grid extended by ``margins``
+        ``(top, bottom, left, right)`` (row-major, ``H' = H + top + bottom``) reads the reference,
+        its correction applied first: exact on a grid of :data:`SOURCE_STEP` pixels, bilinear
+        between (the map is smooth: a rotation's perspective and the rows' times)."""
         h, w = self.camera.image_size
+        top, bottom, left, right = margins
+        hh, ww = h + top + bottom, w + left + right
         cinv = torch.linalg.inv(self.view(j).correction)
-        vc = torch.linspace(0, h - 1, max(2, math.ceil((h - 1) / SOURCE_STEP) + 1), dtype=torch.float64)
-        uc = torch.linspace(0, w - 1, max(2, math.ceil((w - 1) / SOURCE_STEP) + 1), dtype=torch.float64)
+        vc = torch.linspace(-top, h - 1 + bottom, max(2, math.ceil((hh - 1) / SOURCE_STEP) + 1), dtype=torch.float64)
+        uc = torch.linspace(-left, w - 1 + right, max(2, math.ceil((ww - 1) / SOURCE_STEP) + 1), dtype=torch.float64)
         vv, uu = torch.meshgrid(vc, uc, indexing="ij")
         x = torch.stack([uu.reshape(-1), vv.reshape(-1), torch.ones(uu.numel(), dtype=torch.float64)], dim=1) @ cinv.T
         coarse = self._carry(x[:, :2] / x[:, 2:3], j, self.reference, rows=vv.reshape(-1))
-        fine = F.interpolate(coarse.T.reshape(1, 2, vc.numel(), uc.numel()), size=(h, w), mode="bilinear", align_corners=True)
+        fine = F.interpolate(coarse.T.reshape(1, 2, vc.numel(), uc.numel()), size=(hh, ww), mode="bilinear", align_corners=True)
         return fine[0].reshape(2, -1).T
 
     # ----- what it holds -----
@@ -207,24 +210,22 @@ class BurstViews:
 
     # ----- the operator -----
 
-    def _sampling(self, j: int) -> "_Bilinear":
-        """Where each pixel of frame ``j`` reads the reference (kept per frame until its warp changes)."""
+    def _sampling(self, j: int, margins: Tuple[int, int, int, int]) -> _Bilinear:
+        """Where each pixel of frame ``j``'s blur domain (its pixels and its kernels' ``margins``)
+        reads the reference; kept per frame until its warp changes."""
         if j not in self._samplers:
-            self._samplers[j] = _Bilinear(self._source(j), self.camera.image_size)
+            top, bottom, left, right = margins
+            h, w = self.camera.image_size
+            self._samplers[j] = _Bilinear(self._source(j, margins), (h, w), (h + top + bottom, w + left + right))
         return self._samplers[j]
 
     def warp(self, x: torch.Tensor, j: int) -> torch.Tensor:
-        """``(B, C, H, W)``: the reference image ``x`` carried to frame ``j``'s viewpoint (zero outside its view);
-        the reference itself is the identity."""
+        """``(B, C, H, W)``: the reference image ``x`` carried to frame ``j``'s viewpoint, on frame
+        ``j``'s pixels (zero outside the reference's view); the reference itself is the identity."""
         if j == self.reference:
             return x
-        return self._sampling(j).forward(x)
-
-    def warp_adjoint(self, y: torch.Tensor, j: int) -> torch.Tensor:
-        """The exact adjoint of :meth:`warp` (each bilinear weight spread back where it was read)."""
-        if j == self.reference:
-            return y
-        return self._sampling(j).adjoint(y)
+        op = self._operator(j, compute_dtype(x.dtype))
+        return op.crop(self._sampling(j, op.margins).forward(x.to(op.kernels.dtype))).to(x.dtype)
 
     def _operator(self, j: int, dtype: torch.dtype) -> FieldOperator:
         """Frame ``j``'s field as one engine operator per compute dtype, built once (its kernel spectra cached)."""
@@ -248,23 +249,35 @@ class BurstViews:
         return op.pad_adjoint(op.adjoint(y.to(cd)), "replicate").to(y.dtype)
 
     def forward(self, x: torch.Tensor, j: int) -> torch.Tensor:
-        """``A_j x``: frame ``j`` as the reference image ``x`` makes it."""
-        return self.blur(self.warp(x, j), j)
+        """``A_j x``: frame ``j`` as the reference image ``x`` makes it. The reference is carried
+        onto frame ``j``'s blur domain, its pixels and the margins its kernels read beyond them, so
+        that what the reference saw past frame ``j``'s edge blurs in (replicating frame ``j``'s edge
+        there put 20 dB errors within a blur length of it on a 300 px pan); the reference itself
+        is its own blur."""
+        if j == self.reference:
+            return self.blur(x, j)
+        cd = compute_dtype(x.dtype)
+        op = self._operator(j, cd)
+        return op.forward(self._sampling(j, op.margins).forward(x.to(cd))).to(x.dtype)
 
     def adjoint(self, y: torch.Tensor, j: int) -> torch.Tensor:
-        """``A_j^T y``."""
-        return self.warp_adjoint(self.blur_adjoint(y, j), j)
+        """``A_j^T y``, exact."""
+        if j == self.reference:
+            return self.blur_adjoint(y, j)
+        cd = compute_dtype(y.dtype)
+        op = self._operator(j, cd)
+        return self._sampling(j, op.margins).adjoint(op.adjoint(y.to(cd))).to(y.dtype)
 
     def visible(self, j: int, dtype=torch.float32) -> torch.Tensor:
         """``(1, 1, H, W)``: 1 where all of frame ``j``'s blur at a pixel comes from inside the reference's view.
 
-        The blur of the warped ones over the blur of ones: the field's blur of a constant image is
+        :meth:`forward` of ones over the blur of ones: the field's blur of a constant image is
         not quite constant where the kernels change from cell to cell (a few percent for long blur).
         """
         if j not in self._visible:
             h, w = self.camera.image_size
             ones = torch.ones(1, 1, h, w)
-            self._visible[j] = self.blur(self.warp(ones, j), j) > (1 - 1e-3) * self.blur(ones, j)
+            self._visible[j] = self.forward(ones, j) > (1 - 1e-3) * self.blur(ones, j)
         return self._visible[j].to(dtype)
 
     # ----- what the frames say -----
@@ -304,7 +317,7 @@ class BurstViews:
         for j in self.frames:
             if j == k:
                 continue
-            a = self.blur(self.warp(grey[k:k + 1], j), j)
+            a = self.forward(grey[k:k + 1], j)
             b = self.blur(grey[j:j + 1], k)
             use = self.visible(j)
             if valid is not None:
@@ -317,8 +330,9 @@ class _Bilinear:
     """Bilinear sampling of an image at fixed points, and its exact transpose.
 
     Args:
-        coords: ``(H W, 2)`` float64, where each output pixel (row-major) reads the input, ``(u, v)`` pixels.
-        size: ``(H, W)`` of input and output.
+        coords: ``(H' W', 2)`` float64, where each output pixel (row-major) reads the input, ``(u, v)`` pixels.
+        size: ``(H, W)`` of the input.
+        out_size: ``(H', W')`` of the output (default: ``size``).
 
     Sampling reads ``x`` at those points with the four neighbours'
     bilinear weights, zero outside the input (``grid_sample``'s ``zeros`` with ``align_corners=True``,
@@ -327,33 +341,36 @@ class _Bilinear:
     <x, adjoint(y)>`` to the rounding of the weights in the input's dtype.
     """
 
-    def __init__(self, coords: torch.Tensor, size: Tuple[int, int]):
+    def __init__(self, coords: torch.Tensor, size: Tuple[int, int], out_size: Optional[Tuple[int, int]] = None):
         h, w = size
         self._grids = {}
         flat = coords
         x0, y0 = torch.floor(flat[:, 0]), torch.floor(flat[:, 1])
-        self.size = (h, w)
-        self.fraction = (flat[:, 0] - x0, flat[:, 1] - y0)  # float64, (H W,) each
+        self.size, self.out_size = (h, w), tuple(out_size or size)
+        self.fraction = (flat[:, 0] - x0, flat[:, 1] - y0)  # float64, (H' W',) each
         self.corner = (x0.clamp(-2, w + 1).to(torch.int32), y0.clamp(-2, h + 1).to(torch.int32))
 
     def _grid(self, dtype) -> torch.Tensor:
-        """``(1, H, W, 2)`` ``grid_sample``'s normalised coordinates in ``dtype`` (kept for the dtype in use)."""
+        """``(1, H', W', 2)`` ``grid_sample``'s normalised coordinates in ``dtype`` (kept for the dtype in use)."""
         if dtype not in self._grids:
             h, w = self.size
             u = self.corner[0].to(torch.float64) + self.fraction[0]  # the sampling points again, exactly
             v = self.corner[1].to(torch.float64) + self.fraction[1]
             self._grids = {dtype: torch.stack([u * (2.0 / max(w - 1, 1)) - 1.0, v * (2.0 / max(h - 1, 1)) - 1.0],
-                                              dim=-1).view(1, h, w, 2).to(dtype)}
+                                              dim=-1).view(1, *self.out_size, 2).to(dtype)}
         return self._grids[dtype]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, C, H, W) -> (B, C, H', W')``."""
         grid = self._grid(x.dtype).expand(x.shape[0], -1, -1, -1)
         return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
 
     def adjoint(self, y: torch.Tensor) -> torch.Tensor:
-        b, c, h, w = y.shape
-        flat = y.reshape(b * c, h * w)
-        out = torch.zeros_like(flat)
+        """``(B, C, H', W') -> (B, C, H, W)``."""
+        b, c = y.shape[:2]
+        h, w = self.size
+        flat = y.reshape(b * c, -1)
+        out = flat.new_zeros(b * c, h * w)
         fx, fy = (f.to(y.dtype) for f in self.fraction)
         x0, y0 = (z.to(torch.int64) for z in self.corner)
         for dy, wy in ((0, 1 - fy), (1, fy)):
