@@ -11,9 +11,10 @@ shutter on both sides.
 
 ``A_j x = blur_j(warp_j(x))``,  ``A_j^T y = warp_j^T(blur_j^T(y))``
 
-with the engine's spatially-variant blur and the exact adjoint of the bilinear warp (its weights
+with the engine's spatially-variant blur, the warp onto frame ``j``'s blur domain (its pixels and
+the margins its kernels read beyond them), and the exact adjoint of the bilinear warp (its weights
 spread back where they were read).
-:class:`BurstViews` holds, per frame, the row bands' homographies and the field, and optionally a
+:class:`BurstViews` holds, per frame, each row's orientation and the field, and optionally a
 small correction of the warp found from the frames themselves (:meth:`BurstViews.aligned`): the
 rotation model leaves out the camera's translation, whose parallax on a near scene is a few
 percent of the image motion, and a calibration's remaining error.
@@ -224,8 +225,9 @@ class BurstViews:
         ``j``'s pixels (zero outside the reference's view); the reference itself is the identity."""
         if j == self.reference:
             return x
-        op = self._operator(j, compute_dtype(x.dtype))
-        return op.crop(self._sampling(j, op.margins).forward(x.to(op.kernels.dtype))).to(x.dtype)
+        cd = compute_dtype(x.dtype)
+        op = self._operator(j, cd)
+        return op.crop(self._sampling(j, op.margins).forward(x.to(cd))).to(x.dtype)
 
     def _operator(self, j: int, dtype: torch.dtype) -> FieldOperator:
         """Frame ``j``'s field as one engine operator per compute dtype, built once (its kernel spectra cached)."""
@@ -344,10 +346,9 @@ class _Bilinear:
     def __init__(self, coords: torch.Tensor, size: Tuple[int, int], out_size: Optional[Tuple[int, int]] = None):
         h, w = size
         self._grids = {}
-        flat = coords
-        x0, y0 = torch.floor(flat[:, 0]), torch.floor(flat[:, 1])
+        x0, y0 = torch.floor(coords[:, 0]), torch.floor(coords[:, 1])
         self.size, self.out_size = (h, w), tuple(out_size or size)
-        self.fraction = (flat[:, 0] - x0, flat[:, 1] - y0)  # float64, (H' W',) each
+        self.fraction = (coords[:, 0] - x0, coords[:, 1] - y0)  # float64, (H' W',) each
         self.corner = (x0.clamp(-2, w + 1).to(torch.int32), y0.clamp(-2, h + 1).to(torch.int32))
 
     def _grid(self, dtype) -> torch.Tensor:
