@@ -135,28 +135,28 @@ class BurstViews:
         motion = Motion(log, camera, (a, b))
         h, w = camera.image_size
         rows = np.arange(h, dtype=np.float64)
+        orient = {j: motion.orientations(self.starts[j] + camera.time_offset + camera.row_delay(rows)) for j in wanted}
+        centre = torch.tensor([[(w - 1) / 2, (h - 1) / 2]], dtype=torch.float64)
         self._views = {}
         for j in wanted:
-            orient = motion.orientations(self.starts[j] + camera.time_offset + camera.row_delay(rows))
             fld = psf_field(log, camera, (float(self.starts[j]), float(self.starts[j]) + self.exposure_time), grid=grid,
                             motion=motion)
-            self._views[j] = FrameView(j, orient, fld, fld.meta["max_displacement_px"], 0.0, torch.eye(3, dtype=torch.float64))
-        centre = torch.tensor([[(w - 1) / 2, (h - 1) / 2]], dtype=torch.float64)
-        for j in wanted:
-            moved = self._carry(centre, self.reference, j)
-            self._views[j] = replace(self._views[j], motion_px=float((moved - centre).norm()))
+            moved = self._carry(centre, orient[self.reference], orient[j])
+            self._views[j] = FrameView(j, orient[j], fld, fld.meta["max_displacement_px"], float((moved - centre).norm()),
+                                       torch.eye(3, dtype=torch.float64))
         self._ops, self._visible, self._samplers = {}, {}, {}
 
-    def _carry(self, uv: torch.Tensor, a: int, b: int, rows: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def _carry(self, uv: torch.Tensor, orient_a: np.ndarray, orient_b: np.ndarray,
+               rows: Optional[torch.Tensor] = None) -> torch.Tensor:
         """``(n, 2)``: where frame ``b`` saw the rays that frame ``a`` saw at pixels ``uv`` ``(n, 2)``
-        float64, ``a`` at the times of ``rows`` ``(n,)`` (default: ``uv``'s own rows) and ``b`` at
-        the point's own row (:data:`ROW_ITERATIONS` fixed-point steps from ``a``'s row)."""
+        float64, given each frame's per-row orientations ``(H, 3, 3)``: ``a`` at the times of
+        ``rows`` ``(n,)`` (default: ``uv``'s own rows) and ``b`` at the point's own row
+        (:data:`ROW_ITERATIONS` fixed-point steps from ``a``'s row)."""
         kmat = torch.from_numpy(self.camera.K)
         rows = uv[:, 1] if rows is None else rows
         x = torch.cat([uv, torch.ones_like(uv[:, :1])], dim=1)
-        ray = torch.einsum("nij,nj->ni", _at_rows(torch.from_numpy(self.view(a).orientations), rows),
-                           torch.linalg.solve(kmat, x.T).T)
-        to_b = kmat @ torch.from_numpy(self.view(b).orientations).transpose(-1, -2)  # (H, 3, 3): a ray to b's pixel
+        ray = torch.einsum("nij,nj->ni", _at_rows(torch.from_numpy(orient_a), rows), torch.linalg.solve(kmat, x.T).T)
+        to_b = kmat @ torch.from_numpy(orient_b).transpose(-1, -2)  # (H, 3, 3): a ray to b's pixel
         s = rows
         for _ in range(ROW_ITERATIONS + 1):
             q = torch.einsum("nij,nj->ni", _at_rows(to_b, s), ray)
@@ -177,7 +177,8 @@ class BurstViews:
         uc = torch.linspace(-left, w - 1 + right, max(2, math.ceil((ww - 1) / SOURCE_STEP) + 1), dtype=torch.float64)
         vv, uu = torch.meshgrid(vc, uc, indexing="ij")
         x = torch.stack([uu.reshape(-1), vv.reshape(-1), torch.ones(uu.numel(), dtype=torch.float64)], dim=1) @ cinv.T
-        coarse = self._carry(x[:, :2] / x[:, 2:3], j, self.reference, rows=vv.reshape(-1))
+        coarse = self._carry(x[:, :2] / x[:, 2:3], self.view(j).orientations, self.view(self.reference).orientations,
+                             rows=vv.reshape(-1))
         fine = F.interpolate(coarse.T.reshape(1, 2, vc.numel(), uc.numel()), size=(hh, ww), mode="bilinear", align_corners=True)
         return fine[0].reshape(2, -1).T
 
@@ -334,7 +335,7 @@ class _Bilinear:
     Args:
         coords: ``(H' W', 2)`` float64, where each output pixel (row-major) reads the input, ``(u, v)`` pixels.
         size: ``(H, W)`` of the input.
-        out_size: ``(H', W')`` of the output (default: ``size``).
+        out_size: ``(H', W')`` of the output.
 
     Sampling reads ``x`` at those points with the four neighbours'
     bilinear weights, zero outside the input (``grid_sample``'s ``zeros`` with ``align_corners=True``,
@@ -343,11 +344,11 @@ class _Bilinear:
     <x, adjoint(y)>`` to the rounding of the weights in the input's dtype.
     """
 
-    def __init__(self, coords: torch.Tensor, size: Tuple[int, int], out_size: Optional[Tuple[int, int]] = None):
+    def __init__(self, coords: torch.Tensor, size: Tuple[int, int], out_size: Tuple[int, int]):
         h, w = size
         self._grids = {}
         x0, y0 = torch.floor(coords[:, 0]), torch.floor(coords[:, 1])
-        self.size, self.out_size = (h, w), tuple(out_size or size)
+        self.size, self.out_size = (h, w), tuple(out_size)
         self.fraction = (coords[:, 0] - x0, coords[:, 1] - y0)  # float64, (H' W',) each
         self.corner = (x0.clamp(-2, w + 1).to(torch.int32), y0.clamp(-2, h + 1).to(torch.int32))
 
