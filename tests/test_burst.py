@@ -2,12 +2,15 @@
 
 import numpy as np
 import pytest
+import torch
+import torch.nn.functional as F
 
 import torchdeblur as td
 from _bursts import shaken_burst
 from torchdeblur.cli import main
 from torchdeblur.errors import InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.forward.views import BurstViews
+from torchdeblur.photo.regularisation import REGULARISERS, effective_noise
 from torchdeblur.pipeline.burst import restore_burst
 
 EXPOSURE = 0.04
@@ -35,7 +38,7 @@ def test_the_burst_restores_better_than_its_reference_alone(burst):
                  for n in (10, 20, 30, 50))  # the single frame at its best iteration count
     res = restore_burst(frames, log, cam, frame_times=TIMES, exposure_time=EXPOSURE, reference=1, num_iter=20)
     assert res.frames == [1, 0, 2] and res.image.shape == frames[1].shape
-    assert _psnr(res.image, truth) > single + 0.5, (_psnr(res.image, truth), single)  # measured 30.65 against 27.85 dB
+    assert _psnr(res.image, truth) > single + 0.5, (_psnr(res.image, truth), single)  # measured 30.74 against 27.82 dB
     assert "reference" in str(res) and all(0 < w <= 1 for w in res.weights.values())
 
 
@@ -62,7 +65,7 @@ def test_a_frame_with_a_wrong_time_stamp_loses_its_weight(burst):
     wrong[2] += 0.01  # 10 ms off
     good = restore_burst(frames, log, cam, frame_times=TIMES, exposure_time=EXPOSURE, reference=1, num_iter=20)
     bad = restore_burst(frames, log, cam, frame_times=wrong, exposure_time=EXPOSURE, reference=1, num_iter=20)
-    assert bad.weights[2] < good.weights[2]  # measured 0.980 against 0.992; 27.96 dB against 30.65 (single 27.85)
+    assert bad.weights[2] < good.weights[2]  # measured 0.991 against 0.995; 28.04 dB against 30.74 (single 27.82)
 
 
 @pytest.mark.parametrize("change, error, match", [
@@ -104,3 +107,50 @@ def test_cli_restores_a_burst(burst, tmp_path, capsys):
     rc = main(["deblur", paths[0], "--imu", str(imu), "--camera", str(prof), "--frame-times", str(tmp_path / "times.txt"),
                "--exposure-start", "0.5", "-o", str(tmp_path / "one.png")])
     assert rc == 2 and "are for a burst" in capsys.readouterr().err
+
+
+def test_the_prior_follows_the_effective_noise(burst):
+    """The weight is the single photo's rule from the reference's effective noise (its measured
+    noise and the PSFs' uncertainty): a real phone's processed frames can measure no noise at all
+    (the iPhone video's read 0.00/255, which gave no prior), an uncertain PSF still asks for one."""
+    log, cam, frames, _ = burst
+    field = td.psf_field(log, cam, (TIMES[1], TIMES[1] + EXPOSURE), grid=(3, 4))
+    smooth = F.avg_pool2d(frames, 5, stride=1, padding=2, count_include_pad=False)  # the fine band (the noise) gone
+    chosen = {}
+    for name, data in (("noisy", frames), ("smooth", smooth)):
+        for u in (0.0, 0.2):
+            res = restore_burst(data, log, cam, frame_times=TIMES, exposure_time=EXPOSURE, reference=1, num_iter=1,
+                                psf_uncertainty=u)
+            prior = next(d for d in res.decisions if d.name == "prior")
+            eff = effective_noise(data[1:2], field, u, "off")[0]
+            chosen[name, u] = float(prior.choice.split()[1])
+            expected = REGULARISERS["richardson_lucy"](float(eff))["weight"]
+            assert chosen[name, u] == pytest.approx(expected, rel=0.02, abs=1e-4), prior  # the views' own field
+    assert chosen["smooth", 0.0] < 0.5 * chosen["noisy", 0.0], chosen
+    assert chosen["smooth", 0.2] > chosen["noisy", 0.0] and chosen["noisy", 0.2] > chosen["noisy", 0.0]
+
+
+def test_a_coarse_estimate_carries_its_margins_to_the_finer_level(burst):
+    """The coarse start's estimate, on its extended domain, resampled onto the next level's: a ramp
+    in the frame's own coordinates (the fraction of its width and height) stays that ramp, in the
+    margins too, wherever the finer domain lies inside the coarser one (bilinear is exact on a
+    linear function)."""
+    from torchdeblur.pipeline.burst import _resampled
+
+    log, cam, _, _ = burst
+    coarse, fine = (BurstViews(log, cam.resized(size), TIMES, EXPOSURE, 1, grid=(2, 2), extended=True)
+                    for size in ((48, 64), (96, 128)))
+    assert sum(coarse.margins) > 0 and sum(fine.margins) > 0
+
+    def ramp(views):
+        (h, w), (top, _, left, _) = views.camera.image_size, views.margins
+        v = (torch.arange(views.domain[0], dtype=torch.float64) - top + 0.5) / h
+        u = (torch.arange(views.domain[1], dtype=torch.float64) - left + 0.5) / w
+        return torch.stack(torch.broadcast_tensors(u[None, :], v[:, None]))[None]  # (1, 2, H', W'): u, v
+
+    src, want = ramp(coarse), ramp(fine)
+    got = _resampled(src, coarse, fine)
+    inside = ((want[:, 0] >= src[:, 0].min()) & (want[:, 0] <= src[:, 0].max())
+              & (want[:, 1] >= src[:, 1].min()) & (want[:, 1] <= src[:, 1].max()))[:, None].expand_as(want)
+    assert got.shape == want.shape and inside.float().mean() > 0.9
+    torch.testing.assert_close(got[inside], want[inside], rtol=0, atol=1e-12)

@@ -10,6 +10,7 @@ import torchdeblur as td
 from _bursts import shaken_burst
 from torchdeblur.errors import InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.evaluation.consistency import ConsistencyScorer
+from torchdeblur.forward.engine import FieldOperator
 from torchdeblur.forward.views import BurstViews
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -43,15 +44,38 @@ def test_the_views_carry_the_reference_to_each_frame(burst):
         torch.testing.assert_close(expect[:2] / expect[2], torch.tensor([u, v], dtype=torch.float64), rtol=0, atol=0.01)
 
 
-def test_the_views_adjoint_is_exact(burst):
+@pytest.mark.parametrize("extended", [False, True])
+@pytest.mark.parametrize("j", [1, 3])
+def test_the_views_adjoint_is_exact(burst, extended, j):
     log, cam, _, _ = burst
-    views = BurstViews(log, cam, TIMES, EXPOSURE, reference=1, grid=(2, 3))
+    views = BurstViews(log, cam, TIMES, EXPOSURE, reference=1, grid=(2, 3), extended=extended)
+    assert (views.domain != SIZE) == extended
     g = torch.Generator().manual_seed(0)
-    x = torch.rand(1, 2, *SIZE, generator=g, dtype=torch.float64)
+    x = torch.rand(1, 2, *views.domain, generator=g, dtype=torch.float64)
     y = torch.rand(1, 2, *SIZE, generator=g, dtype=torch.float64)
-    lhs = float((views.forward(x, 3) * y).sum())
-    rhs = float((x * views.adjoint(y, 3)).sum())
+    lhs = float((views.forward(x, j) * y).sum())
+    rhs = float((x * views.adjoint(y, j)).sum())
     assert abs(lhs - rhs) <= 1e-10 * abs(lhs)
+
+
+def test_the_extended_reference_image_is_the_frames_blur_domain(burst):
+    """``extended``: the reference image reaches as far beyond its frame as its kernels read, so
+    the reference's own view is the field's blur of that whole domain, and a neighbour reads the
+    same scene point there as from a frame-sized image (shifted by the margins)."""
+    log, cam, _, _ = burst
+    plain = BurstViews(log, cam, TIMES, EXPOSURE, reference=1, grid=(2, 3))
+    views = BurstViews(log, cam, TIMES, EXPOSURE, reference=1, grid=(2, 3), extended=True)
+    top, bottom, left, right = views.margins
+    assert sum(views.margins) > 0 and views.domain == (SIZE[0] + top + bottom, SIZE[1] + left + right)
+    g = torch.Generator().manual_seed(2)
+    x = torch.rand(1, 1, *views.domain, generator=g, dtype=torch.float64)
+    op = FieldOperator(views.view(1).field.kernels[None].to(torch.float64), SIZE, dtype=torch.float64)
+    torch.testing.assert_close(views.forward(x, 1), op.forward(x))
+    frame = x[..., top:top + SIZE[0], left:left + SIZE[1]]
+    torch.testing.assert_close(views.crop(x), frame)
+    torch.testing.assert_close(views.warp(x, 3) * plain.warp(torch.ones_like(frame), 3).eq(1), plain.warp(frame, 3)
+                               * plain.warp(torch.ones_like(frame), 3).eq(1))
+    assert float(views.visible(3).mean()) > float(plain.visible(3).mean())  # more of frame 3 is predicted
 
 
 def test_a_frame_of_a_few_rows_builds_its_views(burst):

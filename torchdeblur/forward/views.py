@@ -56,6 +56,10 @@ SOURCE_STEP = 8
 """Spacing, pixels, of the grid on which the warp's source points are computed exactly; bilinear
 between them they stayed within 0.004 px of exact at 1920 x 1080 with 100-250 px of blur (the real
 shake of the burst study), and a 12 MP frame's map takes 0.4 s where every pixel's took 11 s."""
+ADJOINT_CHUNK = 2**20
+"""Points at a time where the warp is built and where its transpose scatters: their float64 and
+int64 temporaries, several per point, are then tens of MB where a 12 MP frame's 13 M points at once
+made GBs (with the in-place burst loop, the 12 MP 3-frame CLI restore peaked at 5.2 GiB, 8.1 before)."""
 ALIGN_LEVELS = 4
 """Pyramid levels (halvings) of the warp correction's Gauss-Newton, coarse to fine."""
 ALIGN_STEPS = 12
@@ -104,6 +108,16 @@ class BurstViews:
             (default) or the exposure's middle (video timestamps often do).
         grid: ``(gh, gw)`` of each frame's PSF field.
         frames: indices to build (default: every frame); the others are left out.
+        extended: the reference image reaches beyond the reference's pixels by the margins its
+            own kernels read (:attr:`margins`, the masked border model of the single photo's
+            solvers: light from beyond the frame's edge is estimated, not guessed); ``False``
+            (default): the reference image is the frame's size, its edge replicated in its own blur.
+
+    Attributes:
+        margins: ``(top, bottom, left, right)`` pixels of the reference image beyond the
+            reference's pixels (zero unless ``extended``).
+        domain: ``(H', W')`` of the reference image every method takes: the frame's size plus
+            :attr:`margins`.
 
     Raises:
         InputValueError, ShapeError: malformed times, exposure, reference (named).
@@ -120,7 +134,7 @@ class BurstViews:
     """
 
     def __init__(self, log, camera, frame_times, exposure_time: float, reference: int, *, frame_times_at: str = "start",
-                 grid: Tuple[int, int] = (4, 6), frames: Optional[Sequence[int]] = None):
+                 grid: Tuple[int, int] = (4, 6), frames: Optional[Sequence[int]] = None, extended: bool = False):
         t = as_float64_array(frame_times, "frame_times", ndim=1)
         if t.size < 2:
             raise InputValueError(f"`frame_times` must hold at least two frames (a burst), got {t.size}")
@@ -145,6 +159,9 @@ class BurstViews:
             self._views[j] = FrameView(j, orient[j], fld, fld.meta["max_displacement_px"], float((moved - centre).norm()),
                                        torch.eye(3, dtype=torch.float64))
         self._ops, self._visible, self._samplers = {}, {}, {}
+        self.margins = self._operator(self.reference, torch.float32).margins if extended else (0, 0, 0, 0)
+        top, bottom, left, right = self.margins
+        self.domain = (h + top + bottom, w + left + right)
 
     def _carry(self, uv: torch.Tensor, orient_a: np.ndarray, orient_b: np.ndarray,
                rows: Optional[torch.Tensor] = None) -> torch.Tensor:
@@ -169,6 +186,11 @@ class BurstViews:
         ``(top, bottom, left, right)`` (row-major, ``H' = H + top + bottom``) reads the reference,
         its correction applied first: exact on a grid of :data:`SOURCE_STEP` pixels, bilinear
         between (the map is smooth: a rotation's perspective and the rows' times)."""
+        coarse, size = self._coarse_source(j, margins)
+        return _rows_of(coarse, size, (0, size[0]))
+
+    def _coarse_source(self, j: int, margins: Tuple[int, int, int, int]) -> Tuple[torch.Tensor, Tuple[int, int]]:
+        """``(2, nv, nu)`` float64, :meth:`_source` on its grid of :data:`SOURCE_STEP` pixels, and ``(H', W')``."""
         h, w = self.camera.image_size
         top, bottom, left, right = margins
         hh, ww = h + top + bottom, w + left + right
@@ -179,8 +201,7 @@ class BurstViews:
         x = torch.stack([uu.reshape(-1), vv.reshape(-1), torch.ones(uu.numel(), dtype=torch.float64)], dim=1) @ cinv.T
         coarse = self._carry(x[:, :2] / x[:, 2:3], self.view(j).orientations, self.view(self.reference).orientations,
                              rows=vv.reshape(-1))
-        fine = F.interpolate(coarse.T.reshape(1, 2, vc.numel(), uc.numel()), size=(hh, ww), mode="bilinear", align_corners=True)
-        return fine[0].reshape(2, -1).T
+        return coarse.T.reshape(2, vc.numel(), uc.numel()), (hh, ww)
 
     # ----- what it holds -----
 
@@ -212,20 +233,38 @@ class BurstViews:
 
     # ----- the operator -----
 
+    def pad(self, x: torch.Tensor) -> torch.Tensor:
+        """A reference-sized image ``(B, C, H, W)`` on :attr:`domain`, its edge replicated into the margins."""
+        top, bottom, left, right = self.margins
+        return F.pad(x, (left, right, top, bottom), mode="replicate") if any(self.margins) else x
+
+    def crop(self, x: torch.Tensor) -> torch.Tensor:
+        """The reference's pixels ``(B, C, H, W)`` of an image on :attr:`domain`."""
+        top, _, left, _ = self.margins
+        h, w = self.camera.image_size
+        return x[..., top:top + h, left:left + w]
+
     def _sampling(self, j: int, margins: Tuple[int, int, int, int]) -> _Bilinear:
         """Where each pixel of frame ``j``'s blur domain (its pixels and its kernels' ``margins``)
-        reads the reference; kept per frame until its warp changes."""
+        reads the reference image (on :attr:`domain`); kept per frame until its warp changes."""
         if j not in self._samplers:
             top, bottom, left, right = margins
             h, w = self.camera.image_size
-            self._samplers[j] = _Bilinear(self._source(j, margins), (h, w), (h + top + bottom, w + left + right))
+            hh, ww = h + top + bottom, w + left + right
+            shift = torch.tensor([self.margins[2], self.margins[0]], dtype=torch.float64)
+            coarse, _ = self._coarse_source(j, margins)
+            step = max(1, ADJOINT_CHUNK // ww)  # rows at a time: the float64 map of a 12 MP frame at once is 0.2 GB a copy
+            parts = [_Bilinear.points(_rows_of(coarse, (hh, ww), (r, min(r + step, hh))) + shift, self.domain)
+                     for r in range(0, hh, step)]
+            self._samplers[j] = _Bilinear(*(torch.cat(z) for z in zip(*parts)), size=self.domain, out_size=(hh, ww))
         return self._samplers[j]
 
     def warp(self, x: torch.Tensor, j: int) -> torch.Tensor:
-        """``(B, C, H, W)``: the reference image ``x`` carried to frame ``j``'s viewpoint, on frame
-        ``j``'s pixels (zero outside the reference's view); the reference itself is the identity."""
+        """``(B, C, H, W)``: the reference image ``x`` (on :attr:`domain`) carried to frame ``j``'s
+        viewpoint, on frame ``j``'s pixels (zero outside the reference image); the reference itself
+        is its own pixels."""
         if j == self.reference:
-            return x
+            return self.crop(x)
         cd = compute_dtype(x.dtype)
         op = self._operator(j, cd)
         return op.crop(self._sampling(j, op.margins).forward(x.to(cd))).to(x.dtype)
@@ -256,32 +295,38 @@ class BurstViews:
         onto frame ``j``'s blur domain, its pixels and the margins its kernels read beyond them, so
         that what the reference saw past frame ``j``'s edge blurs in (replicating frame ``j``'s edge
         there put 20 dB errors within a blur length of it on a 300 px pan); the reference itself
-        is its own blur."""
-        if j == self.reference:
-            return self.blur(x, j)
+        is its own blur (of its margins, where ``extended``; else of its replicated edge).
+
+        ``x``: ``(B, C, H', W')`` on :attr:`domain`; returns ``(B, C, H, W)`` on frame ``j``'s pixels."""
         cd = compute_dtype(x.dtype)
         op = self._operator(j, cd)
+        if j == self.reference:
+            return op.forward(x.to(cd)).to(x.dtype) if any(self.margins) else self.blur(x, j)
         return op.forward(self._sampling(j, op.margins).forward(x.to(cd))).to(x.dtype)
 
     def adjoint(self, y: torch.Tensor, j: int) -> torch.Tensor:
-        """``A_j^T y``, exact."""
-        if j == self.reference:
-            return self.blur_adjoint(y, j)
+        """``A_j^T y``, exact: ``(B, C, H, W)`` on frame ``j``'s pixels to :attr:`domain`."""
         cd = compute_dtype(y.dtype)
         op = self._operator(j, cd)
+        if j == self.reference:
+            return op.adjoint(y.to(cd)).to(y.dtype) if any(self.margins) else self.blur_adjoint(y, j)
         return self._sampling(j, op.margins).adjoint(op.adjoint(y.to(cd))).to(y.dtype)
 
     def visible(self, j: int, dtype=torch.float32) -> torch.Tensor:
-        """``(1, 1, H, W)``: 1 where all of frame ``j``'s blur at a pixel comes from inside the reference's view.
+        """``(1, 1, H, W)``: 1 where all of frame ``j``'s blur at a pixel comes from inside the reference image.
 
         :meth:`forward` of ones over the blur of ones: the field's blur of a constant image is
         not quite constant where the kernels change from cell to cell (a few percent for long blur).
         """
         if j not in self._visible:
             h, w = self.camera.image_size
-            ones = torch.ones(1, 1, h, w)
-            self._visible[j] = self.forward(ones, j) > (1 - 1e-3) * self.blur(ones, j)
+            self._visible[j] = self.forward(torch.ones(1, 1, *self.domain), j) > (1 - 1e-3) * self.blur(torch.ones(1, 1, h, w), j)
         return self._visible[j].to(dtype)
+
+    def release(self, j: int) -> None:
+        """Drop frame ``j``'s cached warp (rebuilt when next used): a caller that moves on to a
+        :meth:`corrected` copy lets the uncorrected one go."""
+        self._samplers.pop(j, None)
 
     # ----- what the frames say -----
 
@@ -320,11 +365,11 @@ class BurstViews:
         for j in self.frames:
             if j == k:
                 continue
-            a = self.forward(grey[k:k + 1], j)
+            a = self.forward(self.pad(grey[k:k + 1]), j)
             b = self.blur(grey[j:j + 1], k)
             use = self.visible(j)
             if valid is not None:
-                use = use * valid[j:j + 1] * (self.warp(valid[k:k + 1].to(torch.float32), j) > 0.999)
+                use = use * valid[j:j + 1] * (self.warp(self.pad(valid[k:k + 1].to(torch.float32)), j) > 0.999)
             out = out.corrected(j, _affine_alignment(a, b, use)) or out
         return out
 
@@ -333,7 +378,8 @@ class _Bilinear:
     """Bilinear sampling of an image at fixed points, and its exact transpose.
 
     Args:
-        coords: ``(H' W', 2)`` float64, where each output pixel (row-major) reads the input, ``(u, v)`` pixels.
+        fx, fy, x0, y0: ``(H' W',)`` each, where each output pixel (row-major) reads the input:
+            the fractions (float32) and the corners (int32) of :meth:`points`.
         size: ``(H, W)`` of the input.
         out_size: ``(H', W')`` of the output.
 
@@ -344,22 +390,34 @@ class _Bilinear:
     <x, adjoint(y)>`` to the rounding of the weights in the input's dtype.
     """
 
-    def __init__(self, coords: torch.Tensor, size: Tuple[int, int], out_size: Tuple[int, int]):
-        h, w = size
+    def __init__(self, fx: torch.Tensor, fy: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, *, size: Tuple[int, int],
+                 out_size: Tuple[int, int]):
         self._grids = {}
+        self.size, self.out_size = tuple(size), tuple(out_size)
+        self.fraction, self.corner = (fx, fy), (x0, y0)
+
+    @staticmethod
+    def points(coords: torch.Tensor, size: Tuple[int, int]) -> tuple:
+        """``(fx, fy, x0, y0)`` of points ``coords`` ``(n, 2)`` float64 ``(u, v)`` pixels in an input
+        of ``size`` ``(H, W)``: the fractions float32 (the points are these in every dtype, so the
+        transpose stays exact) and the corners int32."""
+        h, w = size
         x0, y0 = torch.floor(coords[:, 0]), torch.floor(coords[:, 1])
-        self.size, self.out_size = (h, w), tuple(out_size)
-        self.fraction = (coords[:, 0] - x0, coords[:, 1] - y0)  # float64, (H' W',) each
-        self.corner = (x0.clamp(-2, w + 1).to(torch.int32), y0.clamp(-2, h + 1).to(torch.int32))
+        return ((coords[:, 0] - x0).to(torch.float32), (coords[:, 1] - y0).to(torch.float32),
+                x0.clamp(-2, w + 1).to(torch.int32), y0.clamp(-2, h + 1).to(torch.int32))
 
     def _grid(self, dtype) -> torch.Tensor:
-        """``(1, H', W', 2)`` ``grid_sample``'s normalised coordinates in ``dtype`` (kept for the dtype in use)."""
+        """``(1, H', W', 2)`` ``grid_sample``'s normalised coordinates in ``dtype`` (kept for the dtype
+        in use), :data:`ADJOINT_CHUNK` points at a time."""
         if dtype not in self._grids:
             h, w = self.size
-            u = self.corner[0].to(torch.float64) + self.fraction[0]  # the sampling points again, exactly
-            v = self.corner[1].to(torch.float64) + self.fraction[1]
-            self._grids = {dtype: torch.stack([u * (2.0 / max(w - 1, 1)) - 1.0, v * (2.0 / max(h - 1, 1)) - 1.0],
-                                              dim=-1).view(1, *self.out_size, 2).to(dtype)}
+            grid = torch.empty(self.corner[0].numel(), 2, dtype=dtype)
+            for lo in range(0, grid.shape[0], ADJOINT_CHUNK):
+                part = slice(lo, lo + ADJOINT_CHUNK)
+                for axis, n in ((0, w), (1, h)):  # the sampling points again, exactly
+                    at = self.corner[axis][part].to(torch.float64) + self.fraction[axis][part]
+                    grid[part, axis] = at * (2.0 / max(n - 1, 1)) - 1.0
+            self._grids = {dtype: grid.view(1, *self.out_size, 2)}
         return self._grids[dtype]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -368,20 +426,33 @@ class _Bilinear:
         return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
 
     def adjoint(self, y: torch.Tensor) -> torch.Tensor:
-        """``(B, C, H', W') -> (B, C, H, W)``."""
+        """``(B, C, H', W') -> (B, C, H, W)``, :data:`ADJOINT_CHUNK` points at a time."""
         b, c = y.shape[:2]
         h, w = self.size
         flat = y.reshape(b * c, -1)
         out = flat.new_zeros(b * c, h * w)
-        fx, fy = (f.to(y.dtype) for f in self.fraction)
-        x0, y0 = (z.to(torch.int64) for z in self.corner)
-        for dy, wy in ((0, 1 - fy), (1, fy)):
-            for dx, wx in ((0, 1 - fx), (1, fx)):
-                xi, yi = x0 + dx, y0 + dy
-                inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
-                idx = torch.where(inside, yi * w + xi, 0)
-                out.scatter_add_(1, idx[None].expand(b * c, -1), flat * torch.where(inside, wx * wy, 0))
+        for lo in range(0, flat.shape[1], ADJOINT_CHUNK):
+            part = slice(lo, lo + ADJOINT_CHUNK)
+            fx, fy = (f[part].to(y.dtype) for f in self.fraction)
+            x0, y0 = (z[part].to(torch.int64) for z in self.corner)
+            values = flat[:, part]
+            for dy, wy in ((0, 1 - fy), (1, fy)):
+                for dx, wx in ((0, 1 - fx), (1, fx)):
+                    xi, yi = x0 + dx, y0 + dy
+                    inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
+                    idx = torch.where(inside, yi * w + xi, 0)
+                    out.scatter_add_(1, idx[None].expand(b * c, -1), values * torch.where(inside, wx * wy, 0))
         return out.view(b, c, h, w)
+
+
+def _rows_of(coarse: torch.Tensor, size: Tuple[int, int], rows: Tuple[int, int]) -> torch.Tensor:
+    """``(n W', 2)``: rows ``rows = (r0, r1)`` (``n = r1 - r0``) of the ``(2, nv, nu)`` map ``coarse``
+    resampled bilinearly onto ``size = (H', W')`` (corners aligned), row-major: along the rows, then along each row."""
+    (hh, ww), (r0, r1) = size, rows
+    pos = torch.arange(r0, r1, dtype=torch.float64) * ((coarse.shape[1] - 1) / max(hh - 1, 1))
+    i0 = pos.floor().long().clamp(0, coarse.shape[1] - 2)
+    band = torch.lerp(coarse[:, i0], coarse[:, i0 + 1], (pos - i0)[None, :, None])  # (2, n, nu)
+    return F.interpolate(band[None], size=(r1 - r0, ww), mode="bilinear", align_corners=True)[0].reshape(2, -1).T
 
 
 def _at_rows(table: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:

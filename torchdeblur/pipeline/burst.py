@@ -2,9 +2,13 @@
 
 The latent image ``x`` of the reference frame ``k`` (its viewpoint, its rows' times) makes every
 frame ``j`` as ``y_j ~ g_j A_j x`` (:class:`~torchdeblur.forward.views.BurstViews`: the warp to
-frame ``j`` per row band, then frame ``j``'s own PSF field; ``g_j`` a gain per channel, for
-exposure and white balance). Each frame's blur has zeros where another's need not, and the noise
-of the frames is independent: what one frame lost, another may hold. :func:`restore_burst`
+frame ``j``, exact per pixel, then frame ``j``'s own PSF field; ``g_j`` a gain per channel, for
+exposure and white balance). ``x`` reaches beyond the reference's pixels as far as its kernels
+read (``extended`` views: the single photo's masked border, light from beyond the frame's edge
+estimated, not guessed: on the burst study's 300 px pan the frame-sized ``x``, its edge
+replicated, peaked at 18.80 dB at 10 iterations and fell after; extended it reaches 19.28 at 40
+and 19.80 at 120). Each frame's blur has zeros where another's need not, and the noise of the
+frames is independent: what one frame lost, another may hold. :func:`restore_burst`
 maximises the joint Poisson likelihood with a total-variation prior by a multi-frame
 Richardson-Lucy,
 
@@ -12,10 +16,13 @@ Richardson-Lucy,
 
 in linear light, with clipped pixels as lower bounds
 (Whyte et al. 2014). The weights ``w_j`` are 0 where frame ``j`` does not see the reference's
-view and robust elsewhere (Cauchy, from each frame's residual against its own noise level, the
+view and robust elsewhere (Cauchy, from each frame's residual against its own effective noise, the
 reference's kept at 1): a frame whose time stamp is off or that shows a moving object loses
-weight where it disagrees. The prior's weight is the single photo's (from the measured noise,
-:mod:`~torchdeblur.photo.regularisation`); more frames mean more data against the same prior.
+weight where it disagrees. The prior's weight is the single photo's (from the effective noise, the
+measured noise with the PSFs' uncertainty, :mod:`~torchdeblur.photo.regularisation`); more frames
+mean more data against the same prior. ``accelerate`` extrapolates the iterates (Biggs and Andrews
+1997, as :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy`, the total-variation
+step's chatter damped).
 
 References:
     F. Sroubek, P. Milanfar, "Robust multichannel blind
@@ -35,24 +42,27 @@ import torch
 import torch.nn.functional as F
 
 from .._check import check_int, check_positive
-from ..deconv.richardson_lucy import COARSE_ITER, COARSEST_ITER, auto_levels, total_variation_curvature
+from ..deconv.richardson_lucy import (ACCELERATE_TV_DAMPING, COARSE_ITER, COARSEST_ITER, _extrapolated, auto_levels,
+                                      total_variation_curvature)
 from ..deconv.saturation import saturation_mask
-from ..deconv.weights import noise_level
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from ..forward.views import BurstViews, _affine_alignment as _align, _check_reference
 from ..photo.color import linear_to_srgb, resolve_linear, srgb_to_linear
 from ..photo.io import read_burst
-from ..photo.regularisation import REGULARISERS
+from ..photo.regularisation import PSF_UNCERTAINTY, REGULARISERS, effective_noise
 from .plan import Decision
 
 __all__ = ["BURST_ITERATIONS", "ROBUST_SCALE", "BurstRestoration", "restore_burst"]
 
 BURST_ITERATIONS = 30
-"""Multi-frame Richardson-Lucy iterations by default. Extrapolated as Biggs and Andrews (1997), the
-same bursts measured 0.5 dB worse at 20-30 iterations (28.11 against 28.58 dB on a 3-frame 360 x 480
-hand-shake burst): the total-variation step flips back and forth, and the extrapolation follows it."""
+"""Multi-frame Richardson-Lucy iterations by default, not extrapolated (``accelerate=False``).
+Extrapolated, the burst study's 1080 x 1920 bursts (``scripts/burst_study.py``'s setting, the
+noise-only prior) reach the plain update's PSNR at 200 iterations in 40 on a steady pan (3 frames,
+300 px of blur alike: 20.06 dB at 40, plain 19.28 at 40 and 20.06 at 200) but overshoot where the
+frames' blurs differ (3-frame hand shake: 23.44 dB at 10, 22.61 at 20, 20.71 at 40)."""
 ROBUST_SCALE = 6.0
-"""Residual, in multiples of a frame's own noise level, at which its Cauchy weight is one half."""
+"""Residual, in multiples of a frame's own effective noise (its measured noise and the PSFs' uncertainty), at
+which its Cauchy weight is one half."""
 ROBUST_FROM = 8
 """Iterations before the robust weights are first computed (the estimate must predict something first)."""
 ROBUST_EVERY = 4
@@ -101,8 +111,9 @@ def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, reference: Optional[int] = None,
                   frame_times_at: str = "start", linear="auto", num_iter: int = BURST_ITERATIONS,
-                  weight: Optional[float] = None, max_frames: Optional[int] = None, time_budget: Optional[float] = None,
-                  robust: bool = True, grid=(3, 4), levels="auto", callback=None) -> BurstRestoration:
+                  weight: Optional[float] = None, psf_uncertainty: float = PSF_UNCERTAINTY,
+                  max_frames: Optional[int] = None, time_budget: Optional[float] = None, robust: bool = True,
+                  grid=(3, 4), levels="auto", accelerate: bool = False, callback=None) -> BurstRestoration:
     """One sharp frame (the reference's viewpoint and row times) from N blurred frames of a burst.
 
     Args:
@@ -120,13 +131,21 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
             linear), ``True`` or ``False``.
         num_iter: iterations of the multi-frame Richardson-Lucy.
         weight: the total-variation weight; ``None`` = the single photo's rule from the
-            reference's measured noise (:data:`~torchdeblur.photo.regularisation.REGULARISERS`).
+            reference's effective noise (its measured noise and ``psf_uncertainty``,
+            :func:`~torchdeblur.photo.regularisation.effective_noise`;
+            :data:`~torchdeblur.photo.regularisation.REGULARISERS`).
+        psf_uncertainty: the fraction by which the PSFs' length may be off (the photo's default:
+            calibrated gyros are commonly 20% off); ``0``: the measured noise alone (true PSFs).
+            A real phone's processed frames can measure no noise at all (the iPhone video's
+            read 0.00/255, which gave no prior).
         max_frames: use at most this many frames, the nearest in time to the reference first.
         time_budget: seconds for the iterations by the estimate of the first one; frames beyond
             it (the farthest first) are left out, with a decision saying so. ``None``: no limit.
         robust: Cauchy weights per pixel (a frame that disagrees loses weight where it
             disagrees); ``False``: every visible pixel weighs 1.
         grid: ``(gh, gw)`` of each frame's PSF field.
+        accelerate: extrapolate the iterates (Biggs and Andrews 1997; see :data:`BURST_ITERATIONS`
+            for where it pays: blurs alike, few distinct zeros, slow convergence).
         levels: coarser levels the solve starts from (each half the size of the next: the long
             blur's low frequencies converge there for a fraction of the cost); ``"auto"``: from
             the kernels' support (the single photo's rule,
@@ -158,6 +177,7 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         max_frames = check_int(max_frames, "max_frames", minimum=1)
     if time_budget is not None:
         time_budget = check_positive(time_budget, "time_budget")
+    psf_uncertainty = check_positive(psf_uncertainty, "psf_uncertainty", strict=False)
     decisions: List[Decision] = []
     covered, reasons = BurstViews.covered(log, camera, frame_times, exposure_time, frame_times_at)
     if reasons:
@@ -187,44 +207,55 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
     linearise = resolve_linear(linear, None if infos is None else infos[reference])
     used_frames = [reference] + order
     views = BurstViews(log, camera, frame_times, exposure_time, reference, frame_times_at=frame_times_at, grid=grid,
-                       frames=used_frames)
+                       frames=used_frames, extended=True)
     y = stack.to(torch.float32)
-    y = srgb_to_linear(y) if linearise else y
+    del stack
+    if linearise:  # frame by frame (each full-size copy of a burst is 0.15 GB a frame at 12 MP), in place where decoded here
+        out = y if infos is not None else torch.empty_like(y)
+        for j in range(n):
+            out[j] = srgb_to_linear(y[j])
+        y = out
     trusted = {j: saturation_mask(y[j:j + 1], "auto") for j in used_frames}  # None where nothing is clipped
     seconds["views"] = time.perf_counter() - t0
-    sigma = float(noise_level(y[reference:reference + 1]).max())
     support = max(views.view(j).field.kernel_size for j in used_frames)
     if levels == "auto":
         levels = auto_levels((support, support))
     else:
         levels = check_int(levels, "levels", minimum=0)
     if weight is None:
-        weight = REGULARISERS["richardson_lucy"](sigma)["weight"]
-        decisions.append(Decision("prior", f"TV {weight:.4f}", f"the single photo's rule from the reference's noise "
-                                  f"{sigma * 255:.2f}/255, against {len(order) + 1} frames' data"))
+        mask = trusted[reference]
+        eff, noise, psf = effective_noise(y[reference:reference + 1], views.view(reference).field, psf_uncertainty,
+                                          "off" if mask is None else mask)
+        weight = REGULARISERS["richardson_lucy"](float(eff.max()))["weight"]
+        decisions.append(Decision("prior", f"TV {weight:.4f}", (
+            f"the single photo's rule from the reference's effective noise {float(eff.max()) * 255:.2f}/255 (fine-band "
+            f"noise {float(noise.max()) * 255:.2f}/255, PSF uncertainty {psf_uncertainty:.0%} -> "
+            f"{float(psf.max()) * 255:.2f}/255), against {len(order) + 1} frames' data")))
     else:
         weight = check_positive(weight, "weight", strict=False)
         decisions.append(Decision("prior", f"TV {weight:.4f}", "given"))
     t1 = time.perf_counter()
-    init = None
+    init = last = None
     h, w = camera.image_size
     for level in range(levels, 0, -1):  # a coarse start: the long blur's low frequencies for a fraction of the cost
         size = (max(1, round(h / 2 ** level)), max(1, round(w / 2 ** level)))
         coarse = BurstViews(log, camera.resized(size), frame_times, exposure_time, reference, frame_times_at=frame_times_at,
-                            grid=grid, frames=used_frames)
+                            grid=grid, frames=used_frames, extended=True)
         yl = F.interpolate(y, size=size, mode="area")
         tl = {j: saturation_mask(yl[j:j + 1], "auto") for j in used_frames}
-        start = None if init is None else F.interpolate(init, size=size, mode="bilinear", align_corners=False)
+        start = None if init is None else _resampled(init, last, coarse)
         count = COARSEST_ITER if level == levels else COARSE_ITER
-        init = _iterate(coarse, yl, tl, reference, order, weight, count, robust, sigma, None,
+        init = _iterate(coarse, yl, tl, reference, order, weight, count, robust, psf_uncertainty, None,
                         [], None, init=start)[0]
+        last = coarse
     if levels:
         decisions.append(Decision("levels", levels, (
             f"kernels up to {support} px: started from {levels} coarser level(s) (1/{2 ** levels} to 1/2 size, "
             f"{COARSEST_ITER} iterations at the coarsest, {COARSE_ITER} at the others)")))
-        init = F.interpolate(init, size=(h, w), mode="bilinear", align_corners=False)
-    x, used, wmeans, gains = _iterate(views, y, trusted, reference, order, weight, num_iter, robust, sigma, time_budget,
-                                      decisions, callback, init=init)
+        init = _resampled(init, last, views)
+    x, used, wmeans, gains = _iterate(views, y, trusted, reference, order, weight, num_iter, robust, psf_uncertainty,
+                                      time_budget,
+                                      decisions, callback, init=init, accelerate=accelerate)
     seconds["deconvolution"] = time.perf_counter() - t1
     for j in order:
         if j not in used:
@@ -232,35 +263,38 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
     decisions.append(Decision("frames", ", ".join(map(str, used)), (
         f"{len(used)} of {n}: " + ", ".join(f"frame {j} weight {wmeans[j]:.2f}" for j in used)
         + (f"; left out: {', '.join(f'{j} ({r})' for j, r in sorted(reasons.items()))}" if reasons else ""))))
+    x = views.crop(x)
     image = (linear_to_srgb(x.clamp(0, 1)) if linearise else x)[0]
     return BurstRestoration(image=image, reference=reference, frames=used, weights=wmeans, gains=gains,
                             decisions=decisions, seconds=seconds, left_out=dict(sorted(reasons.items())))
 
 
 def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: List[int], weight: float, num_iter: int,
-             robust: bool, sigma: float, time_budget: Optional[float], decisions: list, callback,
-             init: Optional[torch.Tensor] = None):
-    """The multi-frame Richardson-Lucy loop from ``init`` (default: the reference frame); returns
-    ``(x, frames used, mean weights, gains)``."""
+             robust: bool, psf_uncertainty: float, time_budget: Optional[float], decisions: list, callback,
+             init: Optional[torch.Tensor] = None, accelerate: bool = False):
+    """The multi-frame Richardson-Lucy loop from ``init`` (on ``views.domain``; default: the
+    reference frame, its edge replicated); returns ``(x on views.domain, frames used, mean weights, gains)``."""
     eps = torch.finfo(y.dtype).eps
     frames = [k] + list(order)
     data = {j: y[j:j + 1] for j in frames}
     see = {j: views.visible(j) for j in frames}
-    w = {j: see[j].expand_as(data[j]).clone() for j in frames}
+    w = dict(see)  # one channel until the robust weights make them per channel (the reference's stay so)
     gain = {j: torch.ones(1, y.shape[1], 1, 1, dtype=y.dtype) for j in frames}
-    x = (data[k] if init is None else init).clamp_min(eps).clone()
-    noise = {j: max(float(noise_level(data[j]).max()), 1e-4) for j in frames}
+    x = (views.pad(data[k]) if init is None else init).clamp_min(eps).clone()
+    noise = {j: max(float(effective_noise(data[j], views.view(j).field, psf_uncertainty,
+                                          "off" if trusted.get(j) is None else trusted[j])[0].max()), 1e-4) for j in frames}
 
     def norm_of(fs):
         total = torch.zeros_like(x)
         for j in fs:
-            total += gain[j] * views.adjoint(w[j], j)
+            total.addcmul_(views.adjoint(w[j], j), gain[j])
         return total
 
     norm = None
+    x_prev = g1 = g2 = curv_prev = None
     for it in range(num_iter):
         start = time.perf_counter()
-        point = x
+        point = _extrapolated(x, x_prev, g1, g2) if accelerate and g2 is not None else x
         refresh = robust and it >= ROBUST_FROM and (it - ROBUST_FROM) % ROBUST_EVERY == 0
         if robust and it == ROBUST_FROM:  # the warps corrected where the estimate's prediction says so (parallax)
             views = _realigned(views, point, data, see, trusted, k, frames[1:])
@@ -275,19 +309,33 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
                     r = (data[j] - gain[j] * pred) / (ROBUST_SCALE * noise[j])
                     w[j] = m / (1.0 + r * r)
                 norm = None
-            ratio = data[j] / (gain[j] * pred).clamp_min(eps)
+            # in place on this frame's own temporaries (each 0.15 GB at 12 MP)
+            ratio = torch.div(data[j], pred.mul_(gain[j]).clamp_min_(eps), out=pred)
             if trusted.get(j) is not None:  # a clipped observation is a lower bound
                 ratio = torch.lerp(ratio.clamp_min(1.0), ratio, trusted[j])
-            step += gain[j] * views.adjoint(w[j] * ratio, j)
+            step.addcmul_(views.adjoint(ratio.mul_(w[j]), j), gain[j])
+            del pred, ratio
         if norm is None:
             norm = norm_of(frames)
-            seen = norm > eps ** 0.5 * norm.amax(dim=(-2, -1), keepdim=True)
-            norm = torch.where(seen, norm, torch.ones_like(norm))
+            norm.masked_fill_(norm <= eps ** 0.5 * norm.amax(dim=(-2, -1), keepdim=True), 1.0)  # pixels no frame sees
+            half_norm = 0.5 * norm
         step.clamp_min_(0.0)
-        denom = norm - weight * total_variation_curvature(point) if weight > 0 else norm
-        x = point * step / torch.maximum(denom, 0.5 * norm)
+        if weight > 0:
+            curv = total_variation_curvature(point)
+            if accelerate and curv_prev is not None:  # the explicit TV step's period-2 chatter averaged away
+                curv = torch.lerp(curv, curv_prev, ACCELERATE_TV_DAMPING)
+            curv_prev = curv.clone() if accelerate else None
+            denom = torch.maximum(curv.mul_(-weight).add_(norm), half_norm, out=curv)  # norm - weight curv
+            del curv
+        else:
+            denom = norm
+        new = step.mul_(point).div_(denom)
+        del step, denom
+        if accelerate:
+            g2, g1, x_prev = g1, new - point, x
+        x = new
         if callback is not None:
-            callback(it, x)
+            callback(it, views.crop(x))
         if it == 0 and time_budget is not None:
             per_frame = (time.perf_counter() - start) / len(frames)
             fit = max(1, int(time_budget / max(per_frame * num_iter, 1e-9)))
@@ -297,8 +345,22 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
                     f"would take about {per_frame * num_iter * len(frames):.0f} s > {time_budget:g} s; the farthest in time left out")))
                 frames = frames[:fit]
                 norm = None
-    means = {j: float((w[j] * see[j]).sum() / (see[j].sum() * y.shape[1]).clamp_min(1)) for j in frames}
+    means = {j: float((w[j] * see[j]).mean(dim=1).sum() / see[j].sum().clamp_min(1)) for j in frames}
     return x, frames, means, {j: gain[j].flatten().tolist() for j in frames}
+
+
+def _resampled(x: torch.Tensor, src: BurstViews, dst: BurstViews) -> torch.Tensor:
+    """An estimate on ``src.domain`` resampled onto ``dst.domain`` (the same frame at another size;
+    each margin carried with the image, bilinear, the edge repeated beyond ``src``'s)."""
+    axes = []
+    for n_dst, n_src, size_dst, size_src, before_dst, before_src in (
+            (dst.domain[1], src.domain[1], dst.camera.image_size[1], src.camera.image_size[1], dst.margins[2], src.margins[2]),
+            (dst.domain[0], src.domain[0], dst.camera.image_size[0], src.camera.image_size[0], dst.margins[0], src.margins[0])):
+        pos = (torch.arange(n_dst, dtype=torch.float64) - before_dst + 0.5) * (size_src / size_dst) - 0.5 + before_src
+        axes.append(pos * (2.0 / max(n_src - 1, 1)) - 1.0)
+    gy, gx = torch.meshgrid(axes[1], axes[0], indexing="ij")
+    grid = torch.stack([gx, gy], dim=-1)[None].to(x.dtype).expand(x.shape[0], -1, -1, -1)
+    return F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=True)
 
 
 def _realigned(views: BurstViews, x: torch.Tensor, data: dict, see: dict, trusted: dict, k: int,
@@ -320,4 +382,5 @@ def _realigned(views: BurstViews, x: torch.Tensor, data: dict, see: dict, truste
         after = float((((gain * pred2 - data[j]) ** 2) * m2).sum()) * float(m.sum()) / max(float(m2.sum()), 1.0)
         if after < (1 - REALIGN_GAIN) * before:
             out = candidate
+            views.release(j)  # the uncorrected warp is not used again (0.3 GB a frame at 12 MP)
     return out
