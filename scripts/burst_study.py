@@ -12,11 +12,17 @@ sRGB, 8 bits, JPEG 90). Two kinds of motion:
 
 The reference is the middle frame. **Single frame**: :func:`torchdeblur.deblur` with the true PSF
 field (4 x 6 cells), Richardson-Lucy with the photo's total-variation weight (from the measured
-noise) at 30, 50, 80, 120 and 200 plain iterations and at 10, 20 and 40 after the multiscale start
-of the photo default (``levels="auto"``, "+ms"), in linear light; the best of these is its row.
-**Burst**: :func:`torchdeblur.restore_burst` with the true camera (its coarse start by default) at
-10, 20 and 40 full-size iterations; the best count is its row. Each method at its best iteration count (a plain Richardson-Lucy degrades
-past its peak, so same-count comparisons would flatter the burst). Robustness, on the 5-frame
+noise) at 30, 50, 80, 120, 200 and 300 plain iterations and at 10, 20, 40 and 80 after the
+multiscale start of the photo default (``levels="auto"``, "+ms"), and the same extrapolated
+(Biggs and Andrews, ``accelerate=True``, "+acc"), in linear light; the best of these is its row.
+**Burst**: :func:`torchdeblur.restore_burst` with the true camera and its defaults (the coarse
+start, the extended reference image), the prior's weight from the noise alone as for the single
+frame (``psf_uncertainty=0``: the PSFs are true), at 10, 20, 40, 80 and 120 full-size
+iterations; the best count is its row (on the pan also extrapolated, ``accelerate=True``). Each
+method at its best iteration count (a plain Richardson-Lucy degrades past its peak, so same-count
+comparisons would flatter the burst). Every count of a schedule is read from one run by its
+``callback`` (the iterations do not depend on how many follow); its time is the run's wall time
+up to that iteration, the scoring left out. Robustness, on the 5-frame
 hand-shake burst: one neighbour's time stamp 10 ms off, and a moving object (a 200 px patch of
 another image pasted into one neighbour's scene where the others show the mosaic).
 
@@ -45,17 +51,17 @@ sys.path.insert(0, str(ROOT))
 
 import torchdeblur as td  # noqa: E402
 from torchdeblur.deconv.weights import noise_level  # noqa: E402
-from torchdeblur.photo.color import srgb_to_linear  # noqa: E402
+from torchdeblur.photo.color import linear_to_srgb, srgb_to_linear  # noqa: E402
 from torchdeblur.photo.regularisation import REGULARISERS  # noqa: E402
 
 import _real_bursts as rb  # noqa: E402
 from _scenes import write_results  # noqa: E402
 
-SINGLE_ITERATIONS = (30, 50, 80, 120, 200)
-SINGLE_MULTISCALE = (10, 20, 40)
+SINGLE_ITERATIONS = (30, 50, 80, 120, 200, 300)
+SINGLE_MULTISCALE = (10, 20, 40, 80)
 """Full-size iterations of the single frame's multiscale start (``levels="auto"``, the photo default's
-schedule; issue 32), beside the plain counts: the single frame's best is the best of both."""
-BURST_ITERATIONS = (10, 20, 40)
+schedule; issue 32), plain and extrapolated, beside the plain counts: the single frame's best is the best of all."""
+BURST_ITERATIONS = (10, 20, 40, 80, 120)
 CROP = 150
 GRID = (4, 6)
 
@@ -66,42 +72,64 @@ def score(x: torch.Tensor, truth: torch.Tensor) -> tuple:
     return float(td.psnr(x, t, crop=CROP)), float(td.ssim(x, t, crop=CROP))
 
 
+class Checkpoints:
+    """A deconvolver's ``callback(iteration, x)`` (``x`` linear, ``(1, C, H, W)``) that scores the
+    estimate at each of ``counts``: ``runs[key] = (PSNR, SSIM, seconds, image)``, the seconds from
+    ``start()`` up to that iteration without the time spent scoring."""
+
+    def __init__(self, counts, truth: torch.Tensor, suffix: str = ""):
+        self.counts, self.truth, self.suffix = tuple(counts), truth, suffix
+        self.runs, self.spent, self.t0 = {}, 0.0, None
+
+    def start(self) -> "Checkpoints":
+        self.t0, self.spent = time.perf_counter(), 0.0
+        return self
+
+    def __call__(self, it: int, x: torch.Tensor) -> None:
+        now = time.perf_counter()
+        if it + 1 in self.counts:
+            image = linear_to_srgb(x.clamp(0, 1))[0]
+            self.runs[f"{it + 1}{self.suffix}" if self.suffix else it + 1] = (
+                *score(image, self.truth), now - self.t0 - self.spent, image)
+        self.spent += time.perf_counter() - now
+
+
 def single(b: rb.Burst, k: int) -> dict:
     """The reference alone, Richardson-Lucy-TV at each count: the best row and every count's PSNR."""
     y = b.frames[k]
-    field = td.psf_field(b.log, b.camera, (b.times[k], b.times[k] + b.exposure), grid=GRID)
     sigma = float(noise_level(srgb_to_linear(y[None])).max())
     weight = REGULARISERS["richardson_lucy"](sigma)["weight"]
     runs = {}
-    schedules = [(n, {"num_iter": n}) for n in SINGLE_ITERATIONS]
-    schedules += [(f"{n}+ms", {"num_iter": n, "levels": "auto"}) for n in SINGLE_MULTISCALE]
-    for key, options in schedules:
-        t0 = time.perf_counter()
-        out = td.deblur(y, field, "richardson_lucy", linear=True, options={**options, "weight": weight})
-        runs[key] = (*score(out, b.truth[k]), time.perf_counter() - t0, out)
+    for counts, options, suffix in ((SINGLE_ITERATIONS, {}, ""), (SINGLE_MULTISCALE, {"levels": "auto"}, "+ms"),
+                                    (SINGLE_MULTISCALE, {"levels": "auto", "accelerate": True}, "+acc")):
+        marks = Checkpoints(counts, b.truth[k], suffix).start()
+        field = td.psf_field(b.log, b.camera, (b.times[k], b.times[k] + b.exposure), grid=GRID)
+        td.deblur(y, field, "richardson_lucy", linear=True,
+                  options={**options, "num_iter": max(counts), "weight": weight, "callback": marks})
+        runs.update(marks.runs)
     best = max(runs, key=lambda n: runs[n][0])
     return {"best": best, "runs": runs}
 
 
-def burst(b: rb.Burst, k: int, frames, times=None) -> dict:
-    runs = {}
+def burst(b: rb.Burst, k: int, frames, times=None, **options) -> dict:
+    """The burst restore at each of :data:`BURST_ITERATIONS` (one run; ``options`` to
+    :func:`torchdeblur.restore_burst`); ``weights``: the neighbours' mean robust weights after the last."""
     sub = b.frames[frames]
     t = b.times[frames] if times is None else times
-    for n in BURST_ITERATIONS:
-        t0 = time.perf_counter()
-        res = td.restore_burst(sub, b.log, b.camera, frame_times=t, exposure_time=b.exposure, reference=frames.index(k),
-                               linear=True, num_iter=n, grid=GRID)
-        runs[n] = (*score(res.image, b.truth[k]), time.perf_counter() - t0, res.image, res.weights)
-    best = max(runs, key=lambda n: runs[n][0])
-    return {"best": best, "runs": runs}
+    marks = Checkpoints(BURST_ITERATIONS, b.truth[k]).start()
+    res = td.restore_burst(sub, b.log, b.camera, frame_times=t, exposure_time=b.exposure, reference=frames.index(k),
+                           linear=True, num_iter=max(BURST_ITERATIONS), grid=GRID, psf_uncertainty=0.0, callback=marks, **options)
+    best = max(marks.runs, key=lambda n: marks.runs[n][0])
+    return {"best": best, "runs": marks.runs, "weights": res.weights}
 
 
 def row(name: str, b: rb.Burst, k: int, frames, s: dict, m: dict) -> str:
     sb, bb = s["runs"][s["best"]], m["runs"][m["best"]]
     blur = ", ".join(f"{b.blur_px[j]:.0f}" for j in frames)
-    curve = " / ".join(f"{m['runs'][n][0]:.2f}" for n in BURST_ITERATIONS)
-    scurve = " / ".join(f"{s['runs'][n][0]:.2f}" for n in list(SINGLE_ITERATIONS) + [f"{n}+ms" for n in SINGLE_MULTISCALE])
-    weights = ", ".join(f"{w:.2f}" for j, w in sorted(bb[4].items()) if j != frames.index(k))
+    curve = " / ".join(f"{m['runs'][n][0]:.2f} ({m['runs'][n][2]:.0f} s)" for n in BURST_ITERATIONS)
+    scurve = " / ".join(f"{s['runs'][n][0]:.2f} ({s['runs'][n][2]:.0f} s)"
+                        for n in list(SINGLE_ITERATIONS) + [f"{n}{x}" for x in ("+ms", "+acc") for n in SINGLE_MULTISCALE])
+    weights = ", ".join(f"{w:.2f}" for j, w in sorted(m["weights"].items()) if j != frames.index(k))
     return (f"| {name} | {len(frames)} | {blur} | {score(b.frames[k], b.truth[k])[0]:.2f} | {sb[0]:.2f} / {sb[1]:.3f} "
             f"({s['best']} it., {sb[2]:.1f} s) | {bb[0]:.2f} / {bb[1]:.3f} ({m['best']} it., {bb[2]:.1f} s) | "
             f"**{bb[0] - sb[0]:+.2f}** | {bb[2] / sb[2]:.1f}x | {scurve} | {curve} | {weights} |")
@@ -171,6 +199,10 @@ def main(argv=None) -> int:
         mp = burst(p, 1, [0, 1, 2])
         rows.append(row(f"steady pan, seed {seed}", p, 1, [0, 1, 2], sp, mp))
         print(rows[-1], flush=True)
+        if seed == args.seeds[0]:
+            ma = burst(p, 1, [0, 1, 2], accelerate=True)
+            rows.append(row(f"steady pan, seed {seed}: burst extrapolated (`accelerate=True`)", p, 1, [0, 1, 2], sp, ma))
+            print(rows[-1], flush=True)
     head = [
         "# One sharp photo from a burst (issue 30)",
         "",
@@ -180,9 +212,9 @@ def main(argv=None) -> int:
         "burst each at its best iteration count; PSNR (dB) / SSIM over the interior.",
         "",
         "| burst | frames | blur px (per frame) | input dB | single frame best | burst best | gain dB | time, burst / single |"
-        f" single dB at {'/'.join(map(str, SINGLE_ITERATIONS))} it., then {'/'.join(map(str, SINGLE_MULTISCALE))} after"
-        f" coarse levels (+ms) | burst dB at {'/'.join(map(str, BURST_ITERATIONS))} it. |"
-        " neighbours' mean weights |",
+        f" single dB (s) at {'/'.join(map(str, SINGLE_ITERATIONS))} it., then {'/'.join(map(str, SINGLE_MULTISCALE))} after"
+        f" coarse levels (+ms), then the same extrapolated (+acc) | burst dB (s) at {'/'.join(map(str, BURST_ITERATIONS))} it. |"
+        " neighbours' mean weights (after the last count) |",
         "|---|---:|---|---:|---|---|---:|---:|---|---|---|",
     ]
     write_results(args.out, "\n".join(head + rows + notes + ["", "![truth, blurred, single-frame best, burst (5 frames)]"
