@@ -11,7 +11,7 @@ from _bursts import shaken_burst
 from torchdeblur.errors import InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.evaluation.consistency import ConsistencyScorer
 from torchdeblur.forward.engine import FieldOperator
-from torchdeblur.forward.views import BurstViews
+from torchdeblur.forward.views import BurstViews, _rows_of
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -35,7 +35,8 @@ def test_the_views_carry_the_reference_to_each_frame(burst):
     views = BurstViews(log, cam, TIMES, EXPOSURE, reference=1)
     assert views.frames == [0, 1, 2, 3] and views.view(1).motion_px < 1e-6
     h, w = SIZE
-    source = views._source(3).view(h, w, 2)  # on frame 3's own pixels (no margins)
+    coarse, size = views._coarse_source(3, (0, 0, 0, 0))  # on frame 3's own pixels (no margins)
+    source = _rows_of(coarse, size, (0, h)).view(h, w, 2)
     for v, u in [(h // 2, 0), (h // 2, w - 1), (h // 2, w // 2), (h - 1, 0), (h - 1, w - 1), (37, 101)]:
         p1 = source[v, u]
         assert 0 <= p1[1] <= h - 1

@@ -181,16 +181,12 @@ class BurstViews:
             s = p[:, 1]
         return p
 
-    def _source(self, j: int, margins: Tuple[int, int, int, int] = (0, 0, 0, 0)) -> torch.Tensor:
-        """``(H' W', 2)`` float64: where each pixel of frame ``j``'s grid extended by ``margins``
-        ``(top, bottom, left, right)`` (row-major, ``H' = H + top + bottom``) reads the reference,
-        its correction applied first: exact on a grid of :data:`SOURCE_STEP` pixels, bilinear
-        between (the map is smooth: a rotation's perspective and the rows' times)."""
-        coarse, size = self._coarse_source(j, margins)
-        return _rows_of(coarse, size, (0, size[0]))
-
     def _coarse_source(self, j: int, margins: Tuple[int, int, int, int]) -> Tuple[torch.Tensor, Tuple[int, int]]:
-        """``(2, nv, nu)`` float64, :meth:`_source` on its grid of :data:`SOURCE_STEP` pixels, and ``(H', W')``."""
+        """``((2, nv, nu) float64, (H', W'))``: where the pixels of frame ``j``'s grid extended by
+        ``margins`` ``(top, bottom, left, right)`` (``H' = H + top + bottom``) read the reference,
+        its correction applied first, exact on a grid of :data:`SOURCE_STEP` pixels; :func:`_rows_of`
+        resamples it bilinearly onto every pixel (the map is smooth: a rotation's perspective and
+        the rows' times)."""
         h, w = self.camera.image_size
         top, bottom, left, right = margins
         hh, ww = h + top + bottom, w + left + right
@@ -248,11 +244,8 @@ class BurstViews:
         """Where each pixel of frame ``j``'s blur domain (its pixels and its kernels' ``margins``)
         reads the reference image (on :attr:`domain`); kept per frame until its warp changes."""
         if j not in self._samplers:
-            top, bottom, left, right = margins
-            h, w = self.camera.image_size
-            hh, ww = h + top + bottom, w + left + right
             shift = torch.tensor([self.margins[2], self.margins[0]], dtype=torch.float64)
-            coarse, _ = self._coarse_source(j, margins)
+            coarse, (hh, ww) = self._coarse_source(j, margins)
             step = max(1, ADJOINT_CHUNK // ww)  # rows at a time: the float64 map of a 12 MP frame at once is 0.2 GB a copy
             parts = [_Bilinear.points(_rows_of(coarse, (hh, ww), (r, min(r + step, hh))) + shift, self.domain)
                      for r in range(0, hh, step)]
