@@ -606,10 +606,16 @@ def test_callback_is_called_with_an_image(name):
     assert [i for i, _ in seen] == sorted(i for i, _ in seen)
 
 
-def test_total_variation_curvature_is_the_divergence_of_the_unit_gradient():
+@pytest.mark.parametrize("chunk", [None, 17, 2 * 17, 12 * 17])
+def test_total_variation_curvature_is_the_divergence_of_the_unit_gradient(chunk, monkeypatch):
+    """Whole, and in bands of 1, 2 and 12 rows (the last band short): the bands read the rows beside them."""
+    import importlib
+
     from torchdeblur.deconv.richardson_lucy import TV_EPSILON, forward_differences, forward_differences_adjoint, \
         total_variation_curvature
 
+    if chunk is not None:
+        monkeypatch.setattr(importlib.import_module("torchdeblur.deconv.differences"), "TV_CHUNK", chunk)
     x = torch.rand(2, 3, 13, 17, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
     dx, dy = forward_differences(x)
     mag = torch.sqrt(dx * dx + dy * dy + TV_EPSILON**2)

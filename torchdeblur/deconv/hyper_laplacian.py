@@ -70,7 +70,7 @@ from ..forward.regions import deconvolve_regions
 from ..psf.field import PSFField, field_kernels_for
 from .boundary import check_border
 from .half_quadratic import _DEFAULT_RATE, MASK_REFRESHES, _Fourier, _prepare_psf, _solve, beta_schedule
-from .richardson_lucy import forward_differences, forward_differences_adjoint
+from .differences import forward_differences, forward_differences_adjoint
 from .shrinkage import _shrink, shrink, threshold
 from .saturation import saturation_mask
 from .weights import LAMBDA_POWER, LAMBDA_SCALE, NOISE_FLOOR, data_weight, default_lambda, estimate_noise

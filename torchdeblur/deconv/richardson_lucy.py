@@ -30,6 +30,7 @@ from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from .._fft import fast_size, irfft2
 from ._fourier import batch_psf, psf_to_otf
 from .boundary import check_border, reflect_extension
+from .differences import TV_CHUNK, TV_EPSILON, forward_differences, forward_differences_adjoint, total_variation_curvature
 from .wiener import batched_dot, keep_identity
 
 __all__ = [
@@ -42,6 +43,7 @@ __all__ = [
     "MULTISCALE_MAX_LEVELS",
     "MULTISCALE_MIN_EXTENT",
     "RL_BORDERS",
+    "TV_CHUNK",
     "TV_EPSILON",
     "BlurOperator",
     "auto_levels",
@@ -61,78 +63,6 @@ __all__ = [
 RL_BORDERS = ("masked", "zero", "circular")
 """The borders of :data:`~torchdeblur.deconv.boundary.BORDERS` that :func:`richardson_lucy` (and
 :func:`~torchdeblur.deconv.total_variation.total_variation`) support; see its docstring."""
-
-TV_EPSILON = 1e-3
-"""Smoothing of ``|grad x|`` in Richardson-Lucy's total-variation term, in image units (a model
-parameter, like a Huber threshold, not a rounding guard): ``|grad x| = sqrt(dx^2 + dy^2 +
-TV_EPSILON^2)``. Not the same model as :data:`~torchdeblur.deconv.total_variation.TV_SMOOTHING`:
-here the curvature enters a multiplicative update's denominator (Dey et al. 2006 use a value
-near zero), there the weights of a quadratic majoriser, which a larger smoothing keeps
-well conditioned."""
-
-
-def forward_differences(z: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
-    """``(dx, dy)``: forward differences along the last two dimensions, zero on the last column/row (Neumann)."""
-    dx = torch.zeros_like(z)
-    dy = torch.zeros_like(z)
-    dx[..., :, :-1] = z[..., :, 1:] - z[..., :, :-1]
-    dy[..., :-1, :] = z[..., 1:, :] - z[..., :-1, :]
-    return dx, dy
-
-
-def forward_differences_adjoint(px: torch.Tensor, py: torch.Tensor) -> torch.Tensor:
-    """``D^T (px, py)``, the transpose of :func:`forward_differences` (minus the divergence).
-
-    Example:
-        >>> z, p, q = torch.rand(3, 5, 6, dtype=torch.float64).unbind(0)
-        >>> dx, dy = forward_differences(z)
-        >>> lhs = (dx * p).sum() + (dy * q).sum()
-        >>> bool(torch.isclose(lhs, (z * forward_differences_adjoint(p, q)).sum()))
-        True
-    """
-    px = px.clone()
-    py = py.clone()
-    px[..., :, -1] = 0
-    py[..., -1, :] = 0
-    out = -px - py
-    out[..., :, 1:] += px[..., :, :-1]
-    out[..., 1:, :] += py[..., :-1, :]
-    return out
-
-
-def total_variation_curvature(x: torch.Tensor, epsilon: float = TV_EPSILON) -> torch.Tensor:
-    """``div(grad x / |grad x|)`` over the last two dimensions (forward differences, Neumann border).
-
-    Example:
-        >>> x = torch.zeros(1, 1, 5, 6, dtype=torch.float64); x[..., 2:, :] = 1.0   # a step
-        >>> total_variation_curvature(x).abs().sum(-1).squeeze().round(decimals=3)   # on the step
-        tensor([0., 6., 6., 0., 0.], dtype=torch.float64)
-    """
-    # -D^T (dx / |grad|, dy / |grad|) written out: the last column of px and row of py are zero
-    if torch.is_grad_enabled() and x.requires_grad:
-        dx = F.pad(torch.diff(x, dim=-1), (0, 1))
-        dy = F.pad(torch.diff(x, dim=-2), (0, 0, 0, 1))
-        inv = torch.rsqrt(dx * dx + dy * dy + epsilon**2)
-        px, py = dx * inv, dy * inv
-        out = px + py
-        out[..., :, 1:] -= px[..., :, :-1]
-        out[..., 1:, :] -= py[..., :-1, :]
-        return out
-    # the same operations, four full-size arrays instead of twelve (a 12 MP photo's arrays are
-    # 150 MB each: every fresh one is page-faulted in, as long as the arithmetic)
-    dx = torch.zeros_like(x)
-    torch.sub(x[..., :, 1:], x[..., :, :-1], out=dx[..., :, :-1])
-    dy = torch.zeros_like(x)
-    torch.sub(x[..., 1:, :], x[..., :-1, :], out=dy[..., :-1, :])
-    inv = dx * dx
-    inv.add_(torch.mul(dy, dy, out=torch.empty_like(x))).add_(epsilon**2).rsqrt_()
-    dx.mul_(inv)
-    dy.mul_(inv)
-    out = torch.add(dx, dy, out=inv)
-    out[..., :, 1:] -= dx[..., :, :-1]
-    out[..., 1:, :] -= dy[..., :-1, :]
-    return out
-
 
 def richardson_lucy_iterations(
     y: torch.Tensor,

@@ -27,7 +27,8 @@ from .._image import compute_dtype
 from ..errors import ShapeError
 from ._fourier import batch_psf
 from .boundary import check_border
-from .richardson_lucy import RL_BORDERS, BlurOperator, convolution_operator, forward_differences, forward_differences_adjoint
+from .differences import forward_differences, forward_differences_adjoint
+from .richardson_lucy import RL_BORDERS, BlurOperator, convolution_operator
 from .wiener import Callback, conjugate_gradient, keep_identity
 
 __all__ = ["DEFAULT_WEIGHT", "TV_SMOOTHING", "total_variation", "total_variation_iterations"]
