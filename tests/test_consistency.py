@@ -74,8 +74,9 @@ def test_the_extended_reference_image_is_the_frames_blur_domain(burst):
     torch.testing.assert_close(views.forward(x, 1), op.forward(x))
     frame = x[..., top:top + SIZE[0], left:left + SIZE[1]]
     torch.testing.assert_close(views.crop(x), frame)
-    torch.testing.assert_close(views.warp(x, 3) * plain.warp(torch.ones_like(frame), 3).eq(1), plain.warp(frame, 3)
-                               * plain.warp(torch.ones_like(frame), 3).eq(1))
+    inside = plain.warp(torch.ones_like(frame), 3).eq(1)
+    # the warps' points are float32 pixels: shifted by the margins they round apart by up to 1e-5 px here
+    torch.testing.assert_close(views.warp(x, 3) * inside, plain.warp(frame, 3) * inside, rtol=0, atol=2e-5)
     assert float(views.visible(3).mean()) > float(plain.visible(3).mean())  # more of frame 3 is predicted
 
 

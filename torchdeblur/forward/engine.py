@@ -124,8 +124,10 @@ class FieldOperator:
         dtype, device: of the computation (``kernels`` are cast).
         method: one of :data:`METHODS`.
         max_bytes: bound on the transforms of one chunk of tiles (:data:`CHUNK_BYTES` if
-            ``None``; blocks go one at a time); kernel spectra are cached up to :data:`SPECTRA_BYTES`.
+            ``None``; blocks go one at a time).
         tiling: one of :data:`TILINGS`.
+        max_spectra_bytes: the kernel spectra are cached where they fit this
+            (:data:`SPECTRA_BYTES` if ``None``), else made afresh per chunk and call.
 
     Attributes:
         margins: ``(top, bottom, left, right)``: how far the domain reaches beyond the image,
@@ -133,6 +135,7 @@ class FieldOperator:
         domain: ``(H + top + bottom, W + left + right)``.
         radius: ``k // 2``.
         tiling: ``"windows"`` or ``"blocks"``, as chosen.
+        spectra_bytes: what the cached kernel spectra take (0 where they are not cached).
 
     Raises:
         InputValueError: kernels that overflow ``dtype``; unknown ``method`` or ``tiling``.
@@ -147,7 +150,7 @@ class FieldOperator:
 
     def __init__(self, kernels: torch.Tensor, image_size: Tuple[int, int], *, window: str = "hat",
                  overlap: float = 1.0, dtype: torch.dtype = torch.float32, device=None, method: str = "auto",
-                 max_bytes: Optional[int] = None, tiling: str = "auto"):
+                 max_bytes: Optional[int] = None, tiling: str = "auto", max_spectra_bytes: Optional[int] = None):
         if method not in METHODS:
             raise InputValueError(f"`method` must be one of {METHODS}, got {method!r}")
         check_choice(tiling, TILINGS, "tiling")
@@ -179,8 +182,9 @@ class FieldOperator:
             (self.h, self.w), kernels.shape[1:3], self.margins, self.extent, window, overlap,
             "windows" if method == "direct" else tiling, dtype, device)
         self._spectra: Dict[Tuple[int, ...], torch.Tensor] = {}
-        cached = self.kernels.shape[0] * spectra_size(self.rows, self.cols, self.tiling)
-        self._cache = method == "fft" and cached * 2 * self.kernels.element_size() <= SPECTRA_BYTES
+        cached = self.kernels.shape[0] * spectra_size(self.rows, self.cols, self.tiling) * 2 * self.kernels.element_size()
+        self._cache = method == "fft" and cached <= (SPECTRA_BYTES if max_spectra_bytes is None else max_spectra_bytes)
+        self.spectra_bytes = cached if self._cache else 0
 
     # -- geometry ------------------------------------------------------------------------------
 

@@ -57,9 +57,13 @@ SOURCE_STEP = 8
 between them they stayed within 0.004 px of exact at 1920 x 1080 with 100-250 px of blur (the real
 shake of the burst study), and a 12 MP frame's map takes 0.4 s where every pixel's took 11 s."""
 ADJOINT_CHUNK = 2**20
-"""Points at a time where the warp is built and where its transpose scatters: their float64 and
-int64 temporaries, several per point, are then tens of MB where a 12 MP frame's 13 M points at once
-made GBs (with the in-place burst loop, the 12 MP 3-frame CLI restore peaked at 5.2 GiB, 8.1 before)."""
+"""Points at a time where the warp is built, sampled (its ``grid_sample`` grid made) and scattered
+(its transpose): their float64 and int64 temporaries, several per point, are then tens of MB where a
+12 MP frame's 13 M points at once made GBs (with the in-place burst loop, the 12 MP 3-frame CLI restore peaked at 5.2 GiB, 8.1 before)."""
+SPECTRA_BUDGET = 2**28
+"""Bytes of kernel spectra the views keep, all frames' together, the reference's built first (the
+others' are made afresh per call): a 3 x 4 field's at 12 MP is 0.2 GB a frame, a 3-frame burst's
+0.6 GB of a 4.4 GiB peak; at 1920 x 1080 every frame's fits."""
 ALIGN_LEVELS = 4
 """Pyramid levels (halvings) of the warp correction's Gauss-Newton, coarse to fine."""
 ALIGN_STEPS = 12
@@ -263,11 +267,14 @@ class BurstViews:
         return op.crop(self._sampling(j, op.margins).forward(x.to(cd))).to(x.dtype)
 
     def _operator(self, j: int, dtype: torch.dtype) -> FieldOperator:
-        """Frame ``j``'s field as one engine operator per compute dtype, built once (its kernel spectra cached)."""
+        """Frame ``j``'s field as one engine operator per compute dtype, built once (its kernel spectra
+        cached while all the frames' fit :data:`SPECTRA_BUDGET`, the reference's first)."""
         key = (j, dtype)
         if key not in self._ops:
             fld = self.view(j).field
-            self._ops[key] = FieldOperator(fld.kernels[None].to(dtype), fld.image_size, dtype=dtype)
+            kept = sum(op.spectra_bytes for op in self._ops.values())
+            self._ops[key] = FieldOperator(fld.kernels[None].to(dtype), fld.image_size, dtype=dtype,
+                                           max_spectra_bytes=max(0, SPECTRA_BUDGET - kept))
         return self._ops[key]
 
     def blur(self, x: torch.Tensor, j: int) -> torch.Tensor:
@@ -371,52 +378,44 @@ class _Bilinear:
     """Bilinear sampling of an image at fixed points, and its exact transpose.
 
     Args:
-        fx, fy, x0, y0: ``(H' W',)`` each, where each output pixel (row-major) reads the input:
-            the fractions (float32) and the corners (int32) of :meth:`points`.
+        u, v: ``(H' W',)`` each, float32: where each output pixel (row-major) reads the input,
+            in input pixels (:meth:`points`).
         size: ``(H, W)`` of the input.
         out_size: ``(H', W')`` of the output.
 
-    Sampling reads ``x`` at those points with the four neighbours'
-    bilinear weights, zero outside the input (``grid_sample``'s ``zeros`` with ``align_corners=True``,
-    on a grid computed once); :meth:`adjoint` adds each output value back onto the same four input
-    pixels with the same weights (a scatter, 5x faster than autograd's), so ``<forward(x), y> =
-    <x, adjoint(y)>`` to the rounding of the weights in the input's dtype.
+    The points are kept as float32 pixel coordinates only, 8 bytes a point (the 13 M points of a
+    12 MP frame's blur domain: 0.1 GB, where corners, fractions and a cached ``grid_sample`` grid
+    took 0.3 GB), and are the same points in every dtype (float32 rounds them by at most 2.5e-4 px below 8192 px).
+    :meth:`forward` reads ``x`` at them with the four neighbours' bilinear weights, zero outside the
+    input (``grid_sample``'s ``zeros`` with ``align_corners=True``, its grid made
+    :data:`ADJOINT_CHUNK` points at a time); :meth:`adjoint` adds each output value back onto the
+    same four input pixels with the same weights (a scatter, 5x faster than autograd's), so
+    ``<forward(x), y> = <x, adjoint(y)>`` to the rounding of the weights in the input's dtype.
     """
 
-    def __init__(self, fx: torch.Tensor, fy: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, *, size: Tuple[int, int],
-                 out_size: Tuple[int, int]):
-        self._grids = {}
+    def __init__(self, u: torch.Tensor, v: torch.Tensor, *, size: Tuple[int, int], out_size: Tuple[int, int]):
         self.size, self.out_size = tuple(size), tuple(out_size)
-        self.fraction, self.corner = (fx, fy), (x0, y0)
+        self.at = (u, v)
 
     @staticmethod
     def points(coords: torch.Tensor, size: Tuple[int, int]) -> tuple:
-        """``(fx, fy, x0, y0)`` of points ``coords`` ``(n, 2)`` float64 ``(u, v)`` pixels in an input
-        of ``size`` ``(H, W)``: the fractions float32 (the points are these in every dtype, so the
-        transpose stays exact) and the corners int32."""
+        """``(u, v)`` float32 of points ``coords`` ``(n, 2)`` float64 ``(u, v)`` pixels in an input of
+        ``size`` ``(H, W)``, clamped to [-2, W + 1] x [-2, H + 1] (beyond it every neighbour is outside)."""
         h, w = size
-        x0, y0 = torch.floor(coords[:, 0]), torch.floor(coords[:, 1])
-        return ((coords[:, 0] - x0).to(torch.float32), (coords[:, 1] - y0).to(torch.float32),
-                x0.clamp(-2, w + 1).to(torch.int32), y0.clamp(-2, h + 1).to(torch.int32))
-
-    def _grid(self, dtype) -> torch.Tensor:
-        """``(1, H', W', 2)`` ``grid_sample``'s normalised coordinates in ``dtype`` (kept for the dtype
-        in use), :data:`ADJOINT_CHUNK` points at a time."""
-        if dtype not in self._grids:
-            h, w = self.size
-            grid = torch.empty(self.corner[0].numel(), 2, dtype=dtype)
-            for lo in range(0, grid.shape[0], ADJOINT_CHUNK):
-                part = slice(lo, lo + ADJOINT_CHUNK)
-                for axis, n in ((0, w), (1, h)):  # the sampling points again, exactly
-                    at = self.corner[axis][part].to(torch.float64) + self.fraction[axis][part]
-                    grid[part, axis] = at * (2.0 / max(n - 1, 1)) - 1.0
-            self._grids = {dtype: grid.view(1, *self.out_size, 2)}
-        return self._grids[dtype]
+        return coords[:, 0].clamp(-2, w + 1).to(torch.float32), coords[:, 1].clamp(-2, h + 1).to(torch.float32)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, C, H, W) -> (B, C, H', W')``."""
-        grid = self._grid(x.dtype).expand(x.shape[0], -1, -1, -1)
-        return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+        b, c = x.shape[:2]
+        h, w = self.size
+        out = x.new_empty(b, c, self.at[0].numel())
+        for lo in range(0, out.shape[-1], ADJOINT_CHUNK):
+            part = slice(lo, lo + ADJOINT_CHUNK)
+            grid = torch.stack([self.at[0][part].to(torch.float64) * (2.0 / max(w - 1, 1)) - 1.0,
+                                self.at[1][part].to(torch.float64) * (2.0 / max(h - 1, 1)) - 1.0], dim=-1)
+            grid = grid.to(x.dtype).view(1, 1, -1, 2).expand(b, -1, -1, -1)
+            out[..., part] = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)[:, :, 0]
+        return out.view(b, c, *self.out_size)
 
     def adjoint(self, y: torch.Tensor) -> torch.Tensor:
         """``(B, C, H', W') -> (B, C, H, W)``, :data:`ADJOINT_CHUNK` points at a time."""
@@ -426,8 +425,10 @@ class _Bilinear:
         out = flat.new_zeros(b * c, h * w)
         for lo in range(0, flat.shape[1], ADJOINT_CHUNK):
             part = slice(lo, lo + ADJOINT_CHUNK)
-            fx, fy = (f[part].to(y.dtype) for f in self.fraction)
-            x0, y0 = (z[part].to(torch.int64) for z in self.corner)
+            u, v = (a[part].to(y.dtype) for a in self.at)
+            x0, y0 = torch.floor(u), torch.floor(v)
+            fx, fy = u - x0, v - y0
+            x0, y0 = x0.to(torch.int64), y0.to(torch.int64)
             values = flat[:, part]
             for dy, wy in ((0, 1 - fy), (1, fy)):
                 for dx, wx in ((0, 1 - fx), (1, fx)):

@@ -225,7 +225,7 @@ def read_image(path: Union[str, Path]) -> tuple:
                             stacklevel=2,
                         )
                     img = img.convert("L" if img.mode in ("L", "1") else "RGB")
-                    arr = np.asarray(img, dtype=np.float64) / 255.0
+                    arr = np.asarray(img, dtype=np.float32) / np.float32(255.0)  # the float64 quotients rounded, all 256 of them
                     bits = 8
     except (UnidentifiedImageError, OSError, ValueError) as exc:
         raise InputValueError(f"cannot read image {path}: {exc}") from None
@@ -253,25 +253,33 @@ def read_burst(frames, name: str = "frames") -> tuple:
         InputValueError: values outside [0, 1] or not finite.
     """
     infos = None
-    if isinstance(frames, (list, tuple)):
-        if frames and all(isinstance(f, (str, Path)) for f in frames):
-            read = [read_image(f) for f in frames]
-            items, infos = [x for x, _ in read], [i for _, i in read]
-            names = [f"{Path(f).name} " for f in frames]
-        else:
-            items = [torch.from_numpy(np.asarray(f)) if isinstance(f, np.ndarray) else f for f in frames]
-            bad = [type(f).__name__ for f in items if not isinstance(f, torch.Tensor)]
-            if bad:
-                raise InputTypeError(f"`{name}` must be an (N, C, H, W) tensor or a list of (C, H, W) tensors or image "
-                                     f"paths, got a list holding {bad[0]}")
-            names = [""] * len(items)
+    if isinstance(frames, (list, tuple)) and frames and all(isinstance(f, (str, Path)) for f in frames):
+        stack, infos = None, []
+        for k, f in enumerate(frames):  # each decoded frame copied in and let go (0.15 GB a 12 MP frame)
+            x, info = read_image(f)
+            if stack is not None and tuple(x.shape) != tuple(stack.shape[1:]):
+                raise ShapeError(f"`{name}` must all have one size and channel count (C, H, W), got "
+                                 f"{Path(frames[0]).name} {tuple(stack.shape[1:])} for frame 0 and {Path(f).name} "
+                                 f"{tuple(x.shape)} for frame {k}")
+            if stack is None:
+                stack = x.new_empty(len(frames), *x.shape)
+            stack[k] = x
+            infos.append(info)
+            del x
+        frames = stack
+    elif isinstance(frames, (list, tuple)):
+        items = [torch.from_numpy(np.asarray(f)) if isinstance(f, np.ndarray) else f for f in frames]
+        bad = [type(f).__name__ for f in items if not isinstance(f, torch.Tensor)]
+        if bad:
+            raise InputTypeError(f"`{name}` must be an (N, C, H, W) tensor or a list of (C, H, W) tensors or image "
+                                 f"paths, got a list holding {bad[0]}")
         shapes = [tuple(f.shape) for f in items]
         if any(len(sz) != 3 for sz in shapes):
             raise ShapeError(f"`{name}` listed must each have shape (C, H, W), got {shapes}")
         if len(set(shapes)) > 1:
             k = next(k for k, sz in enumerate(shapes) if sz != shapes[0])
-            raise ShapeError(f"`{name}` must all have one size and channel count (C, H, W), got {names[0]}{shapes[0]} for "
-                             f"frame 0 and {names[k]}{shapes[k]} for frame {k} (sizes {sorted(set(shapes))})")
+            raise ShapeError(f"`{name}` must all have one size and channel count (C, H, W), got {shapes[0]} for "
+                             f"frame 0 and {shapes[k]} for frame {k} (sizes {sorted(set(shapes))})")
         frames = torch.stack(items) if items else torch.empty(0, 1, 1, 1)
     if isinstance(frames, np.ndarray):
         frames = torch.from_numpy(frames)

@@ -124,7 +124,7 @@ The unsupervised samplers are not in it: they estimate their own weight."""
 
 
 def effective_noise(y: torch.Tensor, field: PSFField, uncertainty: float = PSF_UNCERTAINTY,
-                    saturation="auto") -> tuple:
+                    saturation="auto", blur: Optional[Callable[[torch.Tensor], torch.Tensor]] = None) -> tuple:
     """``(sigma_eff, sigma_noise, sigma_psf)``, each ``(B,)``: see the module docstring.
 
     Args:
@@ -133,6 +133,9 @@ def effective_noise(y: torch.Tensor, field: PSFField, uncertainty: float = PSF_U
         uncertainty: ``u``, ``>= 0``.
         saturation: the clipped pixels left out of ``rms(A y - y)`` (as the deconvolvers do;
             a mask already made, :func:`~torchdeblur.deconv.saturation.saturation_mask`).
+        blur: ``y -> A y`` (``y``'s shape, the edge replicated) where the caller holds the field's
+            operator already (a burst's views keep each frame's kernel spectra: a second set was
+            0.2 GB a frame at 12 MP); ``None``: :func:`~torchdeblur.forward.blur.spatially_variant_blur`.
 
     Returns:
         Three ``(B,)`` tensors in the units of ``y``.
@@ -140,7 +143,7 @@ def effective_noise(y: torch.Tensor, field: PSFField, uncertainty: float = PSF_U
     sigma_noise = noise_level(y)
     if uncertainty <= 0:
         return sigma_noise, sigma_noise, torch.zeros_like(sigma_noise)
-    ay = spatially_variant_blur(y, field, border_type="replicate")
+    ay = spatially_variant_blur(y, field, border_type="replicate") if blur is None else blur(y)
     trusted = saturation_mask(y, saturation)
     diff = (ay - y) ** 2
     if trusted is not None:

@@ -42,8 +42,8 @@ import torch
 import torch.nn.functional as F
 
 from .._check import check_int, check_positive
-from ..deconv.richardson_lucy import (ACCELERATE_TV_DAMPING, COARSE_ITER, COARSEST_ITER, _extrapolated, auto_levels,
-                                      total_variation_curvature)
+from ..deconv.differences import total_variation_curvature
+from ..deconv.richardson_lucy import ACCELERATE_TV_DAMPING, COARSE_ITER, COARSEST_ITER, _extrapolated, auto_levels
 from ..deconv.saturation import saturation_mask
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from ..forward.views import BurstViews, _affine_alignment as _align, _check_reference
@@ -225,7 +225,7 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
     if weight is None:
         mask = trusted[reference]
         eff, noise, psf = effective_noise(y[reference:reference + 1], views.view(reference).field, psf_uncertainty,
-                                          "off" if mask is None else mask)
+                                          "off" if mask is None else mask, blur=lambda z: views.blur(z, reference))
         weight = REGULARISERS["richardson_lucy"](float(eff.max()))["weight"]
         decisions.append(Decision("prior", f"TV {weight:.4f}", (
             f"the single photo's rule from the reference's effective noise {float(eff.max()) * 255:.2f}/255 (fine-band "
@@ -253,6 +253,7 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
             f"kernels up to {support} px: started from {levels} coarser level(s) (1/{2 ** levels} to 1/2 size, "
             f"{COARSEST_ITER} iterations at the coarsest, {COARSE_ITER} at the others)")))
         init = _resampled(init, last, views)
+        del coarse, last, yl, tl  # the coarse levels' spectra, warps and frames (0.3 GB at 12 MP) are not used again
     x, used, wmeans, gains = _iterate(views, y, trusted, reference, order, weight, num_iter, robust, psf_uncertainty,
                                       time_budget,
                                       decisions, callback, init=init, accelerate=accelerate)
@@ -279,18 +280,20 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
     data = {j: y[j:j + 1] for j in frames}
     see = {j: views.visible(j) for j in frames}
     w = dict(see)  # one channel until the robust weights make them per channel (the reference's stay so)
+    own = set()  # the frames whose weights are their own array
     gain = {j: torch.ones(1, y.shape[1], 1, 1, dtype=y.dtype) for j in frames}
     x = (views.pad(data[k]) if init is None else init).clamp_min(eps).clone()
     noise = {j: max(float(effective_noise(data[j], views.view(j).field, psf_uncertainty,
-                                          "off" if trusted.get(j) is None else trusted[j])[0].max()), 1e-4) for j in frames}
+                                          "off" if trusted.get(j) is None else trusted[j],
+                                          blur=lambda z, j=j: views.blur(z, j))[0].max()), 1e-4) for j in frames}
 
-    def norm_of(fs):
-        total = torch.zeros_like(x)
+    def norm_of(fs, total):  # into the last one's array where there is one
+        total = torch.zeros_like(x) if total is None else total.zero_()
         for j in fs:
             total.addcmul_(views.adjoint(w[j], j), gain[j])
         return total
 
-    norm = None
+    norm = total = None
     x_prev = g1 = g2 = curv_prev = None
     for it in range(num_iter):
         start = time.perf_counter()
@@ -306,8 +309,11 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
                 m = see[j]
                 if j != k:
                     gain[j] = (_dot(pred * m, data[j]) / _dot(pred * m, pred).clamp_min(eps)).clamp(0.5, 2.0)
-                    r = (data[j] - gain[j] * pred) / (ROBUST_SCALE * noise[j])
-                    w[j] = m / (1.0 + r * r)
+                    if j not in own:  # per channel from here on, then refreshed in place (0.15 GB a frame at 12 MP)
+                        w[j] = torch.empty_like(data[j])
+                        own.add(j)
+                    r = torch.sub(data[j], torch.mul(pred, gain[j], out=w[j]), out=w[j])
+                    r.div_(ROBUST_SCALE * noise[j]).square_().add_(1.0).reciprocal_().mul_(m)
                 norm = None
             # in place on this frame's own temporaries (each 0.15 GB at 12 MP)
             ratio = torch.div(data[j], pred.mul_(gain[j]).clamp_min_(eps), out=pred)
@@ -316,16 +322,15 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
             step.addcmul_(views.adjoint(ratio.mul_(w[j]), j), gain[j])
             del pred, ratio
         if norm is None:
-            norm = norm_of(frames)
+            norm = total = norm_of(frames, total)
             norm.masked_fill_(norm <= eps ** 0.5 * norm.amax(dim=(-2, -1), keepdim=True), 1.0)  # pixels no frame sees
-            half_norm = 0.5 * norm
         step.clamp_min_(0.0)
         if weight > 0:
             curv = total_variation_curvature(point)
             if accelerate and curv_prev is not None:  # the explicit TV step's period-2 chatter averaged away
                 curv = torch.lerp(curv, curv_prev, ACCELERATE_TV_DAMPING)
             curv_prev = curv.clone() if accelerate else None
-            denom = torch.maximum(curv.mul_(-weight).add_(norm), half_norm, out=curv)  # norm - weight curv
+            denom = curv.mul_(-weight).div_(norm).clamp_min_(-0.5).add_(1.0).mul_(norm)  # max(norm - weight curv, norm / 2)
             del curv
         else:
             denom = norm
