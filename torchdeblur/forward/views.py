@@ -59,7 +59,8 @@ shake of the burst study), and a 12 MP frame's map takes 0.4 s where every pixel
 ADJOINT_CHUNK = 2**20
 """Points at a time where the warp is built, sampled (its ``grid_sample`` grid made) and scattered
 (its transpose): their float64 and int64 temporaries, several per point, are then tens of MB where a
-12 MP frame's 13 M points at once made GBs (with the in-place burst loop, the 12 MP 3-frame CLI restore peaked at 5.2 GiB, 8.1 before)."""
+12 MP frame's 13 M points at once made GBs (with them and the in-place burst loop the 12 MP 3-frame CLI restore peaked
+at 5.2 GiB, 8.1 before)."""
 SPECTRA_BUDGET = 2**28
 """Bytes of kernel spectra the views keep, all frames' together, the reference's built first (the
 others' are made afresh per call): a 3 x 4 field's at 12 MP is 0.2 GB a frame, a 3-frame burst's
