@@ -61,8 +61,8 @@ noise-only prior) reach the plain update's PSNR at 200 iterations in 40 on a ste
 300 px of blur alike: 20.06 dB at 40, plain 19.28 at 40 and 20.06 at 200) but overshoot where the
 frames' blurs differ (3-frame hand shake: 23.44 dB at 10, 22.61 at 20, 20.71 at 40)."""
 ROBUST_SCALE = 6.0
-"""Residual, in multiples of a frame's own effective noise (its measured noise and the PSFs' uncertainty), at
-which its Cauchy weight is one half."""
+"""Residual (its RMS over the channels), in multiples of a frame's own effective noise (its measured noise and the
+PSFs' uncertainty), at which its Cauchy weight is one half."""
 ROBUST_FROM = 8
 """Iterations before the robust weights are first computed (the estimate must predict something first)."""
 ROBUST_EVERY = 4
@@ -279,7 +279,7 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
     frames = [k] + list(order)
     data = {j: y[j:j + 1] for j in frames}
     see = {j: views.visible(j) for j in frames}
-    w = dict(see)  # one channel until the robust weights make them per channel (the reference's stay so)
+    w = dict(see)  # one channel: the visible pixels, then (but the reference's) the robust weights
     own = set()  # the frames whose weights are their own array
     gain = {j: torch.ones(1, y.shape[1], 1, 1, dtype=y.dtype) for j in frames}
     x = (views.pad(data[k]) if init is None else init).clamp_min(eps).clone()
@@ -308,12 +308,10 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
             if refresh:  # the gains and the robust weights from the current prediction
                 m = see[j]
                 if j != k:
-                    gain[j] = (_dot(pred * m, data[j]) / _dot(pred * m, pred).clamp_min(eps)).clamp(0.5, 2.0)
-                    if j not in own:  # per channel from here on, then refreshed in place (0.15 GB a frame at 12 MP)
-                        w[j] = torch.empty_like(data[j])
+                    if j not in own:  # its own array from here on, refreshed in place
+                        w[j] = torch.empty_like(m)
                         own.add(j)
-                    r = torch.sub(data[j], torch.mul(pred, gain[j], out=w[j]), out=w[j])
-                    r.div_(ROBUST_SCALE * noise[j]).square_().add_(1.0).reciprocal_().mul_(m)
+                    gain[j] = _robust(pred, data[j], m, ROBUST_SCALE * noise[j], eps, w[j])
                 norm = None
             # in place on this frame's own temporaries (each 0.15 GB at 12 MP)
             ratio = torch.div(data[j], pred.mul_(gain[j]).clamp_min_(eps), out=pred)
@@ -352,6 +350,25 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
                 norm = None
     means = {j: float((w[j] * see[j]).mean(dim=1).sum() / see[j].sum().clamp_min(1)) for j in frames}
     return x, frames, means, {j: gain[j].flatten().tolist() for j in frames}
+
+
+def _robust(pred: torch.Tensor, data: torch.Tensor, m: torch.Tensor, scale: float, eps: float,
+            out: torch.Tensor) -> torch.Tensor:
+    """A frame's gain per channel ``(1, C, 1, 1)`` (least squares of ``data`` on ``pred`` over the
+    visible ``m``, within [0.5, 2]) and, into ``out`` ``(1, 1, H, W)``, its Cauchy weights
+    ``m / (1 + |r|^2 / C)``, ``r`` the residual over ``scale`` per channel: a pixel that disagrees
+    loses weight in every channel. Channel by channel, one-channel temporaries (0.05 GB at 12 MP)."""
+    gains = []
+    out.zero_()
+    for c in range(pred.shape[1]):
+        p, y = pred[:, c:c + 1], data[:, c:c + 1]
+        pm = p * m
+        g = min(max(float((pm * y).sum()) / max(float((pm * p).sum()), eps), 0.5), 2.0)
+        gains.append(g)
+        r = torch.mul(p, g).sub_(y).div_(scale)
+        out.addcmul_(r, r)
+    out.div_(pred.shape[1]).add_(1.0).reciprocal_().mul_(m)
+    return torch.tensor(gains, dtype=pred.dtype).view(1, -1, 1, 1)
 
 
 def _resampled(x: torch.Tensor, src: BurstViews, dst: BurstViews) -> torch.Tensor:
