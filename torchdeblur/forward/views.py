@@ -63,8 +63,9 @@ ADJOINT_CHUNK = 2**20
 at 5.2 GiB, 8.1 before)."""
 SPECTRA_BUDGET = 2**28
 """Bytes of kernel spectra the views keep, all frames' together, the reference's built first (the
-others' are made afresh per call): a 3 x 4 field's at 12 MP is 0.2 GB a frame, a 3-frame burst's
-0.6 GB of a 4.4 GiB peak; at 1920 x 1080 every frame's fits."""
+others' are made afresh per call): at 12 MP a 3 x 4 field's are about 0.1 GB a frame (the 3-frame
+burst keeps two of its 103, 98 and 98 MB); at 1920 x 1080 a 4 x 6 field's are 27-64 MB, and the
+burst study's 7-frame burst keeps six."""
 ALIGN_LEVELS = 4
 """Pyramid levels (halvings) of the warp correction's Gauss-Newton, coarse to fine."""
 ALIGN_STEPS = 12

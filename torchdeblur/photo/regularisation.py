@@ -135,7 +135,7 @@ def effective_noise(y: torch.Tensor, field: PSFField, uncertainty: float = PSF_U
             a mask already made, :func:`~torchdeblur.deconv.saturation.saturation_mask`).
         blur: ``y -> A y`` (``y``'s shape, the edge replicated) where the caller holds the field's
             operator already (a burst's views keep each frame's kernel spectra: a second set was
-            0.2 GB a frame at 12 MP); ``None``: :func:`~torchdeblur.forward.blur.spatially_variant_blur`.
+            0.1 GB a frame at 12 MP); ``None``: :func:`~torchdeblur.forward.blur.spatially_variant_blur`.
 
     Returns:
         Three ``(B,)`` tensors in the units of ``y``.
