@@ -57,8 +57,8 @@ __all__ = ["BURST_ITERATIONS", "ROBUST_SCALE", "BurstRestoration", "restore_burs
 BURST_ITERATIONS = 30
 """Multi-frame Richardson-Lucy iterations by default, not extrapolated (``accelerate=False``).
 Extrapolated, the burst study's 1080 x 1920 bursts (``scripts/burst_study.py``'s setting, the
-noise-only prior) reach the plain update's PSNR at 200 iterations in 40 on a steady pan (3 frames,
-300 px of blur alike: 20.06 dB at 40, plain 19.28 at 40 and 20.06 at 200) but overshoot where the
+noise-only prior) pass the plain update's PSNR at 120 iterations in 40 on a steady pan (3 frames,
+300 px of blur alike: 20.04 dB at 40, plain 19.29 at 40 and 19.81 at 120) but overshoot where the
 frames' blurs differ (3-frame hand shake: 23.44 dB at 10, 22.61 at 20, 20.71 at 40)."""
 ROBUST_SCALE = 6.0
 """Residual (its RMS over the channels), in multiples of a frame's own effective noise (its measured noise and the
