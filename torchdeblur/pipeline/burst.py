@@ -222,11 +222,13 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         levels = auto_levels((support, support))
     else:
         levels = check_int(levels, "levels", minimum=0)
+    known = {}  # the reference's effective noise at full size, where the prior's rule measured it
     if weight is None:
         mask = trusted[reference]
         eff, noise, psf = effective_noise(y[reference:reference + 1], views.view(reference).field, psf_uncertainty,
                                           "off" if mask is None else mask, blur=lambda z: views.blur(z, reference))
         weight = REGULARISERS["richardson_lucy"](float(eff.max()))["weight"]
+        known[reference] = float(eff.max())
         decisions.append(Decision("prior", f"TV {weight:.4f}", (
             f"the single photo's rule from the reference's effective noise {float(eff.max()) * 255:.2f}/255 (fine-band "
             f"noise {float(noise.max()) * 255:.2f}/255, PSF uncertainty {psf_uncertainty:.0%} -> "
@@ -256,7 +258,7 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         del coarse, last, yl, tl  # the coarse levels' spectra, warps and frames (0.3 GB at 12 MP) are not used again
     x, used, wmeans, gains = _iterate(views, y, trusted, reference, order, weight, num_iter, robust, psf_uncertainty,
                                       time_budget,
-                                      decisions, callback, init=init, accelerate=accelerate)
+                                      decisions, callback, init=init, accelerate=accelerate, noise=known)
     seconds["deconvolution"] = time.perf_counter() - t1
     for j in order:
         if j not in used:
@@ -272,9 +274,10 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
 
 def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: List[int], weight: float, num_iter: int,
              robust: bool, psf_uncertainty: float, time_budget: Optional[float], decisions: list, callback,
-             init: Optional[torch.Tensor] = None, accelerate: bool = False):
+             init: Optional[torch.Tensor] = None, accelerate: bool = False, noise: Optional[Dict[int, float]] = None):
     """The multi-frame Richardson-Lucy loop from ``init`` (on ``views.domain``; default: the
-    reference frame, its edge replicated); returns ``(x on views.domain, frames used, mean weights, gains)``."""
+    reference frame, its edge replicated); ``noise``: frames' effective noise measured already (the
+    others' measured here); returns ``(x on views.domain, frames used, mean weights, gains)``."""
     eps = torch.finfo(y.dtype).eps
     frames = [k] + list(order)
     data = {j: y[j:j + 1] for j in frames}
@@ -283,7 +286,8 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
     own = set()  # the frames whose weights are their own array
     gain = {j: torch.ones(1, y.shape[1], 1, 1, dtype=y.dtype) for j in frames}
     x = (views.pad(data[k]) if init is None else init).clamp_min(eps).clone()
-    noise = {j: max(float(effective_noise(data[j], views.view(j).field, psf_uncertainty,
+    noise = {j: max(noise[j] if noise and j in noise else
+                    float(effective_noise(data[j], views.view(j).field, psf_uncertainty,
                                           "off" if trusted.get(j) is None else trusted[j],
                                           blur=lambda z, j=j: views.blur(z, j))[0].max()), 1e-4) for j in frames}
 
@@ -348,7 +352,7 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
                     f"would take about {per_frame * num_iter * len(frames):.0f} s > {time_budget:g} s; the farthest in time left out")))
                 frames = frames[:fit]
                 norm = None
-    means = {j: float((w[j] * see[j]).mean(dim=1).sum() / see[j].sum().clamp_min(1)) for j in frames}
+    means = {j: float((w[j] * see[j]).sum() / see[j].sum().clamp_min(1)) for j in frames}
     return x, frames, means, {j: gain[j].flatten().tolist() for j in frames}
 
 
