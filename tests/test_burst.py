@@ -154,3 +154,17 @@ def test_a_coarse_estimate_carries_its_margins_to_the_finer_level(burst):
               & (want[:, 1] >= src[:, 1].min()) & (want[:, 1] <= src[:, 1].max()))[:, None].expand_as(want)
     assert got.shape == want.shape and inside.float().mean() > 0.9
     torch.testing.assert_close(got[inside], want[inside], rtol=0, atol=1e-12)
+
+
+def test_the_callback_gets_each_iterate_to_keep(burst):
+    """The loop updates its estimate in place (no second full-size image at 12 MP): what the
+    callback was handed must not change with later iterations."""
+    log, cam, frames, _ = burst
+    kept = {}
+    for n in (1, 3):
+        seen = []
+        restore_burst(frames, log, cam, frame_times=TIMES, exposure_time=EXPOSURE, reference=1, num_iter=n, levels=0,
+                      callback=lambda it, x, seen=seen: seen.append(x))
+        kept[n] = seen
+    assert len(kept[3]) == 3 and not torch.equal(kept[3][0], kept[3][2])
+    torch.testing.assert_close(kept[3][0], kept[1][0], rtol=0, atol=0)

@@ -150,7 +150,7 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
             blur's low frequencies converge there for a fraction of the cost); ``"auto"``: from
             the kernels' support (the single photo's rule,
             :func:`~torchdeblur.deconv.richardson_lucy.auto_levels`), ``0``: none.
-        callback: ``callback(iteration, x)`` with the linear estimate ``(1, C, H, W)``.
+        callback: ``callback(iteration, x)`` with a copy of the linear estimate ``(1, C, H, W)``.
 
     Returns:
         :class:`BurstRestoration`.
@@ -215,7 +215,7 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         for j in range(n):
             out[j] = srgb_to_linear(y[j])
         y = out
-    trusted = {j: saturation_mask(y[j:j + 1], "auto") for j in used_frames}  # None where nothing is clipped
+    trusted = {j: _trusted(y[j:j + 1]) for j in used_frames}
     seconds["views"] = time.perf_counter() - t0
     support = max(views.view(j).field.kernel_size for j in used_frames)
     if levels == "auto":
@@ -244,7 +244,7 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
         coarse = BurstViews(log, camera.resized(size), frame_times, exposure_time, reference, frame_times_at=frame_times_at,
                             grid=grid, frames=used_frames, extended=True)
         yl = F.interpolate(y, size=size, mode="area")
-        tl = {j: saturation_mask(yl[j:j + 1], "auto") for j in used_frames}
+        tl = {j: _trusted(yl[j:j + 1]) for j in used_frames}
         start = None if init is None else _resampled(init, last, coarse)
         count = COARSEST_ITER if level == levels else COARSE_ITER
         init = _iterate(coarse, yl, tl, reference, order, weight, count, robust, psf_uncertainty, None,
@@ -275,17 +275,18 @@ def restore_burst(frames, log, camera, *, frame_times, exposure_time: float, ref
 def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: List[int], weight: float, num_iter: int,
              robust: bool, psf_uncertainty: float, time_budget: Optional[float], decisions: list, callback,
              init: Optional[torch.Tensor] = None, accelerate: bool = False, noise: Optional[Dict[int, float]] = None):
-    """The multi-frame Richardson-Lucy loop from ``init`` (on ``views.domain``; default: the
-    reference frame, its edge replicated); ``noise``: frames' effective noise measured already (the
-    others' measured here); returns ``(x on views.domain, frames used, mean weights, gains)``."""
+    """The multi-frame Richardson-Lucy loop from ``init`` (on ``views.domain``, taken over: the first
+    iterate, not a copy; default: the reference frame, its edge replicated); ``trusted``: each
+    frame's unclipped pixels (:func:`_trusted`); ``noise``: frames' effective noise measured already
+    (the others' measured here); returns ``(x on views.domain, frames used, mean weights, gains)``."""
     eps = torch.finfo(y.dtype).eps
     frames = [k] + list(order)
     data = {j: y[j:j + 1] for j in frames}
-    see = {j: views.visible(j) for j in frames}
+    see = {j: views.visible(j, torch.bool) for j in frames}  # the views' own masks, 1 byte a pixel
     w = dict(see)  # one channel: the visible pixels, then (but the reference's) the robust weights
     own = set()  # the frames whose weights are their own array
     gain = {j: torch.ones(1, y.shape[1], 1, 1, dtype=y.dtype) for j in frames}
-    x = (views.pad(data[k]) if init is None else init).clamp_min(eps).clone()
+    x = (views.pad(data[k]) if init is None else init).clamp_min_(eps)  # the caller's init becomes the estimate
     noise = {j: max(noise[j] if noise and j in noise else
                     float(effective_noise(data[j], views.view(j).field, psf_uncertainty,
                                           "off" if trusted.get(j) is None else trusted[j],
@@ -294,7 +295,7 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
     def norm_of(fs, total):  # into the last one's array where there is one
         total = torch.zeros_like(x) if total is None else total.zero_()
         for j in fs:
-            total.addcmul_(views.adjoint(w[j], j), gain[j])
+            total.addcmul_(views.adjoint(w[j].to(y.dtype), j), gain[j])
         return total
 
     norm = total = None
@@ -305,7 +306,7 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
         refresh = robust and it >= ROBUST_FROM and (it - ROBUST_FROM) % ROBUST_EVERY == 0
         if robust and it == ROBUST_FROM:  # the warps corrected where the estimate's prediction says so (parallax)
             views = _realigned(views, point, data, see, trusted, k, frames[1:])
-            see = {j: views.visible(j) for j in frames}
+            see = {j: views.visible(j, torch.bool) for j in frames}
         step = torch.zeros_like(x)
         for j in frames:
             pred = views.forward(point, j)
@@ -313,14 +314,16 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
                 m = see[j]
                 if j != k:
                     if j not in own:  # its own array from here on, refreshed in place
-                        w[j] = torch.empty_like(m)
+                        w[j] = torch.empty_like(m, dtype=y.dtype)
                         own.add(j)
                     gain[j] = _robust(pred, data[j], m, ROBUST_SCALE * noise[j], eps, w[j])
                 norm = None
             # in place on this frame's own temporaries (each 0.15 GB at 12 MP)
             ratio = torch.div(data[j], pred.mul_(gain[j]).clamp_min_(eps), out=pred)
-            if trusted.get(j) is not None:  # a clipped observation is a lower bound
-                ratio = torch.lerp(ratio.clamp_min(1.0), ratio, trusted[j])
+            if trusted.get(j) is not None:  # a clipped observation is a lower bound (in place, a channel at a time)
+                for c in range(ratio.shape[1]):
+                    r = ratio[:, c:c + 1]
+                    torch.where(trusted[j], r, r.clamp_min(1.0), out=r)
             step.addcmul_(views.adjoint(ratio.mul_(w[j]), j), gain[j])
             del pred, ratio
         if norm is None:
@@ -336,13 +339,15 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
             del curv
         else:
             denom = norm
-        new = step.mul_(point).div_(denom)
-        del step, denom
         if accelerate:
+            new = step.mul_(point).div_(denom)
             g2, g1, x_prev = g1, new - point, x
+        else:  # into the estimate's own array (the caller's init is that array: no second image kept)
+            new = point.mul_(step).div_(denom)
+        del step, denom
         x = new
         if callback is not None:
-            callback(it, views.crop(x))
+            callback(it, views.crop(x).clone())
         if it == 0 and time_budget is not None:
             per_frame = (time.perf_counter() - start) / len(frames)
             fit = max(1, int(time_budget / max(per_frame * num_iter, 1e-9)))
@@ -354,6 +359,13 @@ def _iterate(views: BurstViews, y: torch.Tensor, trusted: dict, k: int, order: L
                 norm = None
     means = {j: float((w[j] * see[j]).sum() / see[j].sum().clamp_min(1)) for j in frames}
     return x, frames, means, {j: gain[j].flatten().tolist() for j in frames}
+
+
+def _trusted(frame: torch.Tensor) -> Optional[torch.Tensor]:
+    """A frame's unclipped pixels, ``(1, 1, H, W)`` bool (:func:`~torchdeblur.deconv.saturation.saturation_mask`'s
+    0 / 1 at a byte a pixel), or ``None`` where nothing is clipped."""
+    mask = saturation_mask(frame, "auto")
+    return None if mask is None else mask > 0
 
 
 def _robust(pred: torch.Tensor, data: torch.Tensor, m: torch.Tensor, scale: float, eps: float,
@@ -397,7 +409,7 @@ def _realigned(views: BurstViews, x: torch.Tensor, data: dict, see: dict, truste
     out = views
     for j in others:
         pred = views.forward(x, j)
-        m = see[j] * (1.0 if trusted.get(j) is None else trusted[j])
+        m = (see[j] if trusted.get(j) is None else see[j] & trusted[j]).to(data[j].dtype)
         gain = _dot(pred * m, data[j]) / _dot(pred * m, pred).clamp_min(1e-12)
         before = float((((gain * pred - data[j]) ** 2) * m).sum())
         candidate = out.corrected(j, _align(gain * pred, data[j], m))
