@@ -149,13 +149,14 @@ def main(argv=None) -> int:
             print(f"{label}: restore {restore:.1f} s = {restore / floor:.1f} x floor, command {wall:.1f} s, peak "
                   f"{peak:.0f} MiB, {score:.2f} dB (input {base:.2f})", flush=True)
     lines = ["| photo | restore (plan + PSFs + deconvolution) | x FFT floor | target <= 25 x | whole command (s) | "
-             "peak resident (GB) | target <= 4 GB | PSNR (dB) | input (dB) | load |",
+             "peak resident (GB, 10^9 B) | target <= 4 GB | PSNR (dB) | input (dB) | load |",
              "|---|---:|---:|---|---:|---:|---|---:|---:|---:|"]
     for r in rows:
         ratio = r["restore"] / floor
+        gb = r["peak"] * 2**20 / 1e9  # MiB -> GB
         lines.append(f"| {r['label']} | {r['restore']:.1f} s ({', '.join(f'{k} {v:.1f}' for k, v in r['stages'].items())}) "
-                     f"| {ratio:.1f} | {'yes' if ratio <= 25 else '**no**'} | {r['wall']:.1f} | {r['peak'] / 1024:.2f} | "
-                     f"{'yes' if r['peak'] / 1024 <= 4 else '**no**'} | {r['psnr']:.2f} | {r['input']:.2f} | {r['load']:.1f} |")
+                     f"| {ratio:.1f} | {'yes' if ratio <= 25 else '**no**'} | {r['wall']:.1f} | {gb:.2f} | "
+                     f"{'yes' if gb <= 4 else '**no**'} | {r['psnr']:.2f} | {r['input']:.2f} | {r['load']:.1f} |")
     plans = "\n\n".join(f"**{r['label']}**:\n\n```\n{r['plan']}\n```" for r in rows)
     text = (f"# A 12 MP photo through the command line\n\n{' '.join(__doc__.split(chr(10) + chr(10))[1].split())}\n\n"
             f"{' '.join(__doc__.split(chr(10) + chr(10))[2].split())}\n\n"
