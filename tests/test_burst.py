@@ -168,3 +168,25 @@ def test_the_callback_gets_each_iterate_to_keep(burst):
         kept[n] = seen
     assert len(kept[3]) == 3 and not torch.equal(kept[3][0], kept[3][2])
     torch.testing.assert_close(kept[3][0], kept[1][0], rtol=0, atol=0)
+
+
+def test_clipped_pixels_are_lower_bounds(burst):
+    """Frames 1.3x brighter, clipped at 1: a clipped pixel only says "at least 1", the others are
+    data. On the unclipped pixels the restore beats the frame (it fails if the bound is applied to
+    them), and the clipped ones are not pulled down to the clip (it fails without the bound)."""
+    log, cam, frames, truth = burst
+    bright = (1.3 * frames).clamp(max=1.0)
+    res = restore_burst(bright, log, cam, frame_times=TIMES, exposure_time=EXPOSURE, reference=1, num_iter=20,
+                        levels=0)
+    unclipped = (bright[1] < 0.975).all(dim=0)[12:-12, 12:-12]  # the interior
+    assert 0.05 < 1 - float(unclipped.float().mean()) < 0.6  # clipped, and enough left to score
+    seen = F.pad(unclipped, (12, 12, 12, 12))[None].expand_as(bright[1])
+
+    def error(x):
+        return float(((x - 1.3 * truth)[seen] ** 2).mean().sqrt())
+
+    assert error(res.image) < 0.8 * error(bright[1]), (error(res.image), error(bright[1]))
+    clipped = F.pad(~unclipped, (12, 12, 12, 12))[None].expand_as(bright[1])
+    rise = float(res.image[clipped].mean()), float((1.3 * truth)[clipped].mean())
+    # not pulled down to the clip: 0.88 against the light's 0.85, where taken as data they fell to 0.80
+    assert rise[0] > rise[1] - 0.02, rise
