@@ -10,8 +10,9 @@ left out: ``"auto"``, the weight that follows the measured noise,
 ``DEFAULT_WEIGHT``; Richardson-Lucy's 0, plain RL), and a sweep of 5 weights a factor sqrt(10)
 apart, centred on the MAP scaling of the fixed default (``w0 (255 sigma)^2`` for Wiener and total
 variation, ``1e-3 (255 sigma)`` for Richardson-Lucy's total-variation term, the hyper-Laplacian's
-``lam = default_lambda(sigma)``), independent of the rule under test. PSNR over the interior
-(the kernel size from the border), outputs clipped to [0, 1].
+``lam = default_lambda(sigma)``), independent of the rule under test, each with the rule's other
+options (Richardson-Lucy's ``tv_damping``), so that the weights are compared on the solver the
+default runs. PSNR over the interior (the kernel size from the border), outputs clipped to [0, 1].
 
 ``--tune``: 9 weights a factor sqrt(10) apart, and the rule's constant fitted (the geometric mean
 over the noise levels of the best weight over its scaling).
@@ -89,9 +90,11 @@ def main(argv=None) -> int:
             centre = anchor(method, sigma)
             # Richardson-Lucy refuses a total-variation weight of 0.25 or more: its sweep stops below
             weights = [centre * 10 ** (k / 2) for k in steps if method != "richardson_lucy" or centre * 10 ** (k / 2) < 0.25]
-            sweep = [(w, score(weight=w)) for w in weights]
-            best_w, best = max(sweep, key=lambda t: t[1])
             rule = td.deconv.weights.noise_weights(method, noisy)
+            # the sweep with the rule's other options (Richardson-Lucy's damped step): weights compared on one solver
+            same = {k: v for k, v in rule.items() if k != "weight"}
+            sweep = [(w, score(weight=w, **same)) for w in weights]
+            best_w, best = max(sweep, key=lambda t: t[1])
             rows.append((method, sigma, measured, auto, rule, fixed, sweep, best_w, best, seconds))
             tune.setdefault(method, []).append(best_w / centre)
             print(f"{method:16s} sigma {sigma * 255:4.1f}/255 (measured {measured * 255:.2f}): auto {auto:6.2f} dB {rule}, "

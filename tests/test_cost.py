@@ -114,6 +114,10 @@ def test_richardson_lucy_is_costed_for_its_support_and_its_levels(monkeypatch):
     detail = cost.deconvolution_cost("richardson_lucy", {"levels": "auto", "num_iter": "auto"}, size, grid, radius,
                                      margins=(155, 0, 137, 0)).detail
     assert "20 iterations after 2 coarse levels (30, 15 it.)" in detail
+    # the damped total-variation step (the tensors' default weight's) holds and passes over one more array
+    damped = cost.deconvolution_cost("richardson_lucy", {"weight": 1e-3, "tv_damping": 0.8}, size, grid, radius,
+                                     margins=(155, 0, 137, 0))
+    assert damped.seconds > streak.seconds and damped.bytes > streak.bytes
 
 
 def test_fresh_memory_is_counted_only_for_arrays_above_the_threshold(monkeypatch):

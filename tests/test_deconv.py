@@ -795,3 +795,29 @@ def test_richardson_lucy_tv_agrees_in_float32_and_float64_on_clipped_highlights(
     out32 = richardson_lucy_field(blurred.float(), PSFField.from_kernels(psf.float()[None, None], (H, W)), 3e-3,
                                   num_iter=30)
     assert float((out32.double() - out64).abs().max()) < 0.01
+
+
+def test_the_damped_tv_step_keeps_float32_with_float64_on_a_clipped_plateau():
+    """Issue 32: the tensors' default weight for 2.6 / 255 and more (from 0.005) left the explicit
+    total-variation step chaotic on the stability report's clipped tensor (a plateau whose estimate
+    ripples far above ``TV_EPSILON``): float32 and float64 ended more than 0.01 apart. The damped
+    step (:data:`TV_DAMPING`, what that weight comes with) keeps them together; ``tv_damping`` is checked."""
+    from _scenes import asym_kernel, tiled_photo
+    from torchdeblur.deconv.richardson_lucy import TV_DAMPING
+
+    sharp = (1.6 * tiled_photo(H, W)).clamp(max=1.0)
+    k = asym_kernel(9)
+    blurred = (1.3 * spatially_variant_blur(sharp, PSFField.from_kernels(k, (H, W)), border_type="reflect")).clamp(max=1.0)
+
+    def apart(**options) -> float:
+        out64 = richardson_lucy_field(blurred, PSFField.from_kernels(k, (H, W)), 0.007, **options)
+        out32 = richardson_lucy_field(blurred.float(), PSFField.from_kernels(k.float(), (H, W)), 0.007, **options)
+        return float((out32.double() - out64).abs().max())
+
+    assert apart() > 0.01
+    assert apart(tv_damping=TV_DAMPING) < 0.005
+    for bad in (1.0, -0.1):
+        with pytest.raises(InputValueError, match="tv_damping"):
+            richardson_lucy_field(blurred, PSFField.from_kernels(k, (H, W)), 0.007, tv_damping=bad)
+    with pytest.raises(InputValueError, match="tv_damping"):
+        richardson_lucy(blurred, k, 0.007, tv_damping=2.0)

@@ -45,6 +45,7 @@ __all__ = [
     "RL_BORDERS",
     "TV_CHUNK",
     "TV_EPSILON",
+    "TV_DAMPING",
     "BlurOperator",
     "auto_levels",
     "convolution_operator",
@@ -77,6 +78,7 @@ def richardson_lucy_iterations(
     callback: Optional[Callable[[int, torch.Tensor], None]] = None,
     trusted: Optional[torch.Tensor] = None,
     domain: bool = False,
+    tv_damping: float = 0.0,
 ) -> torch.Tensor:
     """The Richardson-Lucy loop over a :class:`BlurOperator` (the engine of every RL here).
 
@@ -92,7 +94,7 @@ def richardson_lucy_iterations(
             a ``(B, C, H, W)`` tensor (extended the same way), or a ``(B, C, *domain)`` tensor
             (the shape of ``op.adjoint(y)``: a whole estimate, e.g. a coarser level's, used as it is).
         normalize: divide by ``A^T 1`` (``False`` is the textbook update of scikit-image).
-        weight, accelerate, tol, callback: as :func:`richardson_lucy`.
+        weight, accelerate, tol, callback, tv_damping: as :func:`richardson_lucy`.
         trusted: ``(B or 1, 1, H, W)`` weights of the observations (1 = trusted, 0 =
             clipped, e.g. :func:`~torchdeblur.deconv.saturation.saturation_mask`): a clipped
             observation is a lower bound, its ratio ``y / A x`` taken as ``max(y / A x, 1)``
@@ -133,6 +135,7 @@ def richardson_lucy_iterations(
     else:
         norm = None
     x_prev = g1 = g2 = curv_prev = None
+    damping = tv_damping or (ACCELERATE_TV_DAMPING if accelerate else 0.0)
     for it in range(num_iter):
         point = _extrapolated(x, x_prev, g1, g2) if accelerate and g2 is not None else x
         ratio = op.forward(point).clamp_min_(eps)
@@ -149,9 +152,9 @@ def richardson_lucy_iterations(
             new = step.mul_(point) if inplace else point * step
         elif weight > 0:
             curv = total_variation_curvature(point)
-            if accelerate and curv_prev is not None:  # the explicit TV step's period-2 chatter averaged away
-                curv = torch.lerp(curv, curv_prev, ACCELERATE_TV_DAMPING)
-            curv_prev = curv.clone() if accelerate and inplace else curv
+            if damping and curv_prev is not None:  # the explicit TV step's chatter averaged away
+                curv = torch.lerp(curv, curv_prev, damping)
+            curv_prev = None if not damping else curv.clone() if inplace else curv
             if inplace:
                 denom = curv.mul_(-weight).add_(1.0).mul_(norm)  # norm (1 - weight curv)
                 new = step.mul_(point).div_(torch.maximum(denom, half_norm, out=denom))
@@ -186,6 +189,17 @@ ACCELERATE_TV_DAMPING = 0.5
 and the previous step's (the fixed point is unchanged): the explicit step flips sign every
 iteration on flat noisy pixels, which drove the extrapolation factor to 0 from the 4th iteration
 on (measured by the issue-32 prototype: ``accelerate=True`` was then plain RL)."""
+
+TV_DAMPING = 0.8
+"""``tv_damping`` of the tensors' default weight (:data:`~torchdeblur.deconv.weights.NOISE_WEIGHTS`):
+the curvature used is ``(1 - d)`` times this step's plus ``d`` times the one used last step, an
+exponential mean over about ``1 / (1 - d) = 5`` steps (the fixed point is unchanged). The explicit
+step is chaotic on flat pixels whose gradients are far above ``TV_EPSILON`` (a clipped plateau):
+``scripts/stability_report.py``'s 37 x 53 clipped tensor at weight 0.0055 ends with float32 and
+float64 0.0115 apart undamped, 0.0091 at 0.5, 0.0050 at 0.65 and 0.0025 at 0.8; damped at 0.8, the
+1 MP sweep of ``scripts/tensor_weights.py`` peaks higher (at 8 / 255: 30.90 dB at weight 0.025,
+against 29.08 undamped). Photos keep the undamped step their weights were tuned with (``scripts/realism.py``:
+damping 0.8 moved the default by -0.03 to +0.03 dB)."""
 
 
 def _extrapolated(x: torch.Tensor, x_prev: torch.Tensor, g1: torch.Tensor, g2: torch.Tensor) -> torch.Tensor:
@@ -394,6 +408,14 @@ def check_rl_options(num_iter, weight, tol) -> tuple:
     return num_iter, weight, tol
 
 
+def check_damping(tv_damping) -> float:
+    """``tv_damping`` of the Richardson-Lucy entry points, checked: a number in ``[0, 1)``."""
+    tv_damping = check_positive(tv_damping, "tv_damping", strict=False)
+    if tv_damping >= 1.0:
+        raise InputValueError(f"`tv_damping` must be < 1 (at 1 the curvature never follows the estimate), got {tv_damping}")
+    return tv_damping
+
+
 ROUNDING_NEGATIVE = 64
 """Negative values down to this many ``torch.finfo(dtype).eps`` times the image's largest magnitude
 (at least 1) are rounding, such as the library's own FFT blur leaves (``-3.5e-7`` in float32):
@@ -433,6 +455,7 @@ def richardson_lucy(
     accelerate: bool = False,
     tol: Optional[float] = None,
     init: Optional[Union[float, torch.Tensor]] = None,
+    tv_damping: float = 0.0,
 ) -> torch.Tensor:
     """Richardson-Lucy deconvolution of images blurred by one PSF each.
 
@@ -477,6 +500,10 @@ def richardson_lucy(
         tol: optional relative-change threshold (see the stopping rule).
         init: starting estimate: ``None`` (the blurred image), a constant (scikit-image
             uses 0.5) or a ``(B, C, H, W)`` tensor.
+        tv_damping: ``d`` in ``[0, 1)``: with ``weight``, the curvature each step uses is ``(1 - d)``
+            times its own plus ``d`` times the last step's (:data:`TV_DAMPING`, what the tensors'
+            default weight comes with); ``0`` (default) is Dey et al.'s explicit step, or with
+            ``accelerate`` :data:`ACCELERATE_TV_DAMPING`.
         callback: ``callback(iteration, x)`` with the current ``(B, C, H, W)`` estimate after
             every iteration.
 
@@ -487,7 +514,7 @@ def richardson_lucy(
     Raises:
         InputTypeError, ShapeError: bad ``image``/``psf`` types or shapes.
         InputValueError: NaN/Inf, negative or all-zero PSF, negative ``num_iter``/``weight``/``tol``,
-            ``weight >= 0.25``, unknown ``border``.
+            ``weight >= 0.25``, ``tv_damping`` outside ``[0, 1)``, unknown ``border``.
 
     Convention:
         True convolution, ``b(x) = sum_d K[c + d] x(x - d)``, ``c = (kh // 2, kw // 2)``.
@@ -511,13 +538,15 @@ def richardson_lucy(
     """
     check_border(border, RL_BORDERS, "richardson_lucy")
     num_iter, weight, tol = check_rl_options(num_iter, weight, tol)
+    tv_damping = check_damping(tv_damping)
     x, restore = as_image_batch(image, "image")
     dtype = compute_dtype(x.dtype)
     y = non_negative(x.to(dtype), "image")
     kern = batch_psf(psf, y.shape[0], dtype, y.device)
     op = convolution_operator(y.shape[-2:], kern, border)
     out = richardson_lucy_iterations(
-        y, op, num_iter, init=init, normalize=border != "zero", weight=weight, accelerate=accelerate, tol=tol, callback=callback
+        y, op, num_iter, init=init, normalize=border != "zero", weight=weight, accelerate=accelerate, tol=tol, callback=callback,
+        tv_damping=tv_damping,
     )
     out = keep_identity(out, y, kern)
     return restore(out.to(x.dtype))

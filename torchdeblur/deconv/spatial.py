@@ -47,8 +47,9 @@ from .boundary import check_border
 from .hyper_laplacian import hyper_laplacian, hyper_laplacian_field
 from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, unsupervised_wiener_skimage
 from .saturation import saturation_mask
-from .richardson_lucy import (check_rl_options, downscale_image, downscale_kernels, downscale_mask, multiscale_schedule,
-                              non_negative, richardson_lucy, richardson_lucy_iterations, upsample_domain)
+from .richardson_lucy import (check_damping, check_rl_options, downscale_image, downscale_kernels, downscale_mask,
+                              multiscale_schedule, non_negative, richardson_lucy, richardson_lucy_iterations,
+                              upsample_domain)
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
 from .weights import NOISE_WEIGHTS, noise_weights
 from .wiener import Callback, is_identity_psf, wiener
@@ -99,6 +100,7 @@ def richardson_lucy_field(
     saturation: Union[str, float, torch.Tensor, None] = "off",
     levels: Union[int, str] = 0,
     coarse_iter: Union[int, Sequence[int], str] = "auto",
+    tv_damping: float = 0.0,
 ) -> torch.Tensor:
     """Richardson-Lucy with the spatially-variant forward operator and its adjoint.
 
@@ -127,9 +129,10 @@ def richardson_lucy_field(
         blurred: ``(B, C, H, W)``, ``(C, H, W)`` or ``(H, W)`` float tensor, non-negative.
         field: :class:`~torchdeblur.field.PSFField` with ``image_size == (H, W)``, kernels
             ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
-        weight, callback, accelerate, tol, init: as
+        weight, callback, accelerate, tol, init, tv_damping: as
             :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy` (``callback`` and ``tol``
-            see the full-resolution iterations only, ``accelerate`` acts on them only).
+            see the full-resolution iterations only, ``accelerate`` acts on them only,
+            ``tv_damping`` on every level).
         num_iter: full-resolution iterations, ``>= 0``, or ``"auto"``:
             :data:`~torchdeblur.deconv.richardson_lucy.FINE_ITER` (20) after coarse levels, 30
             without.
@@ -177,6 +180,7 @@ def richardson_lucy_field(
     if isinstance(num_iter, str):
         check_choice(num_iter, ("auto",), "num_iter")
     _, weight, tol = check_rl_options(30 if isinstance(num_iter, str) else num_iter, weight, tol)
+    tv_damping = check_damping(tv_damping)
     check_border(border, OPERATOR_BORDERS, "richardson_lucy_field")
     x, restore = as_image_batch(blurred, "blurred")
     kernels = field_kernels_for(field, x)
@@ -187,10 +191,10 @@ def richardson_lucy_field(
     op = FieldOperator(kernels, (y.shape[-2], y.shape[-1]), window=window, overlap=overlap, dtype=dtype, device=y.device)
     trusted = saturation_mask(y, saturation)
     num_iter, iters = multiscale_schedule(levels, coarse_iter, num_iter, op.extent)
-    start = _coarse_start(y, kernels, trusted, op, weight, iters, window, overlap) if iters else init
+    start = _coarse_start(y, kernels, trusted, op, weight, iters, window, overlap, tv_damping) if iters else init
     out = richardson_lucy_iterations(
         y, op.as_blur_operator(), num_iter, init=start, weight=weight, accelerate=accelerate, tol=tol, callback=callback,
-        trusted=trusted,
+        trusted=trusted, tv_damping=tv_damping,
     )
     return restore(out.to(x.dtype))
 MAX_LEVELS = 8
@@ -221,7 +225,7 @@ def _check_levels(levels, init, coarse_iter) -> tuple:
 
 
 def _coarse_start(y, kernels, trusted, op: FieldOperator, weight: float, iters: Tuple[int, ...], window: str,
-                  overlap: float) -> torch.Tensor:
+                  overlap: float, tv_damping: float = 0.0) -> torch.Tensor:
     """The multiscale start of :func:`richardson_lucy_field` on ``op``'s domain: ``len(iters)``
     levels, each half the one above, solved coarsest first (``iters``: iterations per level,
     coarsest first), each from the coarser solution."""
@@ -238,7 +242,8 @@ def _coarse_start(y, kernels, trusted, op: FieldOperator, weight: float, iters: 
         opc = FieldOperator(kc, (yc.shape[-2], yc.shape[-1]), window=window, overlap=overlap, dtype=y.dtype,
                             device=y.device, tiling="blocks")
         start = None if x is None else upsample_domain(x, geometry, opc.margins, opc.domain)
-        x = richardson_lucy_iterations(yc, opc.as_blur_operator(), n, init=start, weight=weight, trusted=tc, domain=True)
+        x = richardson_lucy_iterations(yc, opc.as_blur_operator(), n, init=start, weight=weight, trusted=tc, domain=True,
+                                       tv_damping=tv_damping)
         geometry = opc.margins
         del opc
     return upsample_domain(x, geometry, op.margins, op.domain)

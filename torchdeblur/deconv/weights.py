@@ -17,6 +17,7 @@ import torch
 
 from .._check import as_image_batch, check_finite, check_positive
 from ..errors import InputValueError, ShapeError
+from .richardson_lucy import TV_DAMPING
 
 __all__ = ["LAMBDA_SCALE", "LAMBDA_POWER", "NOISE_FLOOR", "NOISE_WEIGHTS", "RL_NOISE_POWER", "RL_NOISE_SCALE", "TENSOR_NOISE_FLOOR",
            "TV_NOISE_POWER", "TV_NOISE_SCALE", "WIENER_NOISE_OFFSET", "WIENER_NOISE_SCALE", "default_lambda",
@@ -190,12 +191,17 @@ per-region field's own error asks for stays as the noise falls). Fitted to the b
 ``scripts/tensor_weights.py``'s sweep at 0.5, 2.6 and 8 / 255 (4.7e-4, 4.1e-3, 1.2e-2; the
 ``sigma^2`` rule gave 0.039 at 8 / 255, 2 dB below the best)."""
 
-RL_NOISE_SCALE, RL_NOISE_POWER = 1e-3, 1.0
-"""Richardson-Lucy's total-variation weight ``a (255 sigma)^p``, at most 0.2; 0 (plain RL) where no
-noise is measured (:data:`TENSOR_NOISE_FLOOR`). The sweep of ``scripts/tensor_weights.py`` puts the
-best weight higher at 2.6 and 8 / 255 (8.2e-3 and 2.5e-2; this rule is 0.4 and 0.7 dB below them), but
-from about 5e-3 the explicit total-variation step makes float32 and float64 part by 0.016 on
-clipped highlights (``scripts/stability_report.py``'s case, bound 0.01), so the rule stays linear."""
+RL_NOISE_SCALE, RL_NOISE_POWER = 1.26e-3, 1.65
+"""Richardson-Lucy's total-variation weight ``a (255 sigma)^p``, at most 0.2, with the damped step
+(``tv_damping`` :data:`~torchdeblur.deconv.richardson_lucy.TV_DAMPING`); 0 (plain RL) where no noise
+is measured (:data:`TENSOR_NOISE_FLOOR`). Fitted to the best weights of ``scripts/tensor_weights.py``'s
+sweep of the damped step at 0.5, 2.6 and 8 / 255 (5e-4, 8.2e-3, and 2.5e-2 to 8e-2, flat between
+those two: 30.90 and 30.84 dB); the rule gives 5.0e-4, 6.2e-3 and 3.9e-2, at most 0.09 dB below the
+sweep's best (``scripts/results/tensor_weights.md``). The undamped step's linear rule ``1e-3 (255
+sigma)`` stayed 0.4 and 0.7 dB below its sweep's best at 2.6 and 8 / 255: from about 5e-3 that step
+made float32 and float64 part by more than 0.01 on ``scripts/stability_report.py``'s clipped tensor,
+which reads as 2.84 / 255 of noise (its texture), where the damped step at this rule's 7.1e-3 keeps
+them 0.0039 apart."""
 
 
 def tensor_noise(blurred: torch.Tensor) -> float:
@@ -218,7 +224,9 @@ def tensor_noise(blurred: torch.Tensor) -> float:
 
 
 def _richardson_lucy_weight(sigma: float) -> dict:
-    return {"weight": 0.0 if sigma <= TENSOR_NOISE_FLOOR else min(RL_NOISE_SCALE * (255.0 * sigma) ** RL_NOISE_POWER, 0.2)}
+    if sigma <= TENSOR_NOISE_FLOOR:
+        return {"weight": 0.0}
+    return {"weight": min(RL_NOISE_SCALE * (255.0 * sigma) ** RL_NOISE_POWER, 0.2), "tv_damping": TV_DAMPING}
 
 
 NOISE_WEIGHTS: Dict[str, Callable[[float], dict]] = {

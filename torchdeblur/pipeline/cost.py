@@ -105,6 +105,11 @@ RL_ARRAYS = 10
 """Full-size domain arrays Richardson-Lucy holds at its peak (the photo, the estimate, ``A^T 1`` and
 its half, the ratio, the step, the operator's canvas, the curvature's four)."""
 
+RL_DAMPING_PASSES, RL_DAMPING_FRESH = 2, 1
+"""What the damped total-variation step (``tv_damping``) adds per iteration: the mean with the last
+curvature and its copy (passes, as :data:`RL_PASSES`), the copy (fresh arrays, as :data:`RL_FRESH`),
+and that copy held (one more of :data:`RL_ARRAYS`)."""
+
 _SPEEDS: Dict[str, Tuple[float, float, float]] = {}
 
 CACHE_ENV = "TORCHDEBLUR_CACHE_DIR"
@@ -466,8 +471,9 @@ def _richardson_lucy(opts: dict, image_size, grid, radius: int, margins, batch: 
     extent = (margins[0] + margins[1] + 1, margins[2] + margins[3] + 1)
     n, coarse = multiscale_schedule(opts.get("levels", 0), opts.get("coarse_iter", "auto"), opts.get("num_iter", 30),
                                     extent)
-    passes = RL_PASSES + (RL_TV_PASSES if opts.get("weight", 0) else 0)
-    arrays = RL_FRESH + (RL_TV_FRESH if opts.get("weight", 0) else 0)
+    damped = bool(opts.get("weight", 0)) and bool(opts.get("tv_damping", 0))
+    passes = RL_PASSES + (RL_TV_PASSES if opts.get("weight", 0) else 0) + (RL_DAMPING_PASSES if damped else 0)
+    arrays = RL_FRESH + (RL_TV_FRESH if opts.get("weight", 0) else 0) + (RL_DAMPING_FRESH if damped else 0)
     levels = [(image_size, margins, "auto", n)]
     for iters in reversed(coarse):  # the first coarse level (half size) first
         (lh, lw), m, _, _ = levels[-1]
@@ -484,6 +490,6 @@ def _richardson_lucy(opts: dict, image_size, grid, radius: int, margins, batch: 
         seconds += fresh(iters * arrays, elements)
     domain_bytes = 4 * batch * (h + margins[0] + margins[1]) * (w + margins[2] + margins[3])
     schedule = f"{n} iterations" + (f" after {len(coarse)} coarse levels ({', '.join(map(str, coarse))} it.)" if coarse else "")
-    return Cost(seconds, RL_ARRAYS * domain_bytes + op_bytes,
+    return Cost(seconds, (RL_ARRAYS + damped) * domain_bytes + op_bytes,
                 f"Richardson-Lucy, {schedule}, {passes} full-size passes each: {2 * n + 1} operator applications "
                 f"over tiles of {fine_area:.2f}x the image at full size")
