@@ -136,6 +136,32 @@ def test_blocks_are_the_windows_operator(window, overlap, size, grid, k, batched
     assert abs(float(lhs - rhs)) <= 1e-12 * float(lhs.abs())
 
 
+@pytest.mark.parametrize("values", [1, 600, None])
+def test_blocks_in_batches_and_one_at_a_time_are_one_operator(monkeypatch, values):
+    """Issue 32: small blocks go through the transforms in batches of their kind (their tensor
+    operations' fixed cost was most of a coarse level's time); one at a time (``BATCH_VALUES`` 1),
+    in several batches a kind (600) and as they come, it is the same operator and its transpose."""
+    from torchdeblur.forward import tiles
+
+    kern = sparse_kernels(2, 5, 6, 9, seed=4)
+    size = (57, 71)
+    reference = FieldOperator(kern, size, dtype=torch.float64, method="fft", tiling="windows")
+    if values is not None:
+        monkeypatch.setattr(tiles, "BATCH_VALUES", values)
+    op = FieldOperator(kern, size, dtype=torch.float64, method="fft", tiling="blocks")
+    kinds = {(len(r.cells), r.stop - r.start, len(c.cells), c.stop - c.start) for r in op.rows for c in op.cols}
+    if values == 1:
+        assert not op._batches and len(op._blocks) == len(op.rows) * len(op.cols)
+    else:
+        assert not op._blocks and sum(len(r.starts) * len(c.starts) for r, c in op._batches) == len(op.rows) * len(op.cols)
+        assert len(op._batches) > len(kinds) if values == 600 else len(op._batches) == len(kinds)
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(2, 3, *op.domain, generator=g, dtype=torch.float64)
+    y = torch.randn(2, 3, *size, generator=g, dtype=torch.float64)
+    torch.testing.assert_close(op.forward(x), reference.forward(x), rtol=0, atol=1e-12)
+    torch.testing.assert_close(op.adjoint(y), reference.adjoint(y), rtol=0, atol=1e-12)
+
+
 def test_blocks_merge_the_pieces_at_window_centres():
     # hat windows at overlap 1: a window is alone only at its centre sample; that sample joins a block
     op = FieldOperator(sparse_kernels(1, 3, 4, 9), (300, 400), dtype=torch.float64, tiling="blocks")

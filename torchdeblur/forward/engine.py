@@ -33,6 +33,9 @@ What the cost depends on, and what it does not:
   (0.58 s FFT floor, 2 threads; ``scripts/results/bench_engine.md`` for a fresh one). Window
   tiles win on small images with many cells, where a block's few hundred pixels do not pay for
   its tensor operations; ``tiling="auto"`` picks the one with less work (:func:`transform_work`).
+  Small blocks of one kind (the same windows, length and transform length) go through each
+  tensor operation together (:func:`~torchdeblur.forward.tiles.block_batches`): the quarter-size
+  level of a 12 MP photo's multiscale start, 221 blocks of 63 px, took 2.7x less time so.
 - **Batched.** Batch, channels and the tiles of a chunk go through one batched transform;
   tiles are cut (window applied in the same pass) and overlap-added as slices, one copy each.
 - **Small kernels directly.** Below :data:`FFT_FROM_KERNEL_SIZE` (measured) a tile is
@@ -62,7 +65,7 @@ from kornia.filters import filter2d
 from .._check import check_choice
 from .._fft import irfft2
 from ..errors import InputValueError
-from .tiles import TILINGS, _Axis, _Block, choose_tiling, kernel_support, spectra_size
+from .tiles import TILINGS, _Axis, _Block, _Run, block_batches, choose_tiling, kernel_support, spectra_size
 from .windows import border_index, gather_padded
 
 __all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "METHODS", "SPECTRA_BYTES", "BlurOperator", "FieldOperator"]
@@ -181,6 +184,7 @@ class FieldOperator:
         self.tiling, self.rows, self.cols = choose_tiling(
             (self.h, self.w), kernels.shape[1:3], self.margins, self.extent, window, overlap,
             "windows" if method == "direct" else tiling, dtype, device)
+        self._batches, self._blocks = block_batches(self.rows, self.cols) if self.tiling == "blocks" else ([], [])
         self._spectra: Dict[Tuple[int, ...], torch.Tensor] = {}
         cached = self.kernels.shape[0] * spectra_size(self.rows, self.cols, self.tiling) * 2 * self.kernels.element_size()
         self._cache = method == "fft" and cached <= (SPECTRA_BYTES if max_spectra_bytes is None else max_spectra_bytes)
@@ -265,42 +269,79 @@ class FieldOperator:
         lr, lc = rb.stop - rb.start + self.extent[0] - 1, cb.stop - cb.start + self.extent[1] - 1
         return irfft2(torch.fft.rfft2(piece * (rb.weights[0][:, None] * cb.weights[0][None, :]), s=s) * kspec, s)[..., :lr, :lc]
 
+    def _batch_spectrum(self, n: int, rr: _Run, cr: _Run, i: int, j: int) -> torch.Tensor:
+        """Window pair ``(i, j)``'s kernel spectra of batch ``n``, ``(Bk, 1, R, C, Nc // 2 + 1, Nr)`` (cached)."""
+        key = ("batch", n, i, j)
+        spec = self._spectra.get(key)
+        if spec is None:
+            kern = self.kernels.index_select(1, rr.cells[:, i]).index_select(2, cr.cells[:, j])
+            spec = torch.fft.rfft2(kern, s=(rr.nfft, cr.nfft)).transpose(-1, -2).contiguous()[:, None]
+            if self._cache:
+                self._spectra[key] = spec
+        return spec
+
     def _forward_blocks(self, x: torch.Tensor, canvas: torch.Tensor) -> None:
-        """Add ``sum_ij K_ij * (w_ij . x)`` into ``canvas`` block by block, the sum in the Fourier domain."""
+        """Add ``sum_ij K_ij * (w_ij . x)`` into ``canvas`` block by block (small ones batched), the sum
+        in the Fourier domain."""
         er, ec = self.extent
         track = torch.is_grad_enabled() and (x.requires_grad or self.kernels.requires_grad)
-        for rb in self.rows:
-            for cb in self.cols:
-                piece = x[..., rb.start: rb.stop, cb.start: cb.stop]
-                lr, lc = rb.stop - rb.start + er - 1, cb.stop - cb.start + ec - 1
-                if len(rb.cells) == len(cb.cells) == 1:
-                    canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += self._single(piece, rb, cb, False)
-                    continue
-                total = None
-                for b, j in zip(cb.weights, cb.cells):
-                    cols = torch.fft.rfft(piece * b, n=cb.nfft, dim=-1).transpose(-1, -2).contiguous()
-                    for a, i in zip(rb.weights, rb.cells):
-                        spec = torch.fft.fft(cols * a, n=rb.nfft, dim=-1)
-                        kspec = self._block_spectrum(i, j, rb.nfft, cb.nfft)
-                        term = spec * kspec if track else spec.mul_(kspec)
-                        total = term if total is None else (total + term if track else total.add_(term))
-                rows = torch.fft.ifft(total, dim=-1)[..., :lr].transpose(-1, -2)
-                canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += torch.fft.irfft(rows, n=cb.nfft, dim=-1)[..., :lc]
+        for rb, cb in self._blocks:
+            piece = x[..., rb.start: rb.stop, cb.start: cb.stop]
+            lr, lc = rb.stop - rb.start + er - 1, cb.stop - cb.start + ec - 1
+            if len(rb.cells) == len(cb.cells) == 1:
+                canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += self._single(piece, rb, cb, False)
+                continue
+            total = None
+            for b, j in zip(cb.weights, cb.cells):
+                cols = torch.fft.rfft(piece * b, n=cb.nfft, dim=-1).transpose(-1, -2).contiguous()
+                for a, i in zip(rb.weights, rb.cells):
+                    spec = torch.fft.fft(cols * a, n=rb.nfft, dim=-1)
+                    kspec = self._block_spectrum(i, j, rb.nfft, cb.nfft)
+                    term = spec * kspec if track else spec.mul_(kspec)
+                    total = term if total is None else (total + term if track else total.add_(term))
+            rows = torch.fft.ifft(total, dim=-1)[..., :lr].transpose(-1, -2)
+            canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += torch.fft.irfft(rows, n=cb.nfft, dim=-1)[..., :lc]
+        for n, (rr, cr) in enumerate(self._batches):
+            lr, lc = rr.length + er - 1, cr.length + ec - 1
+            piece = _gather(x, rr, rr.length, cr, cr.length)  # (B, C, R, Lr, C', Lc)
+            total = None
+            for j in range(cr.cells.shape[1]):
+                cols = torch.fft.rfft(piece * cr.weights[:, j], n=cr.nfft, dim=-1).permute(0, 1, 2, 4, 5, 3).contiguous()
+                for i in range(rr.cells.shape[1]):
+                    spec = torch.fft.fft(cols * rr.weights[:, i, None, None, :], n=rr.nfft, dim=-1)
+                    kspec = self._batch_spectrum(n, rr, cr, i, j)
+                    term = spec * kspec if track else spec.mul_(kspec)
+                    total = term if total is None else (total + term if track else total.add_(term))
+            rows = torch.fft.ifft(total, dim=-1)[..., :lr].transpose(-1, -2)
+            out = torch.fft.irfft(rows, n=cr.nfft, dim=-1)[..., :lc]  # (B, C, R, C', lr, lc)
+            for r, r0 in enumerate(rr.starts):
+                for c, c0 in enumerate(cr.starts):
+                    canvas[..., r0: r0 + lr, c0: c0 + lc] += out[:, :, r, c]
 
     def _adjoint_blocks(self, canvas: torch.Tensor, out: torch.Tensor) -> None:
         """Write the transpose of :meth:`_forward_blocks` of ``canvas`` into ``out``, block by block."""
         er, ec = self.extent
-        for rb in self.rows:
-            for cb in self.cols:
-                lr, lc = rb.stop - rb.start, cb.stop - cb.start
-                piece = canvas[..., rb.start: rb.stop + er - 1, cb.start: cb.stop + ec - 1]
-                if len(rb.cells) == len(cb.cells) == 1:
-                    out[..., rb.start: rb.stop, cb.start: cb.stop] = self._single(piece, rb, cb, True)
-                    continue
-                spec = torch.fft.rfft2(piece, s=(rb.nfft, cb.nfft)).transpose(-1, -2).contiguous()
-                out[..., rb.start: rb.stop, cb.start: cb.stop] = _blend_inverse(
-                    spec, lambda i, j: self._block_spectrum(i, j, rb.nfft, cb.nfft).conj(), rb, slice(0, lr), cb,
-                    slice(0, lc), cb.nfft)
+        for rb, cb in self._blocks:
+            lr, lc = rb.stop - rb.start, cb.stop - cb.start
+            piece = canvas[..., rb.start: rb.stop + er - 1, cb.start: cb.stop + ec - 1]
+            if len(rb.cells) == len(cb.cells) == 1:
+                out[..., rb.start: rb.stop, cb.start: cb.stop] = self._single(piece, rb, cb, True)
+                continue
+            spec = torch.fft.rfft2(piece, s=(rb.nfft, cb.nfft)).transpose(-1, -2).contiguous()
+            out[..., rb.start: rb.stop, cb.start: cb.stop] = _blend_inverse(
+                spec, lambda i, j: self._block_spectrum(i, j, rb.nfft, cb.nfft).conj(), zip(rb.weights, rb.cells),
+                slice(0, lr), zip(cb.weights, cb.cells), slice(0, lc), cb.nfft)
+        for n, (rr, cr) in enumerate(self._batches):
+            lr, lc = rr.length, cr.length
+            piece = _gather(canvas, rr, lr + er - 1, cr, lc + ec - 1).permute(0, 1, 2, 4, 3, 5)
+            spec = torch.fft.rfft2(piece, s=(rr.nfft, cr.nfft)).transpose(-1, -2).contiguous()
+            blocks = _blend_inverse(
+                spec, lambda i, j: self._batch_spectrum(n, rr, cr, i, j).conj(),
+                [(rr.weights[:, i, None, None, :], i) for i in range(rr.cells.shape[1])], slice(0, lr),
+                [(cr.weights[:, j, None, :], j) for j in range(cr.cells.shape[1])], slice(0, lc), cr.nfft)
+            for r, r0 in enumerate(rr.starts):
+                for c, c0 in enumerate(cr.starts):
+                    out[..., r0: r0 + lr, c0: c0 + lc] = blocks[:, :, r, c]
 
     def _chunks(self, rg: _Axis, cg: _Axis, batch: int):
         """Rectangular chunks ``(row slice, col slice)`` of a group's tiles within ``max_bytes``."""
@@ -406,30 +447,43 @@ class FieldOperator:
                     self._paste(out, corr, rg.starts[ri], cg.starts[ci])
 
 
-def _blend_inverse(spec: torch.Tensor, filters: Callable[[int, int], torch.Tensor], rb: _Block, rows: slice,
-                   cb: _Block, cols: slice, n1: int) -> torch.Tensor:
+def _blend_inverse(spec: torch.Tensor, filters: Callable[[int, int], torch.Tensor], row_windows, rows: slice,
+                   col_windows, cols: slice, n1: int) -> torch.Tensor:
     """``sum_ij a_i b_j . F^-1(G_ij . spec)`` on a block, the separable windows applied within the
     inverse: one transform along the rows per window pair, one along the columns per column window.
 
     Args:
         spec: a tile's real spectrum, transposed ``(..., N1 // 2 + 1, N0)``.
         filters: ``G(i, j)``, broadcastable to ``spec``.
-        rb, cb: the block's axes (their windows' cells and weights); rows, cols: where the block
-            lies in the tile.
+        row_windows, col_windows: the block's windows along each axis, ``(a_i, i)`` and ``(b_j, j)``:
+            values broadcastable to the rows of ``spec``'s inverse (``(..., rows)``) and to the
+            block (``(..., rows, cols)``), and the keys ``filters`` takes; rows, cols: where the
+            block lies in the tile.
         n1: the tile's transform length along the columns.
 
     Returns:
         ``(..., rows, cols)``.
     """
+    row_windows = list(row_windows)
     total = None
-    for b, j in zip(cb.weights, cb.cells):
+    for b, j in col_windows:
         part = None
-        for a, i in zip(rb.weights, rb.cells):
+        for a, i in row_windows:
             term = torch.fft.ifft(spec * filters(i, j), dim=-1)[..., rows] * a
             part = term if part is None else part + term
         term = torch.fft.irfft(part.transpose(-1, -2), n=n1, dim=-1)[..., cols] * b
         total = term if total is None else total + term
     return total
+
+
+def _gather(x: torch.Tensor, rr: _Run, lr: int, cr: _Run, lc: int) -> torch.Tensor:
+    """The pieces of a batch of blocks, ``lr x lc`` from each start: ``(..., R, lr, C, lc)``, one
+    copy out of the batch's bounding box."""
+    r0, c0 = rr.starts[0], cr.starts[0]
+    box = x[..., r0: rr.starts[-1] + lr, c0: cr.starts[-1] + lc]
+    ri = (torch.tensor(rr.starts, device=x.device)[:, None] - r0 + torch.arange(lr, device=x.device)).flatten()
+    ci = (torch.tensor(cr.starts, device=x.device)[:, None] - c0 + torch.arange(lc, device=x.device)).flatten()
+    return box.index_select(-2, ri).index_select(-1, ci).view(*x.shape[:-2], len(rr.starts), lr, len(cr.starts), lc)
 
 
 def _native_pad(margins: Tuple[int, int, int, int], size: Tuple[int, int], border_type: str) -> bool:

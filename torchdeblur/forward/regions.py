@@ -361,8 +361,8 @@ def filter_regions(
                 return filters[key]
 
             out[..., rb.start: rb.stop, cb.start: cb.stop] = _blend_inverse(
-                spec, window_filter, rb, slice(rb.start - t0, rb.stop - t0), cb, slice(cb.start - s0, cb.stop - s0),
-                shape[1])
+                spec, window_filter, zip(rb.weights, rb.cells), slice(rb.start - t0, rb.stop - t0),
+                zip(cb.weights, cb.cells), slice(cb.start - s0, cb.stop - s0), shape[1])
         for key in [key for key in filters if key[0] not in later]:
             del filters[key]
     return restore(out.to(blurred.dtype))

@@ -19,7 +19,8 @@ import torch
 from .._fft import fast_size
 from .windows import partition_windows
 
-__all__ = ["CALL_PIXELS", "TILINGS", "choose_tiling", "kernel_support", "spectra_size", "transform_work"]
+__all__ = ["BATCH_VALUES", "CALL_PIXELS", "TILINGS", "block_batches", "choose_tiling", "kernel_support", "spectra_size",
+           "transform_work"]
 
 
 TILINGS = ("auto", "windows", "blocks")
@@ -135,6 +136,62 @@ def _axis_blocks(size: int, cells: int, before: int, after: int, extent: int, wi
     return tuple(out[::-1])
 
 
+BATCH_VALUES = 2**15
+"""Complex values of one channel's transforms that :class:`~torchdeblur.forward.engine.FieldOperator`
+puts through one call for a batch of blocks (:func:`block_batches`): blocks whose transform holds at
+most half of it go in batches of their kind (the same windows, length and transform length), larger
+ones one at a time. A small block costs its tensor operations' fixed cost, not its pixels (issue
+32: the 1/4-size level of a 12 MP photo's multiscale start, 12 x 16 cells, 221 blocks of about
+63 x 63 px and an 8 x 14 px support, took 0.107 + 0.117 s for a blur and its adjoint block by block,
+0.060 + 0.065 s in batches of 2^15 values and 0.072 + 0.067 s of 2^17; at 1/2 size 0.218 + 0.250 s
+against 0.201 + 0.226 s; at full size, blocks of 252 px, batching lost: 0.56 + 0.62 s against
+0.74 + 0.83 s; 2 CPU threads)."""
+
+
+@dataclass(frozen=True)
+class _Run:
+    """Blocks of one axis of one kind (windows, length, transform length): one axis of a batch."""
+
+    starts: Tuple[int, ...]  # domain index of each block's first sample
+    cells: torch.Tensor  # (n, m) int64: each block's m windows
+    weights: torch.Tensor  # (n, m, L): their values on it
+    nfft: int
+
+    @property
+    def length(self) -> int:
+        return int(self.weights.shape[-1])
+
+
+def _runs(blocks) -> list:
+    kinds: Dict[Tuple[int, int, int], list] = {}
+    for b in blocks:
+        kinds.setdefault((len(b.cells), b.stop - b.start, b.nfft), []).append(b)
+    return list(kinds.values())
+
+
+def _run(blocks) -> _Run:
+    return _Run(tuple(b.start for b in blocks), torch.tensor([b.cells for b in blocks], device=blocks[0].weights.device),
+                torch.stack([b.weights for b in blocks]), blocks[0].nfft)
+
+
+def block_batches(rows, cols) -> Tuple[list, list]:
+    """The blocks of a ``blocks`` tiling as ``(batches, singles)``: ``batches``, ``[(row run, column
+    run)]`` of small blocks of one kind (:class:`_Run`, at most :data:`BATCH_VALUES` transform values
+    each); ``singles``, ``[(row block, column block)]`` the others, one at a time."""
+    batches, singles = [], []
+    for rkind in _runs(rows):
+        for ckind in _runs(cols):
+            per = rkind[0].nfft * (ckind[0].nfft // 2 + 1)
+            if 2 * per > BATCH_VALUES:
+                singles.extend((rb, cb) for rb in rkind for cb in ckind)
+                continue
+            nc = max(1, min(len(ckind), BATCH_VALUES // per))
+            nr = max(1, min(len(rkind), BATCH_VALUES // (per * nc)))
+            batches.extend((_run(rkind[i: i + nr]), _run(ckind[j: j + nc]))
+                           for i in range(0, len(rkind), nr) for j in range(0, len(ckind), nc))
+    return batches, singles
+
+
 CALL_PIXELS = 600
 """The fixed cost of one tensor operation of the tile loop (a transform, a product, a paste), in
 pixels of FFT-pair work: about 25 us against 45 ns a pixel, 2 CPU threads (fitted to the forward
@@ -150,7 +207,8 @@ def transform_work(rows, cols, tiling: str) -> float:
     tile group (about six operations a group). ``blocks``: per block of ``nr x nc`` windows,
     ``nc`` transforms along the columns of its ``Lr`` rows and ``nr nc`` along the rows
     forwards (each a quarter of a pair's work per pixel) and one inverse 2-D transform,
-    ``(nc Lr / Nr / 4 + nr nc / 4 + 1 / 2) Nr Nc``, in ``3 + 2 nc + 4 nr nc`` operations.
+    ``(nc Lr / Nr / 4 + nr nc / 4 + 1 / 2) Nr Nc``, in ``3 + 2 nc + 4 nr nc`` operations, or
+    batched (:func:`block_batches`) in ``6 + 3 nc + 4 nr nc`` a batch and one a block (its paste).
 
     Args:
         rows, cols: the axes' tile groups (``windows``) or blocks (``blocks``).
@@ -163,7 +221,12 @@ def transform_work(rows, cols, tiling: str) -> float:
         for c in cols:
             nr, nc = len(r.cells), len(c.cells)
             work += (nc * (r.stop - r.start) / r.nfft / 4 + nr * nc / 4 + 0.5) * r.nfft * c.nfft
-            work += (3 + 2 * nc + 4 * nr * nc) * CALL_PIXELS
+    batches, singles = block_batches(rows, cols)
+    for r, c in singles:
+        work += (3 + 2 * len(c.cells) + 4 * len(r.cells) * len(c.cells)) * CALL_PIXELS
+    for r, c in batches:
+        nr, nc = r.cells.shape[1], c.cells.shape[1]
+        work += (6 + 3 * nc + 4 * nr * nc + len(r.starts) * len(c.starts)) * CALL_PIXELS
     return work
 
 
@@ -195,7 +258,9 @@ def spectra_size(rows, cols, tiling: str) -> int:
     """Complex values of the kernel spectra one field of a tiling holds (per kernel batch)."""
     if tiling == "windows":
         return sum(len(r.cells) * len(c.cells) * r.nfft * (c.nfft // 2 + 1) for r in rows for c in cols)
-    shapes = {(i, j, r.nfft, c.nfft) for r in rows for c in cols for i in r.cells for j in c.cells}
-    return sum(nr * (nc // 2 + 1) for _, _, nr, nc in shapes)
+    batches, singles = block_batches(rows, cols)
+    shapes = {(i, j, r.nfft, c.nfft) for r, c in singles for i in r.cells for j in c.cells}
+    batched = sum(r.cells.numel() * c.cells.numel() * r.nfft * (c.nfft // 2 + 1) for r, c in batches)
+    return batched + sum(nr * (nc // 2 + 1) for _, _, nr, nc in shapes)
 
 
