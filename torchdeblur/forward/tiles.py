@@ -140,12 +140,13 @@ BATCH_VALUES = 2**15
 """Complex values of one channel's transforms that :class:`~torchdeblur.forward.engine.FieldOperator`
 puts through one call for a batch of blocks (:func:`block_batches`): blocks whose transform holds at
 most half of it go in batches of their kind (the same windows, length and transform length), larger
-ones one at a time. A small block costs its tensor operations' fixed cost, not its pixels (issue
-32: the 1/4-size level of a 12 MP photo's multiscale start, 12 x 16 cells, 221 blocks of about
-63 x 63 px and an 8 x 14 px support, took 0.107 + 0.117 s for a blur and its adjoint block by block,
-0.060 + 0.065 s in batches of 2^15 values and 0.072 + 0.067 s of 2^17; at 1/2 size 0.218 + 0.250 s
-against 0.201 + 0.226 s; at full size, blocks of 252 px, batching lost: 0.56 + 0.62 s against
-0.74 + 0.83 s; 2 CPU threads)."""
+ones one at a time. A small block costs its tensor operations' fixed cost, not its pixels. Issue 32,
+the 12 x 16 field of a 12 MP photo's multiscale start, blur + adjoint, 2 CPU threads: at 1/4 size
+(221 blocks of about 63 px, an 8 x 14 px support) 0.141 + 0.155 s block by block, 0.053 + 0.054 s
+batched; at 1/2 size 0.233 + 0.241 s against 0.198 + 0.232 s. A prototype's batches of about
+2^15.4 values a channel (1 MiB of 3 channels) beat 2^17.4 (0.060 + 0.065 s against 0.072 + 0.067 s
+at 1/4 size), and it lost at full size (252 px blocks, one a batch: 0.74 + 0.83 s against
+0.56 + 0.62 s), hence the bound and the blocks left alone above it."""
 
 
 @dataclass(frozen=True)
