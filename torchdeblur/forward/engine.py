@@ -186,6 +186,7 @@ class FieldOperator:
             "windows" if method == "direct" else tiling, dtype, device)
         self._batches, self._blocks = block_batches(self.rows, self.cols) if self.tiling == "blocks" else ([], [])
         self._spectra: Dict[Tuple[int, ...], torch.Tensor] = {}
+        self._indices: Dict[tuple, Tuple[torch.Tensor, torch.Tensor]] = {}  # the batches' gathers (:meth:`_gather`)
         cached = self.kernels.shape[0] * spectra_size(self.rows, self.cols, self.tiling) * 2 * self.kernels.element_size()
         self._cache = method == "fft" and cached <= (SPECTRA_BYTES if max_spectra_bytes is None else max_spectra_bytes)
         self.spectra_bytes = cached if self._cache else 0
@@ -280,6 +281,19 @@ class FieldOperator:
                 self._spectra[key] = spec
         return spec
 
+    def _gather(self, x: torch.Tensor, n: int, lr: int, lc: int) -> torch.Tensor:
+        """The pieces of batch ``n``'s blocks, ``lr x lc`` from each start: ``(..., R, lr, C, lc)``, one
+        copy out of the batch's bounding box (its indices made once per batch and length)."""
+        rr, cr = self._batches[n]
+        key = ("gather", n, lr, lc, x.device)
+        if key not in self._indices:
+            rows = torch.tensor(rr.starts, device=x.device)[:, None] - rr.starts[0] + torch.arange(lr, device=x.device)
+            cols = torch.tensor(cr.starts, device=x.device)[:, None] - cr.starts[0] + torch.arange(lc, device=x.device)
+            self._indices[key] = (rows.flatten(), cols.flatten())
+        rows, cols = self._indices[key]
+        box = x[..., rr.starts[0]: rr.starts[-1] + lr, cr.starts[0]: cr.starts[-1] + lc]
+        return box.index_select(-2, rows).index_select(-1, cols).view(*x.shape[:-2], len(rr.starts), lr, len(cr.starts), lc)
+
     def _forward_blocks(self, x: torch.Tensor, canvas: torch.Tensor) -> None:
         """Add ``sum_ij K_ij * (w_ij . x)`` into ``canvas`` block by block (small ones batched), the sum
         in the Fourier domain."""
@@ -303,7 +317,7 @@ class FieldOperator:
             canvas[..., rb.start: rb.start + lr, cb.start: cb.start + lc] += torch.fft.irfft(rows, n=cb.nfft, dim=-1)[..., :lc]
         for n, (rr, cr) in enumerate(self._batches):
             lr, lc = rr.length + er - 1, cr.length + ec - 1
-            piece = _gather(x, rr, rr.length, cr, cr.length)  # (B, C, R, Lr, C', Lc)
+            piece = self._gather(x, n, rr.length, cr.length)  # (B, C, R, Lr, C', Lc)
             total = None
             for j in range(cr.cells.shape[1]):
                 cols = torch.fft.rfft(piece * cr.weights[:, j], n=cr.nfft, dim=-1).permute(0, 1, 2, 4, 5, 3).contiguous()
@@ -333,7 +347,7 @@ class FieldOperator:
                 slice(0, lr), zip(cb.weights, cb.cells), slice(0, lc), cb.nfft)
         for n, (rr, cr) in enumerate(self._batches):
             lr, lc = rr.length, cr.length
-            piece = _gather(canvas, rr, lr + er - 1, cr, lc + ec - 1).permute(0, 1, 2, 4, 3, 5)
+            piece = self._gather(canvas, n, lr + er - 1, lc + ec - 1).permute(0, 1, 2, 4, 3, 5)
             spec = torch.fft.rfft2(piece, s=(rr.nfft, cr.nfft)).transpose(-1, -2).contiguous()
             blocks = _blend_inverse(
                 spec, lambda i, j: self._batch_spectrum(n, rr, cr, i, j).conj(),
@@ -474,16 +488,6 @@ def _blend_inverse(spec: torch.Tensor, filters: Callable[[int, int], torch.Tenso
         term = torch.fft.irfft(part.transpose(-1, -2), n=n1, dim=-1)[..., cols] * b
         total = term if total is None else total + term
     return total
-
-
-def _gather(x: torch.Tensor, rr: _Run, lr: int, cr: _Run, lc: int) -> torch.Tensor:
-    """The pieces of a batch of blocks, ``lr x lc`` from each start: ``(..., R, lr, C, lc)``, one
-    copy out of the batch's bounding box."""
-    r0, c0 = rr.starts[0], cr.starts[0]
-    box = x[..., r0: rr.starts[-1] + lr, c0: cr.starts[-1] + lc]
-    ri = (torch.tensor(rr.starts, device=x.device)[:, None] - r0 + torch.arange(lr, device=x.device)).flatten()
-    ci = (torch.tensor(cr.starts, device=x.device)[:, None] - c0 + torch.arange(lc, device=x.device)).flatten()
-    return box.index_select(-2, ri).index_select(-1, ci).view(*x.shape[:-2], len(rr.starts), lr, len(cr.starts), lc)
 
 
 def _native_pad(margins: Tuple[int, int, int, int], size: Tuple[int, int], border_type: str) -> bool:
