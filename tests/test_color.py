@@ -53,6 +53,21 @@ def test_curves_are_differentiable_everywhere_on_the_range():
     assert bool(torch.isfinite(x.grad).all())
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_in_place_curves_are_the_differentiable_ones_bit_for_bit(dtype):
+    # without autograd the curves work in place on their temporaries: the same values exactly,
+    # on both branches, below 0 and above 1, and the input left as it was
+    g = torch.Generator().manual_seed(3)
+    x = (torch.rand(4, 3, 33, 65, generator=g, dtype=torch.float64) * 1.4 - 0.2).to(dtype)
+    x[0, 0, 0, :6] = torch.tensor([0.0, -0.0, 0.04045, 0.0031308, -0.0031308, 1.0], dtype=dtype)
+    kept = x.clone()
+    for curve in (srgb_to_linear, linear_to_srgb):
+        fast = curve(x)
+        recorded = curve(x.clone().requires_grad_(True)).detach()
+        assert torch.equal(fast, recorded) and torch.equal(x, kept), curve.__name__
+        assert torch.equal(torch.signbit(fast), torch.signbit(recorded))
+
+
 def test_curves_refuse_integer_tensors():
     with pytest.raises(InputTypeError, match="floating"):
         srgb_to_linear(torch.zeros(3, dtype=torch.uint8))

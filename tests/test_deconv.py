@@ -696,6 +696,40 @@ def test_upsample_domain_is_exact_on_a_plane():
     torch.testing.assert_close(downscale_image(image)[..., :-1, :-1], coarse[..., 3:-2, 2:-5])  # 2 x 2 means
 
 
+@pytest.mark.parametrize("coarse_margins, fine_margins, size", [
+    ((3, 1, 2, 4), (6, 2, 3, 8), (37, 53)),      # fine margins about twice the coarse
+    ((0, 0, 0, 0), (5, 5, 9, 9), (20, 31)),      # the fine domain reaches past the coarse one: its edge repeated
+    ((7, 0, 10, 3), (13, 0, 19, 5), (40, 44)),   # one-sided streaks, as the 12 MP photo's
+    ((4, 4, 4, 4), (1, 0, 2, 1), (9, 12)),       # coarse margins wider than the fine ones
+])
+def test_upsample_domain_is_bilinear_at_the_fine_positions(coarse_margins, fine_margins, size):
+    # each fine domain pixel from the bilinear weights of its coarse position (i - tf - 0.5) / 2 + tc,
+    # clamped to the coarse domain: written out axis by axis, in float64
+    from torchdeblur.deconv.richardson_lucy import upsample_domain
+
+    h, w = size
+    coarse_domain = (math.ceil(h / 2) + coarse_margins[0] + coarse_margins[1],
+                     math.ceil(w / 2) + coarse_margins[2] + coarse_margins[3])
+    fine_domain = (h + fine_margins[0] + fine_margins[1], w + fine_margins[2] + fine_margins[3])
+    xc = torch.rand(2, 3, *coarse_domain, dtype=torch.float64, generator=torch.Generator().manual_seed(5)) - 0.1
+
+    def weights(n_fine, before_f, before_c, n_coarse):
+        pos = ((torch.arange(n_fine, dtype=torch.float64) - before_f - 0.5) / 2 + before_c).clamp(0, n_coarse - 1)
+        m = torch.zeros(n_fine, n_coarse, dtype=torch.float64)
+        lo = pos.floor().long()
+        hi = (lo + 1).clamp(max=n_coarse - 1)
+        m[torch.arange(n_fine), lo] += 1 - (pos - lo)
+        m[torch.arange(n_fine), hi] += pos - lo
+        return m
+
+    rows = weights(fine_domain[0], fine_margins[0], coarse_margins[0], coarse_domain[0])
+    cols = weights(fine_domain[1], fine_margins[2], coarse_margins[2], coarse_domain[1])
+    expected = (rows @ xc @ cols.T).clamp_min(0.0)
+    got = upsample_domain(xc, coarse_margins, fine_margins, fine_domain)
+    assert got.shape == expected.shape
+    torch.testing.assert_close(got, expected, rtol=0, atol=1e-12)
+
+
 def test_levels_zero_and_auto_on_short_kernels_are_the_plain_update():
     x = _scene(c=3, h=45, w=61)
     field = PSFField.from_kernels(torch.stack([_motion_psf(9)] * 2).reshape(1, 2, 9, 9), (45, 61))

@@ -337,19 +337,18 @@ def upsample_domain(xc: torch.Tensor, coarse_margins: Tuple[int, int, int, int],
         ``(B, C, H', W')``, non-negative: bilinear in the geometry of :func:`downscale_image`
         (fine image row ``r`` at coarse row ``(r - 0.5) / 2``), the coarse edge repeated beyond it.
     """
-    tc, _, lc, _ = coarse_margins
-    tf, _, lf, _ = fine_margins
-
-    def axis(n_fine: int, before_f: int, before_c: int, n_coarse: int) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        pos = ((torch.arange(n_fine, dtype=torch.float64) - before_f - 0.5) / 2 + before_c).clamp(0, n_coarse - 1)
-        lo = pos.floor().long().clamp(max=max(n_coarse - 2, 0))
-        hi = (lo + 1).clamp(max=n_coarse - 1)
-        return lo.to(xc.device), hi.to(xc.device), (pos - lo).to(dtype=xc.dtype, device=xc.device)
-
-    r0, r1, a = axis(fine_domain[0], tf, tc, xc.shape[-2])
-    c0, c1, b = axis(fine_domain[1], lf, lc, xc.shape[-1])
-    rows = torch.lerp(xc.index_select(-2, r0), xc.index_select(-2, r1), a[:, None])
-    return torch.lerp(rows.index_select(-1, c0), rows.index_select(-1, c1), b).clamp_min_(0.0)
+    # fine domain index i sits at coarse domain index (i - tf - 0.5) / 2 + tc: index i + (2 tc - tf) of
+    # the coarse array doubled by bilinear interpolation (half-pixel centres, the edge repeated), so
+    # one interpolation and a crop; the coarse edge is repeated first where the crop reaches past it
+    # (a 12 MP RGB start: 0.73 -> 0.26 s, where indexing rows and columns made six full-size arrays)
+    shift = (2 * coarse_margins[0] - fine_margins[0], 2 * coarse_margins[2] - fine_margins[2])
+    pads = [(max(0, math.ceil(-d / 2)), max(0, math.ceil((d + n - 2 * c) / 2)))
+            for d, n, c in zip(shift, fine_domain, xc.shape[-2:])]
+    if any(any(p) for p in pads):
+        xc = F.pad(xc, (*pads[1], *pads[0]), mode="replicate")
+    up = F.interpolate(xc, scale_factor=2, mode="bilinear", align_corners=False)
+    r0, c0 = shift[0] + 2 * pads[0][0], shift[1] + 2 * pads[1][0]
+    return up[..., r0:r0 + fine_domain[0], c0:c0 + fine_domain[1]].clamp_min(0.0)
 
 
 def convolution_operator(shape_hw, psf: torch.Tensor, border: str) -> BlurOperator:

@@ -32,6 +32,14 @@ LINEAR_CHOICES = ("auto", True, False)
 :class:`torchdeblur.Deblur` (see :func:`resolve_linear`)."""
 
 
+def _recorded(x: torch.Tensor) -> bool:
+    """Whether autograd records operations on ``x``: the conversions then build their graph out of
+    place; else they work in place on their own temporaries, the same values bit for bit in three
+    new arrays where they made eight (a 12 MP RGB photo: 0.82 -> 0.32 s to linear, 0.67 -> 0.32 s
+    back, 2 threads; at that size each new array is fresh memory from the system)."""
+    return x.requires_grad and torch.is_grad_enabled()
+
+
 def srgb_to_linear(encoded: torch.Tensor) -> torch.Tensor:
     """Linear light from sRGB-encoded values (IEC 61966-2-1), elementwise.
 
@@ -54,6 +62,10 @@ def srgb_to_linear(encoded: torch.Tensor) -> torch.Tensor:
     """
     check_float_tensor(encoded, "encoded")
     mag = encoded.abs()
+    if not _recorded(encoded):  # the same values, bit for bit, in place (see _recorded)
+        toe = mag <= SRGB_THRESHOLD
+        out = mag.clamp_min(SRGB_THRESHOLD).add_(_A).div_(1.0 + _A).pow_(_GAMMA)
+        return torch.where(toe, mag.div_(_TOE), out, out=out).copysign_(encoded)
     # the power branch is evaluated on max(mag, threshold) so its gradient stays finite in the toe
     power = ((mag.clamp_min(SRGB_THRESHOLD) + _A) / (1.0 + _A)) ** _GAMMA
     out = torch.where(mag <= SRGB_THRESHOLD, mag / _TOE, power)
@@ -81,6 +93,10 @@ def linear_to_srgb(linear: torch.Tensor) -> torch.Tensor:
     """
     check_float_tensor(linear, "linear")
     mag = linear.abs()
+    if not _recorded(linear):  # the same values, bit for bit, in place (see _recorded)
+        toe = mag <= _LINEAR_THRESHOLD
+        out = mag.clamp_min(_LINEAR_THRESHOLD).pow_(1.0 / _GAMMA).mul_(1.0 + _A).sub_(_A)
+        return torch.where(toe, mag.mul_(_TOE), out, out=out).copysign_(linear)
     power = (1.0 + _A) * mag.clamp_min(_LINEAR_THRESHOLD) ** (1.0 / _GAMMA) - _A
     out = torch.where(mag <= _LINEAR_THRESHOLD, mag * _TOE, power)
     return torch.copysign(out, linear)
