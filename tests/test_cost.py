@@ -118,6 +118,13 @@ def test_richardson_lucy_is_costed_for_its_support_and_its_levels(monkeypatch):
     damped = cost.deconvolution_cost("richardson_lucy", {"weight": 1e-3, "tv_damping": 0.8}, size, grid, radius,
                                      margins=(155, 0, 137, 0))
     assert damped.seconds > streak.seconds and damped.bytes > streak.bytes
+    # the extrapolated step costs its passes and arrays: at full resolution with `accelerate`, and at
+    # every coarse level (always extrapolated)
+    accelerated = cost.deconvolution_cost("richardson_lucy", {"weight": 1e-3, "accelerate": True}, size, grid, radius,
+                                          margins=(155, 0, 137, 0))
+    assert accelerated.seconds > damped.seconds and accelerated.bytes > damped.bytes
+    monkeypatch.setattr(cost, "COARSE_ACCELERATE", False)
+    assert seconds(num_iter=0, levels=2) - seconds(num_iter=0) < coarse
 
 
 def test_fresh_memory_is_counted_only_for_arrays_above_the_threshold(monkeypatch):

@@ -1,6 +1,7 @@
 """Behaviour of the deconvolvers: identities, stiff inputs, errors, dtypes, layouts, the field operator."""
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -762,6 +763,51 @@ def test_the_multiscale_start_converges_on_long_blur_where_plain_rl_stops_short(
     # measured 19.37 against 19.06 dB (100 plain iterations: 19.90)
     assert _psnr(multi, sharp, 16) > _psnr(plain, sharp, 16) + 0.15
     assert bool((multi >= 0).all()) and bool(torch.isfinite(multi).all())
+
+
+def test_the_extrapolated_coarse_levels_converge_further_than_plain_ones(monkeypatch):
+    # the start alone (no full-resolution iteration) on the 70 px bent streaks, noise and the
+    # total-variation term: measured 18.84 / 19.81 / 20.34 dB extrapolated after 10 / 20 / 30
+    # coarse iterations, 18.14 / 18.68 / 19.00 plain
+    import skimage.data
+
+    spatial = sys.modules["torchdeblur.deconv.spatial"]
+    sharp = 0.05 + 0.9 * torch.from_numpy(skimage.data.camera()[:384:2, :512:2] / 255.0)[None, None]
+    h, w = sharp.shape[-2:]
+    length = 70
+    kern = torch.zeros(2, 2, 2 * length + 1, 2 * length + 1, dtype=torch.float64)
+    for i in range(2):
+        for j in range(2):
+            for t in range(length):
+                kern[i, j, length + round(0.15 * (1 + i) * t), length + t - 3 * j] += 1.0 / length
+    field = PSFField.from_kernels(kern, (h, w))
+    blurred = spatially_variant_blur(sharp, field, border_type="reflect")
+    noisy = (blurred + 0.01 * torch.randn(blurred.shape, generator=_gen(5), dtype=torch.float64)).clamp_min(0)
+
+    def start(count, extrapolated):
+        monkeypatch.setattr(spatial, "COARSE_ACCELERATE", extrapolated)
+        out = richardson_lucy_field(noisy, field, 3e-3, num_iter=0, levels=1, coarse_iter=count)
+        assert float(out.min()) >= 0.0 and bool(torch.isfinite(out).all())
+        return _psnr(out, sharp, 16)
+
+    fast = start(10, True)
+    assert fast > start(20, False)  # half the iterations, further
+    assert start(30, True) > start(30, False) + 0.8
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_extrapolated_point_in_place_is_the_recorded_one_bit_for_bit(dtype):
+    rl = sys.modules["torchdeblur.deconv.richardson_lucy"]
+    g = _gen(8)
+    x, x_prev = (torch.rand(2, 3, 31, 45, generator=g, dtype=torch.float64).to(dtype) for _ in range(2))
+    g1, g2 = ((torch.rand(2, 3, 31, 45, generator=g, dtype=torch.float64) - 0.5).to(dtype) for _ in range(2))
+    g2[1, 2] = -g1[1, 2]  # a channel where the changes never agree: no extrapolation there
+    kept = [t.clone() for t in (x, x_prev, g1, g2)]
+    fast = rl._extrapolated(x, x_prev, g1, g2)
+    recorded = rl._extrapolated(x.clone().requires_grad_(True), x_prev, g1, g2).detach()
+    assert torch.equal(fast, recorded)
+    assert torch.equal(fast[1, 2], x[1, 2])
+    assert all(torch.equal(a, b) for a, b in zip((x, x_prev, g1, g2), kept))  # the inputs left as they were
 
 
 def test_multiscale_options_are_checked():

@@ -38,6 +38,7 @@ __all__ = [
     "ACCELERATE_FLOOR",
     "ACCELERATE_TV_DAMPING",
     "COARSEST_ITER",
+    "COARSE_ACCELERATE",
     "COARSE_ITER",
     "FINE_ITER",
     "MULTISCALE_MAX_LEVELS",
@@ -205,11 +206,23 @@ damping 0.8 moved the default by -0.03 to +0.03 dB)."""
 def _extrapolated(x: torch.Tensor, x_prev: torch.Tensor, g1: torch.Tensor, g2: torch.Tensor) -> torch.Tensor:
     """Biggs-Andrews' point ``x + a m (x - x_prev)``, measured and applied only where the last two
     RL changes ``g1``, ``g2`` agree in sign (``m``), ``a`` in ``[0, ACCELERATE_ALPHA_MAX]`` per image
-    and channel, kept at least :data:`ACCELERATE_FLOOR` ``x``. All ``(B, C, *domain)``."""
-    m = (g1 * g2 > 0).to(x.dtype)
-    alpha = batched_dot(g1 * m, g2) / batched_dot(g2 * m, g2).clamp_min(torch.finfo(x.dtype).tiny)
-    point = x + (alpha.clamp(0.0, ACCELERATE_ALPHA_MAX) * m) * (x - x_prev)
-    return torch.maximum(point, ACCELERATE_FLOOR * x)
+    and channel, kept at least :data:`ACCELERATE_FLOOR` ``x``. All ``(B, C, *domain)``.
+
+    Where autograd does not record, the same values (bit for bit) from two new arrays where the
+    written-out formula makes eleven: at 12 MP every one is fresh memory (a 1512 x 2016 RGB level
+    of the multiscale start: 36 MB)."""
+    tiny = torch.finfo(x.dtype).tiny
+    if torch.is_grad_enabled() and any(t.requires_grad for t in (x, x_prev, g1, g2)):
+        m = (g1 * g2 > 0).to(x.dtype)
+        alpha = batched_dot(g1 * m, g2) / batched_dot(g2 * m, g2).clamp_min(tiny)
+        point = x + (alpha.clamp(0.0, ACCELERATE_ALPHA_MAX) * m) * (x - x_prev)
+        return torch.maximum(point, ACCELERATE_FLOOR * x)
+    work = g1 * g2
+    m = work > 0
+    agree = work.clamp_min_(0.0).sum(dim=(-2, -1), keepdim=True)  # g1 g2 where they agree in sign
+    alpha = agree / torch.mul(g2, g2, out=work).mul_(m).sum(dim=(-2, -1), keepdim=True).clamp_min(tiny)
+    point = torch.sub(x, x_prev, out=work).mul_(m).mul_(alpha.clamp(0.0, ACCELERATE_ALPHA_MAX)).add_(x)
+    return torch.maximum(point, ACCELERATE_FLOOR * x, out=point)
 
 
 # -- the multiscale start (issue 32) -------------------------------------------------------------
@@ -231,6 +244,24 @@ coarse levels, 30 where none ran. Measured by the issue-32 prototype on a 1080 x
 real shake (156 x 138 px support, 2 levels; lamps, ISO 200, JPEG 90, exact field): 29.01 dB
 against 28.02 for 30 plain iterations, 28.96 for 100 and 27.65 for 300, in 0.91-0.97 of the time
 of 30; 10 fine iterations 28.76 dB in 0.6 of it."""
+
+
+COARSE_ACCELERATE = True
+"""The multiscale start's coarse levels are extrapolated (Biggs and Andrews, as ``accelerate``; with the
+total-variation term its curvature damped by :data:`ACCELERATE_TV_DAMPING` unless ``tv_damping`` is
+given): a level is a start, where only how far it converges counts. Measured on
+``scripts/_long_blur.py``'s photos (the default weight from the effective noise, the saturation
+mask, 12 x 16 fields, 20 full-resolution iterations after, 2 threads), plain against extrapolated:
+
+- 1080p-long (311 px kernels, 2 levels of 30 and 15): 29.02 dB in 22.7 s against 29.43 in 24.1 s;
+  with 15 and 8 extrapolated, 29.03 in 18.6 s (plain with 15 and 8: 28.56); the start alone
+  (no full-resolution iterations): 28.23 in 7.4 s plain, 28.53 in 5.0 s extrapolated with 15 and 8.
+- 1080p-medium (191 px, 1 level of 30): 30.84 dB in 21.8 s against 31.32 in 17.8 s.
+
+:func:`torchdeblur.restore` on the same photos, its plan unchanged (12 x 16; 10 and 20 full-resolution
+iterations): 28.75 -> 29.41 dB and 30.84 -> 31.32 dB. The price is at 12 MP, where the passes over
+the coarse arrays weigh against the batched blocks: the 12 MP photo's 2-level start took 12.4-15.0 s
+plain and 16.2-17.4 s extrapolated (:data:`~torchdeblur.cost.RL_ACCELERATE_PASSES` counts it)."""
 
 
 def auto_levels(extent: Tuple[int, int]) -> int:

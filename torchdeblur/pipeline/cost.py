@@ -39,7 +39,7 @@ from ..deconv.boundary import UNPADDED
 from ..deconv.wiener_regions import BLOCK_BORDERS, context_margin
 from ..deconv.half_quadratic import MASK_REFRESHES, beta_schedule
 from ..deconv.hyper_laplacian import LONG_PSF, SCHEDULES
-from ..deconv.richardson_lucy import multiscale_schedule
+from ..deconv.richardson_lucy import COARSE_ACCELERATE, multiscale_schedule
 from ..deconv.shrinkage import _shrink
 from ..forward.engine import CHUNK_BYTES, FieldOperator
 from ..forward.regions import REGION_WORK, filter_margin, filter_work, region_length, region_margin, region_work
@@ -109,6 +109,14 @@ RL_DAMPING_PASSES, RL_DAMPING_FRESH = 2, 1
 """What the damped total-variation step (``tv_damping``) adds per iteration: the mean with the last
 curvature and its copy (passes, as :data:`RL_PASSES`), the copy (fresh arrays, as :data:`RL_FRESH`),
 and that copy held (one more of :data:`RL_ARRAYS`)."""
+
+RL_ACCELERATE_PASSES, RL_ACCELERATE_FRESH = 14, 3
+"""What an extrapolated iteration (``accelerate``, and every coarse level of the multiscale start,
+:data:`~torchdeblur.deconv.richardson_lucy.COARSE_ACCELERATE`) adds, counted in its code: the
+extrapolation's sign mask, its two sums, the step and its bound (13 passes; two arrays and a mask),
+the change it keeps (1 and 1), and the damped curvature where the total-variation term is on
+(:data:`RL_DAMPING_PASSES`, :data:`RL_DAMPING_FRESH`); the last estimate and change held (two more
+of :data:`RL_ARRAYS`)."""
 
 _SPEEDS: Dict[str, Tuple[float, float, float]] = {}
 
@@ -471,25 +479,37 @@ def _richardson_lucy(opts: dict, image_size, grid, radius: int, margins, batch: 
     extent = (margins[0] + margins[1] + 1, margins[2] + margins[3] + 1)
     n, coarse = multiscale_schedule(opts.get("levels", 0), opts.get("coarse_iter", "auto"), opts.get("num_iter", 30),
                                     extent)
-    damped = bool(opts.get("weight", 0)) and bool(opts.get("tv_damping", 0))
-    passes = RL_PASSES + (RL_TV_PASSES if opts.get("weight", 0) else 0) + (RL_DAMPING_PASSES if damped else 0)
-    arrays = RL_FRESH + (RL_TV_FRESH if opts.get("weight", 0) else 0) + (RL_DAMPING_FRESH if damped else 0)
-    levels = [(image_size, margins, "auto", n)]
+    tv = bool(opts.get("weight", 0))
+    fine_accelerated = bool(opts.get("accelerate", False))
+
+    def per_iteration(accelerated: bool) -> Tuple[int, int]:
+        """(passes, fresh arrays) of one iteration at a level."""
+        damped = tv and (bool(opts.get("tv_damping", 0)) or accelerated)
+        return (RL_PASSES + (RL_TV_PASSES if tv else 0) + (RL_DAMPING_PASSES if damped else 0)
+                + (RL_ACCELERATE_PASSES if accelerated else 0),
+                RL_FRESH + (RL_TV_FRESH if tv else 0) + (RL_DAMPING_FRESH if damped else 0)
+                + (RL_ACCELERATE_FRESH if accelerated else 0))
+
+    levels = [(image_size, margins, "auto", n, fine_accelerated)]
     for iters in reversed(coarse):  # the first coarse level (half size) first
-        (lh, lw), m, _, _ = levels[-1]
-        levels.append(((math.ceil(lh / 2), math.ceil(lw / 2)), tuple(math.ceil(v / 2) for v in m), "blocks", iters))
+        (lh, lw), m, _, _, _ = levels[-1]
+        levels.append(((math.ceil(lh / 2), math.ceil(lw / 2)), tuple(math.ceil(v / 2) for v in m), "blocks", iters,
+                       COARSE_ACCELERATE))
     seconds, fine_area = 0.0, None
-    for (lh, lw), m, tiling, iters in levels:
+    for (lh, lw), m, tiling, iters, accelerated in levels:
         name, area, _ = _operator_geometry((lh, lw), grid, radius, window, overlap, m, tiling)
         area *= OPERATOR_SPEED[name]
         fine_area = area if fine_area is None else fine_area
         elements = batch * (lh + m[0] + m[1]) * (lw + m[2] + m[3])
         applications = 2 * iters + 2  # A^T 1 once, and the kernels' spectra about as much
+        passes, arrays = per_iteration(accelerated)
         seconds += applications * area * per_op * batch * lh * lw
         seconds += (iters * passes + RL_PASSES) * elements * per_shrink
         seconds += fresh(iters * arrays, elements)
     domain_bytes = 4 * batch * (h + margins[0] + margins[1]) * (w + margins[2] + margins[3])
+    held = (tv and (bool(opts.get("tv_damping", 0)) or fine_accelerated)) + 2 * fine_accelerated
     schedule = f"{n} iterations" + (f" after {len(coarse)} coarse levels ({', '.join(map(str, coarse))} it.)" if coarse else "")
-    return Cost(seconds, (RL_ARRAYS + damped) * domain_bytes + op_bytes,
-                f"Richardson-Lucy, {schedule}, {passes} full-size passes each: {2 * n + 1} operator applications "
+    return Cost(seconds, (RL_ARRAYS + held) * domain_bytes + op_bytes,
+                f"Richardson-Lucy, {schedule}, {per_iteration(fine_accelerated)[0]} full-size passes each: {2 * n + 1} "
+                "operator applications "
                 f"over tiles of {fine_area:.2f}x the image at full size")
