@@ -47,9 +47,9 @@ from .boundary import check_border
 from .hyper_laplacian import hyper_laplacian, hyper_laplacian_field
 from .reference import GIBBS_BORDERS, estimated_weight, unsupervised_wiener, unsupervised_wiener_skimage
 from .saturation import saturation_mask
-from .richardson_lucy import (COARSE_ACCELERATE, check_damping, check_rl_options, downscale_image, downscale_kernels, downscale_mask,
-                              multiscale_schedule, non_negative, richardson_lucy, richardson_lucy_iterations,
-                              upsample_domain)
+from .richardson_lucy import (COARSE_ACCELERATE, check_damping, check_rl_options, downscale_image, downscale_kernels,
+                              downscale_mask, multiscale_schedule, non_negative, richardson_lucy,
+                              richardson_lucy_iterations, upsample_domain)
 from .total_variation import DEFAULT_WEIGHT, TV_SMOOTHING, check_tv_options, total_variation, total_variation_iterations
 from .weights import NOISE_WEIGHTS, noise_weights
 from .wiener import Callback, is_identity_psf, wiener
@@ -118,8 +118,9 @@ def richardson_lucy_field(
     grid) and the saturation mask (a coarse pixel trusted where all its pixels are); the
     coarsest level is solved from its blurred image, each finer one from the coarser solution
     resampled onto its domain (:func:`~torchdeblur.deconv.richardson_lucy.upsample_domain`),
-    with the same ``weight`` and extrapolated updates (:data:`~torchdeblur.deconv.richardson_lucy.COARSE_ACCELERATE`),
-    and ``num_iter`` iterations run at full resolution last. A coarse level costs a quarter of the one above and its blur is half as
+    with the same ``weight`` and extrapolated updates
+    (:data:`~torchdeblur.deconv.richardson_lucy.COARSE_ACCELERATE`), and ``num_iter`` iterations
+    run at full resolution last. A coarse level costs a quarter of the one above and its blur is half as
     long, so the low frequencies converge cheaply: on a 1080 x 1920 photo with 156 x 138 px of
     support, 2 levels and 20 iterations reached 29.01 dB where 30 plain iterations reach 28.02
     and 300 27.65, in 0.91-0.97 of the time of 30 (issue 32). The price: like more iterations,
