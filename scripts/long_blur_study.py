@@ -13,7 +13,7 @@ method), re-encoded.
 
 Methods: Richardson-Lucy with its total-variation term as it was the default (``levels=0``,
 checkpoints to 300 iterations: today's default is its 30), the new default (``levels="auto"``:
-the multiscale start, then full-resolution iterations; its 20 is the default), Biggs-Andrews
+the multiscale start, then full-resolution iterations; its 10 is the default), Biggs-Andrews
 extrapolation (``accelerate=True``) alone and after the multiscale start, the hyper-Laplacian
 and Wiener with their photo weights, and the whole default :func:`torchdeblur.restore`. Times are
 wall seconds of the deconvolution call (operator build, coarse levels, iterations), checkpoint
@@ -43,6 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 import torchdeblur as td  # noqa: E402
 from torchdeblur.color import linear_to_srgb, srgb_to_linear  # noqa: E402
+from torchdeblur.deconv.richardson_lucy import FINE_ITER  # noqa: E402
 from torchdeblur.deconv.saturation import saturation_mask  # noqa: E402
 from torchdeblur.io import PhotoInfo  # noqa: E402
 from torchdeblur.metrics import psnr  # noqa: E402
@@ -116,7 +117,7 @@ def run_scene(name: str, quick: bool, repeats: int, rows: list, summary: dict) -
 
     top = 100 if quick else max(RL_CHECKPOINTS)
     rl("RL-TV, plain (was the default: 30)", [s for s in RL_CHECKPOINTS if s <= top])
-    rl("RL-TV, multiscale (default: 20)", MULTI_CHECKPOINTS, levels="auto")
+    rl(f"RL-TV, multiscale (default: {FINE_ITER})", MULTI_CHECKPOINTS, levels="auto")
     rl("RL-TV, extrapolated", ACCEL_CHECKPOINTS, accelerate=True)
     rl("RL-TV, multiscale + extrapolated", (5, 10, 20), levels="auto", accelerate=True)
     for method in ("hyper_laplacian", "wiener"):
@@ -187,8 +188,8 @@ def tables(rows, summary) -> str:
             return next((r for r in mine if r["method"] == method and r["iterations"] == it), None)
 
         plain = "RL-TV, plain (was the default: 30)"
-        multi = "RL-TV, multiscale (default: 20)"
-        today, new = at(plain, 30), at(multi, 20)
+        multi = f"RL-TV, multiscale (default: {FINE_ITER})"
+        today, new = at(plain, 30), at(multi, FINE_ITER)
         ref = at(plain, 300) or at(plain, 100)
         best = max((r for r in mine if r["method"] == plain), key=lambda r: r["psnr"])
         pairs = s["pairs"]

@@ -28,6 +28,7 @@ from torchdeblur.deconv import (
     wiener_field,
 )
 from torchdeblur.deconv._fourier import psf_to_otf
+from torchdeblur.deconv.richardson_lucy import FINE_ITER
 from torchdeblur.deconv.boundary import harmonic_fill
 from torchdeblur.errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from torchdeblur.field import PSFField
@@ -759,9 +760,10 @@ def test_the_multiscale_start_converges_on_long_blur_where_plain_rl_stops_short(
     plain = richardson_lucy_field(blurred, field, num_iter=30)
     seen = []
     multi = richardson_lucy_field(blurred, field, num_iter="auto", levels="auto", callback=lambda i, x: seen.append(i))
-    assert seen == list(range(20))  # the callback sees the full-resolution iterations only
-    # measured 19.37 against 19.06 dB (100 plain iterations: 19.90)
-    assert _psnr(multi, sharp, 16) > _psnr(plain, sharp, 16) + 0.15
+    assert seen == list(range(FINE_ITER))  # the callback sees the full-resolution iterations only
+    # measured 20.07 against 19.06 dB (100 plain iterations: 19.90; with the coarse level plain and
+    # 20 full-resolution iterations after it, 19.37)
+    assert _psnr(multi, sharp, 16) > _psnr(plain, sharp, 16) + 0.6
     assert bool((multi >= 0).all()) and bool(torch.isfinite(multi).all())
 
 

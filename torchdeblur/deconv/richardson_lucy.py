@@ -237,13 +237,18 @@ of 30 iterations, as before."""
 MULTISCALE_MAX_LEVELS = 3
 """Most levels ``levels="auto"`` takes."""
 
-COARSEST_ITER, COARSE_ITER, FINE_ITER = 30, 15, 20
+COARSEST_ITER, COARSE_ITER, FINE_ITER = 30, 15, 10
 """``coarse_iter="auto"``: the coarsest level runs :data:`COARSEST_ITER` iterations, every finer
 coarse level :data:`COARSE_ITER`; ``num_iter="auto"``: :data:`FINE_ITER` at full resolution after
 coarse levels, 30 where none ran. Measured by the issue-32 prototype on a 1080 x 1920 photo of
-real shake (156 x 138 px support, 2 levels; lamps, ISO 200, JPEG 90, exact field): 29.01 dB
-against 28.02 for 30 plain iterations, 28.96 for 100 and 27.65 for 300, in 0.91-0.97 of the time
-of 30; 10 fine iterations 28.76 dB in 0.6 of it."""
+real shake (156 x 138 px support, 2 levels; lamps, ISO 200, JPEG 90, exact field), the coarse levels
+then plain: 29.01 dB against 28.02 for 30 plain iterations, 28.96 for 100 and 27.65 for 300, in
+0.91-0.97 of the time of 30; 10 fine iterations 28.76 dB in 0.6 of it. Since the coarse levels are
+extrapolated (:data:`COARSE_ACCELERATE`) the full-resolution iterations have little left to do
+(``scripts/results/long_blur_study.md``, 1 thread): after 5 / 10 / 20 / 30 of them 29.39 / 29.41 /
+29.43 / 29.41 dB on the 1080p-long photo (14.6 / 20.5 / 32.4 / 43.8 s) and 31.35 / 31.36 / 31.32 /
+31.25 dB on the 1080p-medium one (11.9 / 15.6 / 23.0 / 30.4 s), where 30 plain iterations took 35.2
+and 23.9 s: 10 (it was 20)."""
 
 
 COARSE_ACCELERATE = True
@@ -288,7 +293,7 @@ def multiscale_schedule(levels, coarse_iter, num_iter, extent: Tuple[int, int]) 
 
     Example:
         >>> multiscale_schedule("auto", "auto", "auto", (156, 138)), multiscale_schedule("auto", "auto", "auto", (45, 40))
-        ((20, (30, 15)), (30, ()))
+        ((10, (30, 15)), (30, ()))
     """
     levels = auto_levels(extent) if isinstance(levels, str) else int(levels)
     if isinstance(num_iter, str):

@@ -135,7 +135,7 @@ def richardson_lucy_field(
             see the full-resolution iterations only, ``accelerate`` acts on them only: the coarse
             levels are always extrapolated; ``tv_damping`` on every level).
         num_iter: full-resolution iterations, ``>= 0``, or ``"auto"``:
-            :data:`~torchdeblur.deconv.richardson_lucy.FINE_ITER` (20) after coarse levels, 30
+            :data:`~torchdeblur.deconv.richardson_lucy.FINE_ITER` (10) after coarse levels, 30
             without.
         border: ``"masked"``, the only model of the field operator (its domain reaches beyond
             the photo).
