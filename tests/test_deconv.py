@@ -744,7 +744,9 @@ def test_levels_zero_and_auto_on_short_kernels_are_the_plain_update():
                                richardson_lucy_field(x, field, 2e-3, num_iter=30), rtol=0, atol=0)
 
 
-def test_the_multiscale_start_converges_on_long_blur_where_plain_rl_stops_short():
+def _bent_streaks():
+    """``(sharp, field, blurred)``: the camera man blurred by streaks 70 px long, bent another way in
+    each cell of a 2 x 2 field (1 coarse level)."""
     import skimage.data
 
     sharp = 0.05 + 0.9 * torch.from_numpy(skimage.data.camera()[:384:2, :512:2] / 255.0)[None, None]
@@ -753,10 +755,14 @@ def test_the_multiscale_start_converges_on_long_blur_where_plain_rl_stops_short(
     kern = torch.zeros(2, 2, 2 * length + 1, 2 * length + 1, dtype=torch.float64)
     for i in range(2):
         for j in range(2):
-            for t in range(length):  # a streak 70 px long, bent another way in each cell: 1 coarse level
+            for t in range(length):
                 kern[i, j, length + round(0.15 * (1 + i) * t), length + t - 3 * j] += 1.0 / length
     field = PSFField.from_kernels(kern, (h, w))
-    blurred = spatially_variant_blur(sharp, field, border_type="reflect")
+    return sharp, field, spatially_variant_blur(sharp, field, border_type="reflect")
+
+
+def test_the_multiscale_start_converges_on_long_blur_where_plain_rl_stops_short():
+    sharp, field, blurred = _bent_streaks()
     plain = richardson_lucy_field(blurred, field, num_iter=30)
     seen = []
     multi = richardson_lucy_field(blurred, field, num_iter="auto", levels="auto", callback=lambda i, x: seen.append(i))
@@ -771,19 +777,8 @@ def test_the_extrapolated_coarse_levels_converge_further_than_plain_ones(monkeyp
     # the start alone (no full-resolution iteration) on the 70 px bent streaks, noise and the
     # total-variation term: measured 18.84 / 19.81 / 20.34 dB extrapolated after 10 / 20 / 30
     # coarse iterations, 18.14 / 18.68 / 19.00 plain
-    import skimage.data
-
     spatial = sys.modules["torchdeblur.deconv.spatial"]
-    sharp = 0.05 + 0.9 * torch.from_numpy(skimage.data.camera()[:384:2, :512:2] / 255.0)[None, None]
-    h, w = sharp.shape[-2:]
-    length = 70
-    kern = torch.zeros(2, 2, 2 * length + 1, 2 * length + 1, dtype=torch.float64)
-    for i in range(2):
-        for j in range(2):
-            for t in range(length):
-                kern[i, j, length + round(0.15 * (1 + i) * t), length + t - 3 * j] += 1.0 / length
-    field = PSFField.from_kernels(kern, (h, w))
-    blurred = spatially_variant_blur(sharp, field, border_type="reflect")
+    sharp, field, blurred = _bent_streaks()
     noisy = (blurred + 0.01 * torch.randn(blurred.shape, generator=_gen(5), dtype=torch.float64)).clamp_min(0)
 
     def start(count, extrapolated):
