@@ -13,7 +13,7 @@ method), re-encoded.
 
 Methods: Richardson-Lucy with its total-variation term as it was the default (``levels=0``,
 checkpoints to 300 iterations: today's default is its 30), the new default (``levels="auto"``:
-the multiscale start, then full-resolution iterations; its 10 is the default), Biggs-Andrews
+the multiscale start, then full-resolution iterations; its 20 is the default), Biggs-Andrews
 extrapolation (``accelerate=True``) alone and after the multiscale start, the hyper-Laplacian
 and Wiener with their photo weights, and the whole default :func:`torchdeblur.restore`. Times are
 wall seconds of the deconvolution call (operator build, coarse levels, iterations), checkpoint

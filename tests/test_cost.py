@@ -109,22 +109,22 @@ def test_richardson_lucy_is_costed_for_its_support_and_its_levels(monkeypatch):
     per_iteration = (seconds(num_iter=30) - seconds(num_iter=0)) / 30
     coarse = seconds(num_iter=0, levels=2) - seconds(num_iter=0)  # 30 iterations at a quarter, 15 at a half
     assert 3 * per_iteration < coarse < 12 * per_iteration  # the prototype measured 7.3 iterations' worth
-    assert seconds(levels="auto", num_iter="auto") == pytest.approx(seconds(levels=2, num_iter=10))  # 156 px: 2 levels
+    assert seconds(levels="auto", num_iter="auto") == pytest.approx(seconds(levels=2, num_iter=20))  # 156 px: 2 levels
     assert seconds(levels="auto", num_iter="auto") < seconds(num_iter=30)
     detail = cost.deconvolution_cost("richardson_lucy", {"levels": "auto", "num_iter": "auto"}, size, grid, radius,
                                      margins=(155, 0, 137, 0)).detail
-    assert "10 iterations after 2 coarse levels (30, 15 it.)" in detail
+    assert "20 iterations after 2 coarse levels (30, 15 it.)" in detail
     # the damped total-variation step (the tensors' default weight's) holds and passes over one more array
     damped = cost.deconvolution_cost("richardson_lucy", {"weight": 1e-3, "tv_damping": 0.8}, size, grid, radius,
                                      margins=(155, 0, 137, 0))
     assert damped.seconds > streak.seconds and damped.bytes > streak.bytes
     # the extrapolated step costs its passes and arrays: at full resolution with `accelerate`, and at
-    # every coarse level (always extrapolated)
+    # every coarse level where they are extrapolated
     accelerated = cost.deconvolution_cost("richardson_lucy", {"weight": 1e-3, "accelerate": True}, size, grid, radius,
                                           margins=(155, 0, 137, 0))
     assert accelerated.seconds > damped.seconds and accelerated.bytes > damped.bytes
-    monkeypatch.setattr(cost, "COARSE_ACCELERATE", False)
-    assert seconds(num_iter=0, levels=2) - seconds(num_iter=0) < coarse
+    monkeypatch.setattr(cost, "COARSE_ACCELERATE", True)
+    assert seconds(num_iter=0, levels=2) - seconds(num_iter=0) > coarse
 
 
 def test_fresh_memory_is_counted_only_for_arrays_above_the_threshold(monkeypatch):

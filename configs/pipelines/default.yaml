@@ -12,8 +12,7 @@ method_options: {}
 photo_method: richardson_lucy
 # Its multiscale start (issue 32): coarse levels from the kernels' support (0 below 64 px: short
 # blur gets 30 plain iterations as before; 1 for 64-127 px, 2 for 128-255, 3 from 256), 30
-# iterations at the coarsest, 15 at each finer one (extrapolated: +0.4-0.5 dB on the 1080p long-blur
-# photos, richardson_lucy.COARSE_ACCELERATE), then 10 at full resolution (30 without coarse
+# iterations at the coarsest, 15 at each finer one, then 20 at full resolution (30 without coarse
 # levels). scripts/results/long_blur_study.md: on 1080p and 12 MP photos with 130-300 px of real
 # shake it reaches 300 plain iterations' quality in the time of 30.
 photo_method_options:

@@ -237,36 +237,35 @@ of 30 iterations, as before."""
 MULTISCALE_MAX_LEVELS = 3
 """Most levels ``levels="auto"`` takes."""
 
-COARSEST_ITER, COARSE_ITER, FINE_ITER = 30, 15, 10
+COARSEST_ITER, COARSE_ITER, FINE_ITER = 30, 15, 20
 """``coarse_iter="auto"``: the coarsest level runs :data:`COARSEST_ITER` iterations, every finer
 coarse level :data:`COARSE_ITER`; ``num_iter="auto"``: :data:`FINE_ITER` at full resolution after
 coarse levels, 30 where none ran. Measured by the issue-32 prototype on a 1080 x 1920 photo of
-real shake (156 x 138 px support, 2 levels; lamps, ISO 200, JPEG 90, exact field), the coarse levels
-then plain: 29.01 dB against 28.02 for 30 plain iterations, 28.96 for 100 and 27.65 for 300, in
-0.91-0.97 of the time of 30; 10 fine iterations 28.76 dB in 0.6 of it. Since the coarse levels are
-extrapolated (:data:`COARSE_ACCELERATE`) the full-resolution iterations have little left to do
-(``scripts/results/long_blur_study.md``, 1 thread): after 5 / 10 / 20 / 30 of them 29.39 / 29.41 /
-29.43 / 29.41 dB on the 1080p-long photo (14.6 / 20.5 / 32.4 / 43.8 s) and 31.35 / 31.36 / 31.32 /
-31.25 dB on the 1080p-medium one (11.9 / 15.6 / 23.0 / 30.4 s), where 30 plain iterations took 35.2
-and 23.9 s: 10 (it was 20)."""
+real shake (156 x 138 px support, 2 levels; lamps, ISO 200, JPEG 90, exact field): 29.01 dB
+against 28.02 for 30 plain iterations, 28.96 for 100 and 27.65 for 300, in 0.91-0.97 of the time
+of 30; 10 fine iterations 28.76 dB in 0.6 of it."""
 
 
-COARSE_ACCELERATE = True
-"""The multiscale start's coarse levels are extrapolated (Biggs and Andrews, as ``accelerate``; with the
-total-variation term its curvature damped by :data:`ACCELERATE_TV_DAMPING` unless ``tv_damping`` is
-given): a level is a start, where only how far it converges counts. Measured on
-``scripts/_long_blur.py``'s photos (the default weight from the effective noise, the saturation
-mask, 12 x 16 fields, 20 full-resolution iterations after, 2 threads), plain against extrapolated:
+COARSE_ACCELERATE = False
+"""Whether the multiscale start's coarse levels are extrapolated (Biggs and Andrews, as ``accelerate``;
+with the total-variation term its curvature damped by :data:`ACCELERATE_TV_DAMPING` unless
+``tv_damping`` is given). Off: it wins on synthetic photos with their exact field and loses on the
+real video. Measured on ``scripts/_long_blur.py``'s photos (the default weight from the effective
+noise, the saturation mask, 12 x 16 fields, 20 full-resolution iterations after, 2 threads), plain
+against extrapolated:
 
 - 1080p-long (311 px kernels, 2 levels of 30 and 15): 29.02 dB in 22.7 s against 29.43 in 24.1 s;
-  with 15 and 8 extrapolated, 29.03 in 18.6 s (plain with 15 and 8: 28.56); the start alone
-  (no full-resolution iterations): 28.23 in 7.4 s plain, 28.53 in 5.0 s extrapolated with 15 and 8.
+  with 15 and 8 extrapolated, 29.03 in 18.6 s (plain with 15 and 8: 28.56).
 - 1080p-medium (191 px, 1 level of 30): 30.84 dB in 21.8 s against 31.32 in 17.8 s.
+- After an extrapolated start, 10 full-resolution iterations were as good as 20 (29.41 and 31.36 dB).
 
-:func:`torchdeblur.restore` on the same photos, its plan unchanged (12 x 16; 10 and 20 full-resolution
-iterations): 28.75 -> 29.41 dB and 30.84 -> 31.32 dB. The price is at 12 MP, where the passes over
-the coarse arrays weigh against the batched blocks: the 12 MP photo's 2-level start took 12.4-15.0 s
-plain and 16.2-17.4 s extrapolated (:data:`~torchdeblur.cost.RL_ACCELERATE_PASSES` counts it)."""
+On the real billiards video (``scripts/burst_real.py``'s frames, the fitted camera, ``td.restore``,
+scored by :func:`~torchdeblur.consistency` on the frame two ahead) the extrapolated start with 10
+full-resolution iterations scored lower on 7 of 8 frames (16, 21, 24, 28, 32, 37, 42, 19 not run:
+-0.24, -0.05, -0.31, -0.50, -0.01, -0.24, +0.01 dB); on frame 28 with the plan's schedule alone
+changed, 32.59 dB / 0.342 gradient correlation plain against 32.08 / 0.267 extrapolated. Like more
+iterations, a faster start follows the PSFs' errors further (12 x 16 kept 12.4 px of worst path
+error there; on a 6 x 8 grid of the 1080p-long photo it fell 26.64 -> 25.88 dB)."""
 
 
 def auto_levels(extent: Tuple[int, int]) -> int:
@@ -293,7 +292,7 @@ def multiscale_schedule(levels, coarse_iter, num_iter, extent: Tuple[int, int]) 
 
     Example:
         >>> multiscale_schedule("auto", "auto", "auto", (156, 138)), multiscale_schedule("auto", "auto", "auto", (45, 40))
-        ((10, (30, 15)), (30, ()))
+        ((20, (30, 15)), (30, ()))
     """
     levels = auto_levels(extent) if isinstance(levels, str) else int(levels)
     if isinstance(num_iter, str):

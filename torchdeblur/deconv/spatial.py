@@ -118,8 +118,8 @@ def richardson_lucy_field(
     grid) and the saturation mask (a coarse pixel trusted where all its pixels are); the
     coarsest level is solved from its blurred image, each finer one from the coarser solution
     resampled onto its domain (:func:`~torchdeblur.deconv.richardson_lucy.upsample_domain`),
-    with the same ``weight`` and extrapolated updates
-    (:data:`~torchdeblur.deconv.richardson_lucy.COARSE_ACCELERATE`), and ``num_iter`` iterations
+    with the same ``weight`` and plain updates (extrapolated ones lost on real frames:
+    :data:`~torchdeblur.deconv.richardson_lucy.COARSE_ACCELERATE`), and ``num_iter`` iterations
     run at full resolution last. A coarse level costs a quarter of the one above and its blur is half as
     long, so the low frequencies converge cheaply: on a 1080 x 1920 photo with 156 x 138 px of
     support, 2 levels and 20 iterations reached 29.01 dB where 30 plain iterations reach 28.02
@@ -132,10 +132,10 @@ def richardson_lucy_field(
             ``(gh, gw, k, k)`` or ``(B, gh, gw, k, k)``.
         weight, callback, accelerate, tol, init, tv_damping: as
             :func:`~torchdeblur.deconv.richardson_lucy.richardson_lucy` (``callback`` and ``tol``
-            see the full-resolution iterations only, ``accelerate`` acts on them only: the coarse
-            levels are always extrapolated; ``tv_damping`` on every level).
+            see the full-resolution iterations only, ``accelerate`` acts on them only;
+            ``tv_damping`` on every level).
         num_iter: full-resolution iterations, ``>= 0``, or ``"auto"``:
-            :data:`~torchdeblur.deconv.richardson_lucy.FINE_ITER` (10) after coarse levels, 30
+            :data:`~torchdeblur.deconv.richardson_lucy.FINE_ITER` (20) after coarse levels, 30
             without.
         border: ``"masked"``, the only model of the field operator (its domain reaches beyond
             the photo).
@@ -229,7 +229,7 @@ def _coarse_start(y, kernels, trusted, op: FieldOperator, weight: float, iters: 
                   overlap: float, tv_damping: float = 0.0) -> torch.Tensor:
     """The multiscale start of :func:`richardson_lucy_field` on ``op``'s domain: ``len(iters)``
     levels, each half the one above, solved coarsest first (``iters``: iterations per level,
-    coarsest first), each from the coarser solution, extrapolated (:data:`COARSE_ACCELERATE`)."""
+    coarsest first), each from the coarser solution (extrapolated where :data:`COARSE_ACCELERATE`)."""
     pyramid = []  # (image, mask, kernels) from the first coarse level down to the coarsest
     for _ in iters:
         y = downscale_image(y)

@@ -111,7 +111,7 @@ curvature and its copy (passes, as :data:`RL_PASSES`), the copy (fresh arrays, a
 and that copy held (one more of :data:`RL_ARRAYS`)."""
 
 RL_ACCELERATE_PASSES, RL_ACCELERATE_FRESH = 14, 3
-"""What an extrapolated iteration (``accelerate``, and every coarse level of the multiscale start,
+"""What an extrapolated iteration (``accelerate``, and each coarse level of the multiscale start where
 :data:`~torchdeblur.deconv.richardson_lucy.COARSE_ACCELERATE`) adds, counted in its code: the
 extrapolation's sign mask, its two sums, the step and its bound (13 passes; two arrays and a mask),
 the change it keeps (1 and 1), and the damped curvature where the total-variation term is on
