@@ -261,8 +261,8 @@ against extrapolated:
 
 On the real billiards video (``scripts/burst_real.py``'s frames, the fitted camera, ``td.restore``,
 scored by :func:`~torchdeblur.consistency` on the frame two ahead) the extrapolated start with 10
-full-resolution iterations scored lower on 7 of 8 frames (16, 21, 24, 28, 32, 37, 42, 19 not run:
--0.24, -0.05, -0.31, -0.50, -0.01, -0.24, +0.01 dB); on frame 28 with the plan's schedule alone
+full-resolution iterations scored lower on 7 of 8 frames (16, 19, 21, 24, 28, 32, 37, 42: -0.24,
+-0.05, -0.05, -0.31, -0.50, -0.01, -0.24, +0.01 dB); on frame 28 with the plan's schedule alone
 changed, 32.59 dB / 0.342 gradient correlation plain against 32.08 / 0.267 extrapolated. Like more
 iterations, a faster start follows the PSFs' errors further (12 x 16 kept 12.4 px of worst path
 error there; on a 6 x 8 grid of the 1080p-long photo it fell 26.64 -> 25.88 dB)."""
