@@ -65,7 +65,7 @@ from kornia.filters import filter2d
 from .._check import check_choice
 from .._fft import irfft2
 from ..errors import InputValueError
-from .tiles import TILINGS, _Axis, _Block, _Run, block_batches, choose_tiling, kernel_support, spectra_size
+from .tiles import TILINGS, _Axis, _Block, _Run, batch_run, block_batches, choose_tiling, kernel_support, spectra_size
 from .windows import border_index, gather_padded
 
 __all__ = ["CHUNK_BYTES", "FFT_FROM_KERNEL_SIZE", "METHODS", "SPECTRA_BYTES", "BlurOperator", "FieldOperator"]
@@ -184,7 +184,8 @@ class FieldOperator:
         self.tiling, self.rows, self.cols = choose_tiling(
             (self.h, self.w), kernels.shape[1:3], self.margins, self.extent, window, overlap,
             "windows" if method == "direct" else tiling, dtype, device)
-        self._batches, self._blocks = block_batches(self.rows, self.cols) if self.tiling == "blocks" else ([], [])
+        batches, self._blocks = block_batches(self.rows, self.cols) if self.tiling == "blocks" else ([], [])
+        self._batches = [(batch_run(r), batch_run(c)) for r, c in batches]
         self._spectra: Dict[Tuple[int, ...], torch.Tensor] = {}
         self._indices: Dict[tuple, Tuple[torch.Tensor, torch.Tensor]] = {}  # the batches' gathers (:meth:`_gather`)
         cached = self.kernels.shape[0] * spectra_size(self.rows, self.cols, self.tiling) * 2 * self.kernels.element_size()

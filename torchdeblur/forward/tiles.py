@@ -170,15 +170,17 @@ def _runs(blocks) -> list:
     return list(kinds.values())
 
 
-def _run(blocks) -> _Run:
+def batch_run(blocks) -> _Run:
+    """One axis of a batch of :func:`block_batches` as the tensors the engine reads."""
     return _Run(tuple(b.start for b in blocks), torch.tensor([b.cells for b in blocks], device=blocks[0].weights.device),
                 torch.stack([b.weights for b in blocks]), blocks[0].nfft)
 
 
 def block_batches(rows, cols) -> Tuple[list, list]:
-    """The blocks of a ``blocks`` tiling as ``(batches, singles)``: ``batches``, ``[(row run, column
-    run)]`` of small blocks of one kind (:class:`_Run`, at most :data:`BATCH_VALUES` transform values
-    each); ``singles``, ``[(row block, column block)]`` the others, one at a time."""
+    """The blocks of a ``blocks`` tiling as ``(batches, singles)``: ``batches``, ``[(row blocks, column
+    blocks)]`` of small blocks of one kind (at most :data:`BATCH_VALUES` transform values each; the
+    engine reads each axis as :func:`batch_run`); ``singles``, ``[(row block, column block)]`` the
+    others, one at a time. Grouping only, no tensors: the plan counts every candidate tiling by it."""
     batches, singles = [], []
     for rkind in _runs(rows):
         for ckind in _runs(cols):
@@ -188,7 +190,7 @@ def block_batches(rows, cols) -> Tuple[list, list]:
                 continue
             nc = max(1, min(len(ckind), BATCH_VALUES // per))
             nr = max(1, min(len(rkind), BATCH_VALUES // (per * nc)))
-            batches.extend((_run(rkind[i: i + nr]), _run(ckind[j: j + nc]))
+            batches.extend((rkind[i: i + nr], ckind[j: j + nc])
                            for i in range(0, len(rkind), nr) for j in range(0, len(ckind), nc))
     return batches, singles
 
@@ -226,8 +228,8 @@ def transform_work(rows, cols, tiling: str) -> float:
     for r, c in singles:
         work += (3 + 2 * len(c.cells) + 4 * len(r.cells) * len(c.cells)) * CALL_PIXELS
     for r, c in batches:
-        nr, nc = r.cells.shape[1], c.cells.shape[1]
-        work += (6 + 3 * nc + 4 * nr * nc + len(r.starts) * len(c.starts)) * CALL_PIXELS
+        nr, nc = len(r[0].cells), len(c[0].cells)
+        work += (6 + 3 * nc + 4 * nr * nc + len(r) * len(c)) * CALL_PIXELS
     return work
 
 
@@ -261,7 +263,8 @@ def spectra_size(rows, cols, tiling: str) -> int:
         return sum(len(r.cells) * len(c.cells) * r.nfft * (c.nfft // 2 + 1) for r in rows for c in cols)
     batches, singles = block_batches(rows, cols)
     shapes = {(i, j, r.nfft, c.nfft) for r, c in singles for i in r.cells for j in c.cells}
-    batched = sum(r.cells.numel() * c.cells.numel() * r.nfft * (c.nfft // 2 + 1) for r, c in batches)
+    batched = sum(len(r) * len(r[0].cells) * len(c) * len(c[0].cells) * r[0].nfft * (c[0].nfft // 2 + 1)
+                  for r, c in batches)
     return batched + sum(nr * (nc // 2 + 1) for _, _, nr, nc in shapes)
 
 
