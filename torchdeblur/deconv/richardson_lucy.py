@@ -264,8 +264,8 @@ scored by :func:`~torchdeblur.consistency` on the frame two ahead) the extrapola
 full-resolution iterations scored lower on 7 of 8 frames (16, 19, 21, 24, 28, 32, 37, 42: -0.24,
 -0.05, -0.05, -0.31, -0.50, -0.01, -0.24, +0.01 dB); on frame 28 with the plan's schedule alone
 changed, 32.59 dB / 0.342 gradient correlation plain against 32.08 / 0.267 extrapolated. Like more
-iterations, a faster start follows the PSFs' errors further (12 x 16 kept 12.4 px of worst path
-error there; on a 6 x 8 grid of the 1080p-long photo it fell 26.64 -> 25.88 dB)."""
+iterations, a faster start follows the PSFs' errors further: the synthetic 1080p-long photo on a
+6 x 8 grid (24.2 px of worst path error) fell 26.64 -> 25.88 dB with it."""
 
 
 def auto_levels(extent: Tuple[int, int]) -> int:

@@ -482,12 +482,16 @@ def _richardson_lucy(opts: dict, image_size, grid, radius: int, margins, batch: 
     tv = bool(opts.get("weight", 0))
     fine_accelerated = bool(opts.get("accelerate", False))
 
+    def damped(accelerated: bool) -> bool:
+        """Whether a level's curvature is damped (``tv_damping``, or the accelerated step's own)."""
+        return tv and (bool(opts.get("tv_damping", 0)) or accelerated)
+
     def per_iteration(accelerated: bool) -> Tuple[int, int]:
         """(passes, fresh arrays) of one iteration at a level."""
-        damped = tv and (bool(opts.get("tv_damping", 0)) or accelerated)
-        return (RL_PASSES + (RL_TV_PASSES if tv else 0) + (RL_DAMPING_PASSES if damped else 0)
+        d = damped(accelerated)
+        return (RL_PASSES + (RL_TV_PASSES if tv else 0) + (RL_DAMPING_PASSES if d else 0)
                 + (RL_ACCELERATE_PASSES if accelerated else 0),
-                RL_FRESH + (RL_TV_FRESH if tv else 0) + (RL_DAMPING_FRESH if damped else 0)
+                RL_FRESH + (RL_TV_FRESH if tv else 0) + (RL_DAMPING_FRESH if d else 0)
                 + (RL_ACCELERATE_FRESH if accelerated else 0))
 
     levels = [(image_size, margins, "auto", n, fine_accelerated)]
@@ -507,7 +511,7 @@ def _richardson_lucy(opts: dict, image_size, grid, radius: int, margins, batch: 
         seconds += (iters * passes + RL_PASSES) * elements * per_shrink
         seconds += fresh(iters * arrays, elements)
     domain_bytes = 4 * batch * (h + margins[0] + margins[1]) * (w + margins[2] + margins[3])
-    held = (tv and (bool(opts.get("tv_damping", 0)) or fine_accelerated)) + 2 * fine_accelerated
+    held = damped(fine_accelerated) + 2 * fine_accelerated
     schedule = f"{n} iterations" + (f" after {len(coarse)} coarse levels ({', '.join(map(str, coarse))} it.)" if coarse else "")
     return Cost(seconds, (RL_ARRAYS + held) * domain_bytes + op_bytes,
                 f"Richardson-Lucy, {schedule}, {per_iteration(fine_accelerated)[0]} full-size passes each: {2 * n + 1} "
