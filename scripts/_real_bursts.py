@@ -19,6 +19,7 @@ from _bursts import _jpeg, render_burst
 from _scenes import camera
 from torchdeblur.calibration.exif import blur_extent
 from torchdeblur.imu import ImuLog, read_imu
+from torchdeblur.motion.camera import Camera
 from torchdeblur.photo.color import linear_to_srgb, srgb_to_linear
 from torchdeblur.photo.noise import poisson_gaussian_noise
 
@@ -80,6 +81,22 @@ def gain_for(log: ImuLog, cam, times, exposure: float, blur=(100.0, 250.0)) -> f
     """The factor on the rates that puts the burst's median frame blur in the middle of ``blur`` px."""
     lengths = [blur_extent(log, cam, (t, t + exposure)) for t in times]
     return float(np.mean(blur) / max(np.median(lengths), 1e-6))
+
+
+def study_motion(path, seed: int):
+    """The burst study's motion for ``seed``: ``(shake, pan, t0, t_start, gain)``, the hand shake of a
+    second of the log from ``t_start`` (seeded) with its rates scaled by ``gain`` so that 7 frames from
+    ``t0`` have 100-250 px of blur (:func:`gain_for`), and the steady pan (6 rad/s about the vertical
+    axis plus the same shake at a tenth)."""
+    rng = np.random.default_rng(seed)
+    t_start = float(rng.uniform(10.0, 150.0))
+    base = shake_window(path, t_start, 1.0, 1.0)
+    t0 = float(base.time[0]) + 0.2
+    cam = Camera(focal_length_px=FOCAL_PX, image_size=SIZE, readout_time=READOUT)
+    gain = gain_for(base, cam, t0 + np.arange(7) / FPS, EXPOSURE)
+    shake = shake_window(path, t_start, 1.0, gain)
+    panned = pan(shake_window(path, t_start, 1.0, 0.1 * gain), [0.0, 6.0, 0.0])
+    return shake, panned, t0, t_start, gain
 
 
 def render(log: ImuLog, count: int, *, start: float, seed: int = 0, scene: Optional[torch.Tensor] = None,

@@ -156,14 +156,7 @@ def main(argv=None) -> int:
     rows, notes = [], []
     fig_done = False
     for seed in args.seeds:
-        rng = np.random.default_rng(seed)
-        t_start = float(rng.uniform(10.0, 150.0))
-        base = rb.shake_window(logpath, t_start, 1.0, 1.0)
-        t0 = float(base.time[0]) + 0.2
-        times = t0 + np.arange(7) / rb.FPS
-        cam = td.Camera(focal_length_px=rb.FOCAL_PX, image_size=rb.SIZE, readout_time=rb.READOUT)
-        gain = rb.gain_for(base, cam, times, rb.EXPOSURE)
-        shake = rb.shake_window(logpath, t_start, 1.0, gain)
+        shake, panned, t0, t_start, gain = rb.study_motion(logpath, seed)
         print(f"seed {seed}: shake from {t_start:.1f} s of the log, rates x{gain:.1f}", flush=True)
         b = rb.render(shake, 7, start=t0, seed=seed, truth_of=[3])
         k = 3
@@ -193,7 +186,6 @@ def main(argv=None) -> int:
             rows.append(row(f"hand shake, seed {seed}: a moving object in frame 4", b_obj, k, frames, s, r))
             print(rows[-1], flush=True)
         # a steady pan: nearly the same blur in every frame
-        panned = rb.pan(rb.shake_window(logpath, t_start, 1.0, 0.1 * gain), [0.0, 6.0, 0.0])
         p = rb.render(panned, 3, start=t0, seed=seed + 10, truth_of=[1])
         sp = single(p, 1)
         mp = burst(p, 1, [0, 1, 2])

@@ -99,3 +99,39 @@ def test_wiener_tilings_quick_run_scores_every_tiling_against_the_default(tmp_pa
     assert all(line.count(" dB, ") == len(W.TILINGS) for line in rows[:-2])
     assert all(line.split(" | ")[1].startswith("+0.00 (+0.00 to +0.00)") for line in rows[-2:])
     assert "## 12 MP" not in text
+
+
+def test_burst_bound_oracle_is_the_wiener_error_of_the_frames_together():
+    """``scripts/burst_bound.py``: with a flat spectrum ``s`` and ``n`` unblurred frames the oracle's error is
+    ``1 / (1 / s + n / sigma^2)`` at every frequency; an extra frame never raises it; a still camera's PSF passes
+    every frequency."""
+    import burst_bound as B
+    from torchdeblur.imu import ImuLog
+
+    s, sigma2 = 0.01, 1e-4
+    power = torch.full((8, 12), s, dtype=torch.float64)
+    ones = torch.ones_like(power)
+    for n in (1, 3):
+        assert B.oracle_mse(power, [ones] * n, sigma2) == pytest.approx(1 / (1 / s + n / sigma2), rel=1e-12)
+    half = torch.full_like(power, 0.25)
+    assert B.oracle_mse(power, [ones, half], sigma2) < B.oracle_mse(power, [ones], sigma2)
+    t = np.arange(11) * 0.01
+    still = ImuLog(time=t, gyro=np.zeros((11, 3)))
+    cam = td.Camera(focal_length_px=1500.0, image_size=(108, 192), readout_time=0.025)
+    assert torch.allclose(B.transfer_power(still, cam, 0.02), torch.ones(B.CROP, dtype=torch.float64), atol=1e-12)
+
+
+def test_burst_bound_reads_the_studys_best_solver_and_leaves_out_its_robustness_rows(tmp_path):
+    """``burst_bound.measured_gains``: a burst's solver variants (``"<burst>: burst ..."``) give their best gain;
+    rows of other data (a wrong stamp, a moving object) and the header do not count."""
+    import burst_bound as B
+
+    study = tmp_path / "burst_study.md"
+    head = "| burst | frames | blur | input | single | burst | gain dB | time | a | b | c |"
+    rows = ["| steady pan, seed 0 | 3 | 1 | 1 | x | y | **-0.03** | 1x | a | b | c |",
+            "| steady pan, seed 0: burst extrapolated (`accelerate=True`) | 3 | 1 | 1 | x | y | **+0.20** | 1x | a | b | c |",
+            "| hand shake, seed 0 | 5 | 1 | 1 | x | y | **+3.51** | 1x | a | b | c |",
+            "| hand shake, seed 0: frame 4's stamp 10 ms off | 5 | 1 | 1 | x | y | **+4.67** | 1x | a | b | c |"]
+    study.write_text("\n".join([head, "|---|---:|", *rows]))
+    assert B.measured_gains(study) == {("steady pan, seed 0", 3): 0.20, ("hand shake, seed 0", 5): 3.51}
+    assert B.measured_gains(tmp_path / "missing.md") == {}
