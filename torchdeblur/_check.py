@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Iterable, Mapping, Sequence, Union
+from typing import Any, Iterable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 import torch
@@ -19,6 +19,22 @@ PathLike = Union[str, "os.PathLike[str]"]
 """A file or folder argument: a string or a path-like object."""
 
 Array = Union[torch.Tensor, np.ndarray]
+
+
+def recorded(*tensors: Optional[torch.Tensor]) -> bool:
+    """Whether autograd records an operation on any of ``tensors`` (``None`` skipped): grad mode on
+    and one of them requires grad. Where it does not, the solvers work in place on their own
+    temporaries, with the same values; where it does, they build their graph out of place.
+
+    Example:
+        >>> a, b = torch.ones(2), torch.ones(2, requires_grad=True)
+        >>> recorded(a), recorded(a, b, None)
+        (False, True)
+        >>> with torch.no_grad():
+        ...     recorded(b)
+        False
+    """
+    return torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in tensors)
 
 
 def check_type(value: Any, types: Union[type, tuple], name: str) -> None:

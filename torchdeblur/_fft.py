@@ -7,6 +7,8 @@ from typing import Optional, Tuple
 import scipy.fft
 import torch
 
+from ._check import recorded
+
 
 SCIPY_FROM_PIXELS = 2_000_000
 """Transform size (pixels of one 2-D transform) from which :func:`irfft2` takes SciPy's pocketfft."""
@@ -41,9 +43,8 @@ def irfft2(
         True
     """
     n0, n1 = int(s[0]), int(s[1])
-    if spec.device.type != "cpu" or n0 * n1 < SCIPY_FROM_PIXELS or spec.dtype not in (torch.complex64, torch.complex128) or (
-        spec.requires_grad and torch.is_grad_enabled()
-    ):
+    if (spec.device.type != "cpu" or n0 * n1 < SCIPY_FROM_PIXELS or spec.dtype not in (torch.complex64, torch.complex128)
+            or recorded(spec)):
         return torch.fft.irfft(torch.fft.ifft(spec, n=n0, dim=-2, norm=norm), n=n1, dim=-1, norm=norm)
     workers = torch.get_num_threads()
     rows = scipy.fft.ifft(spec.detach().resolve_conj().numpy(), n=n0, axis=-2, norm=norm, workers=workers, overwrite_x=overwrite)

@@ -13,6 +13,8 @@ from typing import Tuple
 import torch
 import torch.nn.functional as F
 
+from .._check import recorded
+
 __all__ = ["TV_CHUNK", "TV_EPSILON", "forward_differences", "forward_differences_adjoint", "total_variation_curvature"]
 
 TV_EPSILON = 1e-3
@@ -65,7 +67,7 @@ def total_variation_curvature(x: torch.Tensor, epsilon: float = TV_EPSILON) -> t
         tensor([0., 6., 6., 0., 0.], dtype=torch.float64)
     """
     # -D^T (dx / |grad|, dy / |grad|) written out: the last column of px and row of py are zero
-    if torch.is_grad_enabled() and x.requires_grad:
+    if recorded(x):
         dx = F.pad(torch.diff(x, dim=-1), (0, 1))
         dy = F.pad(torch.diff(x, dim=-2), (0, 0, 0, 1))
         inv = torch.rsqrt(dx * dx + dy * dy + epsilon**2)

@@ -20,7 +20,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import torch
 
-from .._check import check_finite, check_positive, check_type
+from .._check import check_finite, check_positive, check_type, recorded
 from .._fft import fast_size, irfft2
 from ..errors import InputTypeError, InputValueError, ShapeError, TorchDeblurWarning
 from ..psf.field import SUM_TOLERANCE
@@ -142,7 +142,7 @@ def _grad(x: torch.Tensor, out: Optional[Tuple[torch.Tensor, torch.Tensor]] = No
     pass (``torch.roll`` first copies: 1.10 s against 0.21 s at 12 MP RGB, 2 threads), into
     ``out`` (two tensors like ``x``) where given; under autograd by ``torch.diff`` (``out=``
     has no gradient)."""
-    if torch.is_grad_enabled() and x.requires_grad:
+    if recorded(x):
         return torch.diff(x, dim=-1, append=x[..., :1]), torch.diff(x, dim=-2, append=x[..., :1, :])
     gx, gy = (torch.empty_like(x), torch.empty_like(x)) if out is None else out
     torch.sub(x[..., 1:], x[..., :-1], out=gx[..., :-1])
@@ -228,7 +228,7 @@ def _solve(
     masked = border == "masked" and size != (h, w)
     # without autograd the steps write into arrays allocated once: D^T w and the blur's
     # spectrum here, the gradients (shrunk in place) by the first pass
-    reuse = not (torch.is_grad_enabled() and (y.requires_grad or lam.requires_grad or psf.requires_grad))
+    reuse = not recorded(y, lam, psf)
     refresh = masked or trusted is not None
     scratch = torch.empty_like(ext) if reuse else None
     blur_spec = torch.empty_like(data) if reuse and refresh else None

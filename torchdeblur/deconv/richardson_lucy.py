@@ -23,7 +23,7 @@ from typing import Callable, Optional, Tuple, Union
 import torch
 import torch.nn.functional as F
 
-from .._check import as_image_batch, check_int, check_positive
+from .._check import as_image_batch, check_int, check_positive, recorded
 from ..forward.engine import BlurOperator
 from .._image import compute_dtype
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
@@ -142,7 +142,7 @@ def richardson_lucy_iterations(
         ratio = op.forward(point).clamp_min_(eps)
         # in place on this iteration's own temporaries, unless autograd records the loop: the same
         # operations, fewer full-size arrays (each a page-faulted 150 MB at 12 MP)
-        inplace = not (torch.is_grad_enabled() and ratio.requires_grad)
+        inplace = not recorded(ratio)
         ratio = torch.div(y, ratio, out=ratio) if inplace else y / ratio
         if trusted is not None:
             # a clipped observation says only "at least y": it pulls up where A x falls below it
@@ -212,7 +212,7 @@ def _extrapolated(x: torch.Tensor, x_prev: torch.Tensor, g1: torch.Tensor, g2: t
     written-out formula makes eleven: at 12 MP every one is fresh memory (a 1512 x 2016 RGB level
     of the multiscale start: 36 MB)."""
     tiny = torch.finfo(x.dtype).tiny
-    if torch.is_grad_enabled() and any(t.requires_grad for t in (x, x_prev, g1, g2)):
+    if recorded(x, x_prev, g1, g2):
         m = (g1 * g2 > 0).to(x.dtype)
         alpha = batched_dot(g1 * m, g2) / batched_dot(g2 * m, g2).clamp_min(tiny)
         point = x + (alpha.clamp(0.0, ACCELERATE_ALPHA_MAX) * m) * (x - x_prev)

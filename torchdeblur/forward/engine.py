@@ -62,7 +62,7 @@ import torch
 import torch.nn.functional as F
 from kornia.filters import filter2d
 
-from .._check import check_choice
+from .._check import check_choice, recorded
 from .._fft import irfft2
 from ..errors import InputValueError
 from .tiles import TILINGS, _Axis, _Block, _Run, batch_run, block_batches, choose_tiling, kernel_support, spectra_size
@@ -299,7 +299,7 @@ class FieldOperator:
         """Add ``sum_ij K_ij * (w_ij . x)`` into ``canvas`` block by block (small ones batched), the sum
         in the Fourier domain."""
         er, ec = self.extent
-        track = torch.is_grad_enabled() and (x.requires_grad or self.kernels.requires_grad)
+        track = recorded(x, self.kernels)
         for rb, cb in self._blocks:
             piece = x[..., rb.start: rb.stop, cb.start: cb.stop]
             lr, lc = rb.stop - rb.start + er - 1, cb.stop - cb.start + ec - 1
@@ -393,7 +393,7 @@ class FieldOperator:
         """Tiles ``(B, C, nr, nc, Lr, Lc)`` of ``x`` starting at ``rows`` x ``cols`` (domain indices),
         multiplied by ``windows`` ``(nr, nc, Lr, Lc)`` in the same pass."""
         lr, lc = length
-        if torch.is_grad_enabled() and (x.requires_grad or (windows is not None and windows.requires_grad)):
+        if recorded(x, windows):
             pieces = [x[..., r: r + lr, c: c + lc] * (1 if windows is None else windows[i, j])
                       for i, r in enumerate(rows) for j, c in enumerate(cols)]
             return torch.stack(pieces, dim=-3).view(*x.shape[:-2], len(rows), len(cols), lr, lc)

@@ -14,7 +14,7 @@ from typing import Optional, Union
 
 import torch
 
-from .._check import check_float_tensor
+from .._check import check_float_tensor, recorded
 from ..errors import InputValueError
 
 __all__ = ["LINEAR_CHOICES", "SRGB_THRESHOLD", "describe_linear", "linear_to_srgb", "resolve_linear", "srgb_to_linear"]
@@ -30,14 +30,6 @@ _TOE = 12.92
 LINEAR_CHOICES = ("auto", True, False)
 """Values of ``linear`` in :func:`torchdeblur.restore`, :func:`torchdeblur.deblur` and
 :class:`torchdeblur.Deblur` (see :func:`resolve_linear`)."""
-
-
-def _recorded(x: torch.Tensor) -> bool:
-    """Whether autograd records operations on ``x``: the conversions then build their graph out of
-    place; else they work in place on their own temporaries, the same values bit for bit in three
-    new arrays where they made eight (a 12 MP RGB photo: 0.82 -> 0.32 s to linear, 0.67 -> 0.32 s
-    back, 2 threads; at that size each new array is fresh memory from the system)."""
-    return x.requires_grad and torch.is_grad_enabled()
 
 
 def srgb_to_linear(encoded: torch.Tensor) -> torch.Tensor:
@@ -62,7 +54,9 @@ def srgb_to_linear(encoded: torch.Tensor) -> torch.Tensor:
     """
     check_float_tensor(encoded, "encoded")
     mag = encoded.abs()
-    if not _recorded(encoded):  # the same values, bit for bit, in place (see _recorded)
+    # unrecorded: the same values, bit for bit, in place, three new arrays where the graph makes eight
+    # (a 12 MP RGB photo: 0.82 -> 0.32 s to linear, 0.67 -> 0.32 s back, 2 threads; each is fresh memory)
+    if not recorded(encoded):
         toe = mag <= SRGB_THRESHOLD
         out = mag.clamp_min(SRGB_THRESHOLD).add_(_A).div_(1.0 + _A).pow_(_GAMMA)
         return torch.where(toe, mag.div_(_TOE), out, out=out).copysign_(encoded)
@@ -93,7 +87,7 @@ def linear_to_srgb(linear: torch.Tensor) -> torch.Tensor:
     """
     check_float_tensor(linear, "linear")
     mag = linear.abs()
-    if not _recorded(linear):  # the same values, bit for bit, in place (see _recorded)
+    if not recorded(linear):  # in place, the same values bit for bit (see srgb_to_linear)
         toe = mag <= _LINEAR_THRESHOLD
         out = mag.clamp_min(_LINEAR_THRESHOLD).pow_(1.0 / _GAMMA).mul_(1.0 + _A).sub_(_A)
         return torch.where(toe, mag.mul_(_TOE), out, out=out).copysign_(linear)
