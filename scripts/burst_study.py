@@ -20,11 +20,13 @@ start, the extended reference image), the prior's weight from the noise alone as
 frame (``psf_uncertainty=0``: the PSFs are true), at 10, 20, 40, 80 and 120 full-size
 iterations; the best count is its row (on the pan also extrapolated, ``accelerate=True``). Each
 method at its best iteration count (a plain Richardson-Lucy degrades past its peak, so same-count
-comparisons would flatter the burst). Every count of a schedule is read from one run by its
-``callback`` (the iterations do not depend on how many follow); its time is the run's wall time
-up to that iteration, the scoring left out. Robustness, on the 5-frame
-hand-shake burst: one neighbour's time stamp 10 ms off, and a moving object (a 200 px patch of
-another image pasted into one neighbour's scene where the others show the mosaic).
+comparisons would flatter the burst); the issue's targets are read at the burst's best count within
+4x the single frame's best time (:data:`TIME_LIMIT`, :data:`TARGETS`), listed met or missed. Every
+count of a schedule is read from one run by its ``callback`` (the iterations do not depend on how
+many follow); its time is the run's wall time up to that iteration, the scoring left out.
+Robustness, on the 5-frame hand-shake burst: one neighbour's time stamp 10 ms off, and a moving
+object (a 200 px patch of another image pasted into one neighbour's scene where the others show
+the mosaic).
 
 PSNR and SSIM against the truth (the scene as the reference's rows saw it, encoded), over the
 interior (150 px from every border left out); times are wall seconds on 2 cores with nothing else
@@ -42,6 +44,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Tuple
 
 import numpy as np
 import torch
@@ -62,6 +65,13 @@ SINGLE_MULTISCALE = (10, 20, 40, 80)
 """Full-size iterations of the single frame's multiscale start (``levels="auto"``, the photo default's
 schedule; issue 32), plain and extrapolated, beside the plain counts: the single frame's best is the best of all."""
 BURST_ITERATIONS = (10, 20, 40, 80, 120)
+TIME_LIMIT = 4.0
+"""The issue's time target: the burst within this many times the single frame's best restore."""
+TARGETS = (("hand shake", 3, 2.0), ("hand shake", 5, 3.0), ("steady pan", 3, 1.0))
+"""``(burst, frames, dB)``: the gain over the single frame's best that the issue asks of each burst,
+within :data:`TIME_LIMIT`; the robustness rows (a wrong stamp, a moving object) at most
+:data:`ROBUST_LOSS` dB below it."""
+ROBUST_LOSS = 0.3
 CROP = 150
 GRID = (4, 6)
 
@@ -123,16 +133,55 @@ def burst(b: rb.Burst, k: int, frames, times=None, **options) -> dict:
     return {"best": best, "runs": marks.runs, "weights": res.weights}
 
 
-def row(name: str, b: rb.Burst, k: int, frames, s: dict, m: dict) -> str:
+def within_time(s: dict, m: dict):
+    """The burst's best count within :data:`TIME_LIMIT` times the single frame's best restore, or ``None``."""
+    limit = TIME_LIMIT * s["runs"][s["best"]][2]
+    fitting = [n for n in m["runs"] if m["runs"][n][2] <= limit]
+    return max(fitting, key=lambda n: m["runs"][n][0]) if fitting else None
+
+
+def row(name: str, b: rb.Burst, k: int, frames, s: dict, m: dict) -> Tuple[str, dict]:
+    """The table row of one burst and ``{name, frames, gain, fast}``: the gain at the burst's best
+    count, and within :data:`TIME_LIMIT` (``None`` where no count fits it)."""
     sb, bb = s["runs"][s["best"]], m["runs"][m["best"]]
+    fast = within_time(s, m)
+    fb = None if fast is None else m["runs"][fast]
+    within = (f"none within {TIME_LIMIT:g}x" if fb is None else
+              f"{fb[0]:.2f} / {fb[1]:.3f} ({fast} it., {fb[2] / sb[2]:.1f}x): **{fb[0] - sb[0]:+.2f}**")
     blur = ", ".join(f"{b.blur_px[j]:.0f}" for j in frames)
     curve = " / ".join(f"{m['runs'][n][0]:.2f} ({m['runs'][n][2]:.0f} s)" for n in BURST_ITERATIONS)
     scurve = " / ".join(f"{s['runs'][n][0]:.2f} ({s['runs'][n][2]:.0f} s)"
                         for n in list(SINGLE_ITERATIONS) + [f"{n}{x}" for x in ("+ms", "+acc") for n in SINGLE_MULTISCALE])
     weights = ", ".join(f"{w:.2f}" for j, w in sorted(m["weights"].items()) if j != frames.index(k))
-    return (f"| {name} | {len(frames)} | {blur} | {score(b.frames[k], b.truth[k])[0]:.2f} | {sb[0]:.2f} / {sb[1]:.3f} "
+    text = (f"| {name} | {len(frames)} | {blur} | {score(b.frames[k], b.truth[k])[0]:.2f} | {sb[0]:.2f} / {sb[1]:.3f} "
             f"({s['best']} it., {sb[2]:.1f} s) | {bb[0]:.2f} / {bb[1]:.3f} ({m['best']} it., {bb[2]:.1f} s) | "
-            f"**{bb[0] - sb[0]:+.2f}** | {bb[2] / sb[2]:.1f}x | {scurve} | {curve} | {weights} |")
+            f"**{bb[0] - sb[0]:+.2f}** | {bb[2] / sb[2]:.1f}x | {within} | {scurve} | {curve} | {weights} |")
+    return text, {"name": name, "frames": len(frames), "gain": bb[0] - sb[0], "fast": None if fb is None else fb[0] - sb[0]}
+
+
+def target_lines(results) -> list:
+    """The issue's targets against :func:`row`'s dicts, within :data:`TIME_LIMIT`: each seed's burst at
+    its best solver variant (rows named ``"<burst>: burst ..."``), each robustness row on its own."""
+    lines = ["", f"Targets (the gain over the single frame's best, the burst within {TIME_LIMIT:g}x its time):", ""]
+    variant = lambda r: ":" not in r["name"] or ": burst " in r["name"]  # noqa: E731
+    for burst_name, count, gain in TARGETS:
+        seeds: dict = {}
+        for r in results:
+            if r["name"].startswith(burst_name) and r["frames"] == count and variant(r):
+                seeds.setdefault(r["name"].split(":")[0], []).append(r["fast"])
+        for seed_name, gains in seeds.items():
+            fitting = [g for g in gains if g is not None]
+            best = max(fitting) if fitting else None
+            shown = f"no count within {TIME_LIMIT:g}x" if best is None else f"{best:+.2f} dB"
+            lines.append(f"- {seed_name}, {count} frames: {shown} against >= {gain:+g}: "
+                         f"{'met' if best is not None and best >= gain else '**missed**'}")
+    for r in results:
+        if not variant(r):
+            shown = f"no count within {TIME_LIMIT:g}x" if r["fast"] is None else f"{r['fast']:+.2f} dB"
+            ok = r["fast"] is not None and r["fast"] >= -ROBUST_LOSS
+            lines.append(f"- {r['name']} ({r['frames']} frames): {shown} against >= -{ROBUST_LOSS:g}: "
+                         f"{'met' if ok else '**missed**'}")
+    return lines
 
 
 def figure(b: rb.Burst, k: int, s: dict, m: dict, path: Path) -> None:
@@ -153,7 +202,11 @@ def main(argv=None) -> int:
     torch.set_num_threads(2)
     start = time.perf_counter()
     logpath = args.data / "phone_shake_gyro" / "gyro_train.txt"
-    rows, notes = [], []
+    rows, notes, results = [], [], []
+
+    def add(made) -> None:
+        rows.append(made[0])
+        results.append(made[1])
     fig_done = False
     for seed in args.seeds:
         shake, panned, t0, t_start, gain = rb.study_motion(logpath, seed)
@@ -163,7 +216,7 @@ def main(argv=None) -> int:
         s = single(b, k)
         for frames in ([2, 3, 4], [1, 2, 3, 4, 5], [0, 1, 2, 3, 4, 5, 6]):
             m = burst(b, k, frames)
-            rows.append(row(f"hand shake, seed {seed}", b, k, frames, s, m))
+            add(row(f"hand shake, seed {seed}", b, k, frames, s, m))
             print(rows[-1], flush=True)
             if len(frames) == 5 and not fig_done:
                 figure(b, k, s, m, args.out.with_suffix(".png"))
@@ -172,7 +225,7 @@ def main(argv=None) -> int:
                 wrong = b.times[frames].copy()
                 wrong[3] += 0.010
                 r = burst(b, k, frames, wrong)
-                rows.append(row(f"hand shake, seed {seed}: frame 4's stamp 10 ms off", b, k, frames, s, r))
+                add(row(f"hand shake, seed {seed}: frame 4's stamp 10 ms off", b, k, frames, s, r))
                 print(rows[-1], flush=True)
         if seed == args.seeds[0]:  # a moving object: frame 4 sees another patch pasted into the scene
             scene = rb.mosaic((rb.SIZE[0] + 2 * rb.MARGIN, rb.SIZE[1] + 2 * rb.MARGIN))
@@ -183,17 +236,17 @@ def main(argv=None) -> int:
             b_obj.frames[4] = other.frames[4]
             frames = [1, 2, 3, 4, 5]
             r = burst(b_obj, k, frames)
-            rows.append(row(f"hand shake, seed {seed}: a moving object in frame 4", b_obj, k, frames, s, r))
+            add(row(f"hand shake, seed {seed}: a moving object in frame 4", b_obj, k, frames, s, r))
             print(rows[-1], flush=True)
         # a steady pan: nearly the same blur in every frame
         p = rb.render(panned, 3, start=t0, seed=seed + 10, truth_of=[1])
         sp = single(p, 1)
         mp = burst(p, 1, [0, 1, 2])
-        rows.append(row(f"steady pan, seed {seed}", p, 1, [0, 1, 2], sp, mp))
+        add(row(f"steady pan, seed {seed}", p, 1, [0, 1, 2], sp, mp))
         print(rows[-1], flush=True)
         if seed == args.seeds[0]:
             ma = burst(p, 1, [0, 1, 2], accelerate=True)
-            rows.append(row(f"steady pan, seed {seed}: burst extrapolated (`accelerate=True`)", p, 1, [0, 1, 2], sp, ma))
+            add(row(f"steady pan, seed {seed}: burst extrapolated (`accelerate=True`)", p, 1, [0, 1, 2], sp, ma))
             print(rows[-1], flush=True)
     head = [
         "# One sharp photo from a burst (issue 30)",
@@ -204,12 +257,13 @@ def main(argv=None) -> int:
         "burst each at its best iteration count; PSNR (dB) / SSIM over the interior.",
         "",
         "| burst | frames | blur px (per frame) | input dB | single frame best | burst best | gain dB | time, burst / single |"
+        f" burst best within {TIME_LIMIT:g}x the single's time (gain dB) |"
         f" single dB (s) at {'/'.join(map(str, SINGLE_ITERATIONS))} it., then {'/'.join(map(str, SINGLE_MULTISCALE))} after"
         f" coarse levels (+ms), then the same extrapolated (+acc) | burst dB (s) at {'/'.join(map(str, BURST_ITERATIONS))} it. |"
         " neighbours' mean weights (after the last count) |",
-        "|---|---:|---|---:|---|---|---:|---:|---|---|---|",
+        "|---|---:|---|---:|---|---|---:|---:|---|---|---|---|",
     ]
-    write_results(args.out, "\n".join(head + rows + notes + ["", "![truth, blurred, single-frame best, burst (5 frames)]"
+    write_results(args.out, "\n".join(head + rows + target_lines(results) + notes + ["", "![truth, blurred, single-frame best, burst (5 frames)]"
                                                              "(burst_study.png)", ""]))
     return 0
 

@@ -135,3 +135,23 @@ def test_burst_bound_reads_the_studys_best_solver_and_leaves_out_its_robustness_
     study.write_text("\n".join([head, "|---|---:|", *rows]))
     assert B.measured_gains(study) == {("steady pan, seed 0", 3): 0.20, ("hand shake, seed 0", 5): 3.51}
     assert B.measured_gains(tmp_path / "missing.md") == {}
+
+
+def test_burst_study_scores_each_target_within_the_time_limit():
+    """``burst_study``: the burst's best count within 4x the single frame's time (not its best overall); a target
+    missed or met per seed at the best solver variant; a robustness row on its own."""
+    import burst_study as B
+
+    s = {"best": 300, "runs": {300: (19.84, 0.5, 10.0, None)}}
+    m = {"best": 120, "runs": {10: (20.5, 0.5, 30.0, None), 20: (21.0, 0.5, 39.0, None), 120: (22.0, 0.5, 41.0, None)}}
+    assert B.within_time(s, m) == 20
+    assert B.within_time(s, {"best": 10, "runs": {10: (20.0, 0.5, 41.0, None)}}) is None
+    results = [{"name": "steady pan, seed 0", "frames": 3, "gain": -0.03, "fast": -0.2},
+               {"name": "steady pan, seed 0: burst extrapolated", "frames": 3, "gain": 1.2, "fast": 1.1},
+               {"name": "hand shake, seed 0", "frames": 3, "gain": 2.5, "fast": 1.9},
+               {"name": "hand shake, seed 0: a moving object in frame 4", "frames": 5, "gain": 0.0, "fast": None}]
+    lines = [line for line in B.target_lines(results) if line.startswith("- ")]
+    assert lines == ["- hand shake, seed 0, 3 frames: +1.90 dB against >= +2: **missed**",
+                     "- steady pan, seed 0, 3 frames: +1.10 dB against >= +1: met",
+                     "- hand shake, seed 0: a moving object in frame 4 (5 frames): no count within 4x against >= -0.3: "
+                     "**missed**"]
