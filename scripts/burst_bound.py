@@ -47,6 +47,7 @@ import torchdeblur as td  # noqa: E402
 from torchdeblur.calibration.exif import blur_extent  # noqa: E402
 
 import _real_bursts as rb  # noqa: E402
+from burst_study import burst_of, solver_variant  # noqa: E402
 from _scenes import write_results  # noqa: E402
 
 CROP = (1024, 1536)
@@ -56,11 +57,16 @@ BURSTS = (("hand shake", "shake", 3, (2, 3, 4)), ("hand shake", "shake", 3, (1, 
 """``(name, motion, reference, frames)``: the bursts of ``burst_study.py``."""
 
 
-def scene_spectrum(scene: torch.Tensor) -> torch.Tensor:
-    """``S``: the power spectrum per pixel of the grey centre crop of ``scene`` ``(1, 3, H, W)``, ``CROP``, float64."""
+def centre_crop(scene: torch.Tensor) -> torch.Tensor:
+    """The ``CROP`` centre of ``scene`` ``(1, 3, H, W)``, ``(3, *CROP)``."""
     h, w = scene.shape[-2:]
     r0, c0 = (h - CROP[0]) // 2, (w - CROP[1]) // 2
-    grey = scene[0, :, r0: r0 + CROP[0], c0: c0 + CROP[1]].double().mean(0)
+    return scene[0, :, r0: r0 + CROP[0], c0: c0 + CROP[1]]
+
+
+def scene_spectrum(scene: torch.Tensor) -> torch.Tensor:
+    """``S``: the power spectrum per pixel of the grey :func:`centre_crop` of ``scene`` ``(1, 3, H, W)``, float64."""
+    grey = centre_crop(scene).double().mean(0)
     win = torch.hann_window(CROP[0], dtype=torch.float64)[:, None] * torch.hann_window(CROP[1], dtype=torch.float64)
     power = torch.fft.fft2((grey - grey.mean()) * win).abs() ** 2 / win.pow(2).sum()
     return torch.nn.functional.avg_pool2d(power[None], SMOOTH, 1, SMOOTH // 2, count_include_pad=False)[0]
@@ -90,9 +96,9 @@ def measured_gains(path: Path) -> dict:
         return gains
     for line in path.read_text().splitlines():
         cells = [c.strip() for c in line.split("|")]
-        if len(cells) < 9 or not cells[2].isdigit() or (":" in cells[1] and ": burst " not in cells[1]):
+        if len(cells) < 9 or not cells[2].isdigit() or not solver_variant(cells[1]):
             continue
-        key = (cells[1].split(":")[0], int(cells[2]))
+        key = (burst_of(cells[1]), int(cells[2]))
         gains[key] = max(gains.get(key, -math.inf), float(cells[7].strip("*")))
     return gains
 
@@ -109,8 +115,7 @@ def main(argv=None) -> int:
     logpath = args.data / "phone_shake_gyro" / "gyro_train.txt"
     scene = rb.mosaic((rb.SIZE[0] + 2 * rb.MARGIN, rb.SIZE[1] + 2 * rb.MARGIN))  # the study's scene
     power = scene_spectrum(scene)
-    h, w = scene.shape[-2:]
-    level = float(scene[0, :, (h - CROP[0]) // 2: (h + CROP[0]) // 2, (w - CROP[1]) // 2: (w + CROP[1]) // 2].mean())
+    level = float(centre_crop(scene).mean())
     sigma2 = level / rb.PHOTONS + rb.READ_SIGMA ** 2
     cam = td.Camera(focal_length_px=rb.FOCAL_PX, image_size=rb.SIZE, readout_time=rb.READOUT)
     measured = measured_gains(args.study)

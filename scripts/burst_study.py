@@ -159,16 +159,26 @@ def row(name: str, b: rb.Burst, k: int, frames, s: dict, m: dict) -> Tuple[str, 
     return text, {"name": name, "frames": len(frames), "gain": bb[0] - sb[0], "fast": None if fb is None else fb[0] - sb[0]}
 
 
+def solver_variant(name: str) -> bool:
+    """Whether a row named ``name`` is its burst at one of its solver variants (``"<burst>"`` or
+    ``"<burst>: burst ..."``), not a robustness row of other data (a wrong stamp, a moving object)."""
+    return ":" not in name or ": burst " in name
+
+
+def burst_of(name: str) -> str:
+    """The burst a row named ``name`` is of: ``"<burst>"`` before any ``": ..."``."""
+    return name.split(":")[0]
+
+
 def target_lines(results) -> list:
     """The issue's targets against :func:`row`'s dicts, within :data:`TIME_LIMIT`: each seed's burst at
     its best solver variant (rows named ``"<burst>: burst ..."``), each robustness row on its own."""
     lines = ["", f"Targets (the gain over the single frame's best, the burst within {TIME_LIMIT:g}x its time):", ""]
-    variant = lambda r: ":" not in r["name"] or ": burst " in r["name"]  # noqa: E731
     for burst_name, count, gain in TARGETS:
         seeds: dict = {}
         for r in results:
-            if r["name"].startswith(burst_name) and r["frames"] == count and variant(r):
-                seeds.setdefault(r["name"].split(":")[0], []).append(r["fast"])
+            if r["name"].startswith(burst_name) and r["frames"] == count and solver_variant(r["name"]):
+                seeds.setdefault(burst_of(r["name"]), []).append(r["fast"])
         for seed_name, gains in seeds.items():
             fitting = [g for g in gains if g is not None]
             best = max(fitting) if fitting else None
@@ -176,7 +186,7 @@ def target_lines(results) -> list:
             lines.append(f"- {seed_name}, {count} frames: {shown} against >= {gain:+g}: "
                          f"{'met' if best is not None and best >= gain else '**missed**'}")
     for r in results:
-        if not variant(r):
+        if not solver_variant(r["name"]):
             shown = f"no count within {TIME_LIMIT:g}x" if r["fast"] is None else f"{r['fast']:+.2f} dB"
             ok = r["fast"] is not None and r["fast"] >= -ROBUST_LOSS
             lines.append(f"- {r['name']} ({r['frames']} frames): {shown} against >= -{ROBUST_LOSS:g}: "
