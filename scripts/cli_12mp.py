@@ -1,11 +1,15 @@
 """A 12 MP photo through the command line: the default restore against the FFT floor, and its peak memory (issue 32).
 
 The photo: scikit-image's astronaut resized to 3024 x 4032 and taken as sRGB, linearised, six
-lamps at 2-20 x white painted in, blurred in linear light by :func:`torchdeblur.bench`'s "global"
-scene (the iPhone 13 wide camera, 0.1 s of synthetic hand shake, a 3 x 4 field of the library's
-forward model), Poisson-Gaussian noise (ISO 200: 2000 e- at white, read noise 0.0015), clipped
-at white (the lamps' discs and their blur saturate), sRGB, 8 bit, JPEG quality 90, written to a
-file with the hand-shake log as the command line's CSV. ``--long``: also the 12 MP photo of
+lamps at 2-20 x white painted in, blurred in linear light by the motion of :func:`torchdeblur.bench`'s
+"global" scene (the iPhone 13 wide camera, 0.1 s of synthetic hand shake) through the library's
+forward model of a dense 24 x 32 field (bench's own 3 x 4 field is up to 9 px off the motion's
+paths, so a restore on the plan's finer field would be scored against a different blur),
+Poisson-Gaussian noise (ISO 200: 2000 e- at white, read noise 0.0015), clipped at white (the
+lamps' discs and their blur saturate), sRGB, 8 bit, JPEG quality 90, written to a file with the
+hand-shake log as the command line's CSV. The astronaut is a 512 x 512 picture enlarged about
+6 times: it has next to no detail at full resolution, so its PSNR cannot judge how many
+full-resolution iterations a 12 MP photo needs. ``--long``: also the 12 MP photo of
 ``scripts/_long_blur.py`` (real shake, 30 ms rolling shutter, about 300 px of blur).
 
 Then, as a user would, in fresh processes one after the other: ``torchdeblur bench --size 3024
@@ -42,7 +46,6 @@ sys.path.insert(0, str(ROOT))
 import torchdeblur as td  # noqa: E402
 from torchdeblur.bench import SCENES, scene_inputs  # noqa: E402
 from torchdeblur.color import linear_to_srgb, srgb_to_linear  # noqa: E402
-from torchdeblur.data import hand_shake  # noqa: E402
 from torchdeblur.metrics import psnr  # noqa: E402
 from torchdeblur.noise import poisson_gaussian_noise  # noqa: E402
 
@@ -54,6 +57,9 @@ LAMPS = [((540, 800), 14, 2.0), ((400, 2600), 11, 4.0), ((1600, 1700), 18, 8.0),
          ((2200, 3200), 14, 16.0), ((1100, 3600), 11, 20.0)]
 """``((row, col), radius px, brightness x white)``."""
 
+RENDER_GRID = (24, 32)
+"""The field the hand-shake photo is rendered with: denser than any grid the plan picks for it."""
+
 
 def executable() -> str:
     """The ``torchdeblur`` command beside this Python."""
@@ -63,7 +69,8 @@ def executable() -> str:
 
 def global_photo(folder: Path):
     """The hand-shake 12 MP photo and its log: ``(photo path, log path, exposure, sharp (1, 3, H, W) sRGB)``."""
-    cam, _, field, image, _ = scene_inputs(SIZE, "global")
+    cam, log, _, image, _ = scene_inputs(SIZE, "global")
+    field = td.psf_field(log, cam, SCENES["global"]["exposure"], grid=RENDER_GRID)
     lin = srgb_to_linear(image.double())
     rows, cols = torch.meshgrid(torch.arange(SIZE[0]), torch.arange(SIZE[1]), indexing="ij")
     for (r, c), rad, level in LAMPS:
@@ -73,8 +80,7 @@ def global_photo(folder: Path):
     noisy = poisson_gaussian_noise(blurred.clamp_min(0), 2000.0, 0.0015, generator=0).clamp(0, 1)
     path = folder / "photo_12mp.jpg"
     _write_jpeg(linear_to_srgb(noisy), path)
-    log = hand_shake(duration=1.0, seed=0, rms=SCENES["global"]["rms"]).to_csv(folder / "log_12mp.csv")
-    return path, log, SCENES["global"]["exposure"], linear_to_srgb(lin.clamp(0, 1)).float(), "iphone13-wide"
+    return path, log.to_csv(folder / "log_12mp.csv"), SCENES["global"]["exposure"], linear_to_srgb(lin.clamp(0, 1)).float(), "iphone13-wide"
 
 
 def long_photo(folder: Path):
@@ -125,7 +131,7 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        photos = [("hand shake, 3x4 field of k = 65 (bench 'global')", global_photo(folder))]
+        photos = [("hand shake (bench 'global' motion, rendered on 24x32)", global_photo(folder))]
         if args.long:
             photos.append(("real shake, rolling shutter, about 300 px (12mp-long)", long_photo(folder)))
         bench_out, _, _ = run([executable(), "bench", "--size", str(SIZE[0]), str(SIZE[1]), "--methods", "wiener",
