@@ -187,7 +187,7 @@ class _Fourier:
     def data_term(self, y: torch.Tensor) -> torch.Tensor:
         """``lam conj(K) Y``."""
         spec = torch.fft.rfft2(y)
-        return spec * self.lam_kconj if spec.requires_grad or self.lam_kconj.requires_grad else spec.mul_(self.lam_kconj)
+        return spec * self.lam_kconj if recorded(spec, self.lam_kconj) else spec.mul_(self.lam_kconj)
 
     def x_step(self, data: torch.Tensor, wx: torch.Tensor, wy: torch.Tensor, beta: float, scratch=None) -> torch.Tensor:
         """Solve ``(lam K^T K + beta D^T D) x = lam K^T y + beta D^T w``; returns ``X`` (Fourier)

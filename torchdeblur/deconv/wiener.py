@@ -13,7 +13,7 @@ from typing import Callable, Optional, Union
 
 import torch
 
-from .._check import as_image_batch, check_int, check_positive
+from .._check import as_image_batch, check_int, check_positive, recorded
 from .._image import compute_dtype
 from .._fft import fast_size, irfft2
 from ._fourier import batch_psf, psf_to_otf, regulariser_power
@@ -153,7 +153,7 @@ def _direct(y: torch.Tensor, psf: torch.Tensor, balance: float, reg, border: str
     power = balance * regulariser_power(reg, shape, y.dtype, y.device)
     filt = wiener_filter(otf, power)
     spec = torch.fft.rfft2(ext)
-    spec = spec * filt if spec.requires_grad or filt.requires_grad else spec.mul_(filt)
+    spec = spec * filt if recorded(spec, filt) else spec.mul_(filt)
     return irfft2(spec, s=shape, overwrite=True)[..., :h, :w]
 
 

@@ -376,7 +376,7 @@ class FieldOperator:
             kspec = self._spectrum(rg, cg, ri, ci)[:, None]
             kspec = kspec.conj() if adjoint else kspec
             spec = torch.fft.rfft2(tiles, s=s)
-            spec = spec * kspec if (spec.requires_grad or kspec.requires_grad) else spec.mul_(kspec)
+            spec = spec * kspec if recorded(spec, kspec) else spec.mul_(kspec)
             out = irfft2(spec, s)
             lr, lc = tiles.shape[-2:]
             return out[..., : lr - er + 1, : lc - ec + 1] if adjoint else out[..., : lr + er - 1, : lc + ec - 1]
