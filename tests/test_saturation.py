@@ -7,7 +7,7 @@ import torch
 
 import torchdeblur as td
 from torchdeblur.deconv import hyper_laplacian_field, richardson_lucy_field, wiener_field
-from torchdeblur.deconv.saturation import SATURATION_LEVEL, saturation_mask
+from torchdeblur.deconv.saturation import SATURATION_LEVEL, dilate, saturation_mask
 from torchdeblur.errors import InputValueError
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -85,3 +85,35 @@ def test_saturation_values():
     for bad in ("on", 0.0, 1.5):
         with pytest.raises(InputValueError, match="saturation"):
             saturation_mask(y, bad)
+
+
+@pytest.mark.parametrize("radius", [0, 1, 2, 3, 7])
+def test_dilation_is_max_pooling(radius):
+    """The shifted-OR dilation against its definition (every pixel within ``radius`` in both axes),
+    including images narrower than the square and a clipped border pixel."""
+    g = torch.Generator().manual_seed(radius)
+    for h, w in ((9, 13), (3, 17), (1, 5), (6, 2)):
+        m = torch.rand(2, 1, h, w, generator=g) < 0.15
+        m[0, 0, 0, -1] = True
+        want = torch.zeros_like(m)
+        for i in range(h):
+            for j in range(w):
+                want[..., i, j] = m[..., max(0, i - radius): i + radius + 1, max(0, j - radius): j + radius + 1].flatten(-2).any(-1)
+        assert torch.equal(dilate(m, radius), want)
+        if radius and 2 * radius + 1 <= min(h, w):
+            pooled = torch.nn.functional.max_pool2d(m.double(), 2 * radius + 1, stride=1, padding=radius) > 0
+            assert torch.equal(dilate(m, radius), pooled)
+
+
+def test_the_lower_bound_in_one_pass_is_the_blend():
+    """Richardson-Lucy's lower-bound ratio: the in-place path of a 0/1 mask (``max(y / A x,
+    1 - trusted)``) and the blend autograd records (``lerp(max(y / A x, 1), y / A x, trusted)``)
+    give the same iterates; a soft mask takes the blend in both."""
+    _, blurred, field, _ = _lamp_scene(brightness=8.0)
+    mask = saturation_mask(blurred, "auto")
+    assert mask is not None and bool(((mask == 0) | (mask == 1)).all()) and float(mask.min()) == 0.0
+    for trusted in (mask, 0.5 + 0.5 * mask):
+        with torch.no_grad():
+            fast = richardson_lucy_field(blurred, field, num_iter=8, saturation=trusted)
+        recorded = richardson_lucy_field(blurred.clone().requires_grad_(), field, num_iter=8, saturation=trusted)
+        torch.testing.assert_close(fast, recorded.detach(), rtol=1e-12, atol=1e-12)

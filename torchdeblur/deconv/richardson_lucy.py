@@ -137,6 +137,9 @@ def richardson_lucy_iterations(
         norm = None
     x_prev = g1 = g2 = curv_prev = None
     damping = tv_damping or (ACCELERATE_TV_DAMPING if accelerate else 0.0)
+    # a mask of 0 and 1 (every mask the package makes): max(y / A x, 1 - trusted) is the lower
+    # bound's ratio in one pass, where the blend below takes two and a fresh array
+    floor = 1.0 - trusted if trusted is not None and bool(((trusted == 0) | (trusted == 1)).all()) else None
     for it in range(num_iter):
         point = _extrapolated(x, x_prev, g1, g2) if accelerate and g2 is not None else x
         ratio = op.forward(point).clamp_min_(eps)
@@ -144,7 +147,9 @@ def richardson_lucy_iterations(
         # operations, fewer full-size arrays (each a page-faulted 150 MB at 12 MP)
         inplace = not recorded(ratio)
         ratio = torch.div(y, ratio, out=ratio) if inplace else y / ratio
-        if trusted is not None:
+        if floor is not None and inplace:
+            ratio = torch.maximum(ratio, floor, out=ratio)
+        elif trusted is not None:
             # a clipped observation says only "at least y": it pulls up where A x falls below it
             ratio = torch.lerp(ratio.clamp_min(1.0), ratio, trusted, **({"out": ratio} if inplace else {}))
         step = op.adjoint(ratio).clamp_min_(0.0)  # FFT rounding can dip below zero where the ratio is 0

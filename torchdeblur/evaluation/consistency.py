@@ -34,7 +34,7 @@ from typing import Dict, List, Optional, Sequence
 import torch
 import torch.nn.functional as F
 
-from ..deconv.saturation import SATURATION_LEVEL
+from ..deconv.saturation import SATURATION_LEVEL, dilate
 from ..errors import InputValueError, ShapeError, TorchDeblurWarning
 from .._check import as_float64_array, check_increasing
 from ..forward.views import BurstViews, _check_reference
@@ -132,10 +132,7 @@ def _resample(x: torch.Tensor, size) -> torch.Tensor:
 
 def _dilate_out(keep: torch.Tensor, radius: int) -> torch.Tensor:
     """``keep`` ``(1, 1, h, w)`` bool with every left-out pixel grown by ``radius``."""
-    if radius <= 0:
-        return keep
-    out = F.max_pool2d((~keep).to(torch.float32), 2 * radius + 1, stride=1, padding=radius) > 0
-    return ~out
+    return ~dilate(~keep, radius)
 
 
 class ConsistencyScorer:
