@@ -13,12 +13,16 @@ full-resolution iterations a 12 MP photo needs. ``--long``: also the 12 MP photo
 ``scripts/_long_blur.py`` (real shake, 30 ms rolling shutter, about 300 px of blur).
 
 Then, as a user would, in fresh processes one after the other: ``torchdeblur bench --size 3024
-4032 --methods wiener --no-restore`` (the FFT floor, the median of 3, in a process that returns
-its freed memory as ``bench`` does) and ``torchdeblur deblur PHOTO --imu LOG --exposure ...
+4032 --methods wiener --no-restore`` (the FFT floor, the median of 5, in a process that returns
+its freed memory as ``bench`` does), ``torchdeblur deblur PHOTO --imu LOG --exposure ...
 --camera iphone13-wide -o OUT`` (the default pipeline: a photo from a file, so linear light, the
-saturation mask and the photo method), under ``/usr/bin/time -v`` for the peak resident memory.
-The restore's time is what the command reports for its plan, PSF field and deconvolution; the
-whole command's wall time (imports, JPEG decoding and encoding) is shown beside it.
+saturation mask and the photo method) ``--runs`` times, under ``/usr/bin/time -v`` for the peak
+resident memory, and the bench again. The floor is the mean of the two benches: on the shared 2
+cores one bench's floor moved between 0.62 and 1.05 s in three consecutive runs of this script,
+more than the restore did (20.6-24.9 s), so a ratio of single readings followed the floor. The
+restore's time is the median over the runs of what the command reports for its plan, PSF field
+and deconvolution; the whole command's wall time (imports, JPEG decoding and encoding) is shown
+beside it.
 
 Writes ``scripts/results/cli_12mp.md``.
 
@@ -122,6 +126,7 @@ def main(argv=None) -> int:
     ap.add_argument("--long", action="store_true", help="also the long-blur 12 MP photo")
     ap.add_argument("--out", default=str(ROOT / "scripts" / "results" / "cli_12mp.md"))
     ap.add_argument("--threads", type=int, default=None, help="OMP_NUM_THREADS for both commands (default: torch's own)")
+    ap.add_argument("--runs", type=int, default=3, help="restores of each photo (the median is reported)")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     load0 = os.getloadavg()[0]
@@ -134,39 +139,54 @@ def main(argv=None) -> int:
         photos = [("hand shake (bench 'global' motion, rendered on 24x32)", global_photo(folder))]
         if args.long:
             photos.append(("real shake, rolling shutter, about 300 px (12mp-long)", long_photo(folder)))
-        bench_out, _, _ = run([executable(), "bench", "--size", str(SIZE[0]), str(SIZE[1]), "--methods", "wiener",
-                               "--no-restore", "--json", "--repeats", "3"], env)
-        report = json.loads(bench_out)
-        floor = report["stages"][0]["seconds"]
-        print(f"FFT floor {floor:.3f} s ({report['threads']} threads)", flush=True)
+
+        def bench():
+            out, _, _ = run([executable(), "bench", "--size", str(SIZE[0]), str(SIZE[1]), "--methods", "wiener",
+                             "--no-restore", "--json", "--repeats", "5"], env)
+            report = json.loads(out)
+            print(f"FFT floor {report['stages'][0]['seconds']:.3f} s ({report['threads']} threads)", flush=True)
+            return report
+
+        report = bench()
         for label, (photo, log, exposure, sharp, camera) in photos:
             out_path = folder / (photo.stem + "_restored.jpg")
-            stdout, wall, peak = run([executable(), "deblur", str(photo), "--imu", str(log), "--exposure", str(exposure[0]),
-                                      str(exposure[1]), "--camera", camera, "-o", str(out_path), "--force"], env)
-            stages = dict((k, float(v)) for k, v in re.findall(r"(\w+) ([0-9.]+) s", stdout.strip().splitlines()[-1]))
-            restore = sum(stages.values())
+            runs = []
+            for _ in range(args.runs):
+                stdout, wall, peak = run([executable(), "deblur", str(photo), "--imu", str(log), "--exposure",
+                                          str(exposure[0]), str(exposure[1]), "--camera", camera, "-o", str(out_path),
+                                          "--force"], env)
+                stages = dict((k, float(v)) for k, v in re.findall(r"(\w+) ([0-9.]+) s", stdout.strip().splitlines()[-1]))
+                runs.append((sum(stages.values()), stages, wall, peak))
+                print(f"{label}: restore {runs[-1][0]:.1f} s", flush=True)
+            restore, stages, wall, peak = sorted(runs, key=lambda r: r[0])[len(runs) // 2]
+            peak = max(r[3] for r in runs)
             restored, _ = td.io.read_image(out_path)
             blurred, _ = td.io.read_image(photo)
             score = float(psnr(restored[None].clamp(0, 1), sharp, crop=64))
             base = float(psnr(blurred[None].clamp(0, 1), sharp, crop=64))
             plan = "\n".join(line for line in stdout.splitlines() if line.startswith("  ") or line.startswith("plan"))
             rows.append(dict(label=label, restore=restore, stages=stages, wall=wall, peak=peak, psnr=score, input=base,
-                             plan=plan, load=os.getloadavg()[0]))
-            print(f"{label}: restore {restore:.1f} s = {restore / floor:.1f} x floor, command {wall:.1f} s, peak "
-                  f"{peak:.0f} MiB, {score:.2f} dB (input {base:.2f})", flush=True)
-    lines = ["| photo | restore (plan + PSFs + deconvolution) | x FFT floor | target <= 25 x | whole command (s) | "
-             "peak resident (GB, 10^9 B) | target <= 4 GB | PSNR (dB) | input (dB) | load |",
-             "|---|---:|---:|---|---:|---:|---|---:|---:|---:|"]
+                             plan=plan, load=os.getloadavg()[0], runs=[r[0] for r in runs]))
+        after = bench()
+    floors = (report["stages"][0]["seconds"], after["stages"][0]["seconds"])
+    floor = sum(floors) / 2
+    for r in rows:
+        print(f"{r['label']}: restore {r['restore']:.1f} s = {r['restore'] / floor:.1f} x floor, command {r['wall']:.1f} s, "
+              f"peak {r['peak']:.0f} MiB, {r['psnr']:.2f} dB (input {r['input']:.2f})", flush=True)
+    lines = ["| photo | restore, median (plan + PSFs + deconvolution) | each run (s) | x FFT floor | target <= 25 x | "
+             "whole command (s) | peak resident (GB, 10^9 B) | target <= 4 GB | PSNR (dB) | input (dB) | load |",
+             "|---|---:|---|---:|---|---:|---:|---|---:|---:|---:|"]
     for r in rows:
         ratio = r["restore"] / floor
         gb = r["peak"] * 2**20 / 1e9  # MiB -> GB
         lines.append(f"| {r['label']} | {r['restore']:.1f} s ({', '.join(f'{k} {v:.1f}' for k, v in r['stages'].items())}) "
-                     f"| {ratio:.1f} | {'yes' if ratio <= 25 else '**no**'} | {r['wall']:.1f} | {gb:.2f} | "
-                     f"{'yes' if gb <= 4 else '**no**'} | {r['psnr']:.2f} | {r['input']:.2f} | {r['load']:.1f} |")
+                     f"| {', '.join(f'{t:.1f}' for t in r['runs'])} | {ratio:.1f} | {'yes' if ratio <= 25 else '**no**'} | "
+                     f"{r['wall']:.1f} | {gb:.2f} | {'yes' if gb <= 4 else '**no**'} | {r['psnr']:.2f} | {r['input']:.2f} | {r['load']:.1f} |")
     plans = "\n\n".join(f"**{r['label']}**:\n\n```\n{r['plan']}\n```" for r in rows)
     text = (f"# A 12 MP photo through the command line\n\n{' '.join(__doc__.split(chr(10) + chr(10))[1].split())}\n\n"
             f"{' '.join(__doc__.split(chr(10) + chr(10))[2].split())}\n\n"
-            f"FFT floor {floor * 1e3:.0f} ms (`torchdeblur bench`, {report['threads']} threads, the same run); torch "
+            f"FFT floor {floor * 1e3:.0f} ms (`torchdeblur bench`, {report['threads']} threads, the mean of {floors[0] * 1e3:.0f} "
+            f"ms before the restores and {floors[1] * 1e3:.0f} ms after); torch "
             f"{torch.__version__}; {os.cpu_count()} cores shared with other sessions' work (load {load0:.1f} at the "
             f"start); total {time.perf_counter() - t_start:.0f} s.\n\n" + "\n".join(lines) + "\n\nThe plans:\n\n" + plans + "\n")
     write_results(args.out, text)
