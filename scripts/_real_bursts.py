@@ -101,8 +101,9 @@ def study_motion(path, seed: int):
 
 def render(log: ImuLog, count: int, *, start: float, seed: int = 0, scene: Optional[torch.Tensor] = None,
            truth_of: Optional[List[int]] = None, samples_per_px: float = 1.0, size=SIZE, focal_px: float = FOCAL_PX,
-           margin: int = MARGIN) -> Burst:
-    """``count`` frames at :data:`FPS` from ``start`` (log time), noisy, sRGB, JPEG; truths of ``truth_of``."""
+           margin: int = MARGIN, photons: float = PHOTONS, read_sigma: float = READ_SIGMA) -> Burst:
+    """``count`` frames at :data:`FPS` from ``start`` (log time), noisy (``photons`` at white, read noise
+    ``read_sigma``), sRGB, JPEG; truths of ``truth_of``."""
     cam = replace(camera(size, focal_px=focal_px), readout_time=READOUT)
     times = start + np.arange(count) / FPS
     scene = mosaic((size[0] + 2 * margin, size[1] + 2 * margin)) if scene is None else scene
@@ -111,7 +112,7 @@ def render(log: ImuLog, count: int, *, start: float, seed: int = 0, scene: Optio
     g = torch.Generator().manual_seed(seed)
     frames = []
     for f in clean:
-        noisy = poisson_gaussian_noise(f.clamp_min(0), PHOTONS, READ_SIGMA, generator=g, clip=True)
+        noisy = poisson_gaussian_noise(f.clamp_min(0), photons, read_sigma, generator=g, clip=True)
         enc = np.round(linear_to_srgb(noisy).numpy() * 255).clip(0, 255).astype(np.uint8)
         frames.append(torch.from_numpy(_jpeg(enc, JPEG_QUALITY).astype(np.float32) / 255.0))
     truth = None

@@ -104,16 +104,21 @@ class Checkpoints:
         self.spent += time.perf_counter() - now
 
 
-def single(b: rb.Burst, k: int) -> dict:
-    """The reference alone, Richardson-Lucy-TV at each count: the best row and every count's PSNR."""
+SINGLE_SCHEDULES = ((SINGLE_ITERATIONS, {}, ""), (SINGLE_MULTISCALE, {"levels": "auto"}, "+ms"),
+                    (SINGLE_MULTISCALE, {"levels": "auto", "accelerate": True}, "+acc"))
+"""The single frame's runs: ``(counts, options, suffix of the counts)``."""
+
+
+def single(b: rb.Burst, k: int, schedules=SINGLE_SCHEDULES, grid=GRID) -> dict:
+    """The reference alone, Richardson-Lucy-TV at each count of each of ``schedules`` on a ``grid``
+    field: the best row and every count's PSNR."""
     y = b.frames[k]
     sigma = float(noise_level(srgb_to_linear(y[None])).max())
     weight = REGULARISERS["richardson_lucy"](sigma)["weight"]
     runs = {}
-    for counts, options, suffix in ((SINGLE_ITERATIONS, {}, ""), (SINGLE_MULTISCALE, {"levels": "auto"}, "+ms"),
-                                    (SINGLE_MULTISCALE, {"levels": "auto", "accelerate": True}, "+acc")):
+    for counts, options, suffix in schedules:
         marks = Checkpoints(counts, b.truth[k], suffix).start()
-        field = td.psf_field(b.log, b.camera, (b.times[k], b.times[k] + b.exposure), grid=GRID)
+        field = td.psf_field(b.log, b.camera, (b.times[k], b.times[k] + b.exposure), grid=grid)
         td.deblur(y, field, "richardson_lucy", linear=True,
                   options={**options, "num_iter": max(counts), "weight": weight, "callback": marks})
         runs.update(marks.runs)
@@ -121,14 +126,14 @@ def single(b: rb.Burst, k: int) -> dict:
     return {"best": best, "runs": runs}
 
 
-def burst(b: rb.Burst, k: int, frames, times=None, **options) -> dict:
-    """The burst restore at each of :data:`BURST_ITERATIONS` (one run; ``options`` to
+def burst(b: rb.Burst, k: int, frames, times=None, counts=BURST_ITERATIONS, grid=GRID, **options) -> dict:
+    """The burst restore at each of ``counts`` (one run on a ``grid`` field; ``options`` to
     :func:`torchdeblur.restore_burst`); ``weights``: the neighbours' mean robust weights after the last."""
     sub = b.frames[frames]
     t = b.times[frames] if times is None else times
-    marks = Checkpoints(BURST_ITERATIONS, b.truth[k]).start()
+    marks = Checkpoints(counts, b.truth[k]).start()
     res = td.restore_burst(sub, b.log, b.camera, frame_times=t, exposure_time=b.exposure, reference=frames.index(k),
-                           linear=True, num_iter=max(BURST_ITERATIONS), grid=GRID, psf_uncertainty=0.0, callback=marks, **options)
+                           linear=True, num_iter=max(counts), grid=grid, psf_uncertainty=0.0, callback=marks, **options)
     best = max(marks.runs, key=lambda n: marks.runs[n][0])
     return {"best": best, "runs": marks.runs, "weights": res.weights}
 
