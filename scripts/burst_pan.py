@@ -45,10 +45,6 @@ EXTRAPOLATED = ((bs.SINGLE_MULTISCALE, {"levels": "auto", "accelerate": True}, "
 BURST_COUNTS = (10, 20, 40, 80)
 
 
-def cells(runs: dict, counts) -> str:
-    return " / ".join(f"{runs[n][0]:.2f} ({runs[n][2]:.0f} s)" for n in counts if n in runs)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data")
@@ -77,7 +73,7 @@ def main(argv=None) -> int:
         b = res["runs"][res["best"]]
         best[(name, grid, photons)] = b
         lines.append(f"| {name} | {grid[0]} x {grid[1]} | {photons} | {b[0]:.2f} / {b[1]:.3f} ({res['best']} it., "
-                     f"{b[2]:.0f} s) | {cells(res['runs'], counts)} |")
+                     f"{b[2]:.0f} s) | {bs.counts_cell(res['runs'], counts)} |")
         print(lines[-1], flush=True)
     coarse, fine = bs.GRID, FINE_GRID
     quiet_gain = best[("single frame", coarse, "x3")][0] - best[("single frame", coarse, "x1")][0]

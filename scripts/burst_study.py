@@ -145,6 +145,11 @@ def within_time(s: dict, m: dict):
     return max(fitting, key=lambda n: m["runs"][n][0]) if fitting else None
 
 
+def counts_cell(runs: dict, counts) -> str:
+    """``"dB (s) / dB (s) / ..."``: the PSNR and seconds of :class:`Checkpoints` ``runs`` at each of ``counts``."""
+    return " / ".join(f"{runs[n][0]:.2f} ({runs[n][2]:.0f} s)" for n in counts)
+
+
 def row(name: str, b: rb.Burst, k: int, frames, s: dict, m: dict) -> Tuple[str, dict]:
     """The table row of one burst and ``{name, frames, gain, fast}``: the gain at the burst's best
     count, and within :data:`TIME_LIMIT` (``None`` where no count fits it)."""
@@ -154,9 +159,8 @@ def row(name: str, b: rb.Burst, k: int, frames, s: dict, m: dict) -> Tuple[str, 
     within = (f"none within {TIME_LIMIT:g}x" if fb is None else
               f"{fb[0]:.2f} / {fb[1]:.3f} ({fast} it., {fb[2] / sb[2]:.1f}x): **{fb[0] - sb[0]:+.2f}**")
     blur = ", ".join(f"{b.blur_px[j]:.0f}" for j in frames)
-    curve = " / ".join(f"{m['runs'][n][0]:.2f} ({m['runs'][n][2]:.0f} s)" for n in BURST_ITERATIONS)
-    scurve = " / ".join(f"{s['runs'][n][0]:.2f} ({s['runs'][n][2]:.0f} s)"
-                        for n in list(SINGLE_ITERATIONS) + [f"{n}{x}" for x in ("+ms", "+acc") for n in SINGLE_MULTISCALE])
+    curve = counts_cell(m["runs"], BURST_ITERATIONS)
+    scurve = counts_cell(s["runs"], list(SINGLE_ITERATIONS) + [f"{n}{x}" for x in ("+ms", "+acc") for n in SINGLE_MULTISCALE])
     weights = ", ".join(f"{w:.2f}" for j, w in sorted(m["weights"].items()) if j != frames.index(k))
     text = (f"| {name} | {len(frames)} | {blur} | {score(b.frames[k], b.truth[k])[0]:.2f} | {sb[0]:.2f} / {sb[1]:.3f} "
             f"({s['best']} it., {sb[2]:.1f} s) | {bb[0]:.2f} / {bb[1]:.3f} ({m['best']} it., {bb[2]:.1f} s) | "

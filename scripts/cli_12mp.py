@@ -158,8 +158,8 @@ def main(argv=None) -> int:
                 stages = dict((k, float(v)) for k, v in re.findall(r"(\w+) ([0-9.]+) s", stdout.strip().splitlines()[-1]))
                 runs.append((sum(stages.values()), stages, wall, peak))
                 print(f"{label}: restore {runs[-1][0]:.1f} s", flush=True)
-            restore, stages, wall, peak = sorted(runs, key=lambda r: r[0])[len(runs) // 2]
-            peak = max(r[3] for r in runs)
+            restore, stages, wall, _ = sorted(runs, key=lambda r: r[0])[len(runs) // 2]
+            peak = max(r[3] for r in runs)  # the largest of the runs, beside the median's time
             restored, _ = td.io.read_image(out_path)
             blurred, _ = td.io.read_image(photo)
             score = float(psnr(restored[None].clamp(0, 1), sharp, crop=64))
